@@ -1,0 +1,173 @@
+"""The ``maglev-twin`` command line: simulate, analyze (serve, log and dashboard join later)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from twin.errors import TwinError
+from twin.rigs import DEFAULT_RIG, RIGS
+
+
+def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
+    """``["gains.k1=125", "mode=indirect", "params.sensor_noise=false"]`` -> settings dict.
+
+    Values are read as JSON where they parse (numbers, true/false), else kept as strings.
+    """
+    settings: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise TwinError("--set", f"expected name=value, got {item!r}")
+        try:
+            settings[name.strip()] = json.loads(text)
+        except json.JSONDecodeError:
+            settings[name.strip()] = text
+    return settings
+
+
+class ProgressBar:
+    """A one-line progress bar on stderr, shown only for runs that take a while."""
+
+    def __init__(self, label: str, *, enabled: bool = True, after_s: float = 0.5) -> None:
+        self.label = label
+        self.enabled = enabled
+        self.after_s = after_s
+        self.started = time.perf_counter()
+        self.shown = False
+
+    def __call__(self, fraction: float) -> None:
+        elapsed = time.perf_counter() - self.started
+        if not self.enabled or (elapsed < self.after_s and fraction < 1.0 and not self.shown):
+            return
+        if elapsed < self.after_s and not self.shown:
+            return
+        width = 30
+        filled = int(width * fraction)
+        eta = elapsed * (1 - fraction) / fraction if fraction > 0 else math.inf
+        sys.stderr.write(f"\r{self.label} [{'#' * filled}{'.' * (width - filled)}] {fraction:6.1%} eta {eta:5.1f} s")
+        sys.stderr.flush()
+        self.shown = True
+
+    def close(self) -> None:
+        if self.shown:
+            sys.stderr.write("\n")
+
+
+def _load_schedule(args: argparse.Namespace) -> Any:
+    from twin.schedule import Schedule
+
+    data: dict[str, Any] = {}
+    if args.schedule:
+        data = json.loads(Path(args.schedule).read_text())
+    if args.rig:
+        data["rig"] = args.rig
+    data.setdefault("rig", DEFAULT_RIG)
+    if args.duration is not None:
+        data["duration_s"] = args.duration
+    if args.seed is not None:
+        data["seed"] = args.seed
+    data["settings"] = {**(data.get("settings") or {}), **parse_assignments(args.set or [])}
+    return Schedule.from_dict(data)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from server.records import write_csv
+    from twin.schedule import run_schedule
+
+    schedule = _load_schedule(args)
+    bar = ProgressBar(f"simulate {schedule.rig} {schedule.duration_s:g} s", enabled=not args.quiet)
+    started = time.perf_counter()
+    block, events, sim = run_schedule(schedule, progress=bar)
+    bar.close()
+    wall = time.perf_counter() - started
+    out = sys.stdout if args.out == "-" else open(args.out, "w", newline="")
+    try:
+        write_csv(out, block, sim.info.units)
+    finally:
+        if out is not sys.stdout:
+            out.close()
+    if args.events:
+        Path(args.events).write_text(json.dumps([e.as_dict() for e in events], indent=1))
+    if not args.quiet:
+        last = sim.latest_sample()
+        summary = ", ".join(
+            f"{name} {last[name]:.6g} {sim.info.units[name]}"
+            for name in sim.info.channel_names
+            if name.startswith(("position/", "current/")) and math.isfinite(last[name])
+        )
+        print(
+            f"{schedule.rig}: {len(block)} samples, {schedule.duration_s:g} s simulated in {wall:.2f} s "
+            f"({schedule.duration_s / wall:.0f}x real time); final: {summary}; "
+            f"fault: {sim.fault or 'none'}; {len(events)} events; wrote {args.out}",
+            file=sys.stderr,
+        )
+    return 0
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from twin.analysis import analyze
+    from twin.rigs import make_rig
+    from twin.simulator import Simulator
+
+    sim = Simulator(make_rig(args.rig), settings=parse_assignments(args.set or []))
+    report = analyze(sim.rig, sim.settings)
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{report['rig']} mode {report['mode']}, controller {report['controller_rate_hz']:g} Hz")
+    units = {**{f"{k}": "" for k in report["gains"]}}
+    print("setpoint:         " + ", ".join(f"{k} = {v:.6g} m" for k, v in report["setpoint"].items()))
+    print("operating point:  " + ", ".join(f"{k} = {v:.6g}" for k, v in report["operating_point"].items()))
+    print("gains:            " + ", ".join(f"{k} = {v:g}{units[k]}" for k, v in report["gains"].items()))
+    for key in ("open_loop_poles", "closed_loop_poles", "sampled_closed_loop_poles"):
+        poles = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in report[key])
+        print(f"{key.replace('_', ' ') + ' (rad/s):':30s} {poles}")
+    print(f"analytic vs finite-difference Jacobian: relative error {report['jacobian_relative_error']:.2e}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    simulate = sub.add_parser("simulate", help="batch run, faster than real time, to CSV")
+    simulate.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")
+    simulate.add_argument("--duration", type=float, default=None, help="simulated seconds")
+    simulate.add_argument("--schedule", help="JSON schedule file (twin/schedule.py documents the format)")
+    simulate.add_argument("--set", action="append", metavar="NAME=VALUE", help="setting, e.g. gains.k1=125")
+    simulate.add_argument("--seed", type=int, default=None, help="noise seed (default 0)")
+    simulate.add_argument("--out", required=True, help="CSV file, or - for stdout")
+    simulate.add_argument("--events", help="also write the applied events as JSON here")
+    simulate.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    simulate.set_defaults(func=cmd_simulate)
+
+    analyze = sub.add_parser("analyze", help="linearization, open- and closed-loop poles")
+    analyze.add_argument("--rig", choices=sorted(RIGS), default=DEFAULT_RIG)
+    analyze.add_argument("--set", action="append", metavar="NAME=VALUE", help="setting, e.g. mode=indirect")
+    analyze.add_argument("--json", action="store_true", help="machine-readable output")
+    analyze.set_defaults(func=cmd_analyze)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except TwinError as error:
+        print(f"maglev-twin: error: {error.field}: {error.message}", file=sys.stderr)
+        return 2
+    except (OSError, json.JSONDecodeError) as error:
+        print(f"maglev-twin: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

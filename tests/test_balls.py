@@ -1,0 +1,176 @@
+"""The balls rig reproduces Yamamoto, Kimura & Hikihara (seeds/004): numbers from the paper."""
+
+import math
+
+import numpy as np
+import pytest
+
+from twin import Simulator, make_rig
+from twin.analysis import linearize
+from twin.rigs.balls import BallsParams, pm_target_force, single_equilibria
+
+MM = 1e-3
+P = BallsParams()
+
+
+def run(settings, seconds):
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False, **settings})
+    return sim, sim.run_for(seconds)
+
+
+def test_masses_come_from_the_papers_equilibria():
+    # Hand calculation: F = m4 p0 I / (4 pi mu0 d^2) with d = 17.61 - 5 mm, I = 0.30 A.
+    pull = 6.72e-6 * 3.20e-5 * 0.30 / (4 * math.pi * 4e-7 * math.pi * (12.61e-3) ** 2)
+    assert P.m1_kg == pytest.approx(pull / 9.80665, rel=1e-12)
+    assert P.m1_kg == pytest.approx(2.6198e-3, rel=1e-4)
+    assert P.m2_kg == pytest.approx(1.2673e-3, rel=1e-4)
+    # With M1 from Sec. III-B, the PM's row of eq. (4) at Table 2 alpha balances to < 0.1 % of its weight.
+    z1, z2, current = 17.41 * MM, 35.89 * MM, 0.40
+    f = pm_target_force(z1, z2, P.r1_m, P.r2_m, P.pm_target_coefficient_n_m2, 0.0)
+    residual = P.m1_kg * P.g_m_s2 + P.pm_em_coefficient_n_m2_a * current / (z1 - P.r1_m) ** 2 - f
+    assert abs(residual) < 1e-3 * P.m1_kg * P.g_m_s2
+
+
+def test_single_settles_at_17_61_mm_within_0_1_s_like_fig3():
+    sim, block = run({"mode": "single"}, 1.0)  # K1 125 A/m, K2 3 As/m, I0 0.30 A, ref 17.61 mm
+    assert sim.settings.gain == {"i0": 0.30, "k1": 125.0, "k2": 3.0}
+    t, z = block.t_s, block.column("position/z1")
+    assert z[0] == pytest.approx(17.0 * MM)  # released near the magnet
+    after = t >= 0.1
+    # From 0.1 s on the PM stays within the paper's sensor detection error (+-30 um) of 17.61 mm.
+    assert np.all(np.abs(z[after] - 17.61 * MM) < 30e-6)
+    assert z[-1] == pytest.approx(17.61 * MM, abs=0.2e-6)
+    assert block.column("current/coil")[-1] == pytest.approx(0.30, abs=1e-4)
+
+
+def test_single_with_sensor_error_jitters_by_about_10_um():
+    sim = Simulator(make_rig("balls"), seed=3)
+    block = sim.run_for(2.0)
+    late = block.t_s > 0.5
+    measured, true = block.column("measured/z1")[late], block.column("position/z1")[late]
+    assert np.std(measured - true) == pytest.approx(10e-6, rel=0.1)  # 3 sigma = +-30 um
+    assert np.max(np.abs(true - 17.61 * MM)) < 10e-6  # the PM itself moves less than the sensor says
+    assert abs(np.mean(true) - 17.61 * MM) < 1e-6
+
+
+def test_single_open_loop_has_one_unstable_pole_closed_loop_none():
+    sim = Simulator(make_rig("balls"))
+    lin = linearize(sim.rig, sim.settings)
+    assert sum(p.real > 0 for p in lin.open_loop_poles) == 1
+    assert all(p.real < 0 for p in lin.closed_loop_poles)
+    assert all(p.real < 0 for p in lin.sampled_closed_loop_poles)
+    assert lin.jacobian_error < 1e-6
+
+
+@pytest.mark.parametrize("reference_mm", [16.0, 16.5, 17.0, 17.61, 18.0, 18.5, 19.0])
+def test_steady_state_matches_eq3_over_fig5_reference_range(reference_mm):
+    stable, unstable = single_equilibria(P, reference_mm * MM, 125.0, 0.30)
+    assert stable < unstable
+    sim, block = run({"setpoint.z1": reference_mm * MM, "params.initial_z1_m": stable - 0.3 * MM}, 2.0)
+    assert block.column("position/z1")[-1] == pytest.approx(stable, abs=0.1e-6)
+
+
+@pytest.mark.parametrize("k1", [33.0, 40.0, 60.0, 80.0, 100.0, 125.0, 150.0])
+def test_steady_state_matches_eq3_over_fig6_gain_range(k1):
+    stable, _ = single_equilibria(P, 17.35 * MM, k1, 0.30)
+    sim, block = run(
+        {"setpoint.z1": 17.35 * MM, "gains.k1": k1, "params.initial_z1_m": stable + 0.3 * MM}, 3.0
+    )
+    assert sim.fault == ""
+    assert block.column("position/z1")[-1] == pytest.approx(stable, abs=0.1e-6)
+
+
+def test_fig6_pm_moves_toward_the_em_as_k1_falls():
+    stables = [single_equilibria(P, 17.35 * MM, k1, 0.30)[0] for k1 in (150, 100, 60, 40, 33)]
+    assert stables == sorted(stables, reverse=True)
+    # "The change in the range K1 >= 60 A/m is much smaller than that in K1 < 60 A/m."
+    assert stables[0] - stables[2] < 0.25 * (stables[2] - stables[4])
+
+
+@pytest.mark.parametrize("k1", [40.0, 50.0, 60.0])
+def test_fig7_no_suspension_between_31_and_67_a_per_m_at_18_1_mm(k1):
+    with pytest.raises(ValueError):
+        single_equilibria(P, 18.1 * MM, k1, 0.30)
+    sim, block = run({"setpoint.z1": 18.1 * MM, "gains.k1": k1, "params.initial_z1_m": 18.1 * MM}, 2.0)
+    z = block.column("position/z1")
+    stuck_to_em = z[-1] <= P.r1_m + 1e-9
+    assert stuck_to_em or sim.fault.startswith("dropped")
+
+
+def test_indirect_alpha_reaches_references_and_current_returns_to_i0():
+    sim, block = run({"mode": "indirect"}, 3.0)
+    assert sim.settings.gain == {"i0": 0.40, "k1": 70.0, "k2": 6.5, "k3": 0.13, "k4": -2.5}
+    assert sim.settings.setpoint == {"z1": 17.41 * MM, "z2": 35.89 * MM}
+    z1, z2, current = (block.column(n) for n in ("position/z1", "position/z2", "current/coil"))
+    # The residual 1.5e-5 N of the PM's balance (see test_masses...) leaves ~10 um offsets.
+    assert z1[-1] == pytest.approx(17.41 * MM, abs=20e-6)
+    assert z2[-1] == pytest.approx(35.89 * MM, abs=20e-6)
+    assert current[-1] == pytest.approx(0.40, abs=1e-3)
+    # Figs. 8-9: the PM approaches the target first, then the target is levitated.
+    lift = np.flatnonzero(z2 < z2[0] - 1e-6)[0]
+    assert np.max(z1[:lift]) > z1[0] + 0.5 * MM
+    assert sim.fault == ""
+
+
+def test_indirect_open_loop_has_two_unstable_poles():
+    sim = Simulator(make_rig("balls"), settings={"mode": "indirect"})
+    lin = linearize(sim.rig, sim.settings)
+    assert sum(p.real > 0 for p in lin.open_loop_poles) == 2
+    assert all(p.real < 0 for p in lin.closed_loop_poles)
+    assert all(p.real < 0 for p in lin.sampled_closed_loop_poles)
+    assert lin.jacobian_error < 1e-6
+
+
+def test_table3_units_only_the_dimensionally_consistent_reading_stabilizes():
+    sim = Simulator(make_rig("balls"), settings={"mode": "indirect"})
+    lin = linearize(sim.rig, sim.settings)
+    k1, k2, k3, k4 = 70.0, 6.50, 0.13, -2.5
+    # Eq. (6) as written: z* is a length, K2 dimensionless, K3 in s.
+    consistent = np.array([[k1 * (1 + k2), -k1 * k2, k4 + k1 * k3, -k1 * k3]])
+    # Table 3's units taken literally: K2 in A/m and K3 in As/m act on the current directly.
+    literal = np.array([[k1 + k2, -k2, k4 + k3, -k3]])
+    np.testing.assert_allclose(lin.k, consistent)
+    assert np.max(np.linalg.eigvals(lin.a + lin.b @ consistent).real) < 0
+    assert np.max(np.linalg.eigvals(lin.a + lin.b @ literal).real) > 0
+
+
+def test_a_dropped_pm_is_a_fault_not_a_crash_and_reset_recovers():
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False})
+    sim.run_for(0.5)
+    from twin import Disturb, Reset
+
+    sim.submit(Disturb({"force/pm": 0.05}, 0.2))  # twice the PM's weight, downward
+    block = sim.run_for(1.0)
+    assert sim.fault.startswith("dropped")
+    assert [e.kind for e in sim.events][-1] == "fault"
+    present = [n for n in sim.info.channel_names if not n.endswith("z2") and n != "gap/pm_target"]
+    assert all(np.all(np.isfinite(block.column(n))) for n in present)
+    assert block.column("current/coil")[-1] == 0.0
+    sim.submit(Reset())
+    block = sim.run_for(1.0)
+    assert sim.fault == ""
+    assert block.column("position/z1")[-1] == pytest.approx(17.61 * MM, abs=1e-6)
+
+
+def test_contacts_keep_bodies_apart_and_finite():
+    # A constant 1 A without feedback slams the PM into the EM face.
+    sim, block = run({"gains.i0": 1.0, "gains.k1": 0.0, "gains.k2": 0.0}, 0.5)
+    z1 = block.column("position/z1")
+    assert np.all(z1 >= P.r1_m - 1e-12) and z1[-1] == pytest.approx(P.r1_m)
+    assert np.all(np.isfinite(block.data[:, [0, 2, 4, 12]]))
+    # Indirect with the PM falling onto the target: the target never enters the PM.
+    sim, block = run({"mode": "indirect", "gains.i0": 0.0, "gains.k1": 0.0, "gains.k4": 0.0}, 1.0)
+    assert np.all(block.column("gap/pm_target") >= -1e-12)
+    assert np.all(np.isfinite(block.data))
+
+
+def test_noise_switch_and_level_are_params_applied_at_reset():
+    from twin import Reset, SetParams
+
+    sim = Simulator(make_rig("balls"), seed=1)
+    sim.submit(SetParams({"sensor_noise": False}))
+    block = sim.run(10)
+    assert np.any(block.column("measured/z1") != block.column("position/z1"))  # not yet: at reset
+    sim.submit(Reset())
+    block = sim.run(10)
+    np.testing.assert_array_equal(block.column("measured/z1"), block.column("position/z1"))

@@ -1,0 +1,167 @@
+"""What a rig declares about itself: channels, modes, gains, setpoint axes, params, disturbances.
+
+This catalog is the single source for ``GET /rigs``, the CLI's ``--set`` vocabulary and the
+dashboard's plots and controls. Dotted setting names (DESIGN.md "Settings"):
+``mode``, ``setpoint.<axis>``, ``gains.<name>``, ``params.<name>``, ``disturbance.<input>``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+SettingKind = Literal["float", "bool"]
+
+
+@dataclass(frozen=True)
+class ChannelSpec:
+    """One published signal, sampled once per controller tick.
+
+    Attributes:
+        name: stable lowercase name with ``/`` separators, e.g. ``"gap/em_pm"``.
+        unit: SI unit (``"m"``, ``"A"``, ``"m/s"``; ``"1"`` for codes and counts).
+        description: what it measures, for humans.
+    """
+
+    name: str
+    unit: str
+    description: str
+
+
+@dataclass(frozen=True)
+class SettingSpec:
+    """One adjustable number: a setpoint axis, a gain, a param or a disturbance input.
+
+    Attributes:
+        name: short name inside its group (``"z1"``, ``"k1"``).
+        unit: SI unit of the value.
+        minimum: smallest accepted value, in ``unit``.
+        maximum: largest accepted value, in ``unit``.
+        default: value at start and after a reset, in ``unit``.
+        description: meaning and source (paper equation, table).
+        kind: ``"float"``, or ``"bool"`` for switches stored as 0.0/1.0.
+    """
+
+    name: str
+    unit: str
+    minimum: float
+    maximum: float
+    default: float
+    description: str
+    kind: SettingKind = "float"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "unit": self.unit,
+            "min": self.minimum,
+            "max": self.maximum,
+            "default": self.default,
+            "description": self.description,
+            "kind": self.kind,
+        }
+
+
+@dataclass(frozen=True)
+class ModeSpec:
+    """A controller mode with its own setpoint axes and gains.
+
+    Attributes:
+        name: mode name used by ``PUT /twin/mode`` and ``--set mode=...``.
+        description: what the mode does.
+        setpoints: the setpoint axes commanded in this mode, with travel limits.
+        gains: the controller gains of this mode, with their ranges.
+    """
+
+    name: str
+    description: str
+    setpoints: tuple[SettingSpec, ...]
+    gains: tuple[SettingSpec, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "description": self.description,
+            "setpoints": [s.as_dict() for s in self.setpoints],
+            "gains": [g.as_dict() for g in self.gains],
+        }
+
+
+@dataclass(frozen=True)
+class RigInfo:
+    """Everything a client needs to know about a rig to plot it and command it.
+
+    Attributes:
+        name: registry key (``"balls"``).
+        title: human title.
+        description: one paragraph on the rig and its paper.
+        source: the paper it reproduces.
+        tick_rate_hz: controller rate, Hz; one sample of every channel per tick.
+        channels: published signals, in column order.
+        modes: controller modes; the first is the default.
+        params: model settings, applied at the next reset.
+        disturbances: inputs a disturbance command may set (forces, N), for a duration.
+        max_disturbance_s: longest accepted disturbance, s.
+    """
+
+    name: str
+    title: str
+    description: str
+    source: str
+    tick_rate_hz: float
+    channels: tuple[ChannelSpec, ...]
+    modes: tuple[ModeSpec, ...]
+    params: tuple[SettingSpec, ...]
+    disturbances: tuple[SettingSpec, ...] = ()
+    max_disturbance_s: float = 1.0
+    _index: dict[str, int] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self._index.update({c.name: i for i, c in enumerate(self.channels)})
+
+    @property
+    def dt_s(self) -> float:
+        """Controller period, s."""
+        return 1.0 / self.tick_rate_hz
+
+    @property
+    def default_mode(self) -> str:
+        return self.modes[0].name
+
+    @property
+    def channel_names(self) -> tuple[str, ...]:
+        return tuple(c.name for c in self.channels)
+
+    @property
+    def units(self) -> dict[str, str]:
+        return {c.name: c.unit for c in self.channels}
+
+    def channel_index(self, name: str) -> int:
+        """Column of channel ``name`` in a sample block."""
+        return self._index[name]
+
+    def mode(self, name: str) -> ModeSpec:
+        for m in self.modes:
+            if m.name == name:
+                return m
+        raise KeyError(name)
+
+    @property
+    def mode_names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.modes)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The catalog as plain JSON-able data (``GET /rigs``)."""
+        return {
+            "name": self.name,
+            "title": self.title,
+            "description": self.description,
+            "source": self.source,
+            "tick_rate_hz": self.tick_rate_hz,
+            "channels": [{"name": c.name, "unit": c.unit, "description": c.description} for c in self.channels],
+            "modes": [m.as_dict() for m in self.modes],
+            "default_mode": self.default_mode,
+            "params": [p.as_dict() for p in self.params],
+            "disturbances": [d.as_dict() for d in self.disturbances],
+            "max_disturbance_s": self.max_disturbance_s,
+        }

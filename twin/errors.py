@@ -1,0 +1,30 @@
+"""The twin's error hierarchy: one place where bad input is named and refused.
+
+Every command is validated at the twin's edge (``twin.commands``); a refused command raises one
+of these and changes nothing. The HTTP layer maps ``ValidationError`` to 422 and
+``ConflictError`` to 409, the CLI prints the message and exits non-zero.
+"""
+
+from __future__ import annotations
+
+
+class TwinError(Exception):
+    """Base class of every error the twin raises on purpose.
+
+    Attributes:
+        field: dotted name of the offending input (``"gains.k1"``, ``"setpoint.z1"``, ``"mode"``).
+        message: what is wrong with it, for a human.
+    """
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.message = message
+
+
+class ValidationError(TwinError):
+    """The input itself is invalid: wrong type, not finite, out of range, unknown name."""
+
+
+class ConflictError(TwinError):
+    """The input is well formed but does not fit the current rig, mode or state."""

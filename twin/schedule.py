@@ -1,0 +1,131 @@
+"""Timed command schedules: the file format shared by ``simulate --schedule`` and
+``POST /experiments``.
+
+JSON::
+
+    {"rig": "balls", "seed": 0, "duration_s": 2.0,
+     "settings": {"mode": "indirect", "params.sensor_noise": 0},
+     "commands": [{"t": 0.5, "setpoint": {"z1": 0.0175}},
+                  {"t": 1.0, "disturbance": {"force/pm": 0.005, "duration_s": 0.01}},
+                  {"t": 1.5, "gains": {"k1": 80}}, {"t": 1.8, "reset": true}]}
+
+``settings`` use the dotted vocabulary and apply before t = 0; each command applies at the
+first tick at or after its ``t`` (s).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from twin.commands import Command, apply_command, command_from_dict, commands_from_settings, default_settings
+from twin.errors import TwinError, ValidationError
+from twin.rigs import make_rig
+from twin.simulator import Event, SampleBlock, Simulator
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A scripted run.
+
+    Attributes:
+        rig: rig registry name.
+        duration_s: simulated length, s.
+        seed: noise seed.
+        settings: dotted settings applied before t = 0.
+        commands: (time in s, command), sorted by time.
+    """
+
+    rig: str
+    duration_s: float
+    seed: int = 0
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    commands: tuple[tuple[float, Command], ...] = ()
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any], *, max_duration_s: float = 3600.0) -> Schedule:
+        """Parse and validate a schedule against its rig; errors name the field
+        (``commands[2].setpoint.z1``) and the schedule is refused as a whole.
+
+        Raises:
+            ValidationError, ConflictError: see above.
+        """
+        if not isinstance(data, Mapping):
+            raise ValidationError("schedule", "expected a JSON object")
+        rig_name = data.get("rig", "balls")
+        rig = make_rig(rig_name)
+        duration = data.get("duration_s")
+        if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration):
+            raise ValidationError("duration_s", f"must be a finite number of seconds, got {duration!r}")
+        if not 0 < duration <= max_duration_s:
+            raise ValidationError("duration_s", f"must be in (0, {max_duration_s:g}] s, got {duration:g}")
+        seed = data.get("seed", 0)
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ValidationError("seed", f"must be a non-negative integer, got {seed!r}")
+        settings = data.get("settings", {}) or {}
+        if not isinstance(settings, Mapping):
+            raise ValidationError("settings", "expected an object of dotted settings")
+        state = default_settings(rig.info)
+        for command in commands_from_settings(settings):
+            state = apply_command(rig.info, state, command)
+        raw = data.get("commands", []) or []
+        if not isinstance(raw, list):
+            raise ValidationError("commands", "expected a list")
+        timed: list[tuple[float, Command]] = []
+        for i, entry in enumerate(raw):
+            where = f"commands[{i}]"
+            if not isinstance(entry, Mapping):
+                raise ValidationError(where, "expected an object with t and one command")
+            t = entry.get("t")
+            if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or not 0 <= t <= duration:
+                raise ValidationError(f"{where}.t", f"must be a time in [0, {duration:g}] s, got {t!r}")
+            try:
+                timed.append((float(t), command_from_dict(entry)))
+            except TwinError as error:
+                raise type(error)(f"{where}.{error.field}", error.message) from None
+        timed.sort(key=lambda item: item[0])
+        for i, (_, command) in enumerate(timed):
+            try:
+                state = apply_command(rig.info, state, command)
+            except TwinError as error:
+                raise type(error)(f"commands[{i}].{error.field}", error.message) from None
+        return Schedule(rig_name, float(duration), seed, dict(settings), tuple(timed))
+
+
+def run_schedule(
+    schedule: Schedule,
+    *,
+    progress: Callable[[float], None] | None = None,
+    chunk_s: float = 1.0,
+) -> tuple[SampleBlock, list[Event], Simulator]:
+    """Run ``schedule`` as fast as the CPU allows.
+
+    Args:
+        schedule: the run.
+        progress: called with the fraction done (0..1) after each chunk.
+        chunk_s: simulated seconds per ``Simulator.run`` call between progress reports.
+
+    Returns:
+        All samples, all events, and the simulator at the end.
+    """
+    sim = Simulator(make_rig(schedule.rig), seed=schedule.seed, settings=schedule.settings)
+    rate = sim.info.tick_rate_hz
+    total = max(1, round(schedule.duration_s * rate))
+    chunk = max(1, round(chunk_s * rate))
+    boundaries = [(min(total, math.ceil(t * rate - 1e-9)), command) for t, command in schedule.commands]
+    blocks: list[SampleBlock] = []
+    events: list[Event] = []
+    next_command = 0
+    while sim.tick < total:
+        while next_command < len(boundaries) and boundaries[next_command][0] <= sim.tick:
+            sim.submit(boundaries[next_command][1])
+            next_command += 1
+        stop = boundaries[next_command][0] if next_command < len(boundaries) else total
+        stop = min(stop, sim.tick + chunk, total)
+        blocks.append(sim.run(max(1, stop - sim.tick)))
+        events.extend(sim.pop_events())
+        if progress:
+            progress(sim.tick / total)
+    return SampleBlock.concatenate(blocks), events, sim

@@ -1,0 +1,1 @@
+"""maglev-twin's browser dashboard (viser)."""
