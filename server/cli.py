@@ -122,10 +122,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"{report['rig']} mode {report['mode']}, controller {report['controller_rate_hz']:g} Hz")
-    units = {**{f"{k}": "" for k in report["gains"]}}
+    units = {g.name: g.unit for g in sim.info.mode(report["mode"]).gains}
     print("setpoint:         " + ", ".join(f"{k} = {v:.6g} m" for k, v in report["setpoint"].items()))
     print("operating point:  " + ", ".join(f"{k} = {v:.6g}" for k, v in report["operating_point"].items()))
-    print("gains:            " + ", ".join(f"{k} = {v:g}{units[k]}" for k, v in report["gains"].items()))
+    print("gains:            " + ", ".join(f"{k} = {v:g} {units[k]}" for k, v in report["gains"].items()))
     for key in ("open_loop_poles", "closed_loop_poles", "sampled_closed_loop_poles"):
         poles = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in report[key])
         print(f"{key.replace('_', ' ') + ' (rad/s):':30s} {poles}")

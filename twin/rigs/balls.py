@@ -200,7 +200,7 @@ FAULT_PM_DROPPED = 1
 FAULT_TARGET_DROPPED = 2
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
 def _advance(state, n_ticks, dt, substeps, k, c, dist, noise, out):
     """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick.
 
