@@ -133,9 +133,38 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_serve(args: argparse.Namespace) -> int:
+    from server.service import ServiceSettings, serve
+
+    return serve(
+        ServiceSettings(
+            rig=args.rig, host=args.host, api_port=args.api_port, viser_port=args.viser_port,
+            twin_id=args.twin_id, zenoh_listen=args.zenoh_listen or [], zenoh_connect=args.zenoh_connect or [],
+            zenoh_config_file=args.zenoh_config, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
+            speed=args.speed, seed=args.seed, token=args.token,
+        )
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    serve = sub.add_parser("serve", help="the live twin: REST API, zenoh telemetry, dashboard")
+    serve.add_argument("--rig", choices=sorted(RIGS), default=DEFAULT_RIG)
+    serve.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback requires a token for writes)")
+    serve.add_argument("--api-port", type=int, default=8000)
+    serve.add_argument("--viser-port", type=int, default=8080)
+    serve.add_argument("--twin-id", default="twin", help="zenoh key segment: maglev/<twin-id>/...")
+    serve.add_argument("--zenoh-listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/127.0.0.1:7447)")
+    serve.add_argument("--zenoh-connect", action="append", metavar="EP", help="router/peer endpoint to join")
+    serve.add_argument("--zenoh-config", metavar="FILE", help="full zenoh JSON5 config (auth, TLS)")
+    serve.add_argument("--no-zenoh", action="store_true", help="do not publish over zenoh")
+    serve.add_argument("--no-dashboard", action="store_true", help="do not start the viser dashboard")
+    serve.add_argument("--speed", type=float, default=1.0, help="speed factor 0.1..100")
+    serve.add_argument("--seed", type=int, default=0)
+    serve.add_argument("--token", help="bearer token for write endpoints (or $MAGLEV_TWIN_TOKEN)")
+    serve.set_defaults(func=cmd_serve)
 
     simulate = sub.add_parser("simulate", help="batch run, faster than real time, to CSV")
     simulate.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")

@@ -1,0 +1,204 @@
+"""The REST API (FastAPI, prefix ``/api``, OpenAPI at ``/docs``). Routes are thin: each hands its
+body to the runtime, whose twin validates it.
+
+Errors: 422 names the offending field (``{"detail", "field", "message"}``), 409 for a command
+that does not fit the rig or state, 404 for unknown ids, 401 for a missing token when one is
+required. A rejected command changes nothing.
+"""
+
+from __future__ import annotations
+
+import secrets
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Depends, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, PlainTextResponse
+from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, StrictStr
+
+from server.experiments import ExperimentManager
+from server.records import csv_text
+from server.runtime import Runtime
+from twin import ConflictError, Disturb, Reset, SetGains, SetMode, SetParams, SetSetpoint, TwinError, ValidationError
+from twin.rigs import RIGS, make_rig
+
+
+class RigBody(BaseModel):
+    rig: StrictStr = Field(description="rig registry name", examples=["balls"])
+
+
+class ModeBody(BaseModel):
+    mode: StrictStr = Field(description="controller mode of the current rig", examples=["indirect"])
+
+
+class RunBody(BaseModel):
+    running: StrictBool | None = Field(None, description="false pauses, true resumes")
+    speed: StrictFloat | StrictInt | None = Field(None, description="simulated s per wall-clock s, 0.1..100")
+
+
+class StepBody(BaseModel):
+    ticks: StrictInt = Field(1, description="controller ticks to advance while paused, 1..100000")
+
+
+class Receipt(BaseModel):
+    tick: int = Field(description="tick at which the command takes effect")
+    t: float = Field(description="simulated time at which it takes effect, s")
+    settings: dict[str, Any] = Field(description="settings once applied (dotted names)")
+
+
+class ErrorBody(BaseModel):
+    detail: str
+    field: str
+    message: str
+
+
+ERRORS = {422: {"model": ErrorBody}, 409: {"model": ErrorBody}}
+SETPOINT_EXAMPLE = {"z1": 0.0175}
+GAINS_EXAMPLE = {"k1": 125.0}
+DISTURBANCE_EXAMPLE = {"force/pm": 0.005, "duration_s": 0.02}
+SCHEDULE_EXAMPLE = {
+    "rig": "balls", "duration_s": 2.0, "settings": {"params.sensor_noise": False},
+    "commands": [{"t": 0.5, "setpoint": {"z1": 0.0175}}],
+}
+
+
+def _error(status: int, field: str, message: str) -> JSONResponse:
+    return JSONResponse({"detail": f"{field}: {message}", "field": field, "message": message}, status_code=status)
+
+
+def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str | None = None, lifespan: Any = None) -> FastAPI:
+    """The FastAPI app over a runtime and an experiment manager.
+
+    Args:
+        runtime: the live twin.
+        experiments: where ``POST /experiments`` runs.
+        token: if set, every write endpoint requires ``Authorization: Bearer <token>``.
+        lifespan: the service's lifespan (owns everything long-lived).
+    """
+    app = FastAPI(
+        title="maglev-twin",
+        description="Digital twin of magnetic-levitation rigs. Units are SI (m, A, N, s, rad).",
+        lifespan=lifespan,
+    )
+
+    @app.exception_handler(TwinError)
+    async def twin_error(_request: Request, error: TwinError) -> JSONResponse:
+        return _error(409 if isinstance(error, ConflictError) else 422, error.field, error.message)
+
+    @app.exception_handler(RequestValidationError)
+    async def body_error(_request: Request, error: RequestValidationError) -> JSONResponse:
+        first = error.errors()[0] if error.errors() else {"loc": ("body",), "msg": "invalid body"}
+        loc = [str(p) for p in first.get("loc", ()) if p != "body"] or ["body"]
+        return _error(422, ".".join(loc), str(first.get("msg", "invalid")))
+
+    def authorize(request: Request) -> None:
+        if token is None:
+            return
+        supplied = request.headers.get("authorization", "")
+        if not secrets.compare_digest(supplied.encode(), f"Bearer {token}".encode()):
+            raise _Unauthorized()
+
+    @app.exception_handler(_Unauthorized)
+    async def unauthorized(_request: Request, _error: Exception) -> JSONResponse:
+        return JSONResponse(
+            {"detail": "authorization: a bearer token is required for write endpoints", "field": "authorization",
+             "message": "missing or wrong bearer token"},
+            status_code=401, headers={"WWW-Authenticate": "Bearer"},
+        )
+
+    api = APIRouter(prefix="/api")
+    write = [Depends(authorize)]
+
+    @api.get("/health")
+    def health() -> dict[str, Any]:
+        status = runtime.status()
+        return {"status": "ok" if status["alive"] else "stopped", "rig": status["rig"], "sim_time_s": status["sim_time_s"]}
+
+    @api.get("/rigs")
+    def rigs() -> list[dict[str, Any]]:
+        return [make_rig(name).info.as_dict() for name in RIGS]
+
+    @api.get("/twin")
+    def twin() -> dict[str, Any]:
+        return runtime.status()
+
+    @api.put("/twin/rig", dependencies=write, responses=ERRORS)
+    def put_rig(body: RigBody) -> dict[str, Any]:
+        return runtime.switch_rig(body.rig)
+
+    @api.get("/twin/state")
+    def state() -> dict[str, Any]:
+        return runtime.latest()
+
+    @api.put("/twin/setpoint", dependencies=write, responses=ERRORS, response_model=Receipt)
+    def put_setpoint(body: Annotated[Any, Body(examples=[SETPOINT_EXAMPLE], description="axis: setpoint (axis unit)")]) -> dict[str, Any]:
+        return runtime.submit(SetSetpoint(body))
+
+    @api.put("/twin/mode", dependencies=write, responses=ERRORS, response_model=Receipt)
+    def put_mode(body: ModeBody) -> dict[str, Any]:
+        return runtime.submit(SetMode(body.mode))
+
+    @api.patch("/twin/gains", dependencies=write, responses=ERRORS, response_model=Receipt)
+    def patch_gains(body: Annotated[Any, Body(examples=[GAINS_EXAMPLE], description="gain: value (gain unit)")]) -> dict[str, Any]:
+        return runtime.submit(SetGains(body))
+
+    @api.patch("/twin/params", dependencies=write, responses=ERRORS, response_model=Receipt)
+    def patch_params(body: Annotated[Any, Body(examples=[{"sensor_noise": False}], description="param: value; applies at the next reset")]) -> dict[str, Any]:
+        return runtime.submit(SetParams(body))
+
+    @api.patch("/twin/settings", dependencies=write, responses=ERRORS, response_model=Receipt)
+    def patch_settings(body: Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]) -> dict[str, Any]:
+        if not isinstance(body, dict):
+            raise ValidationError("settings", "expected an object of dotted settings")
+        return runtime.submit_settings(body)
+
+    @api.post("/twin/disturbance", dependencies=write, responses=ERRORS, response_model=Receipt)
+    def post_disturbance(body: Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]) -> dict[str, Any]:
+        if not isinstance(body, dict):
+            raise ValidationError("disturbance", "expected an object of input: value and duration_s")
+        forces = {k: v for k, v in body.items() if k != "duration_s"}
+        return runtime.submit(Disturb(forces, body.get("duration_s", 0.0)))
+
+    @api.post("/twin/reset", dependencies=write, response_model=Receipt)
+    def post_reset() -> dict[str, Any]:
+        return runtime.submit(Reset())
+
+    @api.put("/twin/run", dependencies=write, responses=ERRORS)
+    def put_run(body: RunBody) -> dict[str, Any]:
+        return runtime.set_run(body.running, body.speed)
+
+    @api.post("/twin/step", dependencies=write, responses=ERRORS)
+    def post_step(body: StepBody | None = None) -> dict[str, Any]:
+        return runtime.step((body or StepBody()).ticks)
+
+    @api.post("/experiments", dependencies=write, responses=ERRORS, status_code=202)
+    def post_experiment(body: Annotated[Any, Body(examples=[SCHEDULE_EXAMPLE], description="schedule (twin/schedule.py format)")]) -> dict[str, Any]:
+        experiment = experiments.submit(body)
+        return {"id": experiment.id, "status": experiment.status}
+
+    @api.get("/experiments")
+    def list_experiments() -> list[dict[str, Any]]:
+        return experiments.list()
+
+    @api.get("/experiments/{experiment_id}", responses={404: {"model": ErrorBody}})
+    def get_experiment(experiment_id: str) -> Any:
+        experiment = experiments.get(experiment_id)
+        if experiment is None:
+            return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
+        return experiment.summary()
+
+    @api.get("/experiments/{experiment_id}/data", response_class=PlainTextResponse, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+    def get_experiment_data(experiment_id: str) -> Any:
+        experiment = experiments.get(experiment_id)
+        if experiment is None:
+            return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
+        if experiment.result is None:
+            return _error(409, "status", f"experiment is {experiment.status}; data once done")
+        return PlainTextResponse(csv_text(experiment.block(), experiment.result["units"]), media_type="text/csv")
+
+    app.include_router(api)
+    return app
+
+
+class _Unauthorized(Exception):
+    pass

@@ -1,0 +1,182 @@
+"""Scripted experiments: a timed command schedule run faster than real time on its own twin.
+
+Each experiment runs in a worker process, so the live twin's thread keeps real time however
+long the experiment is. At most ``max_stored`` results are kept (the oldest finished ones
+are dropped first) and each is capped in duration, so memory stays bounded.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import secrets
+import signal
+import threading
+import time
+from collections import OrderedDict
+from concurrent.futures import Future, ProcessPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from twin import ConflictError, SampleBlock, TwinError, ValidationError
+from twin.schedule import Schedule, run_schedule
+
+MAX_EXPERIMENT_S = 120.0
+"""Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB)."""
+
+
+def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
+    """Worker-process body: run the schedule and return plain arrays and metrics."""
+    schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+    started = time.perf_counter()
+    block, events, sim = run_schedule(schedule)
+    wall = time.perf_counter() - started
+    return {
+        "t": block.t_s, "data": block.data, "channels": block.channels, "units": sim.info.units,
+        "events": [e.as_dict() for e in events], "wall_s": wall, "fault": sim.fault,
+    }
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the service shuts the worker down itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _warm_up() -> None:
+    from twin import Simulator, make_rig
+
+    Simulator(make_rig("balls")).run(1)  # loads the compiled tick loop from numba's cache
+
+
+def metrics(block: SampleBlock, units: dict[str, str], wall_s: float, fault: str) -> dict[str, Any]:
+    """Summary numbers of a finished run: final values, RMS and peak errors per axis."""
+    final = {name: float(block.data[-1, i]) for i, name in enumerate(block.channels)}
+    errors = {}
+    for i, name in enumerate(block.channels):
+        if name.startswith("error/"):
+            column = block.data[:, i]
+            column = column[np.isfinite(column)]
+            if len(column):
+                errors[name] = {"rms": float(np.sqrt(np.mean(column**2))), "max_abs": float(np.max(np.abs(column))), "unit": units[name]}
+    duration = float(block.t_s[-1] - block.t_s[0]) + (float(block.t_s[1] - block.t_s[0]) if len(block) > 1 else 0.0)
+    return {
+        "samples": len(block), "duration_s": duration, "wall_s": wall_s,
+        "speed_vs_real_time": duration / wall_s if wall_s > 0 else None,
+        "final": {k: (v if np.isfinite(v) else None) for k, v in final.items()}, "errors": errors, "fault": fault,
+    }
+
+
+@dataclass
+class Experiment:
+    """One submitted experiment and, once done, its result."""
+
+    id: str
+    schedule: dict[str, Any]
+    status: str = "queued"  # queued, running, done, failed
+    submitted_at: float = field(default_factory=time.time)
+    error: str | None = None
+    result: dict[str, Any] | None = None
+    future: Future | None = None
+
+    def summary(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"id": self.id, "status": self.status, "schedule": self.schedule, "submitted_at": self.submitted_at}
+        if self.error:
+            out["error"] = self.error
+        if self.result is not None:
+            block = self.block()
+            out["metrics"] = metrics(block, self.result["units"], self.result["wall_s"], self.result["fault"])
+            out["events"] = self.result["events"]
+        return out
+
+    def block(self) -> SampleBlock:
+        assert self.result is not None
+        return SampleBlock(0, self.result["t"], self.result["data"], tuple(self.result["channels"]))
+
+
+class ExperimentManager:
+    """Accepts, runs (in one worker process) and stores experiments."""
+
+    def __init__(self, max_stored: int = 8, workers: int = 1) -> None:
+        self.max_stored = max_stored
+        self._workers = workers
+        self._pool: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
+        self._items: OrderedDict[str, Experiment] = OrderedDict()
+
+    def _executor(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                self._workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
+            )
+        return self._pool
+
+    def start(self) -> None:
+        """Start the worker process and load the rigs there now, without waiting for it."""
+        self._executor().submit(_warm_up)
+
+    def submit(self, schedule_data: dict[str, Any]) -> Experiment:
+        """Validate (here, so errors come back at once) and queue an experiment.
+
+        Raises:
+            ValidationError, ConflictError: the schedule is invalid (names the field).
+            ConflictError: all stored slots hold unfinished experiments.
+        """
+        Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+        with self._lock:
+            self._evict()
+            if len(self._items) >= self.max_stored:
+                raise ConflictError("experiments", f"{self.max_stored} experiments are still queued or running; retry later")
+            experiment = Experiment(secrets.token_hex(6), dict(schedule_data))
+            self._items[experiment.id] = experiment
+        experiment.future = self._executor().submit(_run, experiment.schedule)
+        experiment.status = "running"
+        experiment.future.add_done_callback(lambda future: self._finish(experiment, future))
+        return experiment
+
+    def _finish(self, experiment: Experiment, future: Future) -> None:
+        try:
+            experiment.result = future.result()
+            experiment.status = "done"
+        except TwinError as error:  # cannot happen after validation, but never a 500
+            experiment.status, experiment.error = "failed", f"{error.field}: {error.message}"
+        except Exception as error:
+            experiment.status, experiment.error = "failed", repr(error)
+
+    def _evict(self) -> None:
+        finished = [k for k, e in self._items.items() if e.status in ("done", "failed")]
+        while len(self._items) >= self.max_stored and finished:
+            del self._items[finished.pop(0)]
+
+    def get(self, experiment_id: str) -> Experiment | None:
+        return self._items.get(experiment_id)
+
+    def list(self) -> list[dict[str, Any]]:
+        return [{"id": e.id, "status": e.status, "submitted_at": e.submitted_at} for e in self._items.values()]
+
+    def wait(self, experiment_id: str, timeout: float | None = None) -> Experiment:
+        experiment = self._items[experiment_id]
+        if experiment.future is not None:
+            try:
+                experiment.future.result(timeout)
+            except Exception:
+                pass
+        # the done-callback may still be running
+        deadline = time.time() + 1.0
+        while experiment.status == "running" and time.time() < deadline:
+            time.sleep(0.001)
+        return experiment
+
+    def stop(self) -> None:
+        """Stop the worker now: running experiments are abandoned (they live only in memory)."""
+        if self._pool is not None:
+            processes = list(getattr(self._pool, "_processes", {}).values())
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for process in processes:  # a worker mid-run would otherwise hold up the exit
+                process.terminate()
+            for process in processes:
+                process.join(1.0)
+            self._pool = None
+
+
+__all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S", "ValidationError"]

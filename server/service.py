@@ -1,0 +1,134 @@
+"""``maglev-twin serve``: one runtime, the REST API, the zenoh publisher (and the dashboard),
+owned by the FastAPI lifespan: nothing starts at import, everything stops at shutdown."""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import os
+import secrets
+import sys
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import uvicorn
+from fastapi import FastAPI
+
+from server.api import create_app
+from server.experiments import ExperimentManager
+from server.runtime import Runtime
+from server.telemetry import ZenohTelemetry, zenoh_config
+
+log = logging.getLogger(__name__)
+TOKEN_ENV = "MAGLEV_TWIN_TOKEN"
+
+
+@dataclass
+class ServiceSettings:
+    """Everything ``serve`` is configured with (one object, passed in; no globals)."""
+
+    rig: str = "balls"
+    host: str = "127.0.0.1"
+    api_port: int = 8000
+    viser_port: int = 8080
+    twin_id: str = "twin"
+    zenoh_listen: list[str] = field(default_factory=list)
+    zenoh_connect: list[str] = field(default_factory=list)
+    zenoh_config_file: str | None = None
+    zenoh: bool = True
+    dashboard: bool = True
+    speed: float = 1.0
+    seed: int = 0
+    frame_s: float = 0.02
+    token: str | None = None
+
+    @property
+    def loopback_only(self) -> bool:
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return self.host == "localhost"
+
+    def resolved_token(self) -> str | None:
+        """The bearer token write endpoints require: none on loopback, else --token, the
+        environment, or a fresh random one."""
+        if self.loopback_only:
+            return self.token or os.environ.get(TOKEN_ENV) or None
+        return self.token or os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
+
+
+class Service:
+    """The long-lived parts of ``serve``."""
+
+    def __init__(self, settings: ServiceSettings) -> None:
+        self.settings = settings
+        self.token = settings.resolved_token()
+        self.runtime = Runtime(settings.rig, twin_id=settings.twin_id, seed=settings.seed, frame_s=settings.frame_s, speed=settings.speed)
+        self.experiments = ExperimentManager()
+        self.telemetry: ZenohTelemetry | None = None
+        self.dashboard: Any = None
+        self.app: FastAPI = create_app(self.runtime, self.experiments, token=self.token, lifespan=self.lifespan)
+
+    def start(self) -> None:
+        s = self.settings
+        self.runtime.start()
+        if s.zenoh:
+            listen = s.zenoh_listen or ([] if s.zenoh_connect or s.zenoh_config_file else ["tcp/127.0.0.1:7447"])
+            config = zenoh_config(listen=listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
+            self.telemetry = ZenohTelemetry(self.runtime, config)
+        if s.dashboard:
+            from web.dashboard import Dashboard
+
+            self.dashboard = Dashboard(self.runtime, host=s.host, port=s.viser_port)
+        self.experiments.start()
+
+    def stop(self) -> None:
+        if self.dashboard is not None:
+            self.dashboard.close()
+            self.dashboard = None
+        if self.telemetry is not None:
+            self.telemetry.close()
+            self.telemetry = None
+        self.runtime.stop()
+        self.experiments.stop()
+
+    def banner(self) -> str:
+        s = self.settings
+        host = s.host if s.host not in ("0.0.0.0", "::") else "127.0.0.1"
+        lines = [f"maglev-twin: rig {s.rig}, twin id {s.twin_id!r}"]
+        if self.dashboard is not None:
+            lines.append(f"  dashboard   http://{host}:{s.viser_port}/")
+        lines.append(f"  REST API    http://{host}:{s.api_port}/api   (docs http://{host}:{s.api_port}/docs)")
+        if self.telemetry is not None:
+            where = s.zenoh_listen or s.zenoh_connect or ["tcp/127.0.0.1:7447"]
+            lines.append(f"  zenoh       {', '.join(where)}   keys maglev/{s.twin_id}/state|events|snapshot")
+        if self.token:
+            lines.append(f"  write endpoints need 'Authorization: Bearer {self.token}'")
+        lines.append("  Ctrl-C stops")
+        return "\n".join(lines)
+
+    @asynccontextmanager
+    async def lifespan(self, _app: FastAPI) -> AsyncIterator[None]:
+        self.start()
+        print(self.banner(), file=sys.stderr, flush=True)
+        try:
+            yield
+        finally:
+            self.stop()
+
+
+def serve(settings: ServiceSettings) -> int:
+    """Run the service until Ctrl-C (uvicorn handles the signal; the lifespan cleans up)."""
+    service = Service(settings)
+    config = uvicorn.Config(
+        service.app, host=settings.host, port=settings.api_port, log_level="warning",
+        timeout_graceful_shutdown=1, lifespan="on", workers=1,
+    )
+    server = uvicorn.Server(config)
+    try:
+        server.run()
+    except KeyboardInterrupt:  # uvicorn re-raises the signal once it has shut down cleanly
+        pass
+    return 0

@@ -1,0 +1,155 @@
+"""Zenoh telemetry: one key scheme, one config builder, one codec (CONVENTIONS.md 11).
+
+Keys under ``maglev/<twin-id>/``: ``state`` (one JSON message per frame, column-wise, ``seq``
+numbering samples without gaps), ``events`` (applied commands, faults, rig switches, run
+changes), ``snapshot`` (a queryable answering with the latest full state) and the liveliness
+token ``maglev/<twin-id>`` while the twin runs. Publishers use congestion control DROP: a slow
+or dead subscriber never stalls the twin.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import orjson
+import zenoh
+
+from server.runtime import Batch, Runtime
+
+log = logging.getLogger(__name__)
+
+PREFIX = "maglev"
+
+
+def state_key(twin_id: str) -> str:
+    return f"{PREFIX}/{twin_id}/state"
+
+
+def events_key(twin_id: str) -> str:
+    return f"{PREFIX}/{twin_id}/events"
+
+
+def snapshot_key(twin_id: str) -> str:
+    return f"{PREFIX}/{twin_id}/snapshot"
+
+
+def liveliness_key(twin_id: str) -> str:
+    return f"{PREFIX}/{twin_id}"
+
+
+def twin_from_key(key: str) -> str:
+    """``maglev/<twin>/state`` -> ``<twin>``."""
+    parts = str(key).split("/")
+    return parts[1] if len(parts) > 1 else ""
+
+
+def zenoh_config(
+    *,
+    mode: str = "peer",
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    config_file: str | None = None,
+) -> zenoh.Config:
+    """The one place zenoh sessions are configured.
+
+    Args:
+        mode: ``peer`` or ``client``.
+        listen: endpoints to listen on (``tcp/127.0.0.1:7447``).
+        connect: routers or peers to join.
+        config_file: a full zenoh JSON5 config (auth, TLS, ...); ``mode``, ``listen`` and
+            ``connect`` given here still override it, and multicast scouting is only turned
+            off when no file is given.
+    """
+    config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    if not config_file:
+        # Loopback only, no multicast: tests and single-machine use must not scout the LAN.
+        config.insert_json5("scouting/multicast/enabled", "false")
+    if listen or not config_file:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    if connect or not config_file:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return config
+
+
+# ---------------------------------------------------------------------------------------- codec
+def encode_state(batch: Batch) -> bytes:
+    """A frame's samples as the ``state`` JSON message (NaN becomes null)."""
+    columns = np.ascontiguousarray(batch.block.data.T)
+    return orjson.dumps(
+        {
+            "twin": batch.twin_id, "rig": batch.rig, "run": batch.run_id, "seq": batch.seq,
+            "t": batch.block.t_s, "channels": dict(zip(batch.block.channels, columns)),
+            "units": batch.units, "wall_t0": batch.wall_t0,
+        },
+        option=orjson.OPT_SERIALIZE_NUMPY,
+    )
+
+
+def decode_state(payload: bytes) -> dict[str, Any]:
+    """Inverse of ``encode_state``: lists of floats, with None where a value was NaN."""
+    return orjson.loads(payload)
+
+
+def encode(data: Any) -> bytes:
+    """Events and snapshots: JSON with numpy support, NaN as null."""
+    return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
+
+
+class ZenohTelemetry:
+    """Publishes a runtime over zenoh: a runtime listener plus a queryable and a token.
+
+    Args:
+        runtime: the live twin.
+        config: the session config (``zenoh_config``).
+    """
+
+    def __init__(self, runtime: Runtime, config: zenoh.Config) -> None:
+        self.runtime = runtime
+        twin = runtime.twin_id
+        self.session = zenoh.open(config)
+        json_encoding = zenoh.Encoding.APPLICATION_JSON
+        drop = zenoh.CongestionControl.DROP
+        # Keep every declared entity referenced: undeclared on garbage collection otherwise.
+        self._state = self.session.declare_publisher(state_key(twin), encoding=json_encoding, congestion_control=drop)
+        self._events = self.session.declare_publisher(events_key(twin), encoding=json_encoding, congestion_control=drop)
+        self._snapshot = self.session.declare_queryable(snapshot_key(twin), self._answer_snapshot)
+        self._token = self.session.liveliness().declare_token(liveliness_key(twin))
+        self.published = 0
+        runtime.add_listener(self)
+
+    def _answer_snapshot(self, query: zenoh.Query) -> None:
+        with query:  # a Query kept alive would make the caller wait for its timeout
+            try:
+                snapshot = {**self.runtime.latest(), "status": self.runtime.status()}
+                query.reply(snapshot_key(self.runtime.twin_id), encode(snapshot), encoding=zenoh.Encoding.APPLICATION_JSON)
+            except Exception:
+                log.exception("snapshot query failed")
+
+    def on_samples(self, batch: Batch) -> None:
+        self._state.put(encode_state(batch))
+        self.published += len(batch.block)
+
+    def on_event(self, event: dict[str, Any]) -> None:
+        self._events.put(encode(event))
+
+    def endpoints(self) -> list[str]:
+        """Where this session listens (from the config)."""
+        try:
+            return json.loads(self.session.config.get_json("listen/endpoints"))
+        except Exception:
+            return []
+
+    def close(self) -> None:
+        """Stop publishing, drop the token (subscribers see it vanish) and close the session."""
+        self.runtime.remove_listener(self)
+        for entity in (self._token, self._snapshot, self._state, self._events):
+            try:
+                entity.undeclare()
+            except Exception:
+                pass
+        self.session.close()

@@ -1,0 +1,109 @@
+"""Test helpers: free ports and a real ``maglev-twin serve`` subprocess."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from typing import Any
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def port_is_free(port: int) -> bool:
+    with socket.socket() as sock:
+        try:
+            sock.bind(("127.0.0.1", port))
+            return True
+        except OSError:
+            return False
+
+
+class ServiceProcess:
+    """``maglev-twin serve`` on free loopback ports, as a user starts it.
+
+    Attributes:
+        api: base URL of the REST API (``http://127.0.0.1:<port>/api``).
+        zenoh_endpoint: where its embedded zenoh peer listens.
+        viser_url: the dashboard URL.
+    """
+
+    def __init__(self, *args: str, twin_id: str = "test", dashboard: bool = False, env: dict[str, str] | None = None) -> None:
+        self.twin_id = twin_id
+        self.api_port, self.viser_port, self.zenoh_port = free_port(), free_port(), free_port()
+        self.api = f"http://127.0.0.1:{self.api_port}/api"
+        self.viser_url = f"http://127.0.0.1:{self.viser_port}/"
+        self.zenoh_endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
+        self.args = [
+            sys.executable, "-m", "server", "serve", "--api-port", str(self.api_port),
+            "--viser-port", str(self.viser_port), "--zenoh-listen", self.zenoh_endpoint, "--twin-id", twin_id, *args,
+        ]
+        if not dashboard:
+            self.args.append("--no-dashboard")
+        self.env = {**os.environ, **(env or {})}
+        self.process: subprocess.Popen | None = None
+        self.stderr = ""
+
+    def __enter__(self) -> ServiceProcess:
+        self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env)
+        deadline = time.time() + 60
+        while time.time() < deadline:
+            if self.process.poll() is not None:
+                raise RuntimeError(f"serve exited: {self.process.stderr.read()}")
+            try:
+                self.get("/health")
+                return self
+            except (urllib.error.URLError, ConnectionError, OSError):
+                time.sleep(0.1)
+        raise RuntimeError("serve did not come up")
+
+    def stop(self, timeout: float = 10.0) -> float:
+        """Ctrl-C the service; return how long it took to exit, s."""
+        assert self.process is not None
+        started = time.perf_counter()
+        if self.process.poll() is None:
+            self.process.send_signal(signal.SIGINT)
+        try:
+            self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+        elapsed = time.perf_counter() - started
+        self.stderr = self.process.stderr.read()
+        return elapsed
+
+    def __exit__(self, *exc: object) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.stop()
+
+    def request(self, method: str, path: str, body: Any = None, *, raw: bytes | None = None, headers: dict[str, str] | None = None) -> tuple[int, Any]:
+        """(status, parsed JSON or text) of one HTTP request to the API."""
+        data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
+        request = urllib.request.Request(self.api + path, data=data, method=method)
+        request.add_header("Content-Type", "application/json")
+        for key, value in (headers or {}).items():
+            request.add_header(key, value)
+        try:
+            with urllib.request.urlopen(request, timeout=10) as response:
+                return response.status, _parse(response.read(), response.headers.get("content-type", ""))
+        except urllib.error.HTTPError as error:
+            return error.code, _parse(error.read(), error.headers.get("content-type", ""))
+
+    def get(self, path: str) -> Any:
+        status, body = self.request("GET", path)
+        assert status == 200, (status, body)
+        return body
+
+
+def _parse(data: bytes, content_type: str) -> Any:
+    return json.loads(data) if "json" in content_type else data.decode()
