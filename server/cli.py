@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from server.logger import add_log_parser
 from twin.errors import TwinError
 from twin.rigs import DEFAULT_RIG, RIGS
 
@@ -182,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--set", action="append", metavar="NAME=VALUE", help="setting, e.g. mode=indirect")
     analyze.add_argument("--json", action="store_true", help="machine-readable output")
     analyze.set_defaults(func=cmd_analyze)
+
+    add_log_parser(sub)
     return parser
 
 

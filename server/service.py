@@ -131,4 +131,9 @@ def serve(settings: ServiceSettings) -> int:
         server.run()
     except KeyboardInterrupt:  # uvicorn re-raises the signal once it has shut down cleanly
         pass
-    return 0
+    # Everything we own is closed by now (lifespan). The interpreter's own teardown of the
+    # native runtimes (zenoh's tokio pools, LLVM) can take another 0.5-2 s; skip it so that
+    # Ctrl-C ends the service within a second.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)

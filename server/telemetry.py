@@ -69,6 +69,8 @@ def zenoh_config(
     if not config_file:
         # Loopback only, no multicast: tests and single-machine use must not scout the LAN.
         config.insert_json5("scouting/multicast/enabled", "false")
+        # No scouting to wait for: open() returns at once instead of after 0.5 s.
+        config.insert_json5("scouting/delay", "0")
     if listen or not config_file:
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect or not config_file:

@@ -21,12 +21,9 @@ def free_port() -> int:
 
 
 def port_is_free(port: int) -> bool:
+    """Nobody listens on ``port`` any more (a connection is refused)."""
     with socket.socket() as sock:
-        try:
-            sock.bind(("127.0.0.1", port))
-            return True
-        except OSError:
-            return False
+        return sock.connect_ex(("127.0.0.1", port)) != 0
 
 
 class ServiceProcess:

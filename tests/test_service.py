@@ -1,0 +1,295 @@
+"""The service as users touch it: real uvicorn on a free port, real zenoh on loopback."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import orjson
+import pytest
+import zenoh
+
+from server.telemetry import zenoh_config
+from tests.service import ServiceProcess, port_is_free
+
+
+@pytest.fixture(scope="module")
+def svc():
+    with ServiceProcess(twin_id="svc") as service:
+        yield service
+
+
+class StateRecorder:
+    """A zenoh client in this (separate) process recording state messages and events."""
+
+    def __init__(self, endpoint: str, twin_id: str) -> None:
+        self.session = zenoh.open(zenoh_config(mode="client", connect=[endpoint]))
+        self.messages: list[dict] = []
+        self.events: list[dict] = []
+        self.lock = threading.Lock()
+        self._subs = [
+            self.session.declare_subscriber(f"maglev/{twin_id}/state", self._on_state),
+            self.session.declare_subscriber(f"maglev/{twin_id}/events", self._on_event),
+        ]
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.messages.append(orjson.loads(sample.payload.to_bytes()))
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.events.append(orjson.loads(sample.payload.to_bytes()))
+
+    def samples(self, channel: str) -> dict[int, float]:
+        with self.lock:
+            return {m["seq"] + i: v for m in self.messages for i, v in enumerate(m["channels"][channel])}
+
+    def close(self) -> None:
+        self.session.close()
+
+
+@pytest.fixture
+def recorder(svc):
+    rec = StateRecorder(svc.zenoh_endpoint, svc.twin_id)
+    time.sleep(0.3)
+    yield rec
+    rec.close()
+
+
+def wait_for(predicate, timeout=5.0):
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(0.02)
+    raise AssertionError("timed out")
+
+
+def test_rest_commands_reach_the_twin_at_the_next_tick_and_the_zenoh_stream(svc, recorder):
+    status, receipt = svc.request("PUT", "/twin/setpoint", {"z1": 0.0175})
+    assert status == 200 and receipt["settings"]["setpoint.z1"] == 0.0175
+    tick = receipt["tick"]
+    wait_for(lambda: svc.get("/twin/state")["seq"] > tick)
+    assert svc.get("/twin/state")["channels"]["setpoint/z1"] == 0.0175
+    setpoints = wait_for(lambda: (s := recorder.samples("setpoint/z1")) and max(s) > tick and s)
+    # The live runtime's seq equals the simulator tick until a rig switch.
+    assert setpoints[tick] == 0.0175 and setpoints.get(tick - 1, 0.01761) == 0.01761
+    event = wait_for(lambda: [e for e in recorder.events if e["kind"] == "setpoint"])[-1]
+    assert event["tick"] == tick and event["data"] == {"z1": 0.0175}
+
+    status, receipt = svc.request("PATCH", "/twin/gains", {"k1": 110})
+    assert status == 200
+    wait_for(lambda: svc.get("/twin/state")["settings"]["gains.k1"] == 110.0)
+    status, _ = svc.request("PUT", "/twin/mode", {"mode": "indirect"})
+    assert status == 200
+    wait_for(lambda: svc.get("/twin/state")["channels"]["mode"] == 1.0)
+    modes = wait_for(lambda: [e for e in recorder.events if e["kind"] == "mode"])
+    assert modes[-1]["data"] == {"value": "indirect"}
+    # Back to the defaults for the other tests.
+    assert svc.request("PATCH", "/twin/settings", {"mode": "single", "setpoint.z1": 0.01761, "gains.k1": 125})[0] == 200
+
+
+BAD_REQUESTS = [
+    ("PUT", "/twin/setpoint", b'{"z1": NaN}', 422, "setpoint.z1", "finite"),
+    ("PUT", "/twin/setpoint", b'{"z1": Infinity}', 422, "setpoint.z1", "finite"),
+    ("PUT", "/twin/setpoint", b'{"z1": 0.5}', 422, "setpoint.z1", "outside"),
+    ("PUT", "/twin/setpoint", b'{"z1": "0.017"}', 422, "setpoint.z1", "number"),
+    ("PUT", "/twin/setpoint", b'{"z1": true}', 422, "setpoint.z1", "number"),
+    ("PUT", "/twin/setpoint", b'{"zz": 0.017}', 422, "setpoint.zz", "unknown"),
+    ("PUT", "/twin/setpoint", b'[0.017]', 422, "setpoint", "object"),
+    ("PUT", "/twin/setpoint", b'{"z2": 0.035}', 409, "setpoint.z2", "indirect"),
+    ("PUT", "/twin/setpoint", b'{not json', 422, "", ""),
+    ("PATCH", "/twin/gains", b'{"k9": 1}', 422, "gains.k9", "unknown"),
+    ("PATCH", "/twin/gains", b'{"k1": -5}', 422, "gains.k1", "outside"),
+    ("PATCH", "/twin/gains", b'{"k1": null}', 422, "gains.k1", "number"),
+    ("PATCH", "/twin/gains", b'{"k3": 0.1}', 409, "gains.k3", "indirect"),
+    ("PUT", "/twin/mode", b'{"mode": "levitate"}', 422, "mode", "unknown mode"),
+    ("PUT", "/twin/mode", b'{"mode": 1}', 422, "mode", "string"),
+    ("PATCH", "/twin/params", b'{"sensor_noise_std_m": -1}', 422, "params.sensor_noise_std_m", "outside"),
+    ("PATCH", "/twin/settings", b'{"gains.k1": 100, "gain.k2": 1}', 422, "gain.k2", "unknown setting"),
+    ("POST", "/twin/disturbance", b'{"force/pm": 0.01, "duration_s": 5}', 422, "disturbance.duration_s", "outside"),
+    ("POST", "/twin/disturbance", b'{"force/x": 0.01, "duration_s": 0.1}', 422, "disturbance.force/x", "unknown"),
+    ("PUT", "/twin/run", b'{"speed": 1000}', 422, "speed", "outside"),
+    ("PUT", "/twin/run", b'{"speed": NaN}', 422, "speed", "finite"),
+    ("PUT", "/twin/run", b'{"running": "yes"}', 422, "running", "boolean"),
+    ("POST", "/twin/step", b'{"ticks": 5}', 409, "running", "pause"),
+    ("PUT", "/twin/rig", b'{"rig": "hoverboard"}', 422, "rig", "unknown rig"),
+    ("POST", "/experiments", b'{"duration_s": -1}', 422, "duration_s", ""),
+    ("POST", "/experiments", b'{"duration_s": 1, "commands": [{"t": 0.5, "gains": {"k1": NaN}}]}', 422, "commands[0].gains.k1", "finite"),
+    ("GET", "/experiments/nope", None, 404, "experiment_id", "no experiment"),
+    ("GET", "/experiments/nope/data", None, 404, "experiment_id", "no experiment"),
+]
+
+
+@pytest.mark.parametrize("method,path,raw,code,field,text", BAD_REQUESTS, ids=[f"{r[0]} {r[1]} {r[2]!r}" for r in BAD_REQUESTS])
+def test_each_error_returns_its_code_and_names_the_field(svc, method, path, raw, code, field, text):
+    before = svc.get("/twin/state")["settings"]
+    status, body = svc.request(method, path, raw=raw)
+    assert status == code, body
+    if field:
+        assert body["field"] == field and field in body["detail"]
+    assert text.lower() in json.dumps(body).lower()
+    assert svc.get("/twin/state")["settings"] == before
+
+
+def test_a_barrage_of_bad_requests_changes_nothing_and_the_twin_keeps_running(svc):
+    before = svc.get("/twin")
+    settings = svc.get("/twin/state")["settings"]
+    codes = [svc.request(m, p, raw=r)[0] for _ in range(12) for m, p, r, *_ in BAD_REQUESTS]
+    assert len(codes) > 300 and 500 not in codes
+    after = svc.get("/twin")
+    assert after["alive"] and after["running"] and after["sim_time_s"] > before["sim_time_s"]
+    assert after["fault"] == ""
+    assert svc.get("/twin/state")["settings"] == settings
+
+
+def test_rigs_catalog_lists_channels_modes_gains_and_travel(svc):
+    (balls,) = svc.get("/rigs")
+    assert balls["name"] == "balls" and balls["tick_rate_hz"] == 1000.0
+    assert {"name": "current/coil", "unit": "A"}.items() <= {**balls["channels"][12]}.items()
+    single = balls["modes"][0]
+    assert single["name"] == "single" and single["setpoints"][0]["min"] == pytest.approx(0.012)
+    assert [g["name"] for g in single["gains"]] == ["i0", "k1", "k2"]
+
+
+def test_zenoh_subscriber_receives_every_sample_for_10_s_snapshot_and_liveliness(svc):
+    session = zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint]))
+    try:
+        seqs: list[tuple[int, int]] = []
+        alive: list[str] = []
+        sub = session.declare_subscriber("maglev/svc/state", lambda s: seqs.append(_span(s)))
+        token_sub = session.liveliness().declare_subscriber("maglev/*", lambda s: alive.append(f"{s.kind}:{s.key_expr}"), history=True)
+        time.sleep(10.0)
+        sub.undeclare()
+        spans = sorted(seqs)
+        first, last = spans[0][0], spans[-1][1]
+        received = sum(b - a for a, b in spans)
+        assert received == last - first  # contiguous: no gap in seq
+        assert received >= 9500  # 10 s at 1 kHz
+        assert all(spans[i][1] == spans[i + 1][0] for i in range(len(spans) - 1))
+        replies = list(session.get("maglev/svc/snapshot", timeout=2.0))
+        snapshot = orjson.loads(replies[0].ok.payload.to_bytes())
+        assert snapshot["twin"] == "svc" and snapshot["seq"] >= last - 1 and "position/z1" in snapshot["channels"]
+        assert any(a.endswith("maglev/svc") and "PUT" in a for a in alive)
+        assert token_sub is not None
+    finally:
+        session.close()
+
+
+def _span(sample: zenoh.Sample) -> tuple[int, int]:
+    message = orjson.loads(sample.payload.to_bytes())
+    return message["seq"], message["seq"] + len(message["t"])
+
+
+def test_experiment_equals_simulate_sample_for_sample_while_the_live_twin_keeps_real_time(svc, tmp_path):
+    schedule = {
+        "rig": "balls", "duration_s": 20.0, "seed": 4,
+        "settings": {"mode": "indirect"},
+        "commands": [{"t": 3.0, "setpoint": {"z2": 0.0356}}, {"t": 6.0, "disturbance": {"force/target": 0.002, "duration_s": 0.05}},
+                     {"t": 9.0, "gains": {"k1": 80}}, {"t": 12.0, "reset": True}],
+    }
+    start = svc.get("/twin")
+    t0 = time.time()
+    ids = []
+    while time.time() - t0 < 4.0:  # keep the worker busy for a few seconds
+        status, body = svc.request("POST", "/experiments", schedule)
+        assert status == 202, body
+        ids.append(body["id"])
+        wait_for(lambda: svc.get(f"/experiments/{ids[-1]}")["status"] == "done", timeout=30)
+    end = svc.get("/twin")
+    rtf = (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0)
+    assert rtf >= 0.95 and end["realtime_factor"] >= 0.95
+    summary = svc.get(f"/experiments/{ids[-1]}")
+    assert summary["metrics"]["samples"] == 20000
+    assert [e["kind"] for e in summary["events"]] == ["setpoint", "disturbance", "gains", "reset"]
+    status, csv_text = svc.request("GET", f"/experiments/{ids[-1]}/data")
+    assert status == 200
+    path = tmp_path / "schedule.json"
+    path.write_text(json.dumps(schedule))
+    out = tmp_path / "sim.csv"
+    subprocess.run([sys.executable, "-m", "server", "simulate", "--schedule", str(path), "--out", str(out), "--quiet"], check=True)
+    assert csv_text == out.read_text()  # sample for sample, bit for bit
+
+
+def test_pause_step_and_speed_behave_as_documented(svc):
+    assert svc.request("PUT", "/twin/run", {"running": False})[0] == 200
+    time.sleep(0.1)
+    paused = svc.get("/twin")
+    time.sleep(0.3)
+    assert svc.get("/twin")["tick"] == paused["tick"] and not paused["running"]
+    status, stepped = svc.request("POST", "/twin/step", {"ticks": 25})
+    assert status == 200 and stepped["tick"] == paused["tick"] + 25
+    assert svc.get("/twin/state")["seq"] == paused["tick"] + 24
+    assert svc.request("PUT", "/twin/run", {"running": True, "speed": 2.0})[0] == 200
+    a, ta = svc.get("/twin")["sim_time_s"], time.time()
+    time.sleep(2.0)
+    b, tb = svc.get("/twin")["sim_time_s"], time.time()
+    assert (b - a) / (tb - ta) == pytest.approx(2.0, rel=0.05)
+    assert svc.request("PUT", "/twin/run", {"speed": 1})[0] == 200
+
+
+def test_a_token_guards_write_endpoints():
+    with ServiceProcess("--token", "s3cret", "--no-zenoh", twin_id="tok") as service:
+        status, body = service.request("PUT", "/twin/setpoint", {"z1": 0.0175})
+        assert status == 401 and body["field"] == "authorization"
+        assert service.request("GET", "/twin")[0] == 200  # reads stay open
+        status, _ = service.request("PUT", "/twin/setpoint", {"z1": 0.0175}, headers={"Authorization": "Bearer s3cret"})
+        assert status == 200
+
+
+def test_non_loopback_host_requires_a_token():
+    from server.service import ServiceSettings
+
+    assert ServiceSettings(host="127.0.0.1").resolved_token() is None
+    assert len(ServiceSettings(host="0.0.0.0").resolved_token()) > 16
+    assert ServiceSettings(host="0.0.0.0", token="abc").resolved_token() == "abc"
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as stat:
+                    if int(stat.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(entry))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _gone(pid: int) -> bool:
+    """Exited (a zombie waiting for init to reap it counts as exited)."""
+    try:
+        with open(f"/proc/{pid}/stat") as stat:
+            return stat.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
+
+
+def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind():
+    service = ServiceProcess(twin_id="bye")
+    with service:
+        observer = zenoh.open(zenoh_config(mode="client", connect=[service.zenoh_endpoint]))
+        try:
+            tokens: list[str] = []
+            observer.liveliness().declare_subscriber("maglev/bye", lambda s: tokens.append(str(s.kind)), history=True)
+            wait_for(lambda: service.get("/twin")["tick"] > 100)
+            children = _children(service.process.pid)
+            elapsed = service.stop()
+            assert service.process.returncode == 0, service.stderr
+            assert elapsed < 1.0
+            assert "Traceback" not in service.stderr
+            for port in (service.api_port, service.zenoh_port):
+                assert port_is_free(port)
+            assert all(_gone(c) for c in children)
+            wait_for(lambda: any("DELETE" in t for t in tokens), timeout=3)
+        finally:
+            observer.close()
+    assert math.isfinite(elapsed)
