@@ -20,8 +20,7 @@ $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
 	touch $(VENV)/.installed $@
 
 run: $(VENV)/.installed
-	$(BIN)/maglev-twin simulate --rig $(RIG) --duration 2 --out sim_$(RIG).csv
-	$(BIN)/maglev-twin analyze --rig $(RIG)
+	$(BIN)/maglev-twin serve --rig $(RIG)
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest
