@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -147,6 +148,26 @@ def cmd_serve(args: argparse.Namespace) -> int:
     )
 
 
+def cmd_dashboard(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from web.dashboard import Dashboard
+    from web.link import RemoteLink
+
+    link = RemoteLink(args.api, args.connect, token=args.token or os.environ.get("MAGLEV_TWIN_TOKEN"))
+    dashboard = Dashboard(link, host=args.host, port=args.viser_port)
+    print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   http://{args.host}:{dashboard.port}/\n  Ctrl-C stops", file=sys.stderr)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        stop.wait()
+    finally:
+        dashboard.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -166,6 +187,14 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--seed", type=int, default=0)
     serve.add_argument("--token", help="bearer token for write endpoints (or $MAGLEV_TWIN_TOKEN)")
     serve.set_defaults(func=cmd_serve)
+
+    dashboard = sub.add_parser("dashboard", help="the browser dashboard for a twin running elsewhere")
+    dashboard.add_argument("--connect", action="append", required=True, metavar="EP", help="the twin's zenoh endpoint (or a router)")
+    dashboard.add_argument("--api", required=True, help="the twin's REST API, e.g. http://127.0.0.1:8000")
+    dashboard.add_argument("--host", default="127.0.0.1")
+    dashboard.add_argument("--viser-port", type=int, default=8081)
+    dashboard.add_argument("--token", help="bearer token for the twin's write endpoints (or $MAGLEV_TWIN_TOKEN)")
+    dashboard.set_defaults(func=cmd_dashboard)
 
     simulate = sub.add_parser("simulate", help="batch run, faster than real time, to CSV")
     simulate.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")

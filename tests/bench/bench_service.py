@@ -1,0 +1,134 @@
+"""The live service under load, measured in one 60 s run at 1x.
+
+- real-time factor and frame lag p50/p99 (the runtime's own measurement, GET /api/twin);
+- CPU time of the service process per simulated second;
+- REST command-to-effect latency p50/p99: PUT /api/twin/setpoint until a zenoh subscriber in
+  this process receives the first sample carrying the new setpoint;
+- zenoh end-to-end latency p50/p99 (oldest sample of each message: due time to receipt) and
+  sample loss, for three subscriber processes at the full controller rate.
+
+Goals (issue 3): lag p99 < one frame, no sample lost, REST p99 < 30 ms, zenoh p99 < 25 ms.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import orjson
+import zenoh
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
+from server.telemetry import zenoh_config  # noqa: E402
+from tests.service import ServiceProcess  # noqa: E402
+
+WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 60.0))
+
+SUBSCRIBER = r"""
+import sys, time, json, orjson, zenoh
+sys.path.insert(0, sys.argv[3])
+from server.telemetry import zenoh_config
+session = zenoh.open(zenoh_config(mode="client", connect=[sys.argv[1]]))
+spans, lat, newest, sizes = [], [], [], []
+def on(sample):
+    now = time.time()
+    m = orjson.loads(sample.payload.to_bytes())
+    n = len(m["t"])
+    spans.append((m["seq"], m["seq"] + n))
+    lat.append(now - m["wall_t0"])
+    newest.append(now - m["wall_t0"] - (n - 1) / 1000.0)
+    sizes.append(n)
+try:
+    sub = session.declare_subscriber("maglev/bench/state", on)
+    print("ready", flush=True)
+    time.sleep(float(sys.argv[2]))
+    sub.undeclare()
+finally:
+    session.close()
+spans.sort()
+lost = sum(b[0] - a[1] for a, b in zip(spans, spans[1:]))
+print(json.dumps({"samples": sum(b - a for a, b in spans), "lost": lost, "messages": len(spans),
+                  "p50": sorted(lat)[len(lat) // 2], "p99": sorted(lat)[int(len(lat) * 0.99)],
+                  "newest_p50": sorted(newest)[len(newest) // 2], "newest_p99": sorted(newest)[int(len(newest) * 0.99)],
+                  "size_p99": sorted(sizes)[int(len(sizes) * 0.99)], "size_max": max(sizes)}))
+"""
+
+
+def cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat") as stat:
+        fields = stat.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def main() -> None:
+    root = os.path.join(os.path.dirname(__file__), "..", "..")
+    with ServiceProcess(twin_id="bench") as svc:
+        subs = [
+            subprocess.Popen([sys.executable, "-c", SUBSCRIBER, svc.zenoh_endpoint, str(WINDOW_S), root], stdout=subprocess.PIPE, text=True)
+            for _ in range(3)
+        ]
+        for sub in subs:
+            assert sub.stdout.readline().strip() == "ready"
+        session = zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint]))
+        seen: dict[float, float] = {}
+        lock = threading.Lock()
+
+        def on_state(sample: zenoh.Sample) -> None:
+            now = time.perf_counter()
+            setpoints = orjson.loads(sample.payload.to_bytes())["channels"]["setpoint/z1"]
+            with lock:
+                for value in set(setpoints):
+                    seen.setdefault(value, now)
+
+        try:
+            probe = session.declare_subscriber("maglev/bench/state", on_state)
+            time.sleep(0.5)
+            start_status, start_wall, start_cpu = svc.get("/twin"), time.time(), cpu_seconds(svc.process.pid)
+            rest_latency = []
+            i = 0
+            while time.time() - start_wall < WINDOW_S - 2:
+                value = round(0.0170 + 0.001 * (i % 10) / 10 + 1e-7 * i, 10)  # a fresh value each time
+                sent = time.perf_counter()
+                status, _ = svc.request("PUT", "/twin/setpoint", {"z1": value})
+                assert status == 200
+                deadline = time.perf_counter() + 1.0
+                while time.perf_counter() < deadline:
+                    with lock:
+                        if value in seen:
+                            rest_latency.append(seen[value] - sent)
+                            break
+                    time.sleep(0.0005)
+                i += 1
+                time.sleep(0.2)
+            time.sleep(max(0.0, WINDOW_S - (time.time() - start_wall)))
+            end_status, end_wall, end_cpu = svc.get("/twin"), time.time(), cpu_seconds(svc.process.pid)
+            probe.undeclare()
+        finally:
+            session.close()
+        results = [json.loads(sub.communicate(timeout=30)[0].strip().splitlines()[-1]) for sub in subs]
+
+    sim_s = end_status["sim_time_s"] - start_status["sim_time_s"]
+    rtf = sim_s / (end_wall - start_wall)
+    frame = end_status["frame_s"]
+    print(f"real-time factor {rtf:.4f} over {end_wall - start_wall:.1f} s (runtime's own: {end_status['realtime_factor']:.4f}); "
+          f"overruns {end_status['overruns'] - start_status['overruns']}, slips {end_status['slips'] - start_status['slips']}")
+    print(f"frame lag p50 {end_status['lag_p50_s'] * 1e3:.2f} ms, p99 {end_status['lag_p99_s'] * 1e3:.2f} ms "
+          f"(frame {frame * 1e3:.0f} ms: p99/frame = {end_status['lag_p99_s'] / frame:.2f}; goal < 1)")
+    print(f"CPU per simulated second {(end_cpu - start_cpu) / sim_s * 1e3:.1f} ms (service process, all threads, "
+          f"with 4 zenoh subscribers and REST traffic); CPU per frame on the runtime thread {end_status['cpu_per_frame_s'] * 1e3:.3f} ms")
+    lat = np.array(rest_latency)
+    print(f"REST command-to-effect over {len(lat)} commands: p50 {np.percentile(lat, 50) * 1e3:.1f} ms, "
+          f"p99 {np.percentile(lat, 99) * 1e3:.1f} ms (goal p99 < 30 ms: ratio {np.percentile(lat, 99) / 0.030:.2f})")
+    for k, r in enumerate(results):
+        print(f"zenoh subscriber {k + 1}: {r['samples']} samples in {r['messages']} messages, lost {r['lost']}, "
+              f"latency of the oldest sample p50 {r['p50'] * 1e3:.1f} ms, p99 {r['p99'] * 1e3:.1f} ms (goal p99 < 25 ms: ratio {r['p99'] / 0.025:.2f}); "
+              f"of the newest p50 {r['newest_p50'] * 1e3:.1f} ms, p99 {r['newest_p99'] * 1e3:.1f} ms; samples per message p99 {r['size_p99']}, max {r['size_max']}")
+
+
+if __name__ == "__main__":
+    main()
