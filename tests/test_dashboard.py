@@ -189,3 +189,26 @@ def test_dashboard_mode_switch_rebuilds_controls_and_a_refused_command_shows_its
     expect(page.get_by_text(re.compile(r"Refused.*running"))).to_be_visible(timeout=10_000)
     assert served.request("PUT", "/twin/mode", {"mode": "single"})[0] == 200
     page.close()
+
+
+def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
+    from twin import ConflictError, ValidationError
+    from web.link import RemoteLink
+
+    link = RemoteLink(served.api.removesuffix("/api"), [served.zenoh_endpoint])
+    try:
+        assert link.twin_id == "dash" and link.rig_info()["name"] == "balls"
+        assert wait_until(lambda: len(link.recent(1.0)[0]) > 500, 10)  # samples arrive over zenoh
+        t, data, channels = link.recent(1.0)
+        assert np.all(np.diff(t) > 0) and "position/z1" in channels
+        link.command("setpoint", {"z1": 0.0176})
+        assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == 0.0176)
+        with pytest.raises(ValidationError) as caught:
+            link.command("gains", {"k1": float("inf")})
+        assert caught.value.field == "gains.k1"
+        with pytest.raises(ConflictError) as caught:
+            link.command("setpoint", {"z2": 0.035})
+        assert caught.value.field == "setpoint.z2"
+        link.command("setpoint", {"z1": 0.01761})
+    finally:
+        link.close()

@@ -293,3 +293,35 @@ def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(
         finally:
             observer.close()
     assert math.isfinite(elapsed)
+
+
+STALLED_SUBSCRIBER = r"""
+import sys, time, zenoh
+sys.path.insert(0, sys.argv[2])
+from server.telemetry import zenoh_config
+session = zenoh.open(zenoh_config(mode="client", connect=[sys.argv[1]]))
+sub = session.declare_subscriber("maglev/svc/state", zenoh.handlers.FifoChannel(4))
+print("ready", flush=True)
+time.sleep(60)
+"""
+
+
+def test_a_stalled_subscriber_never_stalls_the_twin_nor_the_others(svc, recorder):
+    import signal
+    from pathlib import Path
+
+    root = str(Path(__file__).resolve().parent.parent)
+    stalled = subprocess.Popen([sys.executable, "-c", STALLED_SUBSCRIBER, svc.zenoh_endpoint, root], stdout=subprocess.PIPE, text=True)
+    try:
+        assert stalled.stdout.readline().strip() == "ready"
+        stalled.send_signal(signal.SIGSTOP)  # frozen: its socket fills up
+        start, t0 = svc.get("/twin"), time.time()
+        time.sleep(4.0)
+        end = svc.get("/twin")
+        assert (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0) >= 0.95
+        spans = sorted((m["seq"], m["seq"] + len(m["t"])) for m in list(recorder.messages))
+        assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))  # the healthy subscriber lost nothing
+        assert spans[-1][1] - spans[0][0] >= 3500
+    finally:
+        stalled.kill()
+        stalled.wait()

@@ -1,0 +1,72 @@
+"""The dashboard's cost at 1x: CPU of the service process (and of its dashboard threads) with
+0, 1 and 3 connected browsers (Debian's chromium, headless), and the live twin's real-time
+factor meanwhile. Goal (issue 4): real-time factor >= 0.98 with three clients.
+
+Threads are told apart by name (/proc/<pid>/task/*/comm): ``maglev-runtime-*`` is the twin,
+``maglev-dashboard`` the scene/plot updater; viser's websocket server runs on its own threads.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections import defaultdict
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
+from tests.service import ServiceProcess  # noqa: E402
+from tests.test_dashboard import CHROMIUM, CHROMIUM_ARGS, open_dashboard  # noqa: E402
+
+WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 20.0))
+TICK = os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu(pid: int) -> dict[str, float]:
+    """CPU seconds per thread name."""
+    out: dict[str, float] = defaultdict(float)
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/comm") as comm, open(f"/proc/{pid}/task/{tid}/stat") as stat:
+                name = comm.read().strip()
+                fields = stat.read().rsplit(")", 1)[1].split()
+            out[name] += (int(fields[11]) + int(fields[12])) / TICK
+        except OSError:
+            pass
+    return out
+
+
+def measure(svc: ServiceProcess, label: str) -> None:
+    pid = svc.process.pid
+    before, status0, t0 = thread_cpu(pid), svc.get("/twin"), time.time()
+    time.sleep(WINDOW_S)
+    after, status1, t1 = thread_cpu(pid), svc.get("/twin"), time.time()
+    wall = t1 - t0
+    share = {name: (after.get(name, 0.0) - before.get(name, 0.0)) / wall for name in after}
+    total = sum(share.values())
+    dashboard = sum(v for k, v in share.items() if k.startswith("maglev-dash"))
+    runtime = sum(v for k, v in share.items() if k.startswith("maglev-runti"))
+    rtf = (status1["sim_time_s"] - status0["sim_time_s"]) / wall
+    print(f"[{label}] service process CPU {total:.1%} of one core; dashboard updater {dashboard:.1%}, "
+          f"twin runtime {runtime:.1%}, other threads (viser websockets, uvicorn, zenoh) {total - dashboard - runtime:.1%}; "
+          f"real-time factor {rtf:.4f} (goal >= 0.98: {'met' if rtf >= 0.98 else 'NOT met'})")
+
+
+def main() -> None:
+    from playwright.sync_api import sync_playwright
+
+    assert os.path.exists(CHROMIUM)
+    with ServiceProcess(twin_id="dashbench", dashboard=True) as svc, sync_playwright() as p:
+        time.sleep(2.0)
+        measure(svc, "0 browsers")
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        pages = [open_dashboard(browser, svc.viser_url)]
+        measure(svc, "1 browser")
+        pages += [open_dashboard(browser, svc.viser_url) for _ in range(2)]
+        measure(svc, "3 browsers")
+        for page in pages:
+            page.close()
+        browser.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,114 @@
+"""The Runtime in-process: pacing, the command path, the ring buffer, listeners, clean stop."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from server.runtime import Runtime, SampleRing
+from twin import ConflictError, SampleBlock, SetSetpoint, Simulator, ValidationError, make_rig
+
+
+class Collector:
+    def __init__(self) -> None:
+        self.batches = []
+        self.events = []
+
+    def on_samples(self, batch) -> None:
+        self.batches.append(batch)
+
+    def on_event(self, event) -> None:
+        self.events.append(event)
+
+
+class Broken:
+    def on_samples(self, batch) -> None:
+        raise RuntimeError("listener bug")
+
+    def on_event(self, event) -> None:
+        raise RuntimeError("listener bug")
+
+
+@pytest.fixture
+def runtime():
+    before = set(threading.enumerate())
+    rt = Runtime(twin_id="unit")
+    yield rt
+    rt.stop()
+    time.sleep(0.05)
+    assert set(threading.enumerate()) <= before  # no thread left behind
+
+
+def test_runtime_keeps_real_time_and_numbers_samples_without_gaps(runtime):
+    collector = Collector()
+    runtime.add_listener(Broken())  # a failing listener must not stop the twin or the others
+    runtime.add_listener(collector)
+    runtime.start()
+    time.sleep(1.5)
+    status = runtime.status()
+    assert status["alive"] and status["realtime_factor"] == pytest.approx(1.0, abs=0.05)
+    assert status["lag_p99_s"] < status["frame_s"]
+    seqs = [(b.seq, len(b.block)) for b in collector.batches]
+    assert all(a + n == b for (a, n), (b, _) in zip(seqs, seqs[1:]))
+    # With no command sent, the live trace is the batch trace.
+    total = sum(n for _, n in seqs)
+    offline = Simulator(make_rig("balls")).run(total)
+    live = SampleBlock.concatenate([b.block for b in collector.batches])
+    np.testing.assert_array_equal(live.data, offline.data)
+
+
+def test_commands_are_validated_and_apply_at_the_next_tick(runtime):
+    collector = Collector()
+    runtime.add_listener(collector)
+    runtime.start()
+    time.sleep(0.2)
+    with pytest.raises(ValidationError):
+        runtime.submit(SetSetpoint({"z1": float("nan")}))
+    receipt = runtime.submit(SetSetpoint({"z1": 0.0175}))
+    time.sleep(0.2)
+    live = SampleBlock.concatenate([b.block for b in collector.batches])
+    column = live.column("setpoint/z1")
+    first = int(np.flatnonzero(column == 0.0175)[0])
+    assert live.seq + first == receipt["tick"]
+    assert [e["kind"] for e in collector.events] == ["setpoint"] and collector.events[0]["tick"] == receipt["tick"]
+
+
+def test_pause_step_speed_and_rig_switch(runtime):
+    runtime.start()
+    time.sleep(0.1)
+    with pytest.raises(ConflictError):
+        runtime.step(3)
+    runtime.set_run(running=False)
+    tick = runtime.status()["tick"]
+    time.sleep(0.2)
+    assert runtime.status()["tick"] == tick
+    runtime.step(7)
+    assert runtime.status()["tick"] == tick + 7
+    with pytest.raises(ValidationError):
+        runtime.step(0)
+    with pytest.raises(ValidationError):
+        runtime.set_run(speed=0.0)
+    runtime.set_run(running=True, speed=3.0)
+    a, ta = runtime.status()["sim_time_s"], time.perf_counter()
+    time.sleep(1.0)
+    b, tb = runtime.status()["sim_time_s"], time.perf_counter()
+    assert (b - a) / (tb - ta) == pytest.approx(3.0, rel=0.05)
+    seq = runtime.status()["seq"]
+    runtime.switch_rig("balls")
+    time.sleep(0.1)
+    status = runtime.status()
+    assert status["seq"] > seq and status["sim_time_s"] < 0.5  # new twin from t = 0, seq goes on
+
+
+def test_ring_buffer_is_bounded_and_returns_the_latest_samples():
+    ring = SampleRing(100, ("a", "b"))
+    for k in range(7):
+        n = 40
+        t = np.arange(k * n, (k + 1) * n) / 1000.0
+        ring.append(k * n, SampleBlock(k * n, t, np.column_stack([t, -t]), ("a", "b")))
+    seq, t, data = ring.latest(1000)
+    assert len(seq) == 100 and seq[-1] == 279 and seq[0] == 180
+    np.testing.assert_array_equal(data[:, 0], t)
