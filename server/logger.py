@@ -33,6 +33,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import queue
 import re
 import signal
@@ -43,7 +45,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, NoReturn
 
 import numpy as np
 import orjson
@@ -154,9 +156,9 @@ class Frame:
     run: str
     rig: str
     seq: int
-    t: list[float]
+    t: np.ndarray  # (n,) sim time, s
     names: tuple[str, ...]
-    columns: dict[str, list[float | None]]
+    data: np.ndarray  # (n, len(names)) float64, NaN where the wire had null
     units: dict[str, str]
     wall_t0: float | None
     received_ns: int
@@ -173,7 +175,8 @@ def parse_frame(data: dict[str, Any], key: str, received_ns: int) -> Frame:
     """Check and unpack a decoded ``state`` message.
 
     Raises:
-        ValueError: a field is missing or the columns do not match ``t`` in length.
+        ValueError: a field is missing, a value is not a number (or null), or the columns do
+            not match ``t`` in length.
     """
     from server.telemetry import twin_from_key
 
@@ -181,18 +184,24 @@ def parse_frame(data: dict[str, Any], key: str, received_ns: int) -> Frame:
         t = list(data["t"])
         columns = dict(data["channels"])
         seq = data["seq"]
-    except (KeyError, TypeError) as error:
+    except (KeyError, TypeError, ValueError) as error:
         raise ValueError(f"not a state message: {error!r}") from None
     if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
         raise ValueError(f"bad seq {seq!r}")
     for name, column in columns.items():
         if not isinstance(column, list) or len(column) != len(t):
             raise ValueError(f"channel {name!r} does not match t in length")
+    try:  # None -> NaN; anything that is not a number is refused here, before it reaches a file
+        times = np.array(t, dtype=float)
+        values = np.array(list(columns.values()), dtype=float).T.reshape(len(t), len(columns))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"non-numeric value: {error}") from None
     wall_t0 = data.get("wall_t0")
     return Frame(
         twin=str(data.get("twin") or twin_from_key(key)), run=str(data.get("run") or ""), rig=str(data.get("rig") or ""),
-        seq=seq, t=t, names=tuple(columns), columns=columns, units=dict(data.get("units") or {}),
-        wall_t0=float(wall_t0) if isinstance(wall_t0, int | float) else None, received_ns=received_ns,
+        seq=seq, t=times, names=tuple(columns), data=values, units=dict(data.get("units") or {}),
+        wall_t0=float(wall_t0) if isinstance(wall_t0, int | float) and not isinstance(wall_t0, bool) else None,
+        received_ns=received_ns,
     )
 
 
@@ -254,9 +263,7 @@ class CsvSink:
         from server.records import write_csv
         from twin.simulator import SampleBlock
 
-        data = np.array([frame.columns[name] for name in frame.names], dtype=float).T.reshape(len(frame), len(frame.names))
-        block = SampleBlock(frame.seq, np.asarray(frame.t, dtype=float), data, frame.names)
-        write_csv(stream.handle, block, frame.units, header=False)
+        write_csv(stream.handle, SampleBlock(frame.seq, frame.t, frame.data, frame.names), frame.units, header=False)
 
     def event(self, twin: str, event: dict[str, Any], received_ns: int) -> None:
         if self._events is None:
@@ -332,14 +339,16 @@ class McapSink:
 
     def write(self, stream: Stream, frame: Frame) -> None:
         channel = stream.handle
-        t0 = frame.t[0] if frame.t else 0.0
-        names = frame.names
-        columns = [frame.columns[name] for name in names]
-        for i, t in enumerate(frame.t):
+        times = frame.t.tolist()
+        t0 = times[0] if times else 0.0
+        for i, (t, row) in enumerate(zip(times, frame.data.tolist())):
             message: dict[str, Any] = {"seq": frame.seq + i, "t": t, "run": frame.run}
-            for name, column in zip(names, columns):
-                message[name] = column[i]
-            publish_ns = round((frame.wall_t0 + (t - t0)) * 1e9) if frame.wall_t0 is not None else frame.received_ns
+            message.update(zip(frame.names, row))  # orjson writes NaN as null
+            publish_ns = frame.received_ns
+            if frame.wall_t0 is not None and math.isfinite(t - t0):
+                publish_ns = round((frame.wall_t0 + (t - t0)) * 1e9)
+                if not 0 <= publish_ns < 2**64:
+                    publish_ns = frame.received_ns
             self._writer.add_message(
                 channel_id=channel, log_time=frame.received_ns, data=orjson.dumps(message),
                 publish_time=publish_ns, sequence=self._next_sequence(channel),
@@ -358,7 +367,9 @@ class McapSink:
             )
         channel = self._event_channels[twin]
         wall = event.get("wall_time")
-        publish_ns = round(wall * 1e9) if isinstance(wall, int | float) else received_ns
+        publish_ns = received_ns
+        if isinstance(wall, int | float) and math.isfinite(wall) and 0 <= wall * 1e9 < 2**64:
+            publish_ns = round(wall * 1e9)
         self._writer.add_message(
             channel_id=channel, log_time=received_ns, data=orjson.dumps(event),
             publish_time=publish_ns, sequence=self._next_sequence(channel),
@@ -544,8 +555,21 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
             signal.signal(sig, old)
 
 
-def run_log(args: argparse.Namespace) -> int:
-    """The ``log`` command (see the module docstring)."""
+def run_log(args: argparse.Namespace) -> NoReturn:
+    """The ``log`` command: ``record``, then end the process at once.
+
+    Everything the logger owns is closed and the summary printed by then; the interpreter's
+    own teardown of the native runtimes (zenoh's tokio pools, numba's LLVM) would add another
+    0.5-2 s to Ctrl-C, as in ``serve``. Call ``record`` to log in-process.
+    """
+    code = record(args)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def record(args: argparse.Namespace) -> int:
+    """Log until Ctrl-C, SIGTERM or ``args.duration``; return the exit code (see the module docstring)."""
     import zenoh
 
     out = Path(args.out)
