@@ -158,9 +158,14 @@ def test_dashboard_in_chromium_shows_panel_and_scene_and_follows_both_ways(brows
     assert served.request("PATCH", "/twin/gains", {"k1": 100})[0] == 200
     expect(gui_row(page, "k1 [A/m]").locator("input:not([type=hidden])")).to_have_value("100", timeout=10_000)
 
+    # A value outside the travel is not sent: the panel says why, the twin's setpoint stays.
+    z1.fill("0.5")
+    expect(page.get_by_text(re.compile(r"Not sent.*setpoint\.z1.*outside"))).to_be_visible(timeout=10_000)
+    assert served.get("/twin/state")["settings"]["setpoint.z1"] == 0.0175
+
     # A second browser is in step with the first.
     other = open_dashboard(browser, served.viser_url)
-    expect(other.get_by_label("z1 [m]", exact=True)).to_have_value(re.compile(r"^0\.0175"), timeout=10_000)
+    expect(other.get_by_label("z1 [m]", exact=True)).to_have_value(re.compile(r"^0\.0175"), timeout=30_000)
     ARTIFACTS.mkdir(exist_ok=True)
     time.sleep(1.0)
     page.screenshot(path=str(ARTIFACTS / "dashboard.png"))

@@ -10,6 +10,8 @@ plots at ~15 Hz, each inside ``server.atomic()``.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import threading
 import time
@@ -28,6 +30,8 @@ from web.scenes import SCENES
 log = logging.getLogger(__name__)
 WINDOWS_S = ("2", "5", "10", "30", "60")
 MAX_PLOT_POINTS = 1200
+EDIT_GRACE_S = 2.0
+"""A control the user edited this recently is not overwritten by the sync."""
 
 
 class Dashboard:
@@ -44,7 +48,8 @@ class Dashboard:
 
     def __init__(self, twin: Any, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 15.0, sync_hz: float = 5.0) -> None:
         self.link: TwinLink = twin if hasattr(twin, "command") else LocalLink(twin)
-        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        with contextlib.redirect_stdout(io.StringIO()):  # viser prints its own URL box; serve prints ours
+            self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.pose_hz, self.plot_hz, self.sync_hz = pose_hz, plot_hz, sync_hz
         self._lock = threading.RLock()
         self._stop = threading.Event()
@@ -57,6 +62,7 @@ class Dashboard:
         self._rig_gui: list[Any] = []  # handles removed on a rig or mode change
         self._plots: list[tuple[PlotSpec, Any]] = []
         self._plot_units: dict[int, str] = {}
+        self._touched: dict[int, float] = {}  # id(handle) -> when a user last edited it
         self.updates = 0
         self._build_static()
         self._sync(force=True)
@@ -70,7 +76,8 @@ class Dashboard:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
-        self.server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server.stop()
         self.link.close() if not isinstance(self.link, LocalLink) else None
 
     # ------------------------------------------------------------------------------ commands
@@ -80,8 +87,9 @@ class Dashboard:
             self._error.content = ""
             return True
         except TwinError as error:
+            # The control returns to the twin's value at the first sync after the user stops
+            # editing it (see _on_user), so that a refused keystroke does not fight the typing.
             self._error.content = f"**Refused** `{error.field}`: {error.message}"
-            self._sync(force=True)  # put the control back to the twin's value
             return False
         except Exception as error:  # e.g. the remote twin is unreachable
             self._error.content = f"**Error**: {error}"
@@ -91,8 +99,9 @@ class Dashboard:
         """Register ``action(value)`` for changes made by a user (not by our own sync)."""
 
         def callback(event: viser.GuiEvent) -> None:
-            if event.client_id is None:
+            if event.client_id is None:  # our own sync setting the value
                 return
+            self._touched[id(handle)] = time.monotonic()
             action(event.target.value)
 
         handle.on_update(callback)
@@ -191,7 +200,16 @@ class Dashboard:
         else:
             handle = gui.add_number(label, initial_value=value, min=spec["min"], max=spec["max"], step=step / 10, hint=spec["description"])
         name = spec["name"]
-        self._on_user(handle, lambda v: self._send(kind, {name: float(v)}))
+
+        def send(value: float) -> None:
+            # Number boxes report every keystroke (0, 0.0, 0.01, ...): values outside the range
+            # are not sent until the user has finished typing a valid one.
+            if not spec["min"] <= float(value) <= spec["max"]:
+                self._error.content = f"**Not sent** `{dotted}`: {value:g} {spec['unit']} is outside [{spec['min']:g}, {spec['max']:g}] {spec['unit']}"
+                return
+            self._send(kind, {name: float(value)})
+
+        self._on_user(handle, send)
         self._controls[dotted] = handle
         self._rig_gui.append(handle)
 
@@ -206,10 +224,13 @@ class Dashboard:
                 info = self.link.rig_info()
                 if info["name"] == status["rig"] and settings:
                     self._build_rig(info, settings)
+            editing = time.monotonic() - EDIT_GRACE_S
             for dotted, handle in self._controls.items():
+                if self._touched.get(id(handle), 0.0) > editing:
+                    continue
                 if dotted in settings and abs(float(handle.value) - float(settings[dotted])) > 1e-12:
                     handle.value = settings[dotted]
-            if abs(float(self._speed.value) - status["speed"]) > 1e-9:
+            if self._touched.get(id(self._speed), 0.0) < editing and abs(float(self._speed.value) - status["speed"]) > 1e-9:
                 self._speed.value = status["speed"]
             self._settings = settings
             state = "running" if status["running"] else "paused"
