@@ -423,7 +423,7 @@ class Logger:
             return
         obs = self.tracker.observe(frame.twin, frame.run, frame.seq, len(frame))
         if obs.new_run:
-            joined = f" (joined at seq {frame.seq}: seq 0-{frame.seq - 1} were published before this logger saw the run)" if frame.seq > 0 else ""
+            joined = f" (joined at seq {frame.seq}: seq 0-{frame.seq - 1} not received, not counted as a gap)" if frame.seq > 0 else ""
             if obs.new_twin:
                 self.say(f"twin {frame.twin}: run {frame.run}, rig {frame.rig}, first seq {frame.seq}{joined}")
             else:
@@ -637,7 +637,9 @@ def record(args: argparse.Namespace) -> int:
                     session.declare_subscriber(args.key, on_sample),
                     session.liveliness().declare_subscriber(args.key, on_liveliness, history=True),
                 ]
-                where = ", ".join(args.connect or ([args.listen] if args.listen else [])) or "nowhere (peer)"
+                where = ", ".join(args.connect or ([args.listen] if args.listen else []))
+                if not where:
+                    where = f"as in {args.zenoh_config}" if args.zenoh_config else "connected nowhere (give --connect EP or --listen EP)"
                 _say(f"{mode} {where}: recording {args.key} to {out} ({fmt}); Ctrl-C stops")
                 deadline = time.monotonic() + args.duration if args.duration is not None else None
                 logger.started = time.monotonic()
@@ -647,7 +649,7 @@ def record(args: argparse.Namespace) -> int:
                     timeout = 0.1 if deadline is None else max(0.0, min(0.1, deadline - time.monotonic()))
                     try:
                         handle(inbox.get(timeout=timeout))
-                        while True:  # drain what is there before flushing
+                        for _ in range(1000):  # drain what is there (bounded: stop and flush stay timely)
                             handle(inbox.get_nowait())
                     except queue.Empty:
                         pass

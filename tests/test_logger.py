@@ -1,0 +1,380 @@
+"""``maglev-twin log``: real zenoh on loopback, the twin as a ``serve`` subprocess, the logger as
+a ``python -m server log`` subprocess, its files read back and compared with the twin."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import orjson
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from server.logger import CsvSink, Frame, GapTracker, Logger
+from server.records import csv_header
+from server.telemetry import zenoh_config
+from tests.service import ServiceProcess, free_port
+from twin import Simulator, make_rig
+
+REPO = Path(__file__).resolve().parents[1]
+RECORD_S = 10.0
+
+
+class LoggerProcess:
+    """``python -m server log ...`` with its stderr in a file (so it can never block on a pipe)."""
+
+    def __init__(self, tmp_path: Path, *args: str, name: str = "log") -> None:
+        self.args = [sys.executable, "-m", "server", "log", *args]
+        self.err_path = tmp_path / f"{name}.stderr"
+        self.process: subprocess.Popen | None = None
+
+    def __enter__(self) -> LoggerProcess:
+        with open(self.err_path, "w") as err:
+            self.process = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+    @property
+    def stderr(self) -> str:
+        return self.err_path.read_text()
+
+    def wait_for(self, text: str, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while text not in self.stderr:
+            assert self.process is not None
+            if self.process.poll() is not None and text not in self.stderr:
+                raise AssertionError(f"logger exited ({self.process.returncode}) before {text!r}:\n{self.stderr}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"logger did not print {text!r} within {timeout} s:\n{self.stderr}")
+            time.sleep(0.05)
+
+    def stop(self, timeout: float = 10.0) -> tuple[int, float]:
+        """Ctrl-C; (exit code, seconds until it exited)."""
+        assert self.process is not None
+        started = time.perf_counter()
+        self.process.send_signal(signal.SIGINT)
+        try:
+            code = self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+            raise AssertionError(f"logger did not exit within {timeout} s of Ctrl-C:\n{self.stderr}") from None
+        return code, time.perf_counter() - started
+
+
+def read_csv(path: Path) -> tuple[str, np.ndarray]:
+    with open(path) as handle:
+        header = handle.readline().rstrip("\n")
+        rows = np.loadtxt(handle, delimiter=",", ndmin=2)
+    return header, rows
+
+
+def read_mcap(path: Path) -> tuple[Any, list[tuple[str, dict[str, Any], Any, Any]]]:
+    """(summary, [(topic, decoded message, channel, mcap message)]) in file order."""
+    with open(path, "rb") as handle:
+        reader = make_reader(handle)
+        summary = reader.get_summary()
+        messages = [
+            (channel.topic, orjson.loads(message.data), channel, message)
+            for _schema, channel, message in reader.iter_messages(log_time_order=False)
+        ]
+    return summary, messages
+
+
+def gap_lines(stderr: str) -> list[str]:
+    """The live gap reports (under a heavily loaded machine the twin's DROP publisher may really lose some)."""
+    return [line for line in stderr.splitlines() if line.startswith("log: gap:")]
+
+
+def nan_list(values: list[Any]) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in values], dtype=float)
+
+
+# ------------------------------------------------------------------------- against the twin
+def test_logs_every_sample_of_a_live_run_to_csv_and_mcap(tmp_path: Path) -> None:
+    """Two loggers started before the twin: CSV as a listening peer that the twin joins, MCAP as
+    a client of the twin. ~10 s recorded; the files hold every sample, contiguous, equal to the
+    twin's latest sample and bit-identical to an offline replay."""
+    csv_endpoint = f"tcp/127.0.0.1:{free_port()}"
+    svc = ServiceProcess("--zenoh-connect", csv_endpoint)
+    csv_path, mcap_path = tmp_path / "run.csv", tmp_path / "run.mcap"
+    with (
+        LoggerProcess(tmp_path, "--listen", csv_endpoint, "--out", str(csv_path), name="csv") as csv_log,
+        LoggerProcess(tmp_path, "--connect", svc.zenoh_endpoint, "--out", str(mcap_path), name="mcap") as mcap_log,
+    ):
+        csv_log.wait_for("recording")  # listening before the twin starts: it may see seq 0
+        with svc:
+            for logger in (csv_log, mcap_log):
+                logger.wait_for("twin test: run ")
+            time.sleep(RECORD_S)
+            status, body = svc.request("PUT", "/twin/run", {"running": False})
+            assert status == 200 and body["running"] is False
+            time.sleep(0.3)
+            latest = svc.get("/twin/state")
+            deadline = time.monotonic() + 5  # the CSV is flushed every 0.2 s: wait until it holds the last sample
+            while time.monotonic() < deadline and read_csv(csv_path)[1][-1, 0] != latest["seq"]:
+                time.sleep(0.1)
+            time.sleep(0.3)
+            results = [logger.stop() for logger in (csv_log, mcap_log)]
+    for (code, elapsed), logger in zip(results, (csv_log, mcap_log)):
+        assert code == 0, logger.stderr
+        assert elapsed < 2.0, f"Ctrl-C took {elapsed:.2f} s"
+        assert not gap_lines(logger.stderr), (gap_lines(logger.stderr), os.getloadavg())
+        assert "summary:" in logger.stderr and "0 gap(s), 0 sample(s) missing" in logger.stderr
+
+    sim = Simulator(make_rig("balls"), seed=0)  # no command changed the trace: the replay is exact
+    replay = sim.run(latest["seq"] + 1)
+    names = sim.info.channel_names
+
+    header, rows = read_csv(csv_path)
+    assert header == csv_header(names, sim.info.units)
+    seq = rows[:, 0].astype(int)
+    first, last = int(seq[0]), int(seq[-1])
+    np.testing.assert_array_equal(seq, np.arange(first, last + 1))
+    assert last == latest["seq"]
+    assert RECORD_S * 1000 * 0.9 < len(rows) < RECORD_S * 1000 * 1.3, len(rows)
+    np.testing.assert_array_equal(rows[-1, 2:], nan_list([latest["channels"][n] for n in names]))
+    np.testing.assert_array_equal(rows[:, 1], replay.t_s[first:])
+    np.testing.assert_array_equal(rows[:, 2:], replay.data[first:])
+
+    summary, messages = read_mcap(mcap_path)  # the seeking reader needs the summary: finished properly
+    states = [m for topic, m, _, _ in messages if topic == "/maglev/test/state"]
+    events = [m for topic, m, _, _ in messages if topic == "/maglev/test/events"]
+    mseq = np.array([m["seq"] for m in states])
+    np.testing.assert_array_equal(mseq, np.arange(mseq[0], mseq[-1] + 1))
+    assert mseq[-1] == latest["seq"] and len(states) > RECORD_S * 1000 * 0.9
+    m0 = int(mseq[0])
+    np.testing.assert_array_equal([m["t"] for m in states], replay.t_s[m0:])
+    for j, name in enumerate(names):
+        np.testing.assert_array_equal(nan_list([m[name] for m in states]), replay.data[m0:, j], err_msg=name)
+    assert {m["run"] for m in states} == {latest["run"]}
+    assert any(e["kind"] == "run" and e["data"] == {"running": False} for e in events), events
+    (channel,) = [c for c in summary.channels.values() if c.topic == "/maglev/test/state"]
+    assert channel.message_encoding == "json" and summary.schemas[channel.schema_id].encoding == "jsonschema"
+    assert summary.statistics.message_count == len(messages)
+    print(f"\nlive run: CSV {len(rows)} samples seq {first}-{last}, MCAP {len(states)} samples seq {m0}-{mseq[-1]}, "
+          f"{len(events)} events; Ctrl-C exit {results[0][1]:.2f} s / {results[1][1]:.2f} s")
+
+
+def test_survives_rig_switch_and_restart_without_false_gaps(tmp_path: Path) -> None:
+    """A rig switch keeps the stream (same column set, seq goes on); a twin restart is a new
+    run, written to a new file, and neither is reported as a gap."""
+    svc = ServiceProcess()
+    csv_path, mcap_path = tmp_path / "run.csv", tmp_path / "run.mcap"
+    with (
+        LoggerProcess(tmp_path, "--connect", svc.zenoh_endpoint, "--out", str(csv_path), name="csv") as csv_log,
+        LoggerProcess(tmp_path, "--connect", svc.zenoh_endpoint, "--out", str(mcap_path), name="mcap") as mcap_log,
+    ):
+        with svc:
+            for logger in (csv_log, mcap_log):
+                logger.wait_for("twin test: run ")
+            time.sleep(0.5)
+            status, _ = svc.request("PUT", "/twin/rig", {"rig": "balls"})
+            assert status == 200
+            csv_log.wait_for("event rig")
+            time.sleep(0.5)
+            first_run = svc.get("/twin")["run"]
+            svc.stop()
+            restarted = time.monotonic()
+            svc.__enter__()  # the same ports again: the logger reconnects on its own
+            try:
+                for logger in (csv_log, mcap_log):
+                    logger.wait_for("twin test restarted", timeout=30)
+                reconnect_s = time.monotonic() - restarted
+                second_run = svc.get("/twin")["run"]
+                time.sleep(0.5)
+            finally:
+                svc.stop()
+        time.sleep(0.3)
+        results = [logger.stop() for logger in (csv_log, mcap_log)]
+    for (code, elapsed), logger in zip(results, (csv_log, mcap_log)):
+        assert code == 0 and elapsed < 2.0, (code, elapsed, logger.stderr)
+        assert not gap_lines(logger.stderr), (gap_lines(logger.stderr), os.getloadavg())
+        assert f"twin test restarted: run {first_run} -> {second_run}" in logger.stderr
+        assert "1 twin(s)" in logger.stderr and "0 gap(s), 0 sample(s) missing" in logger.stderr
+    assert first_run != second_run
+
+    second_path = tmp_path / "run.test.2.csv"
+    assert sorted(p.name for p in tmp_path.glob("*.csv")) == ["run.csv", "run.test.2.csv"]
+    header1, rows1 = read_csv(csv_path)
+    header2, rows2 = read_csv(second_path)
+    assert header1 == header2
+    for rows in (rows1, rows2):
+        seq = rows[:, 0].astype(int)
+        np.testing.assert_array_equal(seq, np.arange(seq[0], seq[-1] + 1))
+    # the rig switch is inside the first file: seq goes on, sim time starts again at 0
+    assert np.count_nonzero(np.diff(rows1[:, 1]) < 0) == 1 and 0.0 in rows1[:, 1]
+
+    _summary, messages = read_mcap(mcap_path)
+    states = [m for topic, m, _, _ in messages if topic == "/maglev/test/state"]
+    by_run = {run: [m["seq"] for m in states if m["run"] == run] for run in (first_run, second_run)}
+    assert sum(map(len, by_run.values())) == len(states)
+    for seqs in by_run.values():
+        np.testing.assert_array_equal(seqs, np.arange(seqs[0], seqs[0] + len(seqs)))
+    events = [m for topic, m, _, _ in messages if topic == "/maglev/test/events"]
+    assert any(e["kind"] == "rig" for e in events)
+    print(f"\nrestart: run {first_run} {len(rows1)} samples, run {second_run} {len(rows2)} samples, "
+          f"logger saw the new run {reconnect_s:.1f} s after the restart began; Ctrl-C {results[0][1]:.2f} s")
+
+
+# ------------------------------------------------------------------ against a scripted publisher
+def _state(twin: str, run: str, seq: int, n: int, names: tuple[str, ...] = ("position/z1", "current/coil"), rig: str = "balls") -> bytes:
+    units = {"position/z1": "m", "current/coil": "A", "extra/x": "N"}
+    channels = {name: [float(seq + i) + k / 8 for i in range(n)] for k, name in enumerate(names)}
+    channels[names[0]][0] = None  # a NaN on the wire
+    return orjson.dumps({
+        "twin": twin, "rig": rig, "run": run, "seq": seq, "t": [(seq + i) / 1000 for i in range(n)],
+        "channels": channels, "units": {name: units[name] for name in names}, "wall_t0": time.time(),
+    })
+
+
+def test_reports_a_real_gap_and_splits_streams(tmp_path: Path) -> None:
+    """Scripted messages: a real gap is reported once with its range; a column change, a restart
+    and a second twin that is joined mid-run each start a new stream and are not gaps."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    session = zenoh.open(zenoh_config(mode="peer", listen=[endpoint]))
+    try:
+        block = zenoh.CongestionControl.BLOCK
+        pubs = {
+            key: session.declare_publisher(key, encoding=zenoh.Encoding.APPLICATION_JSON, congestion_control=block)
+            for key in ("maglev/a/state", "maglev/b/state", "maglev/a/events", "maglev/a/other")
+        }
+        csv_path, mcap_path = tmp_path / "run.csv", tmp_path / "run.mcap"
+        with (
+            LoggerProcess(tmp_path, "--connect", endpoint, "--out", str(csv_path), name="csv") as csv_log,
+            LoggerProcess(tmp_path, "--connect", endpoint, "--out", str(mcap_path), name="mcap") as mcap_log,
+        ):
+            for logger in (csv_log, mcap_log):
+                logger.wait_for("recording maglev/**")
+            deadline = time.monotonic() + 10
+            while not pubs["maglev/a/state"].matching_status.matching and time.monotonic() < deadline:
+                time.sleep(0.02)
+            time.sleep(0.3)  # the second logger's declaration too
+            a, b = pubs["maglev/a/state"], pubs["maglev/b/state"]
+            for seq in range(0, 100, 20):
+                a.put(_state("a", "r1", seq, 20))
+            for seq in range(120, 200, 20):  # 100-119 never sent: a real gap
+                a.put(_state("a", "r1", seq, 20))
+            a.put(b"not json")
+            a.put(_state("a", "r1", 200, 1).replace(b"[null]", b'["x"]', 1))  # not a number: refused, not a gap
+            pubs["maglev/a/events"].put(orjson.dumps({"twin": "a", "kind": "rig", "seq": 200, "data": {"from": "balls", "to": "x"}}))
+            a.put(_state("a", "r1", 200, 40, names=("position/z1", "current/coil", "extra/x"), rig="x"))  # new columns
+            a.put(_state("a", "r2", 0, 40))  # restart: seq starts again
+            b.put(_state("b", "q1", 500, 40))  # joined mid-run
+            pubs["maglev/a/other"].put(b"{}")  # not state or events: ignored
+            for logger in (csv_log, mcap_log):
+                logger.wait_for("twin b run q1")
+            time.sleep(0.3)
+            results = [logger.stop() for logger in (csv_log, mcap_log)]
+    finally:
+        session.close()
+
+    for (code, _elapsed), logger in zip(results, (csv_log, mcap_log)):
+        err = logger.stderr
+        assert code == 0, err
+        assert gap_lines(err) == [
+            "log: gap: twin a missing seq 100-119 (20 samples)"
+        ], err
+        assert "twin a: 260 samples in 11 messages, 1 events, 1 gap(s), 20 sample(s) missing" in err
+        assert "twin b: 40 samples in 1 messages, 0 events, 0 gap(s), 0 sample(s) missing" in err
+        assert "twin a restarted: run r1 -> r2" in err and "joined at seq 500" in err
+        assert "2 malformed message(s) ignored" in err
+
+    names = sorted(p.name for p in tmp_path.glob("run*"))
+    assert names == ["run.a.2.csv", "run.a.3.csv", "run.b.csv", "run.csv", "run.events.jsonl", "run.mcap"]
+    header, rows = read_csv(csv_path)
+    assert header == "seq,t [s],position/z1 [m],current/coil [A]"
+    np.testing.assert_array_equal(rows[:, 0], [*range(100), *range(120, 200)])
+    assert np.isnan(rows[0, 2]) and rows[1, 2] == 1.0 and rows[1, 3] == 1.125
+    header, rows = read_csv(tmp_path / "run.a.2.csv")
+    assert header.endswith(",extra/x [N]") and rows[0, 0] == 200 and len(rows) == 40
+    assert read_csv(tmp_path / "run.a.3.csv")[1][0, 0] == 0
+    assert read_csv(tmp_path / "run.b.csv")[1][0, 0] == 500
+    assert orjson.loads((tmp_path / "run.events.jsonl").read_text())["kind"] == "rig"
+
+    summary, messages = read_mcap(mcap_path)
+    topics = sorted({c.topic for c in summary.channels.values()})
+    assert topics == ["/maglev/a/events", "/maglev/a/state", "/maglev/b/state"]
+    assert len([c for c in summary.channels.values() if c.topic == "/maglev/a/state"]) == 2  # two column sets
+    a_states = [m for topic, m, _, _ in messages if topic == "/maglev/a/state"]
+    assert len(a_states) == 260 and a_states[0]["position/z1"] is None and a_states[1]["current/coil"] == 1.125
+    meta = next(iter(_mcap_metadata(mcap_path)))
+    assert orjson.loads(meta["gaps"]) == [["a", "r1", 100, 119]]
+
+
+def _mcap_metadata(path: Path) -> list[dict[str, str]]:
+    with open(path, "rb") as handle:
+        return [dict(m.metadata) for m in make_reader(handle).iter_metadata()]
+
+
+def test_duration_and_ctrl_c_while_waiting(tmp_path: Path) -> None:
+    """--duration stops on its own with a summary; Ctrl-C stops a client still waiting for its
+    endpoint; both exit 0 quickly and leave a valid (empty) MCAP."""
+    down = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        LoggerProcess(tmp_path, "--out", str(tmp_path / "idle.mcap"), "--duration", "1", name="duration") as idle,
+        LoggerProcess(tmp_path, "--connect", down, "--out", str(tmp_path / "never.csv"), name="waiting") as waiting,
+    ):
+        idle.wait_for("recording")
+        started = time.monotonic()
+        waiting.wait_for("waiting for")
+        code, elapsed = waiting.stop()
+        assert code == 0 and elapsed < 2.0, (code, elapsed, waiting.stderr)
+        assert idle.process is not None
+        assert idle.process.wait(10) == 0, idle.stderr
+        assert time.monotonic() - started < 2.5
+    assert "no samples received" in idle.stderr and "idle.mcap" in idle.stderr
+    assert read_mcap(tmp_path / "idle.mcap")[1] == []
+    assert "summary:" in waiting.stderr and not (tmp_path / "never.csv").exists()
+
+
+# ------------------------------------------------------------------------------- unit level
+def test_gap_tracker() -> None:
+    tracker = GapTracker()
+    obs = tracker.observe("a", "r1", 40, 10)
+    assert obs.new_twin and obs.new_run and obs.gap is None  # joined late: not a gap
+    assert tracker.observe("a", "r1", 50, 10).gap is None
+    gap = tracker.observe("a", "r1", 65, 5).gap
+    assert gap is not None and (gap.first, gap.last, gap.count) == (60, 64, 5)
+    assert gap.describe() == "twin a missing seq 60-64 (5 samples)"
+    assert tracker.observe("a", "r1", 68, 4).duplicates == 2  # 68, 69 again
+    obs = tracker.observe("a", "r2", 0, 10)
+    assert obs.restart_from == "r1" and obs.gap is None and not obs.new_twin
+    assert tracker.observe("a", "r1", 72, 1).gap is None  # an old run interleaving is tracked on its own
+    assert tracker.observe("b", "q", 7, 1).new_twin
+    one = tracker.observe("b", "q", 9, 1).gap
+    assert one is not None and one.describe() == "twin b missing seq 8 (1 sample)"
+    assert [(g.twin, g.first, g.last) for g in tracker.gaps] == [("a", 60, 64), ("b", 8, 8)]
+
+
+def test_csv_stream_names(tmp_path: Path) -> None:
+    said: list[str] = []
+    sink = CsvSink(tmp_path / "run.csv")
+    logger = Logger(sink, say=said.append)
+
+    def frame(twin: str, run: str, seq: int, names: tuple[str, ...] = ("x",)) -> Frame:
+        data = np.array([[1.5] * len(names), [np.nan] * len(names)])
+        return Frame(twin, run, "balls", seq, np.array([0.0, 0.001]), names, data, {n: "m" for n in names}, None, 0)
+
+    for f in (frame("a", "1", 0), frame("b/c", "1", 0), frame("a", "1", 2, ("x", "y")), frame("a", "2", 0), frame("b/c", "1", 2)):
+        logger.on_state(f)
+    sink.close()
+    assert [p.name for p in sink.files] == ["run.csv", "run.b_c.csv", "run.a.2.csv", "run.a.3.csv"]
+    assert (tmp_path / "run.b_c.csv").read_text() == "seq,t [s],x [m]\n0,0,1.5\n1,0.001,nan\n2,0,1.5\n3,0.001,nan\n"
+    assert not any(line.startswith("gap:") for line in said)
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-v", "-s"]))
