@@ -73,7 +73,6 @@ class Service:
 
     def start(self) -> None:
         s = self.settings
-        self.runtime.start()
         if s.zenoh:
             listen = s.zenoh_listen or ([] if s.zenoh_connect or s.zenoh_config_file else ["tcp/127.0.0.1:7447"])
             config = zenoh_config(listen=listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
@@ -83,6 +82,7 @@ class Service:
 
             self.dashboard = Dashboard(self.runtime, host=s.host, port=s.viser_port)
         self.experiments.start()
+        self.runtime.start()  # last: the first samples already reach the publisher
 
     def stop(self) -> None:
         if self.dashboard is not None:

@@ -49,7 +49,7 @@ def twin_from_key(key: str) -> str:
 
 def zenoh_config(
     *,
-    mode: str = "peer",
+    mode: str | None = None,
     listen: Sequence[str] = (),
     connect: Sequence[str] = (),
     config_file: str | None = None,
@@ -57,7 +57,7 @@ def zenoh_config(
     """The one place zenoh sessions are configured.
 
     Args:
-        mode: ``peer`` or ``client``.
+        mode: ``peer`` or ``client``; by default the file's mode, or ``peer`` without a file.
         listen: endpoints to listen on (``tcp/127.0.0.1:7447``).
         connect: routers or peers to join.
         config_file: a full zenoh JSON5 config (auth, TLS, ...); ``mode``, ``listen`` and
@@ -65,7 +65,8 @@ def zenoh_config(
             off when no file is given.
     """
     config = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    config.insert_json5("mode", json.dumps(mode))
+    if mode is not None or not config_file:
+        config.insert_json5("mode", json.dumps(mode or "peer"))
     if not config_file:
         # Loopback only, no multicast: tests and single-machine use must not scout the LAN.
         config.insert_json5("scouting/multicast/enabled", "false")
