@@ -22,6 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from server.threads import name_os_thread
 from twin import Command, ConflictError, Reset, RigInfo, SampleBlock, Simulator, ValidationError, make_rig
 from twin.catalog import SettingSpec
 from twin.commands import check_value
@@ -369,6 +370,7 @@ class Runtime:
                 log.exception("listener %r failed", listener)
 
     def _loop(self) -> None:
+        name_os_thread()
         next_frame = time.perf_counter()
         while not self._stop.is_set():
             self._wake.wait(max(0.0, next_frame - time.perf_counter()))

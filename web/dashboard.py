@@ -21,6 +21,7 @@ import numpy as np
 import viser
 from viser import uplot
 
+from server.threads import name_os_thread
 from twin import TwinError
 from twin.rigs import RIGS
 from web.link import LocalLink, TwinLink
@@ -29,7 +30,7 @@ from web.scenes import SCENES
 
 log = logging.getLogger(__name__)
 WINDOWS_S = ("2", "5", "10", "30", "60")
-MAX_PLOT_POINTS = 1200
+MAX_PLOT_POINTS = 800  # the panel's plots are ~300 px wide: min/max pairs over 400 buckets
 EDIT_GRACE_S = 2.0
 """A control the user edited this recently is not overwritten by the sync."""
 
@@ -267,6 +268,7 @@ class Dashboard:
                 handle.data = (t.astype(np.float64), *[(columns[:, i] * scale).astype(np.float64) for i in range(columns.shape[1])])
 
     def _loop(self) -> None:
+        name_os_thread()
         next_pose = next_plot = next_sync = time.perf_counter()
         while not self._stop.is_set():
             now = time.perf_counter()
@@ -274,6 +276,9 @@ class Dashboard:
                 if now >= next_sync:
                     next_sync = now + 1.0 / self.sync_hz
                     self._sync()
+                if not self.server.get_clients():  # nobody watching: nothing to draw
+                    self._stop.wait(0.1)
+                    continue
                 with self._lock:
                     if now >= next_pose:
                         next_pose = now + 1.0 / self.pose_hz

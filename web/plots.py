@@ -75,9 +75,8 @@ def decimate(t: np.ndarray, data: np.ndarray, max_points: int) -> tuple[np.ndarr
     usable = (n // size) * size
     tb = t[n - usable:].reshape(-1, size)
     db = data[n - usable:].reshape(-1, size, data.shape[1])
-    with np.errstate(invalid="ignore"):
-        lo = np.where(np.all(np.isnan(db), axis=1), np.nan, np.nanmin(np.where(np.isnan(db), np.inf, db), axis=1))
-        hi = np.where(np.all(np.isnan(db), axis=1), np.nan, np.nanmax(np.where(np.isnan(db), -np.inf, db), axis=1))
+    lo = np.fmin.reduce(db, axis=1)  # fmin/fmax skip NaN; a bucket of NaN stays NaN
+    hi = np.fmax.reduce(db, axis=1)
     t_out = np.column_stack([tb[:, 0], tb[:, -1]]).reshape(-1)
     d_out = np.stack([lo, hi], axis=1).reshape(-1, data.shape[1])
     return t_out, d_out
