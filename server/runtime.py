@@ -17,7 +17,7 @@ import secrets
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -62,6 +62,27 @@ class Listener(Protocol):
     def on_samples(self, batch: Batch) -> None: ...
 
     def on_event(self, event: dict[str, Any]) -> None: ...
+
+
+MAX_BATCH_SAMPLES = 1000
+"""Largest batch handed to listeners: a long step or a catch-up frame is cut into pieces of
+at most this many samples, so that no zenoh message grows beyond ~200 kB."""
+
+
+def _split(batch: Batch, size: int) -> list[Batch]:
+    n = len(batch.block)
+    if n <= size:
+        return [batch]
+    rate = 1.0 / (batch.block.t_s[1] - batch.block.t_s[0]) if n > 1 else 1.0
+    return [
+        replace(
+            batch,
+            seq=batch.seq + start,
+            block=SampleBlock(batch.block.seq + start, batch.block.t_s[start:start + size], batch.block.data[start:start + size], batch.block.channels),
+            wall_t0=batch.wall_t0 + start / rate,
+        )
+        for start in range(0, n, size)
+    ]
 
 
 class SampleRing:
@@ -360,12 +381,13 @@ class Runtime:
 
     def _publish(self, batch: Batch | None, events: list[dict[str, Any]]) -> None:
         listeners = list(self._listeners)
+        parts = _split(batch, MAX_BATCH_SAMPLES) if batch is not None else []
         for listener in listeners:
             try:
                 for event in events:
                     listener.on_event(event)
-                if batch is not None:
-                    listener.on_samples(batch)
+                for part in parts:
+                    listener.on_samples(part)
             except Exception:  # a broken listener must never stop the twin
                 log.exception("listener %r failed", listener)
 

@@ -112,3 +112,15 @@ def test_ring_buffer_is_bounded_and_returns_the_latest_samples():
     seq, t, data = ring.latest(1000)
     assert len(seq) == 100 and seq[-1] == 279 and seq[0] == 180
     np.testing.assert_array_equal(data[:, 0], t)
+
+
+def test_a_long_step_reaches_listeners_in_bounded_batches(runtime):
+    collector = Collector()
+    runtime.add_listener(collector)
+    runtime.set_run(running=False)
+    runtime.start()
+    runtime.step(2500)
+    sizes = [len(b.block) for b in collector.batches]
+    assert sizes == [1000, 1000, 500]
+    assert [b.seq for b in collector.batches] == [0, 1000, 2000]
+    assert collector.batches[1].block.t_s[0] == pytest.approx(1.0)
