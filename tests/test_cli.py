@@ -45,3 +45,10 @@ def test_analyze_json(mode):
     unstable = sum(re > 0 for re, _ in report["open_loop_poles"])
     assert unstable == (1 if mode == "single" else 2)
     assert all(re < 0 for re, _ in report["closed_loop_poles"])
+
+
+def test_analyze_reports_eq3_and_says_when_there_is_no_equilibrium():
+    report = json.loads(run_cli("analyze", "--set", "setpoint.z1=0.01735", "--set", "gains.k1=60", "--json").stdout)
+    assert report["eq3"]["stable_z1_m"] == pytest.approx(report["operating_point"]["z1"])
+    result = run_cli("analyze", "--set", "setpoint.z1=0.0181", "--set", "gains.k1=50", check=False)
+    assert result.returncode == 2 and "no real root" in result.stderr  # Fig. 7: no suspension

@@ -99,6 +99,10 @@ class Rig(ABC):
     def feedback_matrix(self, settings: Settings) -> np.ndarray:
         """Continuous-time controller as state feedback: du = K dx about the operating point."""
 
+    def analysis_extras(self, settings: Settings) -> dict:
+        """Rig-specific results for ``analyze`` (e.g. closed-form equilibria); default none."""
+        return {}
+
     def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:
         """Which entries take part in the linear analysis of ``settings.mode``.
 

@@ -40,6 +40,7 @@ from scipy.optimize import fsolve
 
 from twin.catalog import ChannelSpec, ModeSpec, RigInfo, SettingSpec
 from twin.commands import Settings
+from twin.errors import ConflictError
 from twin.rig import OperatingPoint, Rig
 
 MM = 1e-3
@@ -433,6 +434,17 @@ class BallsRig(Rig):
             return [0, 2], [0, 2, 4, 6]
         return [0, 1, 2, 3], [0, 1, 2, 3, 4, 5, 6, 7]
 
+    def analysis_extras(self, settings: Settings) -> dict:
+        """Eq. (3)'s two equilibria (single mode), m, for the current reference, K1 and I0."""
+        if settings.mode != "single":
+            return {}
+        g = settings.gain
+        try:
+            stable, unstable = single_equilibria(self.params, settings.setpoint["z1"], g["k1"], g["i0"])
+        except ValueError as error:
+            return {"eq3": {"error": str(error)}}
+        return {"eq3": {"stable_z1_m": stable, "unstable_z1_m": unstable}}
+
     def on_mode_change(self, state: np.ndarray, settings: Settings) -> np.ndarray:
         return self.initial_state(settings)  # the configuration changed: bodies start afresh
 
@@ -499,7 +511,10 @@ class BallsRig(Rig):
     def operating_point(self, settings):
         sp = settings.setpoint
         if settings.mode == "single":
-            stable, _ = single_equilibria(self.params, sp["z1"], settings.gain["k1"], settings.gain["i0"])
+            try:
+                stable, _ = single_equilibria(self.params, sp["z1"], settings.gain["k1"], settings.gain["i0"])
+            except ValueError as error:  # e.g. 31 < K1 < 67 A/m at 18.1 mm (Fig. 7)
+                raise ConflictError("operating_point", f"{error}: eq. (3) has no real root, the PM cannot be suspended") from None
             x = np.array([stable, settings.active_params["target_stand_z_m"], 0.0, 0.0])
         else:
             def residual(z):
