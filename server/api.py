@@ -44,6 +44,7 @@ class Receipt(BaseModel):
     tick: int = Field(description="tick at which the command takes effect")
     t: float = Field(description="simulated time at which it takes effect, s")
     settings: dict[str, Any] = Field(description="settings once applied (dotted names)")
+    pending_params: dict[str, Any] = Field(default_factory=dict, description="params that take effect at the next reset")
 
 
 class ErrorBody(BaseModel):

@@ -146,7 +146,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             rig=args.rig, host=args.host, api_port=args.api_port, viser_port=args.viser_port,
             twin_id=args.twin_id, zenoh_listen=args.zenoh_listen or [], zenoh_connect=args.zenoh_connect or [],
             zenoh_config_file=args.zenoh_config, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
-            speed=args.speed, seed=args.seed, token=args.token,
+            speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
         )
     )
 
@@ -186,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--zenoh-config", metavar="FILE", help="full zenoh JSON5 config (auth, TLS)")
     serve.add_argument("--no-zenoh", action="store_true", help="do not publish over zenoh")
     serve.add_argument("--no-dashboard", action="store_true", help="do not start the viser dashboard")
+    serve.add_argument("--dashboard-host", help="bind address of the dashboard (default: --host on loopback, else 127.0.0.1: it has no authentication)")
     serve.add_argument("--speed", type=float, default=1.0, help="speed factor 0.1..100")
     serve.add_argument("--seed", type=int, default=0)
     serve.add_argument("--token", help="bearer token for write endpoints (or $MAGLEV_TWIN_TOKEN)")

@@ -57,7 +57,8 @@ class Batch:
 
 
 class Listener(Protocol):
-    """Receives every batch and every event, on the runtime thread: must return quickly."""
+    """Receives every batch and every event, in seq order, on the thread that computed them:
+    must return quickly and must not call back into the runtime."""
 
     def on_samples(self, batch: Batch) -> None: ...
 
@@ -83,6 +84,11 @@ def _split(batch: Batch, size: int) -> list[Batch]:
         )
         for start in range(0, n, size)
     ]
+
+
+def _pending_params(settings: Any) -> dict[str, float]:
+    """Params set since the last reset (they take effect at the next one), dotted names."""
+    return {f"params.{k}": v for k, v in settings.params.items() if settings.active_params.get(k) != v}
 
 
 class SampleRing:
@@ -149,6 +155,9 @@ class Runtime:
         self.max_catch_up_s = max_catch_up_s
         self.run_id = secrets.token_hex(4)
         self._lock = threading.RLock()
+        # Taken under _lock and released after publishing, so that batches computed in order
+        # (loop thread, step from a REST thread) reach the listeners in that order.
+        self._publishing = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -235,7 +244,8 @@ class Runtime:
         return self.submit(Reset())
 
     def _receipt(self) -> dict[str, Any]:
-        return {"tick": self._sim.tick, "t": self._sim.t_s, "settings": self._sim.pending_settings.as_dict()}
+        pending = self._sim.pending_settings
+        return {"tick": self._sim.tick, "t": self._sim.t_s, "settings": pending.as_dict(), "pending_params": _pending_params(pending)}
 
     def set_run(self, running: bool | None = None, speed: float | None = None) -> dict[str, Any]:
         """Pause/resume and/or change the speed factor.
@@ -250,13 +260,19 @@ class Runtime:
             now = time.perf_counter()
             changes: dict[str, Any] = {}
             if new_speed is not None and new_speed != self._speed:
-                self._speed = new_speed
                 changes["speed"] = new_speed
             if running is not None and running != self._running:
-                self._running = running
                 changes["running"] = running
-            self._anchor(now)
-            if changes:
+            if changes:  # a request that changes nothing must not disturb the pacing
+                if self._running:
+                    # Rebase at the current (fractional) position: ticks already due stay due.
+                    rate = self._sim.info.tick_rate_hz
+                    self._anchor_tick += (now - self._anchor_wall) * self._speed * rate
+                    self._anchor_wall = now
+                self._speed = changes.get("speed", self._speed)
+                if changes.get("running") is True:
+                    self._anchor(now)
+                self._running = changes.get("running", self._running)
                 self._queue_event("run", changes)
         self._wake.set()
         return {"running": self._running, "speed": self._speed}
@@ -276,8 +292,10 @@ class Runtime:
                 raise ConflictError("running", "the twin is running; pause it (PUT /api/twin/run) before stepping")
             batch, events = self._advance(ticks, time.perf_counter())
             self._anchor(time.perf_counter())
+            reply = {"tick": self._sim.tick, "t": self._sim.t_s}
+            self._publishing.acquire()  # before releasing the lock: batches leave in seq order
         self._publish(batch, events)
-        return {"tick": self._sim.tick, "t": self._sim.t_s}
+        return reply
 
     def switch_rig(self, name: str) -> dict[str, Any]:
         """Replace the live twin by a new one of rig ``name``, from its initial state.
@@ -332,7 +350,7 @@ class Runtime:
                 "twin": self.twin_id, "rig": sim.info.name, "run": self.run_id,
                 "seq": int(seq[0]) if len(seq) else -1, "t": float(t[0]) if len(seq) else 0.0,
                 "channels": channels, "units": sim.info.units,
-                "settings": sim.settings.as_dict(), "fault": sim.fault,
+                "settings": sim.settings.as_dict(), "pending_params": _pending_params(sim.pending_settings), "fault": sim.fault,
             }
 
     def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
@@ -380,16 +398,20 @@ class Runtime:
         return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0), events
 
     def _publish(self, batch: Batch | None, events: list[dict[str, Any]]) -> None:
-        listeners = list(self._listeners)
-        parts = _split(batch, MAX_BATCH_SAMPLES) if batch is not None else []
-        for listener in listeners:
-            try:
-                for event in events:
-                    listener.on_event(event)
-                for part in parts:
-                    listener.on_samples(part)
-            except Exception:  # a broken listener must never stop the twin
-                log.exception("listener %r failed", listener)
+        """Hand a batch to the listeners; the caller holds ``_publishing`` (released here)."""
+        try:
+            listeners = list(self._listeners)
+            parts = _split(batch, MAX_BATCH_SAMPLES) if batch is not None else []
+            for listener in listeners:
+                try:
+                    for event in events:
+                        listener.on_event(event)
+                    for part in parts:
+                        listener.on_samples(part)
+                except Exception:  # a broken listener must never stop the twin
+                    log.exception("listener %r failed", listener)
+        finally:
+            self._publishing.release()
 
     def _loop(self) -> None:
         name_os_thread()
@@ -415,7 +437,7 @@ class Runtime:
             events: list[dict[str, Any]] = []
             rate = self._sim.info.tick_rate_hz
             if self._running:
-                target = self._anchor_tick + math.floor((now - self._anchor_wall) * self._speed * rate + 1e-9)
+                target = math.floor(self._anchor_tick + (now - self._anchor_wall) * self._speed * rate + 1e-9)
                 due = target - self._sim.tick
                 limit = max(1, int(self.max_catch_up_s * self._speed * rate))
                 if due > limit:  # hopelessly behind: run what we can, re-anchor, report
@@ -432,6 +454,7 @@ class Runtime:
                 events, self._pending_events = self._pending_events, []
             self.frames += 1
             self._frames.append((now, self._sim_total_s))
+            self._publishing.acquire()  # before releasing the lock: batches leave in seq order
         self._publish(batch, events)
         work = time.thread_time() - cpu0
         self._cpu.append(work)

@@ -43,6 +43,15 @@ class ServiceSettings:
     seed: int = 0
     frame_s: float = 0.02
     token: str | None = None
+    dashboard_host: str | None = None
+
+    @property
+    def effective_dashboard_host(self) -> str:
+        """The dashboard has no authentication: it follows ``host`` only on loopback, and is
+        exposed elsewhere only when asked for explicitly (``--dashboard-host``)."""
+        if self.dashboard_host:
+            return self.dashboard_host
+        return self.host if self.loopback_only else "127.0.0.1"
 
     @property
     def loopback_only(self) -> bool:
@@ -80,7 +89,7 @@ class Service:
         if s.dashboard:
             from web.dashboard import Dashboard
 
-            self.dashboard = Dashboard(self.runtime, host=s.host, port=s.viser_port)
+            self.dashboard = Dashboard(self.runtime, host=s.effective_dashboard_host, port=s.viser_port)
         self.experiments.start()
         self.runtime.start()  # last: the first samples already reach the publisher
 
@@ -99,7 +108,10 @@ class Service:
         host = s.host if s.host not in ("0.0.0.0", "::") else "127.0.0.1"
         lines = [f"maglev-twin: rig {s.rig}, twin id {s.twin_id!r}"]
         if self.dashboard is not None:
-            lines.append(f"  dashboard   http://{host}:{s.viser_port}/")
+            shown = s.effective_dashboard_host if s.effective_dashboard_host not in ("0.0.0.0", "::") else host
+            lines.append(f"  dashboard   http://{shown}:{self.dashboard.port}/")
+            if not s.loopback_only and not s.dashboard_host:
+                lines.append("              (loopback only: the dashboard has no authentication; --dashboard-host exposes it)")
         lines.append(f"  REST API    http://{host}:{s.api_port}/api   (docs http://{host}:{s.api_port}/docs)")
         if self.telemetry is not None:
             where = s.zenoh_listen or s.zenoh_connect or ["tcp/127.0.0.1:7447"]

@@ -174,3 +174,39 @@ def test_noise_switch_and_level_are_params_applied_at_reset():
     sim.submit(Reset())
     block = sim.run(10)
     np.testing.assert_array_equal(block.column("measured/z1"), block.column("position/z1"))
+
+
+def test_a_pm_pressed_by_the_target_against_the_em_face_stays_out_of_it():
+    from twin.rigs.balls import _resolve_contacts
+
+    rig = make_rig("balls")
+    k = rig._constants_for(Simulator(rig, settings={"mode": "indirect"}).settings)
+    x = np.array([5.01 * MM, 13.51 * MM, -0.1, -0.5])  # target overlapping a PM at the face
+    _resolve_contacts(x, True, k)
+    assert x[0] >= P.r1_m and x[1] - x[0] >= P.r1_m + P.r2_m - 1e-15
+    assert x[2] == 0.0 and x[3] == 0.0
+
+
+def test_a_pm_released_below_the_targets_top_starts_resting_on_it_and_falls_onto_it():
+    sim, block = run({"mode": "indirect", "params.initial_z1_m": 25 * MM, "params.target_stand_z_m": 28 * MM}, 0.01)
+    assert np.all(block.column("gap/pm_target") >= -1e-12)
+    # A PM that drops in indirect mode comes to rest on the target, not through it.
+    sim, block = run({"mode": "indirect", "params.target_stand_z_m": 40 * MM, "params.current_limit_a": 0.1}, 1.0)
+    assert sim.fault.startswith("dropped")
+    assert np.all(block.column("gap/pm_target") >= -1e-12)
+
+
+def test_a_target_falling_beyond_its_sensor_window_is_dropped():
+    sim, block = run({"mode": "indirect", "params.target_stand_z_m": 48 * MM, "gains.i0": 0.0, "gains.k1": 0.0, "gains.k4": 0.0}, 1.0)
+    assert sim.fault == "dropped: target left its sensor window"
+    assert np.all(np.isfinite(block.data))
+
+
+def test_switching_to_the_current_mode_changes_nothing():
+    from twin import SetMode
+
+    sim, _ = run({}, 0.5)
+    before = sim.state
+    sim.submit(SetMode("single"))
+    sim.run(1)
+    assert sim.events == [] and abs(sim.state[0] - before[0]) < 1e-6

@@ -51,12 +51,13 @@ def test_runtime_keeps_real_time_and_numbers_samples_without_gaps(runtime):
     status = runtime.status()
     assert status["alive"] and status["realtime_factor"] == pytest.approx(1.0, abs=0.05)
     assert status["lag_p99_s"] < status["frame_s"]
-    seqs = [(b.seq, len(b.block)) for b in collector.batches]
+    batches = list(collector.batches)  # one snapshot: the twin keeps running
+    seqs = [(b.seq, len(b.block)) for b in batches]
     assert all(a + n == b for (a, n), (b, _) in zip(seqs, seqs[1:]))
     # With no command sent, the live trace is the batch trace.
     total = sum(n for _, n in seqs)
     offline = Simulator(make_rig("balls")).run(total)
-    live = SampleBlock.concatenate([b.block for b in collector.batches])
+    live = SampleBlock.concatenate([b.block for b in batches])
     np.testing.assert_array_equal(live.data, offline.data)
 
 
@@ -124,3 +125,35 @@ def test_a_long_step_reaches_listeners_in_bounded_batches(runtime):
     assert sizes == [1000, 1000, 500]
     assert [b.seq for b in collector.batches] == [0, 1000, 2000]
     assert collector.batches[1].block.t_s[0] == pytest.approx(1.0)
+
+
+def test_run_requests_that_change_nothing_do_not_disturb_the_pacing(runtime):
+    runtime.start()
+    time.sleep(0.1)
+    a, ta = runtime.status()["sim_time_s"], time.perf_counter()
+    while time.perf_counter() - ta < 1.0:
+        runtime.set_run(running=True)  # already running: a no-op, hammered
+        runtime.set_run(speed=1.0)
+    b, tb = runtime.status()["sim_time_s"], time.perf_counter()
+    assert (b - a) / (tb - ta) == pytest.approx(1.0, abs=0.05)
+    assert [e for e in runtime._pending_events if e["kind"] == "run"] == []
+
+
+def test_concurrent_steps_reach_listeners_in_seq_order(runtime):
+    class Slow(Collector):
+        def on_samples(self, batch) -> None:
+            time.sleep(0.0005)  # like a zenoh put: releases the GIL
+            super().on_samples(batch)
+
+    slow = Slow()
+    runtime.add_listener(slow)
+    runtime.set_run(running=False)
+    runtime.start()
+    workers = [threading.Thread(target=lambda: [runtime.step(300) for _ in range(20)]) for _ in range(4)]
+    for w in workers:
+        w.start()
+    for w in workers:
+        w.join()
+    seqs = [b.seq for b in slow.batches]
+    assert seqs == sorted(seqs) and len(seqs) == 80
+    assert all(b.seq + len(b.block) == c.seq for b, c in zip(slow.batches, slow.batches[1:]))

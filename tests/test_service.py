@@ -119,15 +119,23 @@ BAD_REQUESTS = [
     ("PUT", "/twin/run", b'{"speed": NaN}', 422, "speed", "finite"),
     ("PUT", "/twin/run", b'{"running": "yes"}', 422, "running", "boolean"),
     ("POST", "/twin/step", b'{"ticks": 5}', 409, "running", "pause"),
+    ("POST", "/twin/step", b'{"ticks": 1' + b"0" * 400 + b"}", 422, "ticks", ""),
     ("PUT", "/twin/rig", b'{"rig": "hoverboard"}', 422, "rig", "unknown rig"),
     ("POST", "/experiments", b'{"duration_s": -1}', 422, "duration_s", ""),
     ("POST", "/experiments", b'{"duration_s": 1, "commands": [{"t": 0.5, "gains": {"k1": NaN}}]}', 422, "commands[0].gains.k1", "finite"),
+    ("PUT", "/twin/setpoint", b'{"z1": 1' + b"0" * 400 + b"}", 422, "setpoint.z1", "too large"),
+    ("PUT", "/twin/run", b'{"speed": 1' + b"0" * 400 + b"}", 422, "speed", "too large"),
+    ("POST", "/twin/disturbance", b'{"force/pm": 0.01, "duration_s": 1' + b"0" * 400 + b"}", 422, "disturbance.duration_s", "too large"),
+    ("POST", "/experiments", b'{"duration_s": 1' + b"0" * 400 + b"}", 422, "duration_s", "too large"),
+    ("POST", "/experiments", b'{"duration_s": 1, "commands": [{"t": 1' + b"0" * 400 + b', "reset": true}]}', 422, "commands[0].t", "too large"),
+    ("POST", "/experiments", b'{"rig": ["balls"], "duration_s": 1}', 422, "rig", "unknown rig"),
+    ("POST", "/experiments", b'{"rig": "balls", "duration_s": 1, "seed": 1' + b"0" * 400 + b"}", 422, "seed", "integer"),
     ("GET", "/experiments/nope", None, 404, "experiment_id", "no experiment"),
     ("GET", "/experiments/nope/data", None, 404, "experiment_id", "no experiment"),
 ]
 
 
-@pytest.mark.parametrize("method,path,raw,code,field,text", BAD_REQUESTS, ids=[f"{r[0]} {r[1]} {r[2]!r}" for r in BAD_REQUESTS])
+@pytest.mark.parametrize("method,path,raw,code,field,text", BAD_REQUESTS, ids=[f"{r[0]} {r[1]} {r[2]!r:.60}" for r in BAD_REQUESTS])
 def test_each_error_returns_its_code_and_names_the_field(svc, method, path, raw, code, field, text):
     before = svc.get("/twin/state")["settings"]
     status, body = svc.request(method, path, raw=raw)
@@ -249,6 +257,10 @@ def test_non_loopback_host_requires_a_token():
     assert ServiceSettings(host="127.0.0.1").resolved_token() is None
     assert len(ServiceSettings(host="0.0.0.0").resolved_token()) > 16
     assert ServiceSettings(host="0.0.0.0", token="abc").resolved_token() == "abc"
+    # The dashboard has no authentication: off loopback it stays on loopback unless asked.
+    assert ServiceSettings(host="0.0.0.0").effective_dashboard_host == "127.0.0.1"
+    assert ServiceSettings(host="0.0.0.0", dashboard_host="0.0.0.0").effective_dashboard_host == "0.0.0.0"
+    assert ServiceSettings(host="127.0.0.1").effective_dashboard_host == "127.0.0.1"
 
 
 def _children(pid: int) -> list[int]:

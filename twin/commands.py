@@ -109,6 +109,29 @@ def default_settings(info: RigInfo) -> Settings:
     )
 
 
+def finite_number(field_name: str, value: Any) -> float:
+    """``value`` as a finite float.
+
+    Raises:
+        ValidationError: not a number (bools and strings are not numbers), not finite, or an
+            integer too large for a float.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValidationError(field_name, f"must be a number, got {type(value).__name__} {_short(value)}")
+    try:
+        number = float(value)
+    except OverflowError:
+        raise ValidationError(field_name, "must be finite, got an integer too large for a float") from None
+    if not math.isfinite(number):
+        raise ValidationError(field_name, f"must be finite, got {number}")
+    return number
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
     """Check one number against its spec; return it as float.
 
@@ -118,12 +141,8 @@ def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
     if spec.kind == "bool":
         if isinstance(value, bool) or value in (0, 1):
             return float(value)
-        raise ValidationError(field_name, f"must be true/false (or 1/0), got {value!r}")
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValidationError(field_name, f"must be a number, got {type(value).__name__} {value!r}")
-    number = float(value)
-    if not math.isfinite(number):
-        raise ValidationError(field_name, f"must be finite, got {number}")
+        raise ValidationError(field_name, f"must be true/false (or 1/0), got {_short(value)}")
+    number = finite_number(field_name, value)
     if not spec.minimum <= number <= spec.maximum:
         raise ValidationError(
             field_name,
@@ -149,7 +168,7 @@ def _check_values(
             if elsewhere and name in elsewhere:
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
             known = ", ".join(sorted(by_name)) or "none"
-            raise ValidationError(field_name, f"unknown name {name!r}; known: {known}")
+            raise ValidationError(field_name, f"unknown name {_short(name)}; known: {known}")
         checked[name] = check_value(field_name, value, spec)
     return checked
 
@@ -179,7 +198,7 @@ def apply_command(info: RigInfo, settings: Settings, command: Command) -> Settin
         return replace(settings, gains=gains)
     if isinstance(command, SetMode):
         if not isinstance(command.mode, str) or command.mode not in info.mode_names:
-            raise ValidationError("mode", f"unknown mode {command.mode!r}; known: {', '.join(info.mode_names)}")
+            raise ValidationError("mode", f"unknown mode {_short(command.mode)}; known: {', '.join(info.mode_names)}")
         return replace(settings, mode=command.mode)
     if isinstance(command, SetParams):
         values = _check_values("params", command.values, info.params)

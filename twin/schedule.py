@@ -20,7 +20,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from twin.commands import Command, apply_command, command_from_dict, commands_from_settings, default_settings
+from twin.commands import (
+    Command,
+    apply_command,
+    command_from_dict,
+    commands_from_settings,
+    default_settings,
+    finite_number,
+)
 from twin.errors import TwinError, ValidationError
 from twin.rigs import make_rig
 from twin.simulator import Event, SampleBlock, Simulator
@@ -56,14 +63,12 @@ class Schedule:
             raise ValidationError("schedule", "expected a JSON object")
         rig_name = data.get("rig", "balls")
         rig = make_rig(rig_name)
-        duration = data.get("duration_s")
-        if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not math.isfinite(duration):
-            raise ValidationError("duration_s", f"must be a finite number of seconds, got {duration!r}")
+        duration = finite_number("duration_s", data.get("duration_s"))
         if not 0 < duration <= max_duration_s:
             raise ValidationError("duration_s", f"must be in (0, {max_duration_s:g}] s, got {duration:g}")
         seed = data.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-            raise ValidationError("seed", f"must be a non-negative integer, got {seed!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
+            raise ValidationError("seed", f"must be an integer in [0, 2^63), got {str(seed)[:40]}")
         settings = data.get("settings", {}) or {}
         if not isinstance(settings, Mapping):
             raise ValidationError("settings", "expected an object of dotted settings")
@@ -78,9 +83,9 @@ class Schedule:
             where = f"commands[{i}]"
             if not isinstance(entry, Mapping):
                 raise ValidationError(where, "expected an object with t and one command")
-            t = entry.get("t")
-            if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or not 0 <= t <= duration:
-                raise ValidationError(f"{where}.t", f"must be a time in [0, {duration:g}] s, got {t!r}")
+            t = finite_number(f"{where}.t", entry.get("t"))
+            if not 0 <= t <= duration:
+                raise ValidationError(f"{where}.t", f"must be a time in [0, {duration:g}] s, got {t:g}")
             try:
                 timed.append((float(t), command_from_dict(entry)))
             except TwinError as error:

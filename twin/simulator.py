@@ -176,6 +176,8 @@ class Simulator:
 
     def _apply_pending(self) -> None:
         for command in self._pending:
+            if isinstance(command, SetMode) and command.mode == self._settings.mode:
+                continue  # already in that mode: nothing to apply, nothing to record
             self._settings = apply_command(self.info, self._settings, command)
             if isinstance(command, Reset):
                 self._state = self.rig.initial_state(self._settings)

@@ -18,6 +18,7 @@ def make_rig(name: str) -> Rig:
     Raises:
         ValidationError: unknown rig (field ``rig``).
     """
-    if name not in RIGS:
-        raise ValidationError("rig", f"unknown rig {name!r}; known: {', '.join(RIGS)}")
+    if not isinstance(name, str) or name not in RIGS:
+        shown = repr(name) if len(repr(name)) <= 60 else repr(name)[:60] + "..."
+        raise ValidationError("rig", f"unknown rig {shown}; known: {', '.join(RIGS)}")
     return RIGS[name]()

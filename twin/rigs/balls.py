@@ -169,6 +169,10 @@ def _resolve_contacts(x, with_target, k):
         share_pm = 0.0 if pm_held else (1.0 if target_held else m2 / (m1 + m2))
         x[0] -= overlap * share_pm
         x[1] += overlap * (1.0 - share_pm)
+        if x[0] < r1:  # the PM's share would push it through the face: the target takes the rest
+            x[1] += r1 - x[0]
+            x[0] = r1
+            pm_held = True
         if x[2] > x[3]:  # closing: the two move on together (momentum kept unless a stop holds)
             v = 0.0 if pm_held or target_held else (m1 * x[2] + m2 * x[3]) / (m1 + m2)
             x[2] = v
@@ -269,7 +273,8 @@ def _advance(state, n_ticks, dt, substeps, k, c, dist, noise, out):
         elif with_target and x[1] > target_max:
             state[8] = FAULT_TARGET_DROPPED
         if state[8] != 0.0:
-            x[0] = tray if state[8] == FAULT_PM_DROPPED else x[0]
+            if state[8] == FAULT_PM_DROPPED:  # falls to the tray, or onto the target if one is below
+                x[0] = min(tray, x[1] - r1 - r2) if with_target else tray
             x[1] = tray if state[8] == FAULT_TARGET_DROPPED else x[1]
             x[2] = 0.0
             x[3] = 0.0
@@ -352,8 +357,9 @@ PARAMS = (
         "Choice: PM held at rest here and released at t = 0 ('near the magnet', Fig. 3)",
     ),
     SettingSpec(
-        "target_stand_z_m", "m", _mm(28.0), _mm(44.0), _mm(36.89),
-        "Choice: the target rests on a stand 1 mm below its alpha reference until lifted (Fig. 8)",
+        "target_stand_z_m", "m", _mm(28.0), _mm(50.0), _mm(36.89),
+        "Choice: the target rests on a stand 1 mm below its alpha reference until lifted (Fig. 8); "
+        "a stand beyond the target's sensor window (45 mm) leaves a falling target out of sight: dropped",
     ),
 )
 
@@ -421,8 +427,10 @@ class BallsRig(Rig):
         )
 
     def initial_state(self, settings: Settings) -> np.ndarray:
-        z1 = settings.active_params["initial_z1_m"]
         z2 = settings.active_params["target_stand_z_m"]
+        z1 = settings.active_params["initial_z1_m"]
+        if settings.mode == "indirect":  # a PM released below the target's top rests on it
+            z1 = min(z1, z2 - self.params.r1_m - self.params.r2_m)
         return np.array([z1, z2, 0.0, 0.0, z1, z2, 0.0, 0.0, 0.0])
 
     def steady_state(self, point: OperatingPoint, settings: Settings) -> np.ndarray:
