@@ -46,10 +46,8 @@ class ProgressBar:
 
     def __call__(self, fraction: float) -> None:
         elapsed = time.perf_counter() - self.started
-        if not self.enabled or (elapsed < self.after_s and fraction < 1.0 and not self.shown):
-            return
-        if elapsed < self.after_s and not self.shown:
-            return
+        if not self.enabled or (elapsed < self.after_s and not self.shown):
+            return  # short runs finish before a bar would help
         width = 30
         filled = int(width * fraction)
         eta = elapsed * (1 - fraction) / fraction if fraction > 0 else math.inf

@@ -139,7 +139,8 @@ class Simulator:
     @property
     def fault(self) -> str:
         """Current fault, '' if none."""
-        return self.rig.fault_names.get(self.rig.fault_code(self._state), "") if self.rig.fault_code(self._state) else ""
+        code = self.rig.fault_code(self._state)
+        return self.rig.fault_names.get(code, f"fault {code}") if code else ""
 
     def latest_sample(self) -> dict[str, float]:
         """The last produced sample as {channel: value}, plus ``t`` (s) and ``seq``."""

@@ -79,7 +79,7 @@ class Dashboard:
         self._thread.join(2.0)
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()
-        self.link.close() if not isinstance(self.link, LocalLink) else None
+        self.link.close()
 
     # ------------------------------------------------------------------------------ commands
     def _send(self, kind: str, payload: Any = None) -> bool:
