@@ -131,11 +131,28 @@ class GapTracker:
             obs.gap = Gap(twin, run, track.next_seq, seq - 1)
             self.gaps.append(obs.gap)
         elif seq < track.next_seq:
-            obs.duplicates = min(n, track.next_seq - seq)
+            late = self._fill(twin, run, seq, min(seq + n, track.next_seq) - 1)
+            obs.duplicates = min(n, track.next_seq - seq) - late  # samples that filled a gap are not repeats
             track.duplicates += obs.duplicates
         track.samples += n
         track.next_seq = max(track.next_seq, seq + n)
         return obs
+
+    def _fill(self, twin: str, run: str, first: int, last: int) -> int:
+        """A late message covering ``first..last``: shrink or split the gaps it fills; return
+        how many missing samples it delivered."""
+        filled, kept = 0, []
+        for gap in self.gaps:
+            if gap.twin != twin or gap.run != run or gap.last < first or gap.first > last:
+                kept.append(gap)
+                continue
+            filled += min(gap.last, last) - max(gap.first, first) + 1
+            if gap.first < first:
+                kept.append(Gap(twin, run, gap.first, first - 1))
+            if gap.last > last:
+                kept.append(Gap(twin, run, last + 1, gap.last))
+        self.gaps = kept
+        return filled
 
     def twins(self) -> list[str]:
         return sorted({twin for twin, _ in self.runs})

@@ -378,3 +378,14 @@ def test_csv_stream_names(tmp_path: Path) -> None:
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v", "-s"]))
+
+
+def test_gap_tracker_late_samples_fill_their_gap_instead_of_counting_as_duplicates() -> None:
+    tracker = GapTracker()
+    tracker.observe("a", "r", 0, 10)
+    assert tracker.observe("a", "r", 30, 10).gap is not None  # 10-29 missing for now
+    obs = tracker.observe("a", "r", 15, 5)  # 15-19 arrive late
+    assert obs.duplicates == 0
+    assert [(g.first, g.last) for g in tracker.gaps] == [(10, 14), (20, 29)]
+    assert tracker.observe("a", "r", 8, 4).duplicates == 2  # 8, 9 repeat; 10, 11 fill
+    assert [(g.first, g.last) for g in tracker.gaps] == [(12, 14), (20, 29)]
