@@ -6,6 +6,7 @@ command path and validation: a refused command raises ``TwinError`` naming the f
 
 from __future__ import annotations
 
+import functools
 import json
 import threading
 import urllib.error
@@ -27,6 +28,12 @@ from twin import (
     ValidationError,
 )
 from twin.rigs import make_rig
+
+
+@functools.cache
+def _catalog(rig: str) -> Any:
+    """A rig's catalog by name (built once: the remote link asks at 30 Hz)."""
+    return make_rig(rig).info
 
 
 class TwinLink(Protocol):
@@ -126,7 +133,7 @@ class RemoteLink:
         self._sub = self.session.declare_subscriber(state_key(self.twin_id), self._on_state)
 
     def _new_ring(self, rig: str) -> Any:
-        info = make_rig(rig).info
+        info = _catalog(rig)
         return self._ring_class(int(self.buffer_s * info.tick_rate_hz), info.channel_names)
 
     def _on_state(self, sample: Any) -> None:
@@ -158,8 +165,7 @@ class RemoteLink:
             raise kind(detail.get("field", "http"), detail.get("message", str(detail))) from None
 
     def rig_info(self) -> dict[str, Any]:
-        rig = self.status()["rig"]
-        return make_rig(rig).info.as_dict()
+        return _catalog(self.status()["rig"]).as_dict()
 
     def status(self) -> dict[str, Any]:
         return self._http("GET", "/twin")
@@ -169,7 +175,7 @@ class RemoteLink:
 
     def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
         with self._lock:
-            rate = make_rig(self._rig).info.tick_rate_hz
+            rate = _catalog(self._rig).tick_rate_hz
             _, t, data = self._ring.latest(max(1, int(seconds * rate)))
             return t, data, self._ring.channels
 
