@@ -19,7 +19,17 @@ from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, Stric
 from server.experiments import ExperimentManager
 from server.records import csv_text
 from server.runtime import Runtime
-from twin import ConflictError, Disturb, Reset, SetGains, SetMode, SetParams, SetSetpoint, TwinError, ValidationError
+from twin import (
+    ConflictError,
+    Reset,
+    SetGains,
+    SetMode,
+    SetParams,
+    SetSetpoint,
+    TwinError,
+    ValidationError,
+    command_from_dict,
+)
 from twin.rigs import RIGS, make_rig
 
 
@@ -155,10 +165,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
 
     @api.post("/twin/disturbance", dependencies=write, responses=ERRORS, response_model=Receipt)
     def post_disturbance(body: Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]) -> dict[str, Any]:
-        if not isinstance(body, dict):
-            raise ValidationError("disturbance", "expected an object of input: value and duration_s")
-        forces = {k: v for k, v in body.items() if k != "duration_s"}
-        return runtime.submit(Disturb(forces, body.get("duration_s", 0.0)))
+        return runtime.submit(command_from_dict({"disturbance": body}))
 
     @api.post("/twin/reset", dependencies=write, response_model=Receipt)
     def post_reset() -> dict[str, Any]:

@@ -132,7 +132,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     print(f"analytic vs finite-difference Jacobian: relative error {report['jacobian_relative_error']:.2e}")
     if "eq3" in report:
         eq3 = report["eq3"]
-        print("eq. (3) equilibria:  " + (eq3["error"] if "error" in eq3 else f"stable {eq3['stable_z1_m']:.6g} m, unstable {eq3['unstable_z1_m']:.6g} m"))
+        print(f"eq. (3) equilibria:  stable {eq3['stable_z1_m']:.6g} m, unstable {eq3['unstable_z1_m']:.6g} m")
     return 0
 
 

@@ -70,17 +70,17 @@ MAX_BATCH_SAMPLES = 1000
 at most this many samples, so that no zenoh message grows beyond ~200 kB."""
 
 
-def _split(batch: Batch, size: int) -> list[Batch]:
+def _split(batch: Batch, size: int, speed: float) -> list[Batch]:
     n = len(batch.block)
     if n <= size:
         return [batch]
-    rate = 1.0 / (batch.block.t_s[1] - batch.block.t_s[0]) if n > 1 else 1.0
+    t = batch.block.t_s
     return [
         replace(
             batch,
             seq=batch.seq + start,
             block=SampleBlock(batch.block.seq + start, batch.block.t_s[start:start + size], batch.block.data[start:start + size], batch.block.channels),
-            wall_t0=batch.wall_t0 + start / rate,
+            wall_t0=batch.wall_t0 + (t[start] - t[0]) / speed,
         )
         for start in range(0, n, size)
     ]
@@ -186,6 +186,14 @@ class Runtime:
         self._anchor_wall = now
         self._anchor_tick = self._sim.tick
 
+    def _position(self, now: float) -> float:
+        """Where simulated time should be at wall time ``now`` (perf_counter), in ticks."""
+        return self._anchor_tick + (now - self._anchor_wall) * self._speed * self._sim.info.tick_rate_hz
+
+    def _due(self, tick: float) -> float:
+        """Wall time (perf_counter) at which ``tick`` falls due."""
+        return self._anchor_wall + (tick - self._anchor_tick) / (self._sim.info.tick_rate_hz * self._speed)
+
     def start(self) -> None:
         """Start the real-time loop on its own thread."""
         if self._thread is not None:
@@ -266,8 +274,7 @@ class Runtime:
             if changes:  # a request that changes nothing must not disturb the pacing
                 if self._running:
                     # Rebase at the current (fractional) position: ticks already due stay due.
-                    rate = self._sim.info.tick_rate_hz
-                    self._anchor_tick += (now - self._anchor_wall) * self._speed * rate
+                    self._anchor_tick = self._position(now)
                     self._anchor_wall = now
                 self._speed = changes.get("speed", self._speed)
                 if changes.get("running") is True:
@@ -303,8 +310,6 @@ class Runtime:
         Raises:
             ValidationError: unknown rig.
         """
-        if not isinstance(name, str):
-            raise ValidationError("rig", f"must be a rig name, got {name!r}")
         sim = Simulator(make_rig(name), seed=self.seed)  # built outside the lock: may compile
         with self._lock:
             old = self._sim.info.name
@@ -364,7 +369,7 @@ class Runtime:
         """Sim time, run state and the loop's health (real-time factor, lag, overruns, CPU)."""
         with self._lock:
             frames = list(self._frames)
-            lags = np.array(self._lags) if self._lags else np.zeros(1)
+            lag_p50, lag_p99 = np.percentile(np.array(self._lags) if self._lags else np.zeros(1), [50, 99])
             cpu = np.array(self._cpu) if self._cpu else np.zeros(1)
             rtf = 0.0
             if len(frames) >= 2 and frames[-1][0] > frames[0][0]:
@@ -375,7 +380,7 @@ class Runtime:
                 "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
                 "speed": self._speed, "realtime_factor": rtf, "fault": sim.fault,
                 "frame_s": self.frame_s, "frames": self.frames, "overruns": self.overruns, "slips": self.slips,
-                "lag_p50_s": float(np.percentile(lags, 50)), "lag_p99_s": float(np.percentile(lags, 99)),
+                "lag_p50_s": float(lag_p50), "lag_p99_s": float(lag_p99),
                 "cpu_per_frame_s": float(np.mean(cpu)), "alive": self.alive,
             }
 
@@ -392,16 +397,14 @@ class Runtime:
         self._pending_events = []
         for event in sim.pop_events():
             events.append(self._event_dict(event.kind, event.tick, event.t_s, event.data))
-            events[-1]["seq"] = seq0 + (event.tick - first_tick)
-        due_perf = self._anchor_wall + (first_tick - self._anchor_tick) / (sim.info.tick_rate_hz * self._speed)
-        wall_t0 = time.time() - (now - due_perf) if self._running else time.time()
+        wall_t0 = time.time() - (now - self._due(first_tick)) if self._running else time.time()
         return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0), events
 
     def _publish(self, batch: Batch | None, events: list[dict[str, Any]]) -> None:
         """Hand a batch to the listeners; the caller holds ``_publishing`` (released here)."""
         try:
             listeners = list(self._listeners)
-            parts = _split(batch, MAX_BATCH_SAMPLES) if batch is not None else []
+            parts = _split(batch, MAX_BATCH_SAMPLES, self._speed) if batch is not None else []
             for listener in listeners:
                 try:
                     for event in events:
@@ -437,7 +440,7 @@ class Runtime:
             events: list[dict[str, Any]] = []
             rate = self._sim.info.tick_rate_hz
             if self._running:
-                target = math.floor(self._anchor_tick + (now - self._anchor_wall) * self._speed * rate + 1e-9)
+                target = math.floor(self._position(now) + 1e-9)
                 due = target - self._sim.tick
                 limit = max(1, int(self.max_catch_up_s * self._speed * rate))
                 if due > limit:  # hopelessly behind: run what we can, re-anchor, report
@@ -448,8 +451,7 @@ class Runtime:
                 if due > 0:
                     batch, events = self._advance(due, now)
                     self._sim_total_s += due / rate
-                    last_due = self._anchor_wall + (self._sim.tick - 1 - self._anchor_tick) / (rate * self._speed)
-                    self._lags.append(max(0.0, time.perf_counter() - last_due))
+                    self._lags.append(max(0.0, time.perf_counter() - self._due(self._sim.tick - 1)))
             if self._pending_events and batch is None:
                 events, self._pending_events = self._pending_events, []
             self.frames += 1

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -96,6 +97,61 @@ def encode_state(batch: Batch) -> bytes:
 def decode_state(payload: bytes) -> dict[str, Any]:
     """Inverse of ``encode_state``: lists of floats, with None where a value was NaN."""
     return orjson.loads(payload)
+
+
+@dataclass
+class Frame:
+    """One decoded ``state`` message."""
+
+    twin: str
+    run: str
+    rig: str
+    seq: int
+    t: np.ndarray  # (n,) sim time, s
+    names: tuple[str, ...]
+    data: np.ndarray  # (n, len(names)) float64, NaN where the wire had null
+    units: dict[str, str]
+    wall_t0: float | None
+    received_ns: int
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    @property
+    def column_set(self) -> tuple[tuple[str, str], ...]:
+        return tuple((name, self.units.get(name, "")) for name in self.names)
+
+
+def parse_frame(data: dict[str, Any], key: str, received_ns: int) -> Frame:
+    """Check and unpack a decoded ``state`` message.
+
+    Raises:
+        ValueError: a field is missing, a value is not a number (or null), or the columns do
+            not match ``t`` in length.
+    """
+    try:
+        t = list(data["t"])
+        columns = dict(data["channels"])
+        seq = data["seq"]
+    except (KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"not a state message: {error!r}") from None
+    if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+        raise ValueError(f"bad seq {seq!r}")
+    for name, column in columns.items():
+        if not isinstance(column, list) or len(column) != len(t):
+            raise ValueError(f"channel {name!r} does not match t in length")
+    try:  # None -> NaN; anything that is not a number is refused here, before it reaches a file
+        times = np.array(t, dtype=float)
+        values = np.array(list(columns.values()), dtype=float).T.reshape(len(t), len(columns))
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"non-numeric value: {error}") from None
+    wall_t0 = data.get("wall_t0")
+    return Frame(
+        twin=str(data.get("twin") or twin_from_key(key)), run=str(data.get("run") or ""), rig=str(data.get("rig") or ""),
+        seq=seq, t=times, names=tuple(columns), data=values, units=dict(data.get("units") or {}),
+        wall_t0=float(wall_t0) if isinstance(wall_t0, int | float) and not isinstance(wall_t0, bool) else None,
+        received_ns=received_ns,
+    )
 
 
 def encode(data: Any) -> bytes:

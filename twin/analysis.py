@@ -137,8 +137,7 @@ def linearize(rig: Rig, settings: Settings) -> Linearization:
 def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
     """The ``analyze --json`` report (DESIGN.md): operating point, gains and poles ([re, im],
     rad/s), plus the sampled loop's poles and the Jacobian check."""
-    extras = rig.analysis_extras(settings)
-    lin = linearize(rig, settings)
+    lin = linearize(rig, settings)  # raises ConflictError where there is no operating point
     operating_point = dict(zip(lin.state_names, lin.x0.tolist()))
     operating_point.update(zip(lin.input_names, lin.u0.tolist()))
     return {
@@ -152,5 +151,5 @@ def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
         "sampled_closed_loop_poles": _pairs(lin.sampled_closed_loop_poles),
         "controller_rate_hz": rig.info.tick_rate_hz,
         "jacobian_relative_error": lin.jacobian_error,
-        **extras,
+        **rig.analysis_extras(settings),
     }

@@ -115,9 +115,11 @@ class RigInfo:
     disturbances: tuple[SettingSpec, ...] = ()
     max_disturbance_s: float = 1.0
     _index: dict[str, int] = field(default_factory=dict, init=False, repr=False, compare=False)
+    _units: dict[str, str] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._index.update({c.name: i for i, c in enumerate(self.channels)})
+        self._units.update({c.name: c.unit for c in self.channels})
 
     @property
     def dt_s(self) -> float:
@@ -134,7 +136,8 @@ class RigInfo:
 
     @property
     def units(self) -> dict[str, str]:
-        return {c.name: c.unit for c in self.channels}
+        """Channel name -> SI unit (one shared dict: do not modify)."""
+        return self._units
 
     def channel_index(self, name: str) -> int:
         """Column of channel ``name`` in a sample block."""

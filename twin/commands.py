@@ -117,7 +117,7 @@ def finite_number(field_name: str, value: Any) -> float:
             integer too large for a float.
     """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValidationError(field_name, f"must be a number, got {type(value).__name__} {_short(value)}")
+        raise ValidationError(field_name, f"must be a number, got {type(value).__name__} {short_repr(value)}")
     try:
         number = float(value)
     except OverflowError:
@@ -127,7 +127,8 @@ def finite_number(field_name: str, value: Any) -> float:
     return number
 
 
-def _short(value: Any, limit: int = 60) -> str:
+def short_repr(value: Any, limit: int = 60) -> str:
+    """``repr(value)`` cut to ``limit`` characters, for error messages about user input."""
     text = repr(value)
     return text if len(text) <= limit else text[:limit] + "..."
 
@@ -141,7 +142,7 @@ def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
     if spec.kind == "bool":
         if isinstance(value, bool) or value in (0, 1):
             return float(value)
-        raise ValidationError(field_name, f"must be true/false (or 1/0), got {_short(value)}")
+        raise ValidationError(field_name, f"must be true/false (or 1/0), got {short_repr(value)}")
     number = finite_number(field_name, value)
     if not spec.minimum <= number <= spec.maximum:
         raise ValidationError(
@@ -168,7 +169,7 @@ def _check_values(
             if elsewhere and name in elsewhere:
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
             known = ", ".join(sorted(by_name)) or "none"
-            raise ValidationError(field_name, f"unknown name {_short(name)}; known: {known}")
+            raise ValidationError(field_name, f"unknown name {short_repr(name)}; known: {known}")
         checked[name] = check_value(field_name, value, spec)
     return checked
 
@@ -198,7 +199,7 @@ def apply_command(info: RigInfo, settings: Settings, command: Command) -> Settin
         return replace(settings, gains=gains)
     if isinstance(command, SetMode):
         if not isinstance(command.mode, str) or command.mode not in info.mode_names:
-            raise ValidationError("mode", f"unknown mode {_short(command.mode)}; known: {', '.join(info.mode_names)}")
+            raise ValidationError("mode", f"unknown mode {short_repr(command.mode)}; known: {', '.join(info.mode_names)}")
         return replace(settings, mode=command.mode)
     if isinstance(command, SetParams):
         values = _check_values("params", command.values, info.params)

@@ -139,7 +139,9 @@ class Simulator:
     @property
     def fault(self) -> str:
         """Current fault, '' if none."""
-        code = self.rig.fault_code(self._state)
+        return self._fault_text(self.rig.fault_code(self._state))
+
+    def _fault_text(self, code: int) -> str:
         return self.rig.fault_names.get(code, f"fault {code}") if code else ""
 
     def latest_sample(self) -> dict[str, float]:
@@ -233,7 +235,7 @@ class Simulator:
         offset = int(changed[0]) if len(changed) else len(rows)
         tick = self.tick + offset
         self.events.append(
-            Event(tick, tick * self.info.dt_s, "fault", {"code": code, "fault": self.rig.fault_names.get(code, "")})
+            Event(tick, tick * self.info.dt_s, "fault", {"code": code, "fault": self._fault_text(code)})
         )
 
     def run_for(self, duration_s: float) -> SampleBlock:

@@ -57,6 +57,7 @@ class Dashboard:
         self._rig = ""
         self._mode = ""
         self._settings: dict[str, Any] = {}
+        self._params: dict[str, float] = {}
         self._scene: Any = None
         self._handles: dict[str, Any] = {}
         self._controls: dict[str, Any] = {}  # dotted setting -> GUI handle
@@ -234,6 +235,7 @@ class Dashboard:
             if self._touched.get(id(self._speed), 0.0) < editing and abs(float(self._speed.value) - status["speed"]) > 1e-9:
                 self._speed.value = status["speed"]
             self._settings = settings
+            self._params = {k.split(".", 1)[1]: v for k, v in settings.items() if k.startswith("params.")}
             state = "running" if status["running"] else "paused"
             fault = status.get("fault") or "none"
             self._status.content = (
@@ -246,9 +248,8 @@ class Dashboard:
         if not len(t) or self._scene is None:
             return
         sample = dict(zip(channels, data[-1].tolist()))
-        params = {k.split(".", 1)[1]: v for k, v in self._settings.items() if k.startswith("params.")}
         with self.server.atomic():
-            self._scene.apply(self._handles, sample, params, float(self._magnification.value))
+            self._scene.apply(self._handles, sample, self._params, float(self._magnification.value))
 
     def _update_plots(self) -> None:
         t, data, channels = self.link.recent(float(self._window.value))
@@ -265,7 +266,7 @@ class Dashboard:
                 if unit != self._plot_units.get(k):
                     handle.title = f"{spec.title} [{unit}]"
                     self._plot_units[k] = unit
-                handle.data = (t.astype(np.float64), *[(columns[:, i] * scale).astype(np.float64) for i in range(columns.shape[1])])
+                handle.data = (t, *[columns[:, i] * scale for i in range(columns.shape[1])])  # float64 already
 
     def _loop(self) -> None:
         name_os_thread()

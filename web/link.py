@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 import json
+import logging
 import threading
 import urllib.error
 import urllib.request
@@ -15,19 +16,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from twin import (
-    ConflictError,
-    Disturb,
-    Reset,
-    SampleBlock,
-    SetGains,
-    SetMode,
-    SetParams,
-    SetSetpoint,
-    TwinError,
-    ValidationError,
-)
+from server.runtime import SampleRing
+from server.telemetry import decode_state, parse_frame, state_key, zenoh_config
+from twin import ConflictError, SampleBlock, TwinError, ValidationError, command_from_dict
 from twin.rigs import make_rig
+
+log = logging.getLogger(__name__)
+TWIN_COMMANDS = ("setpoint", "gains", "params", "mode", "disturbance", "reset")
+"""Commands the twin itself validates (``twin.commands.command_from_dict``); the rest
+(run, step, rig) belong to the runtime."""
 
 
 @functools.cache
@@ -71,19 +68,8 @@ class LocalLink:
 
     def command(self, kind: str, payload: Any = None) -> Any:
         r = self.runtime
-        if kind == "setpoint":
-            return r.submit(SetSetpoint(payload))
-        if kind == "gains":
-            return r.submit(SetGains(payload))
-        if kind == "params":
-            return r.submit(SetParams(payload))
-        if kind == "mode":
-            return r.submit(SetMode(payload))
-        if kind == "disturbance":
-            forces = {k: v for k, v in payload.items() if k != "duration_s"}
-            return r.submit(Disturb(forces, payload.get("duration_s", 0.0)))
-        if kind == "reset":
-            return r.submit(Reset())
+        if kind in TWIN_COMMANDS:
+            return r.submit(command_from_dict({kind: payload}))
         if kind == "run":
             return r.set_run(payload.get("running"), payload.get("speed"))
         if kind == "step":
@@ -115,15 +101,10 @@ class RemoteLink:
     def __init__(self, api: str, zenoh_connect: list[str], *, token: str | None = None, buffer_s: float = 60.0) -> None:
         import zenoh
 
-        from server.runtime import SampleRing
-        from server.telemetry import decode_state, state_key, zenoh_config
-
         self.api = api.rstrip("/") + ("" if api.rstrip("/").endswith("/api") else "/api")
         self.token = token
         self.buffer_s = buffer_s
         self._lock = threading.Lock()
-        self._ring_class = SampleRing
-        self._decode = decode_state
         twin = self._http("GET", "/twin")
         self.twin_id = twin["twin_id"]
         self._rig = twin["rig"]
@@ -134,18 +115,20 @@ class RemoteLink:
 
     def _new_ring(self, rig: str) -> Any:
         info = _catalog(rig)
-        return self._ring_class(int(self.buffer_s * info.tick_rate_hz), info.channel_names)
+        return SampleRing(int(self.buffer_s * info.tick_rate_hz), info.channel_names)
 
     def _on_state(self, sample: Any) -> None:
-        message = self._decode(sample.payload.to_bytes())
-        channels = tuple(message["channels"])
-        data = np.array([message["channels"][c] for c in channels], dtype=float).T  # None -> nan
-        block = SampleBlock(message["seq"], np.asarray(message["t"], dtype=float), data, channels)
+        try:
+            frame = parse_frame(decode_state(sample.payload.to_bytes()), str(sample.key_expr), 0)
+        except ValueError:
+            log.warning("ignored a malformed state message on %s", sample.key_expr)
+            return
+        block = SampleBlock(frame.seq, frame.t, frame.data, frame.names)
         with self._lock:
-            if channels != self._ring.channels:
-                self._ring = self._ring_class(self._ring.capacity, channels)
-            self._rig = message["rig"]
-            self._ring.append(message["seq"], block)
+            if frame.names != self._ring.channels:
+                self._ring = self._new_ring(frame.rig)
+            self._rig = frame.rig
+            self._ring.append(frame.seq, block)
 
     def _http(self, method: str, path: str, body: Any = None) -> Any:
         data = json.dumps(body).encode() if body is not None else None

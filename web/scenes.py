@@ -111,16 +111,12 @@ class BallsScene:
     def apply(self, handles: dict[str, Any], channels: Mapping[str, float | None], params: Mapping[str, float], magnification: float) -> None:
         """Move the nodes to one sample (call inside ``server.atomic()``)."""
         nodes = self.nodes(channels, params, magnification)
-        shown = handles.setdefault("_shown", {})  # last state sent per node: send only changes
-        for name, state in nodes.items():
-            handle, last = handles[name], shown.get(name)
-            if last is None or last.position != state.position:
-                handle.position = state.position
-            if last is None or last.visible != state.visible:
-                handle.visible = state.visible
-            if state.color is not None and (last is None or last.color != state.color):
+        for name, state in nodes.items():  # viser's setters send only values that changed
+            handle = handles[name]
+            handle.position = state.position
+            handle.visible = state.visible
+            if state.color is not None:
                 handle.color = state.color
-            shown[name] = state
         segments = self.gap_segments(nodes)
         handles["/rig/gaps"].visible = len(segments) > 0
         if len(segments):

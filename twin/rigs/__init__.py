@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from twin.commands import short_repr
 from twin.errors import ValidationError
 from twin.rig import Rig
 from twin.rigs.balls import BallsRig
@@ -19,6 +20,5 @@ def make_rig(name: str) -> Rig:
         ValidationError: unknown rig (field ``rig``).
     """
     if not isinstance(name, str) or name not in RIGS:
-        shown = repr(name) if len(repr(name)) <= 60 else repr(name)[:60] + "..."
-        raise ValidationError("rig", f"unknown rig {shown}; known: {', '.join(RIGS)}")
+        raise ValidationError("rig", f"unknown rig {short_repr(name)}; known: {', '.join(RIGS)}")
     return RIGS[name]()

@@ -446,11 +446,8 @@ class BallsRig(Rig):
         """Eq. (3)'s two equilibria (single mode), m, for the current reference, K1 and I0."""
         if settings.mode != "single":
             return {}
-        g = settings.gain
-        try:
-            stable, unstable = single_equilibria(self.params, settings.setpoint["z1"], g["k1"], g["i0"])
-        except ValueError as error:
-            return {"eq3": {"error": str(error)}}
+        g = settings.gain  # operating_point has already refused settings without a root
+        stable, unstable = single_equilibria(self.params, settings.setpoint["z1"], g["k1"], g["i0"])
         return {"eq3": {"stable_z1_m": stable, "unstable_z1_m": unstable}}
 
     def on_mode_change(self, state: np.ndarray, settings: Settings) -> np.ndarray:
