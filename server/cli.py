@@ -150,23 +150,28 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
 
 def cmd_dashboard(args: argparse.Namespace) -> int:
-    import signal
     import threading
 
+    from server.service import TOKEN_ENV
+    from server.threads import exit_now, stop_on_signals
     from web.dashboard import Dashboard
     from web.link import RemoteLink
 
-    link = RemoteLink(args.api, args.connect, token=args.token or os.environ.get("MAGLEV_TWIN_TOKEN"))
-    dashboard = Dashboard(link, host=args.host, port=args.viser_port)
-    print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   http://{args.host}:{dashboard.port}/\n  Ctrl-C stops", file=sys.stderr)
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    try:
-        stop.wait()
-    finally:
-        dashboard.close()
-    return 0
+    with stop_on_signals(stop):  # from the start: a Ctrl-C during start-up still closes zenoh
+        link = RemoteLink(args.api, args.connect, token=args.token or os.environ.get(TOKEN_ENV))
+        try:
+            dashboard = Dashboard(link, host=args.host, port=args.viser_port)
+        except BaseException:
+            link.close()
+            raise
+        try:
+            print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   http://{args.host}:{dashboard.port}/\n  Ctrl-C stops", file=sys.stderr)
+            while not stop.wait(0.5):  # a plain wait() would not wake for the signal handler
+                pass
+        finally:
+            dashboard.close()  # closes the link too
+    exit_now(0)  # all closed: skip the native runtimes' slow teardown, as serve does
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from twin import ConflictError, SampleBlock, TwinError, ValidationError
+from twin import ConflictError, SampleBlock, TwinError
 from twin.schedule import Schedule, run_schedule
 
 MAX_EXPERIMENT_S = 120.0
@@ -67,6 +67,10 @@ def metrics(block: SampleBlock, units: dict[str, str], wall_s: float, fault: str
     }
 
 
+def _block(result: dict[str, Any]) -> SampleBlock:
+    return SampleBlock(0, result["t"], result["data"], tuple(result["channels"]))
+
+
 @dataclass
 class Experiment:
     """One submitted experiment and, once done, its result."""
@@ -77,6 +81,7 @@ class Experiment:
     submitted_at: float = field(default_factory=time.time)
     error: str | None = None
     result: dict[str, Any] | None = None
+    metrics: dict[str, Any] | None = None
     future: Future | None = None
 
     def summary(self) -> dict[str, Any]:
@@ -84,14 +89,13 @@ class Experiment:
         if self.error:
             out["error"] = self.error
         if self.result is not None:
-            block = self.block()
-            out["metrics"] = metrics(block, self.result["units"], self.result["wall_s"], self.result["fault"])
+            out["metrics"] = self.metrics
             out["events"] = self.result["events"]
         return out
 
     def block(self) -> SampleBlock:
         assert self.result is not None
-        return SampleBlock(0, self.result["t"], self.result["data"], tuple(self.result["channels"]))
+        return _block(self.result)
 
 
 class ExperimentManager:
@@ -136,7 +140,9 @@ class ExperimentManager:
 
     def _finish(self, experiment: Experiment, future: Future) -> None:
         try:
-            experiment.result = future.result()
+            result = future.result()
+            experiment.metrics = metrics(_block(result), result["units"], result["wall_s"], result["fault"])
+            experiment.result = result
             experiment.status = "done"
         except TwinError as error:  # cannot happen after validation, but never a 500
             experiment.status, experiment.error = "failed", f"{error.field}: {error.message}"
@@ -179,4 +185,4 @@ class ExperimentManager:
             self._pool = None
 
 
-__all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S", "ValidationError"]
+__all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S"]

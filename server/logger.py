@@ -34,15 +34,12 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import queue
 import re
-import signal
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NoReturn
@@ -50,6 +47,7 @@ from typing import IO, Any, NoReturn
 import orjson
 
 from server.telemetry import Frame, parse_frame
+from server.threads import exit_now, stop_on_signals
 
 FLUSH_S = 0.2  # files are flushed at least this often while samples arrive
 MCAP_CHUNK_BYTES = 256 * 1024  # a killed logger loses at most the open MCAP chunk (~0.5 s at 1 kHz)
@@ -498,23 +496,6 @@ def _open_session(config: Any, mode: str, stop: threading.Event, endpoints: Sequ
                 return None
 
 
-@contextmanager
-def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """SIGINT/SIGTERM set ``stop``; a second Ctrl-C raises KeyboardInterrupt (files still close)."""
-
-    def handler(signum: int, _frame: Any) -> None:
-        if stop.is_set() and signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        stop.set()
-
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
-            signal.signal(sig, old)
-
-
 def run_log(args: argparse.Namespace) -> NoReturn:
     """The ``log`` command: ``record``, then end the process at once.
 
@@ -522,10 +503,7 @@ def run_log(args: argparse.Namespace) -> NoReturn:
     own teardown of the native runtimes (zenoh's tokio pools, numba's LLVM) would add another
     0.5-2 s to Ctrl-C, as in ``serve``. Call ``record`` to log in-process.
     """
-    code = record(args)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(code)
+    exit_now(record(args))
 
 
 def record(args: argparse.Namespace) -> int:
@@ -585,7 +563,7 @@ def record(args: argparse.Namespace) -> int:
 
     session = None
     try:
-        with _stop_on_signals(stop):
+        with stop_on_signals(stop):
             try:
                 session = _open_session(config, mode, stop, list(args.connect or []))
             except zenoh.ZError as error:

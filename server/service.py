@@ -20,9 +20,11 @@ from server.api import create_app
 from server.experiments import ExperimentManager
 from server.runtime import Runtime
 from server.telemetry import ZenohTelemetry, zenoh_config
+from server.threads import exit_now
 
 log = logging.getLogger(__name__)
 TOKEN_ENV = "MAGLEV_TWIN_TOKEN"
+DEFAULT_ZENOH_LISTEN = "tcp/127.0.0.1:7447"
 
 
 @dataclass
@@ -63,9 +65,8 @@ class ServiceSettings:
     def resolved_token(self) -> str | None:
         """The bearer token write endpoints require: none on loopback, else --token, the
         environment, or a fresh random one."""
-        if self.loopback_only:
-            return self.token or os.environ.get(TOKEN_ENV) or None
-        return self.token or os.environ.get(TOKEN_ENV) or secrets.token_urlsafe(18)
+        given = self.token or os.environ.get(TOKEN_ENV) or None
+        return given if given or self.loopback_only else secrets.token_urlsafe(18)
 
 
 class Service:
@@ -80,11 +81,17 @@ class Service:
         self.dashboard: Any = None
         self.app: FastAPI = create_app(self.runtime, self.experiments, token=self.token, lifespan=self.lifespan)
 
+    @property
+    def zenoh_listen(self) -> list[str]:
+        """Where the embedded peer listens: as given, else 127.0.0.1:7447 unless the twin joins
+        routers or brings its own config."""
+        s = self.settings
+        return s.zenoh_listen or ([] if s.zenoh_connect or s.zenoh_config_file else [DEFAULT_ZENOH_LISTEN])
+
     def start(self) -> None:
         s = self.settings
         if s.zenoh:
-            listen = s.zenoh_listen or ([] if s.zenoh_connect or s.zenoh_config_file else ["tcp/127.0.0.1:7447"])
-            config = zenoh_config(listen=listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
+            config = zenoh_config(listen=self.zenoh_listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
             self.telemetry = ZenohTelemetry(self.runtime, config)
         if s.dashboard:
             from web.dashboard import Dashboard
@@ -114,7 +121,7 @@ class Service:
                 lines.append("              (loopback only: the dashboard has no authentication; --dashboard-host exposes it)")
         lines.append(f"  REST API    http://{host}:{s.api_port}/api   (docs http://{host}:{s.api_port}/docs)")
         if self.telemetry is not None:
-            where = s.zenoh_listen or s.zenoh_connect or ["tcp/127.0.0.1:7447"]
+            where = self.zenoh_listen or s.zenoh_connect or [f"as configured in {s.zenoh_config_file}"]
             lines.append(f"  zenoh       {', '.join(where)}   keys maglev/{s.twin_id}/state|events|snapshot")
         if self.token:
             lines.append(f"  write endpoints need 'Authorization: Bearer {self.token}'")
@@ -143,9 +150,4 @@ def serve(settings: ServiceSettings) -> int:
         server.run()
     except KeyboardInterrupt:  # uvicorn re-raises the signal once it has shut down cleanly
         pass
-    # Everything we own is closed by now (lifespan). The interpreter's own teardown of the
-    # native runtimes (zenoh's tokio pools, LLVM) can take another 0.5-2 s; skip it so that
-    # Ctrl-C ends the service within a second.
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+    exit_now(0)  # everything we own was closed by the lifespan

@@ -196,13 +196,6 @@ class ZenohTelemetry:
     def on_event(self, event: dict[str, Any]) -> None:
         self._events.put(encode(event))
 
-    def endpoints(self) -> list[str]:
-        """Where this session listens (from the config)."""
-        try:
-            return json.loads(self.session.config.get_json("listen/endpoints"))
-        except Exception:
-            return []
-
     def close(self) -> None:
         """Stop publishing, drop the token (subscribers see it vanish) and close the session."""
         self.runtime.remove_listener(self)

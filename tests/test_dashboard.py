@@ -217,3 +217,32 @@ def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
         link.command("setpoint", {"z1": 0.01761})
     finally:
         link.close()
+
+
+def test_the_dashboard_command_serves_a_remote_twin_and_stops_on_ctrl_c(served):
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    from tests.service import free_port
+
+    port = free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "server", "dashboard", "--connect", served.zenoh_endpoint, "--api", served.api, "--viser-port", str(port)],
+        stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        def page_served() -> bool:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
+                    return response.status == 200
+            except OSError:
+                return False
+
+        assert wait_until(page_served, 60)
+    finally:
+        process.send_signal(signal.SIGINT)
+        _, stderr = process.communicate(timeout=10)
+    assert process.returncode == 0, stderr
+    assert f"http://127.0.0.1:{port}/" in stderr and "twin 'dash'" in stderr
