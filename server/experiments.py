@@ -7,6 +7,7 @@ are dropped first) and each is capped in duration, so memory stays bounded.
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import secrets
 import signal
@@ -174,15 +175,26 @@ class ExperimentManager:
         return experiment
 
     def stop(self) -> None:
-        """Stop the worker now: running experiments are abandoned (they live only in memory)."""
-        if self._pool is not None:
-            processes = list(getattr(self._pool, "_processes", {}).values())
-            self._pool.shutdown(wait=False, cancel_futures=True)
-            for process in processes:  # a worker mid-run would otherwise hold up the exit
+        """Stop the worker within about half a second: an idle worker exits on the pool's
+        sentinel, a busy one is terminated (experiments live only in memory anyway)."""
+        if self._pool is None:
+            return
+        pool, self._pool = self._pool, None
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        deadline = time.monotonic() + 0.5
+        for process in processes:
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
                 process.terminate()
-            for process in processes:
-                process.join(1.0)
-            self._pool = None
+                process.join(0.5)
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(0.5)
+        # Collect the pool now: its queues' semaphores are unlinked by their finalizers, which a
+        # fast exit (os._exit) would skip, leaving multiprocessing to warn about leaked ones.
+        del pool, processes, manager
+        gc.collect()
 
 
 __all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S"]
