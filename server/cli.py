@@ -79,20 +79,28 @@ def _load_schedule(args: argparse.Namespace) -> Any:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from server.records import write_csv
+    from twin.rigs import make_rig
     from twin.schedule import run_schedule
 
     schedule = _load_schedule(args)
     bar = ProgressBar(f"simulate {schedule.rig} {schedule.duration_s:g} s", enabled=not args.quiet)
     started = time.perf_counter()
-    block, events, sim = run_schedule(schedule, progress=bar)
-    bar.close()
-    wall = time.perf_counter() - started
     out = sys.stdout if args.out == "-" else open(args.out, "w", newline="")
+    written = 0
     try:
-        write_csv(out, block, sim.info.units)
+        units = make_rig(schedule.rig).info.units
+
+        def write(block: Any) -> None:  # stream to the file: memory stays flat on long runs
+            nonlocal written
+            write_csv(out, block, units, header=written == 0)
+            written += len(block)
+
+        _, events, sim = run_schedule(schedule, progress=bar, sink=write)
     finally:
+        bar.close()
         if out is not sys.stdout:
             out.close()
+    wall = time.perf_counter() - started
     if args.events:
         Path(args.events).write_text(json.dumps([e.as_dict() for e in events], indent=1))
     if not args.quiet:
@@ -103,7 +111,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             if name.startswith(("position/", "current/")) and math.isfinite(last[name])
         )
         print(
-            f"{schedule.rig}: {len(block)} samples, {schedule.duration_s:g} s simulated in {wall:.2f} s "
+            f"{schedule.rig}: {written} samples, {schedule.duration_s:g} s simulated and written in {wall:.2f} s "
             f"({schedule.duration_s / wall:.0f}x real time); final: {summary}; "
             f"fault: {sim.fault or 'none'}; {len(events)} events; wrote {args.out}",
             file=sys.stderr,

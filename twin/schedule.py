@@ -104,16 +104,19 @@ def run_schedule(
     *,
     progress: Callable[[float], None] | None = None,
     chunk_s: float = 1.0,
-) -> tuple[SampleBlock, list[Event], Simulator]:
+    sink: Callable[[SampleBlock], None] | None = None,
+) -> tuple[SampleBlock | None, list[Event], Simulator]:
     """Run ``schedule`` as fast as the CPU allows.
 
     Args:
         schedule: the run.
         progress: called with the fraction done (0..1) after each chunk.
         chunk_s: simulated seconds per ``Simulator.run`` call between progress reports.
+        sink: if given, receives each chunk of samples as it is produced (e.g. a file writer)
+            and nothing is kept in memory.
 
     Returns:
-        All samples, all events, and the simulator at the end.
+        All samples (None with a ``sink``), all events, and the simulator at the end.
     """
     sim = Simulator(make_rig(schedule.rig), seed=schedule.seed, settings=schedule.settings)
     rate = sim.info.tick_rate_hz
@@ -129,8 +132,12 @@ def run_schedule(
             next_command += 1
         stop = boundaries[next_command][0] if next_command < len(boundaries) else total
         stop = min(stop, sim.tick + chunk, total)
-        blocks.append(sim.run(max(1, stop - sim.tick)))
+        block = sim.run(max(1, stop - sim.tick))
+        if sink is not None:
+            sink(block)
+        else:
+            blocks.append(block)
         events.extend(sim.pop_events())
         if progress:
             progress(sim.tick / total)
-    return SampleBlock.concatenate(blocks), events, sim
+    return (SampleBlock.concatenate(blocks) if sink is None else None), events, sim
