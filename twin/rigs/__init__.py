@@ -1,15 +1,18 @@
-"""The rig registry: name -> rig factory."""
+"""The rig registry: name -> where the rig class lives.
+
+Rigs are imported when first made, so that commands which only need the names (``log``,
+``--help``) do not load numba and compile nothing.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import importlib
 
 from twin.commands import short_repr
 from twin.errors import ValidationError
 from twin.rig import Rig
-from twin.rigs.balls import BallsRig
 
-RIGS: dict[str, Callable[[], Rig]] = {"balls": BallsRig}
+RIGS: dict[str, str] = {"balls": "twin.rigs.balls:BallsRig"}
 DEFAULT_RIG = "balls"
 
 
@@ -21,4 +24,5 @@ def make_rig(name: str) -> Rig:
     """
     if not isinstance(name, str) or name not in RIGS:
         raise ValidationError("rig", f"unknown rig {short_repr(name)}; known: {', '.join(RIGS)}")
-    return RIGS[name]()
+    module, _, cls = RIGS[name].partition(":")
+    return getattr(importlib.import_module(module), cls)()
