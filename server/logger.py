@@ -304,7 +304,7 @@ class McapSink:
             message.update(zip(frame.names, row))  # orjson writes NaN as null
             publish_ns = frame.received_ns
             if frame.wall_t0 is not None and math.isfinite(t - t0):
-                publish_ns = round((frame.wall_t0 + (t - t0)) * 1e9)
+                publish_ns = round((frame.wall_t0 + ((t - t0) / frame.speed if frame.speed else 0.0)) * 1e9)
                 if not 0 <= publish_ns < 2**64:
                     publish_ns = frame.received_ns
             self._writer.add_message(

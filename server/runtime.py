@@ -45,6 +45,8 @@ class Batch:
         block: the samples (``block.seq`` is the simulator's own tick number).
         units: channel -> SI unit.
         wall_t0: Unix time at which the first sample was due in real time, s.
+        speed: simulated s per wall-clock s while these samples were paced; 0 when they were
+            not paced (stepped while paused): then every sample carries ``wall_t0``.
     """
 
     twin_id: str
@@ -54,6 +56,7 @@ class Batch:
     block: SampleBlock
     units: dict[str, str]
     wall_t0: float
+    speed: float = 1.0
 
 
 class Listener(Protocol):
@@ -70,7 +73,7 @@ MAX_BATCH_SAMPLES = 1000
 at most this many samples, so that no zenoh message grows beyond ~200 kB."""
 
 
-def _split(batch: Batch, size: int, speed: float) -> list[Batch]:
+def _split(batch: Batch, size: int) -> list[Batch]:
     n = len(batch.block)
     if n <= size:
         return [batch]
@@ -80,7 +83,7 @@ def _split(batch: Batch, size: int, speed: float) -> list[Batch]:
             batch,
             seq=batch.seq + start,
             block=SampleBlock(batch.block.seq + start, batch.block.t_s[start:start + size], batch.block.data[start:start + size], batch.block.channels),
-            wall_t0=batch.wall_t0 + (t[start] - t[0]) / speed,
+            wall_t0=batch.wall_t0 + ((t[start] - t[0]) / batch.speed if batch.speed else 0.0),
         )
         for start in range(0, n, size)
     ]
@@ -155,9 +158,12 @@ class Runtime:
         self.max_catch_up_s = max_catch_up_s
         self.run_id = secrets.token_hex(4)
         self._lock = threading.RLock()
-        # Taken under _lock and released after publishing, so that batches computed in order
-        # (loop thread, step from a REST thread) reach the listeners in that order.
-        self._publishing = threading.Lock()
+        # Batches computed in order (loop thread, step from a REST thread) reach the listeners
+        # in that order: each takes a ticket under _lock and publishes when its turn comes,
+        # waiting outside _lock so that commands and reads never wait for a listener.
+        self._turn = threading.Condition()
+        self._next_ticket = 0
+        self._serving = 0
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -300,8 +306,8 @@ class Runtime:
             batch, events = self._advance(ticks, time.perf_counter())
             self._anchor(time.perf_counter())
             reply = {"tick": self._sim.tick, "t": self._sim.t_s}
-            self._publishing.acquire()  # before releasing the lock: batches leave in seq order
-        self._publish(batch, events)
+            ticket = self._take_ticket()
+        self._publish(ticket, batch, events)
         return reply
 
     def switch_rig(self, name: str) -> dict[str, Any]:
@@ -398,13 +404,22 @@ class Runtime:
         for event in sim.pop_events():
             events.append(self._event_dict(event.kind, event.tick, event.t_s, event.data))
         wall_t0 = time.time() - (now - self._due(first_tick)) if self._running else time.time()
-        return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0), events
+        speed = self._speed if self._running else 0.0
+        return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0, speed), events
 
-    def _publish(self, batch: Batch | None, events: list[dict[str, Any]]) -> None:
-        """Hand a batch to the listeners; the caller holds ``_publishing`` (released here)."""
+    def _take_ticket(self) -> int:
+        """Call under ``_lock``: the publishing turn of what was just computed."""
+        ticket = self._next_ticket
+        self._next_ticket += 1
+        return ticket
+
+    def _publish(self, ticket: int, batch: Batch | None, events: list[dict[str, Any]]) -> None:
+        """Hand a batch and events to the listeners, in ticket (= seq) order."""
+        with self._turn:
+            self._turn.wait_for(lambda: self._serving == ticket)
         try:
             listeners = list(self._listeners)
-            parts = _split(batch, MAX_BATCH_SAMPLES, self._speed) if batch is not None else []
+            parts = _split(batch, MAX_BATCH_SAMPLES) if batch is not None else []
             for listener in listeners:
                 try:
                     for event in events:
@@ -414,7 +429,9 @@ class Runtime:
                 except Exception:  # a broken listener must never stop the twin
                     log.exception("listener %r failed", listener)
         finally:
-            self._publishing.release()
+            with self._turn:
+                self._serving += 1
+                self._turn.notify_all()
 
     def _loop(self) -> None:
         name_os_thread()
@@ -456,7 +473,7 @@ class Runtime:
                 events, self._pending_events = self._pending_events, []
             self.frames += 1
             self._frames.append((now, self._sim_total_s))
-            self._publishing.acquire()  # before releasing the lock: batches leave in seq order
-        self._publish(batch, events)
+            ticket = self._take_ticket()
+        self._publish(ticket, batch, events)
         work = time.thread_time() - cpu0
         self._cpu.append(work)

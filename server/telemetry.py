@@ -88,7 +88,7 @@ def encode_state(batch: Batch) -> bytes:
         {
             "twin": batch.twin_id, "rig": batch.rig, "run": batch.run_id, "seq": batch.seq,
             "t": batch.block.t_s, "channels": dict(zip(batch.block.channels, columns)),
-            "units": batch.units, "wall_t0": batch.wall_t0,
+            "units": batch.units, "wall_t0": batch.wall_t0, "speed": batch.speed,
         },
         option=orjson.OPT_SERIALIZE_NUMPY,
     )
@@ -113,6 +113,7 @@ class Frame:
     units: dict[str, str]
     wall_t0: float | None
     received_ns: int
+    speed: float = 1.0  # pacing of these samples; 0: stepped while paused (all due at wall_t0)
 
     def __len__(self) -> int:
         return len(self.t)
@@ -140,17 +141,20 @@ def parse_frame(data: dict[str, Any], key: str, received_ns: int) -> Frame:
     for name, column in columns.items():
         if not isinstance(column, list) or len(column) != len(t):
             raise ValueError(f"channel {name!r} does not match t in length")
+        if not all(v is None or (isinstance(v, int | float) and not isinstance(v, bool)) for v in column):
+            raise ValueError(f"channel {name!r} holds a value that is not a number or null")
     try:  # None -> NaN; anything that is not a number is refused here, before it reaches a file
         times = np.array(t, dtype=float)
         values = np.array(list(columns.values()), dtype=float).T.reshape(len(t), len(columns))
     except (TypeError, ValueError) as error:
         raise ValueError(f"non-numeric value: {error}") from None
-    wall_t0 = data.get("wall_t0")
+    wall_t0, speed = data.get("wall_t0"), data.get("speed", 1.0)
     return Frame(
         twin=str(data.get("twin") or twin_from_key(key)), run=str(data.get("run") or ""), rig=str(data.get("rig") or ""),
         seq=seq, t=times, names=tuple(columns), data=values, units=dict(data.get("units") or {}),
         wall_t0=float(wall_t0) if isinstance(wall_t0, int | float) and not isinstance(wall_t0, bool) else None,
         received_ns=received_ns,
+        speed=float(speed) if isinstance(speed, int | float) and not isinstance(speed, bool) and speed >= 0 else 1.0,
     )
 
 

@@ -157,3 +157,22 @@ def test_concurrent_steps_reach_listeners_in_seq_order(runtime):
     seqs = [b.seq for b in slow.batches]
     assert seqs == sorted(seqs) and len(seqs) == 80
     assert all(b.seq + len(b.block) == c.seq for b, c in zip(slow.batches, slow.batches[1:]))
+
+
+def test_a_slow_listener_never_blocks_commands_or_reads(runtime):
+    class SlowReader(Collector):
+        def on_samples(self, batch) -> None:
+            time.sleep(0.3)
+            super().on_samples(batch)
+
+    runtime.add_listener(SlowReader())
+    runtime.set_run(running=False)
+    runtime.start()
+    stepper = threading.Thread(target=lambda: [runtime.step(10) for _ in range(3)])
+    stepper.start()
+    time.sleep(0.1)
+    started = time.perf_counter()
+    runtime.status()
+    runtime.submit(SetSetpoint({"z1": 0.0175}))
+    assert time.perf_counter() - started < 0.1  # not waiting for the listener
+    stepper.join()

@@ -113,9 +113,15 @@ class RemoteLink:
         self.session = zenoh.open(zenoh_config(mode="client", connect=zenoh_connect))
         self._sub = self.session.declare_subscriber(state_key(self.twin_id), self._on_state)
 
-    def _new_ring(self, rig: str) -> Any:
-        info = _catalog(rig)
-        return SampleRing(int(self.buffer_s * info.tick_rate_hz), info.channel_names)
+    def _new_ring(self, rig: str, channels: tuple[str, ...] | None = None) -> Any:
+        """A ring for ``rig``'s samples; ``channels`` as the messages name them (default: the
+        rig's catalog)."""
+        try:
+            info = _catalog(rig)
+            rate, names = info.tick_rate_hz, info.channel_names
+        except TwinError:  # a rig this version does not know: size the ring for 1 kHz
+            rate, names = 1000.0, ()
+        return SampleRing(int(self.buffer_s * rate), channels or names)
 
     def _on_state(self, sample: Any) -> None:
         try:
@@ -126,7 +132,7 @@ class RemoteLink:
         block = SampleBlock(frame.seq, frame.t, frame.data, frame.names)
         with self._lock:
             if frame.names != self._ring.channels:
-                self._ring = self._new_ring(frame.rig)
+                self._ring = self._new_ring(frame.rig, frame.names)
             self._rig = frame.rig
             self._ring.append(frame.seq, block)
 
@@ -158,7 +164,7 @@ class RemoteLink:
 
     def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
         with self._lock:
-            rate = _catalog(self._rig).tick_rate_hz
+            rate = self._ring.capacity / self.buffer_s
             _, t, data = self._ring.latest(max(1, int(seconds * rate)))
             return t, data, self._ring.channels
 
