@@ -174,7 +174,6 @@ class Stream:
     target: str  # file name (CSV) or MCAP topic
     first_seq: int
     last_seq: int = -1
-    samples: int = 0
     handle: Any = None  # the sink's own state (open file, channel id)
 
 
@@ -395,7 +394,6 @@ class Logger:
         counts.samples += len(frame)
         stream = self._stream_for(frame)
         self.sink.write(stream, frame)
-        stream.samples += len(frame)
         stream.last_seq = frame.seq + len(frame) - 1
 
     def _stream_for(self, frame: Frame) -> Stream:

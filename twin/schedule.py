@@ -87,7 +87,7 @@ class Schedule:
             if not 0 <= t <= duration:
                 raise ValidationError(f"{where}.t", f"must be a time in [0, {duration:g}] s, got {t:g}")
             try:
-                timed.append((float(t), command_from_dict(entry)))
+                timed.append((t, command_from_dict(entry)))
             except TwinError as error:
                 raise type(error)(f"{where}.{error.field}", error.message) from None
         timed.sort(key=lambda item: item[0])
@@ -96,7 +96,7 @@ class Schedule:
                 state = apply_command(rig.info, state, command)
             except TwinError as error:
                 raise type(error)(f"commands[{i}].{error.field}", error.message) from None
-        return Schedule(rig_name, float(duration), seed, dict(settings), tuple(timed))
+        return Schedule(rig_name, duration, seed, dict(settings), tuple(timed))
 
 
 def run_schedule(
