@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from twin import Simulator, make_rig
+from twin import Disturb, Simulator, make_rig
 from twin.analysis import linearize
 from twin.rigs.balls import BallsParams, pm_target_force, single_equilibria
 
@@ -99,13 +99,17 @@ def test_fig7_no_suspension_between_31_and_67_a_per_m_at_18_1_mm(k1):
 
 def test_indirect_alpha_reaches_references_and_current_returns_to_i0():
     sim, block = run({"mode": "indirect"}, 3.0)
-    assert sim.settings.gain == {"i0": 0.40, "k1": 70.0, "k2": 6.5, "k3": 0.13, "k4": -2.5}
-    assert sim.settings.setpoint == {"z1": 17.41 * MM, "z2": 35.89 * MM}
+    gains, setpoint = dict(sim.settings.gain), dict(sim.settings.setpoint)
+    # The user commands the target at Table 2 alpha's 35.89 mm; the PM reference and I0 are the
+    # equilibrium of eq. (4) there: Table 2's 17.41 mm and 0.40 A to the digits printed.
+    assert {k: v for k, v in gains.items() if k != "i0"} == {"k1": 70.0, "k2": 6.5, "k3": 0.13, "k4": -2.5}
+    assert gains["i0"] == pytest.approx(0.40, abs=0.5e-3) and setpoint["z2"] == 35.89 * MM
+    assert setpoint["z1"] == pytest.approx(17.41 * MM, abs=0.005 * MM)
     z1, z2, current = (block.column(n) for n in ("position/z1", "position/z2", "current/coil"))
-    # The residual 1.5e-5 N of the PM's balance (see test_masses...) leaves ~10 um offsets.
-    assert z1[-1] == pytest.approx(17.41 * MM, abs=20e-6)
-    assert z2[-1] == pytest.approx(35.89 * MM, abs=20e-6)
-    assert current[-1] == pytest.approx(0.40, abs=1e-3)
+    # Derived references are an exact equilibrium: both bodies settle on them.
+    assert z1[-1] == pytest.approx(setpoint["z1"], abs=1e-6)
+    assert z2[-1] == pytest.approx(35.89 * MM, abs=1e-6)
+    assert current[-1] == pytest.approx(gains["i0"], abs=1e-5)
     # Figs. 8-9: the PM approaches the target first, then the target is levitated.
     lift = np.flatnonzero(z2 < z2[0] - 1e-6)[0]
     assert np.max(z1[:lift]) > z1[0] + 0.5 * MM
@@ -141,8 +145,9 @@ def test_a_dropped_pm_is_a_fault_not_a_crash_and_reset_recovers():
 
     sim.submit(Disturb({"force/pm": 0.05}, 0.2))  # twice the PM's weight, downward
     block = sim.run_for(1.0)
-    assert sim.fault.startswith("dropped")
-    assert [e.kind for e in sim.events][-1] == "fault"
+    assert sim.fault.startswith("dropped") and sim.faults == ["pm_dropped"]
+    faults = [e for e in sim.events if e.kind == "fault"]
+    assert [e.data["raised"] for e in faults] == [["pm_dropped"]]
     present = [n for n in sim.info.channel_names if not n.endswith("z2") and n != "gap/pm_target"]
     assert all(np.all(np.isfinite(block.column(n))) for n in present)
     assert block.column("current/coil")[-1] == 0.0
@@ -158,8 +163,10 @@ def test_contacts_keep_bodies_apart_and_finite():
     z1 = block.column("position/z1")
     assert np.all(z1 >= P.r1_m - 1e-12) and z1[-1] == pytest.approx(P.r1_m)
     assert np.all(np.isfinite(block.data[:, [0, 2, 4, 12]]))
-    # Indirect with the PM falling onto the target: the target never enters the PM.
-    sim, block = run({"mode": "indirect", "gains.i0": 0.0, "gains.k1": 0.0, "gains.k4": 0.0}, 1.0)
+    # Indirect with the PM pushed down onto the target: the target never enters the PM.
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False, "mode": "indirect"})
+    sim.submit(Disturb({"force/pm": 0.05}, 0.5))
+    block = sim.run_for(1.0)
     assert np.all(block.column("gap/pm_target") >= -1e-12)
     assert np.all(np.isfinite(block.data))
 
@@ -180,24 +187,26 @@ def test_a_pm_pressed_by_the_target_against_the_em_face_stays_out_of_it():
     from twin.rigs.balls import _resolve_contacts
 
     rig = make_rig("balls")
-    k = rig._constants_for(Simulator(rig, settings={"mode": "indirect"}).settings)
-    x = np.array([5.01 * MM, 13.51 * MM, -0.1, -0.5])  # target overlapping a PM at the face
-    _resolve_contacts(x, True, k)
+    k, _ = rig.prepared(Simulator(rig, settings={"mode": "indirect"}).settings)
+    x, v = np.array([5.01 * MM, 13.51 * MM]), np.array([-0.1, -0.5])  # target overlapping a PM at the face
+    _resolve_contacts(x, v, True, k)
     assert x[0] >= P.r1_m and x[1] - x[0] >= P.r1_m + P.r2_m - 1e-15
-    assert x[2] == 0.0 and x[3] == 0.0
+    assert v[0] == 0.0 and v[1] == 0.0
 
 
 def test_a_pm_released_below_the_targets_top_starts_resting_on_it_and_falls_onto_it():
-    sim, block = run({"mode": "indirect", "params.initial_z1_m": 25 * MM, "params.target_stand_z_m": 28 * MM}, 0.01)
+    sim, block = run({"mode": "indirect", "setpoint.z2": 31 * MM, "params.initial_z1_m": 25 * MM, "params.target_stand_z_m": 32 * MM}, 0.01)
     assert np.all(block.column("gap/pm_target") >= -1e-12)
     # A PM that drops in indirect mode comes to rest on the target, not through it.
-    sim, block = run({"mode": "indirect", "params.target_stand_z_m": 40 * MM, "params.current_limit_a": 0.1}, 1.0)
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False, "mode": "indirect", "params.target_stand_z_m": 40 * MM})
+    sim.submit(Disturb({"force/pm": 0.05}, 0.5))
+    block = sim.run_for(1.0)
     assert sim.fault.startswith("dropped")
     assert np.all(block.column("gap/pm_target") >= -1e-12)
 
 
 def test_a_target_falling_beyond_its_sensor_window_is_dropped():
-    sim, block = run({"mode": "indirect", "params.target_stand_z_m": 48 * MM, "gains.i0": 0.0, "gains.k1": 0.0, "gains.k4": 0.0}, 1.0)
+    sim, block = run({"mode": "indirect", "params.target_stand_z_m": 48 * MM}, 1.0)
     assert sim.fault == "dropped: target left its sensor window"
     assert np.all(np.isfinite(block.data))
 

@@ -49,6 +49,8 @@ class SettingSpec:
     default: float
     description: str
     kind: SettingKind = "float"
+    derived: bool = False
+    """Computed by the rig from other settings (``Rig.complete_settings``): shown, never set."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -59,7 +61,25 @@ class SettingSpec:
             "default": self.default,
             "description": self.description,
             "kind": self.kind,
+            "derived": self.derived,
         }
+
+
+@dataclass(frozen=True)
+class FlagSpec:
+    """One named fault or alarm: a bit of the ``fault`` or ``alarm`` channel.
+
+    Faults latch until a reset (the amplifier trips); alarms are raised and cleared by the rig
+    tick by tick (a saturated amplifier, a body resting on a stop). Bit ``k`` of the channel is
+    the k-th flag of its tuple in ``RigInfo``.
+
+    Attributes:
+        name: short machine name (``"pm_dropped"``).
+        text: what it means, for humans.
+    """
+
+    name: str
+    text: str
 
 
 @dataclass(frozen=True)
@@ -71,12 +91,22 @@ class ModeSpec:
         description: what the mode does.
         setpoints: the setpoint axes commanded in this mode, with travel limits.
         gains: the controller gains of this mode, with their ranges.
+        shares: name of another mode whose setpoints and gains this mode uses (LAMSTF's
+            ``digital`` designs from the same omega/zeta as ``analog``); empty: its own.
+        absent: channels that have no value in this mode (a body not on the rig): NaN.
     """
 
     name: str
     description: str
     setpoints: tuple[SettingSpec, ...]
     gains: tuple[SettingSpec, ...]
+    shares: str = ""
+    absent: tuple[str, ...] = ()
+
+    @property
+    def settings_key(self) -> str:
+        """Key of this mode's setpoints and gains in ``Settings`` (shared modes share one)."""
+        return self.shares or self.name
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -84,6 +114,8 @@ class ModeSpec:
             "description": self.description,
             "setpoints": [s.as_dict() for s in self.setpoints],
             "gains": [g.as_dict() for g in self.gains],
+            "shares": self.shares,
+            "absent": list(self.absent),
         }
 
 
@@ -102,6 +134,9 @@ class RigInfo:
         params: model settings, applied at the next reset.
         disturbances: inputs a disturbance command may set (forces, N), for a duration.
         max_disturbance_s: longest accepted disturbance, s.
+        faults: latching faults, bit k of the ``fault`` channel is ``faults[k]``.
+        alarms: non-latching alarms, bit k of the ``alarm`` channel is ``alarms[k]``.
+        max_speed: largest real-time speed factor the live twin accepts for this rig.
     """
 
     name: str
@@ -114,12 +149,29 @@ class RigInfo:
     params: tuple[SettingSpec, ...]
     disturbances: tuple[SettingSpec, ...] = ()
     max_disturbance_s: float = 1.0
+    faults: tuple[FlagSpec, ...] = ()
+    alarms: tuple[FlagSpec, ...] = ()
+    max_speed: float = 100.0
     _index: dict[str, int] = field(default_factory=dict, init=False, repr=False, compare=False)
     _units: dict[str, str] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         self._index.update({c.name: i for i, c in enumerate(self.channels)})
         self._units.update({c.name: c.unit for c in self.channels})
+        for kind, flags in (("fault", self.faults), ("alarm", self.alarms)):
+            if len(flags) > 52:  # a float64 channel holds 53 exact bits
+                raise ValueError(f"{self.name}: at most 52 {kind} flags")
+
+    @staticmethod
+    def flag_names(flags: tuple[FlagSpec, ...], bits: float | int) -> list[str]:
+        """Names of the flags set in ``bits`` (a ``fault`` or ``alarm`` channel value)."""
+        value = int(bits)
+        return [f.name for k, f in enumerate(flags) if value >> k & 1]
+
+    @staticmethod
+    def flag_bit(flags: tuple[FlagSpec, ...], name: str) -> int:
+        """The bit value (1 << k) of flag ``name``."""
+        return 1 << [f.name for f in flags].index(name)
 
     @property
     def dt_s(self) -> float:
@@ -142,6 +194,11 @@ class RigInfo:
     def channel_index(self, name: str) -> int:
         """Column of channel ``name`` in a sample block."""
         return self._index[name]
+
+    def setting_spec(self, mode: str, group: str, name: str) -> SettingSpec | None:
+        """The spec of ``setpoint.<name>`` or ``gains.<name>`` in ``mode`` (None if absent)."""
+        specs = self.mode(mode).setpoints if group == "setpoint" else self.mode(mode).gains
+        return next((s for s in specs if s.name == name), None)
 
     def mode(self, name: str) -> ModeSpec:
         for m in self.modes:
@@ -167,4 +224,7 @@ class RigInfo:
             "params": [p.as_dict() for p in self.params],
             "disturbances": [d.as_dict() for d in self.disturbances],
             "max_disturbance_s": self.max_disturbance_s,
+            "faults": [{"name": f.name, "text": f.text} for f in self.faults],
+            "alarms": [{"name": f.name, "text": f.text} for f in self.alarms],
+            "max_speed": self.max_speed,
         }

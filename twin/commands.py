@@ -8,12 +8,47 @@ and changes nothing. The simulator applies accepted commands at the next tick bo
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol
 
 from twin.catalog import RigInfo, SettingSpec
 from twin.errors import ConflictError, ValidationError
+
+
+class FrozenMap(Mapping):
+    """An immutable, hashable mapping (name -> number or nested FrozenMap), so that ``Settings``
+    can key a rig's cache of derived data (c2d matrices, filter taps, matrix inverses)."""
+
+    __slots__ = ("_data", "_hash")
+
+    def __init__(self, data: Mapping[str, Any] | None = None) -> None:
+        self._data = dict(data or {})
+        self._hash: int | None = None
+
+    def __getitem__(self, key: str) -> Any:
+        return self._data[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._data)
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def __hash__(self) -> int:
+        if self._hash is None:
+            self._hash = hash(frozenset(self._data.items()))
+        return self._hash
+
+    def __repr__(self) -> str:
+        return f"FrozenMap({self._data!r})"
+
+
+def freeze(mapping: Mapping[str, Any]) -> FrozenMap:
+    """``mapping`` as a FrozenMap, nested mappings frozen too."""
+    if isinstance(mapping, FrozenMap):
+        return mapping
+    return FrozenMap({k: freeze(v) if isinstance(v, Mapping) else v for k, v in mapping.items()})
 
 
 @dataclass(frozen=True)
@@ -62,11 +97,13 @@ Command = SetSetpoint | SetMode | SetGains | SetParams | Disturb | Reset
 
 @dataclass(frozen=True)
 class Settings:
-    """Everything adjustable about a twin, at one instant.
+    """Everything adjustable about a twin, at one instant: immutable and hashable, so that a
+    rig can prepare derived data once per change of settings (``Rig.prepared``).
 
     Attributes:
         mode: current controller mode.
-        setpoints: per mode, axis name -> setpoint in the axis unit.
+        setpoints: per mode, axis name -> setpoint in the axis unit (modes that share their
+            settings hold the same values).
         gains: per mode, gain name -> value in the gain unit.
         params: param name -> value as it will be after the next reset.
         active_params: param name -> value in effect since the last reset.
@@ -76,7 +113,11 @@ class Settings:
     setpoints: Mapping[str, Mapping[str, float]]
     gains: Mapping[str, Mapping[str, float]]
     params: Mapping[str, float]
-    active_params: Mapping[str, float] = field(default_factory=dict)
+    active_params: Mapping[str, float] = field(default_factory=FrozenMap)
+
+    def __post_init__(self) -> None:
+        for name in ("setpoints", "gains", "params", "active_params"):
+            object.__setattr__(self, name, freeze(getattr(self, name)))
 
     @property
     def setpoint(self) -> Mapping[str, float]:
@@ -97,16 +138,33 @@ class Settings:
         return out
 
 
-def default_settings(info: RigInfo) -> Settings:
-    """Settings of a freshly built twin: the paper's values from the catalog."""
+class SettingsRig(Protocol):
+    """What command validation needs of a rig (``twin.rig.Rig`` provides it)."""
+
+    info: RigInfo
+
+    def complete_settings(self, settings: Settings, changed: frozenset[str], check: bool = True) -> Settings: ...
+
+
+ALL_CHANGED = frozenset({"*"})
+"""``changed`` for a rig's ``complete_settings`` when every setting is new (defaults, reset)."""
+
+
+def default_settings(rig: SettingsRig) -> Settings:
+    """Settings of a freshly built twin: the paper's values from the catalog, with the
+    rig's derived settings computed from them."""
+    info = rig.info
     params = {p.name: p.default for p in info.params}
-    return Settings(
+    settings = Settings(
         mode=info.default_mode,
         setpoints={m.name: {s.name: s.default for s in m.setpoints} for m in info.modes},
         gains={m.name: {g.name: g.default for g in m.gains} for m in info.modes},
         params=params,
         active_params=dict(params),
     )
+    for mode in info.modes:  # each mode's derived settings, whichever mode starts
+        settings = rig.complete_settings(replace(settings, mode=mode.name), ALL_CHANGED)
+    return replace(settings, mode=info.default_mode)
 
 
 def finite_number(field_name: str, value: Any) -> float:
@@ -157,6 +215,7 @@ def _check_values(
     values: Any,
     specs: tuple[SettingSpec, ...],
     elsewhere: Mapping[str, str] | None = None,
+    settable_only: bool = False,
 ) -> dict[str, float]:
     if not isinstance(values, Mapping) or not values:
         raise ValidationError(group, "expected a non-empty object of name: value")
@@ -170,6 +229,8 @@ def _check_values(
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
             known = ", ".join(sorted(by_name)) or "none"
             raise ValidationError(field_name, f"unknown name {short_repr(name)}; known: {known}")
+        if settable_only and spec.derived:
+            raise ConflictError(field_name, f"is derived by the rig, not set: {spec.description}")
         checked[name] = check_value(field_name, value, spec)
     return checked
 
@@ -178,41 +239,81 @@ def _other_modes(info: RigInfo, mode: str, attribute: str) -> dict[str, str]:
     return {s.name: m.name for m in info.modes if m.name != mode for s in getattr(m, attribute)}
 
 
-def apply_command(info: RigInfo, settings: Settings, command: Command) -> Settings:
+def _set_group(info: RigInfo, table: Mapping[str, Mapping[str, float]], mode: str, values: Mapping[str, float]) -> dict:
+    """``table`` with ``values`` merged into ``mode``'s entry and every mode sharing it."""
+    key = info.mode(mode).settings_key
+    merged = {**table[mode], **values}
+    return {**table, **{m.name: merged for m in info.modes if m.settings_key == key}}
+
+
+def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, check: bool = True) -> Settings:
     """Validate ``command`` against the rig and return the settings it leads to.
 
-    Reset and Disturb leave the settings as they are (the simulator acts on them) except that a
-    reset makes the pending params active.
+    Each field is checked against the catalog, then the rig completes the result (derived
+    settings, cross-field checks: ``Rig.complete_settings``; ``check=False`` derives without
+    the cross-field checks, for a step inside ``apply_commands``). Reset and Disturb leave the
+    settings as they are (the simulator acts on them) except that a reset makes the pending
+    params active.
 
     Raises:
         ValidationError: the command is malformed (names the field).
-        ConflictError: the command does not fit the current mode.
+        ConflictError: the command does not fit the current mode, sets a derived setting, or
+            leads to settings the rig cannot hold (names the field).
     """
+    info = rig.info
     mode = info.mode(settings.mode)
     if isinstance(command, SetSetpoint):
-        values = _check_values("setpoint", command.values, mode.setpoints, _other_modes(info, mode.name, "setpoints"))
-        setpoints = {**settings.setpoints, mode.name: {**settings.setpoint, **values}}
-        return replace(settings, setpoints=setpoints)
+        values = _check_values("setpoint", command.values, mode.setpoints, _other_modes(info, mode.name, "setpoints"), True)
+        new = replace(settings, setpoints=_set_group(info, settings.setpoints, mode.name, values))
+        return rig.complete_settings(new, frozenset(f"setpoint.{k}" for k in values), check)
     if isinstance(command, SetGains):
-        values = _check_values("gains", command.values, mode.gains, _other_modes(info, mode.name, "gains"))
-        gains = {**settings.gains, mode.name: {**settings.gain, **values}}
-        return replace(settings, gains=gains)
+        values = _check_values("gains", command.values, mode.gains, _other_modes(info, mode.name, "gains"), True)
+        new = replace(settings, gains=_set_group(info, settings.gains, mode.name, values))
+        return rig.complete_settings(new, frozenset(f"gains.{k}" for k in values), check)
     if isinstance(command, SetMode):
         if not isinstance(command.mode, str) or command.mode not in info.mode_names:
             raise ValidationError("mode", f"unknown mode {short_repr(command.mode)}; known: {', '.join(info.mode_names)}")
-        return replace(settings, mode=command.mode)
+        return rig.complete_settings(replace(settings, mode=command.mode), frozenset({"mode"}), check)
     if isinstance(command, SetParams):
         values = _check_values("params", command.values, info.params)
-        return replace(settings, params={**settings.params, **values})
+        new = replace(settings, params={**settings.params, **values})
+        return rig.complete_settings(new, frozenset(f"params.{k}" for k in values), check)
     if isinstance(command, Disturb):
         _check_values("disturbance", command.values, info.disturbances)
         duration = SettingSpec("duration_s", "s", 0.0, info.max_disturbance_s, 0.0, "")
         if check_value("disturbance.duration_s", command.duration_s, duration) <= 0.0:
             raise ValidationError("disturbance.duration_s", "must be positive")
         return settings
-    if isinstance(command, Reset):
-        return replace(settings, active_params=dict(settings.params))
+    if isinstance(command, Reset):  # derived settings may follow the params made active
+        return rig.complete_settings(replace(settings, active_params=settings.params), frozenset({"reset"}))
     raise ValidationError("command", f"unknown command {command!r}")
+
+
+def apply_commands(rig: SettingsRig, settings: Settings, commands: list[Command]) -> list[Settings]:
+    """Apply ``commands`` as one unit (``PATCH /twin/settings``, ``--set``, a schedule's initial
+    settings): each field is validated as it comes, the rig's cross-field checks run once on the
+    result, so the order of the fields does not matter. Returns the settings after each command.
+
+    Raises:
+        ValidationError, ConflictError: as ``apply_command``; the unit is refused as a whole.
+    """
+    steps, changed = [], set()
+    for command in commands:
+        settings = apply_command(rig, settings, command, check=False)
+        steps.append(settings)
+        changed |= {f"{group}.{k}" if k else group for group, k in command_fields(command)}
+    if steps:
+        steps[-1] = rig.complete_settings(steps[-1], frozenset(changed), True)
+    return steps
+
+
+def command_fields(command: Command) -> list[tuple[str, str]]:
+    """(group, name) of the settings a command sets (``("mode", "")`` for a mode switch)."""
+    if isinstance(command, SetMode):
+        return [("mode", "")]
+    groups = {SetSetpoint: "setpoint", SetGains: "gains", SetParams: "params"}
+    group = groups.get(type(command))
+    return [(group, k) for k in command.values] if group and isinstance(command.values, Mapping) else []
 
 
 SETTING_GROUPS = ("mode", "setpoint", "gains", "params")

@@ -28,3 +28,9 @@ class ValidationError(TwinError):
 
 class ConflictError(TwinError):
     """The input is well formed but does not fit the current rig, mode or state."""
+
+
+class RigFailure(TwinError):
+    """A rig raised inside ``advance`` (a numba error, a LinAlgError): a bug or a state its
+    numerics cannot handle, not bad input. The simulator records it as the fault ``internal``
+    and refuses to advance until a reset; the runtime pauses and stays up."""

@@ -1,21 +1,34 @@
 """The rig contract: what every rig module under ``twin/rigs/`` provides.
 
 A rig is frozen parameters plus functions of explicit state (CONVENTIONS.md 1): the simulator
-owns the state array and hands it in; the rig never keeps mutable state of its own. ``advance``
-runs whole controller ticks and everything inside them (sensor chains faster than the
-controller, computational delays, plant substeps), so that rigs with very different timing fit
-one simulator.
+owns the state array and hands it in; the rig never keeps mutable state of its own, only a
+cache of data derived from settings (``prepared``). ``advance`` runs whole controller ticks and
+everything inside them (sensor chains faster than the controller, computational delays, plant
+substeps), so that rigs with very different timing fit one simulator.
+
+What a rig declares (the conformance suite, ``tests/test_conformance.py``, checks each):
+
+- ``info``: the catalog (channels, modes, gains, params, disturbances, faults, alarms);
+- ``state_names``: the full simulator state (plant, controller memory, ``fault`` word);
+- ``plant_state_names`` / ``input_names``: the continuous plant for analysis;
+- per tick, the channels ``mode``, ``fault`` (latching bits, ``info.faults``) and ``alarm``
+  (bits raised and cleared tick by tick, ``info.alarms``);
+- about an operating point, its controller as a linear system (``ControllerModel``), once
+  continuous (the paper's analysis) and once as the twin samples it (``sampled_controller``).
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from twin.blocks import zoh
 from twin.catalog import RigInfo
-from twin.commands import Settings
+from twin.commands import Settings, default_settings
 
 
 @dataclass(frozen=True)
@@ -31,21 +44,116 @@ class OperatingPoint:
     inputs: np.ndarray
 
 
-class Rig(ABC):
-    """One rig: its catalog, its tick function and its linear analysis hooks.
+@dataclass(frozen=True)
+class ControllerModel:
+    """A controller about its operating point, as a linear system from the plant's measured
+    outputs to its actuator inputs (deviations from the operating point, SI units).
 
-    Subclasses set ``info``, ``state_names`` (the full simulator state: plant, controller memory,
-    fault code), ``plant_state_names`` and ``input_names`` (the continuous plant for analysis),
-    and ``fault_names`` (fault code -> text; 0 means no fault). Every rig publishes the channels
-    ``mode`` (index into ``info.modes``) and ``fault`` (code).
+    Continuous (``dt_s`` None): xc' = A xc + B y, du = C xc + D y.
+    Discrete (period ``dt_s``): xc[k+1] = A xc[k] + B y[k], du[k] = C xc[k] + D y[k], with
+    y[k] sampled at the start of period k and du[k] applied ``delay_s`` later, held for a period.
+
+    Attributes:
+        a, b, c, d: the state-space matrices (A may be 0 x 0: a static gain).
+        measured: y = measured @ x, rows over the plant states taking part in the analysis.
+        dt_s: sampling period, s; None for a continuous controller.
+        delay_s: computational delay between sampling and output, s (0 <= delay < dt).
+        state_names: names of the controller states, for reports.
     """
+
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    d: np.ndarray
+    measured: np.ndarray
+    dt_s: float | None = None
+    delay_s: float = 0.0
+    state_names: tuple[str, ...] = ()
+
+    @staticmethod
+    def static(gain: np.ndarray, measured: np.ndarray, dt_s: float | None = None, delay_s: float = 0.0) -> ControllerModel:
+        """A static gain du = gain @ y (no controller states)."""
+        gain = np.atleast_2d(np.asarray(gain, float))
+        m, p = gain.shape
+        return ControllerModel(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((m, 0)), gain, np.asarray(measured, float), dt_s, delay_s)
+
+    @property
+    def order(self) -> int:
+        return self.a.shape[0]
+
+    def discretized(self, dt_s: float, delay_s: float = 0.0) -> ControllerModel:
+        """This continuous controller sampled by a zero-order hold at ``dt_s``
+        (scipy.signal.cont2discrete), as a digital implementation of it runs."""
+        if self.dt_s is not None:
+            raise ValueError("already discrete")
+        phi, gamma = zoh(self.a, self.b, dt_s)
+        return ControllerModel(phi, gamma, self.c, self.d, self.measured, dt_s, delay_s, self.state_names)
+
+
+@dataclass(frozen=True)
+class FaultScenario:
+    """How to provoke one fault, for the conformance suite: settings applied before t = 0, then
+    commands (a schedule's ``commands`` entries, with ``t`` in s), over ``duration_s``."""
+
+    settings: Mapping[str, Any] = field(default_factory=dict)
+    commands: tuple[Mapping[str, Any], ...] = ()
+    duration_s: float = 1.0
+
+
+class Rig(ABC):
+    """One rig: its catalog, its tick function and its analysis hooks (see the module doc)."""
 
     info: RigInfo
     state_names: tuple[str, ...]
     plant_state_names: tuple[str, ...]
     input_names: tuple[str, ...]
-    fault_names: dict[int, str]
+    equilibrium_tolerance: float = 1e-6
+    """Largest |plant_rhs| (SI units per second) accepted at an operating point."""
+    prepared_cache_size: int = 16
 
+    # ---------------------------------------------------------------------- settings hooks
+    def complete_settings(self, settings: Settings, changed: frozenset[str], check: bool = True) -> Settings:
+        """Derived settings and cross-field checks, after each accepted command.
+
+        Args:
+            settings: the settings the command leads to, each field already in range.
+            changed: dotted names the command set (``{"gains.k1"}``, ``{"mode"}``, ``{"reset"}``,
+                or ``{"*"}`` for defaults).
+            check: False inside a unit of commands (``apply_commands``): derive what can be
+                derived and raise nothing; the unit's last call checks.
+
+        Returns:
+            ``settings`` with derived values filled in (default: unchanged).
+
+        Raises:
+            ConflictError: naming the field, where the combination cannot be held. Never for
+                ``{"reset"}``: a reset always succeeds.
+        """
+        return settings
+
+    def on_mode_change(self, state: np.ndarray, settings: Settings) -> tuple[np.ndarray, Settings]:
+        """State and settings right after switching to ``settings.mode`` (bumpless transfer may
+        rewrite a setpoint); by default the plant carries on and the settings stay."""
+        return state, settings
+
+    def prepared(self, settings: Settings) -> Any:
+        """``prepare(settings)``, computed once per distinct settings (they are hashable)."""
+        cache: dict[Settings, Any] = self.__dict__.setdefault("_prepared_cache", {})
+        try:
+            return cache[settings]
+        except KeyError:
+            pass
+        if len(cache) >= self.prepared_cache_size:
+            cache.pop(next(iter(cache)))
+        value = cache[settings] = self.prepare(settings)
+        return value
+
+    def prepare(self, settings: Settings) -> Any:
+        """Data derived from settings that ``advance`` needs (coefficient arrays, c2d matrices,
+        filter taps); called through ``prepared``. Default: none."""
+        return None
+
+    # ---------------------------------------------------------------------------- running
     @abstractmethod
     def initial_state(self, settings: Settings) -> np.ndarray:
         """Full simulator state after a reset with ``settings.active_params``."""
@@ -58,6 +166,7 @@ class Rig(ABC):
         disturbance: np.ndarray,
         n_ticks: int,
         rng: np.random.Generator,
+        ideal: bool = False,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Run ``n_ticks`` controller ticks.
 
@@ -68,24 +177,42 @@ class Rig(ABC):
             n_ticks: number of ticks (>= 1).
             rng: the twin's seeded generator; a rig must draw the same amount per tick,
                 so that results do not depend on how a run is cut into calls.
+            ideal: sensor noise and quantization off (for analysis); ``rng`` is not used.
 
         Returns:
             The state after the last tick, and the samples: shape ``(n_ticks, n_channels)``,
             row k taken at the start of tick k (sensor reading and the output it produced).
         """
 
-    def on_mode_change(self, state: np.ndarray, settings: Settings) -> np.ndarray:
-        """State after switching to ``settings.mode``; by default the plant carries on."""
-        return state
+    def warm_up(self) -> None:
+        """Compile (or load from numba's cache) everything ``advance`` runs, without touching
+        any twin's state or random stream."""
+        settings = default_settings(self)
+        for mode in self.info.mode_names:
+            s = Settings(mode, settings.setpoints, settings.gains, settings.params, settings.active_params)
+            self.advance(self.initial_state(s), s, np.zeros(len(self.info.disturbances)), 1, np.random.default_rng(0))
 
-    def fault_code(self, state: np.ndarray) -> int:
-        """Fault code held in ``state`` (0: none)."""
+    def fault_bits(self, state: np.ndarray) -> int:
+        """The latched fault word held in ``state`` (bit k: ``info.faults[k]``; 0: none)."""
         return int(state[self.state_names.index("fault")])
 
-    # Analysis hooks -------------------------------------------------------------------------
+    def fault_scenarios(self) -> dict[str, FaultScenario]:
+        """For each fault name, a run that provokes it (the conformance suite replays them)."""
+        return {}
+
+    # --------------------------------------------------------------------------- analysis
     @abstractmethod
     def operating_point(self, settings: Settings) -> OperatingPoint:
-        """The equilibrium the controller of ``settings`` holds (plant state, inputs)."""
+        """The equilibrium the controller of ``settings`` holds (plant state, inputs).
+
+        Raises:
+            ConflictError: there is none (field ``operating_point``).
+        """
+
+    def operating_limits(self, point: OperatingPoint, settings: Settings) -> list[str]:
+        """The rig's physical limits that ``point`` violates (amplifier range, a pole face, a
+        sensor window, a stop), each as a sentence naming the limit; empty if none."""
+        return []
 
     @abstractmethod
     def plant_rhs(self, x: np.ndarray, u: np.ndarray, settings: Settings) -> np.ndarray:
@@ -96,20 +223,23 @@ class Rig(ABC):
         """Analytic (A, B) of ``plant_rhs`` at (x, u)."""
 
     @abstractmethod
-    def feedback_matrix(self, settings: Settings) -> np.ndarray:
-        """Continuous-time controller as state feedback: du = K dx about the operating point."""
+    def controller_model(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
+        """The controller of ``settings.mode`` about ``point``, continuous, as the paper
+        analyses it (``measured`` over the analysed plant states)."""
 
-    def analysis_extras(self, settings: Settings) -> dict:
-        """Rig-specific results for ``analyze`` (e.g. closed-form equilibria); default none."""
-        return {}
+    def sampled_controller(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
+        """The controller as the twin runs it: discrete at the tick, with its delay. Default: the
+        continuous model discretized by ZOH at the tick; rigs with their own discrete law (a
+        filtered difference, a c2d with delay) override this."""
+        return self.controller_model(settings, point).discretized(self.info.dt_s)
 
     def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:
         """Which entries take part in the linear analysis of ``settings.mode``.
 
         Returns:
             Indices into the plant state (for A, B) and into the full simulator state (for the
-            sampled closed loop). Default: all plant states, and every full-state entry but
-            ``fault``.
+            finite-difference check of one tick). Default: all plant states, and every
+            full-state entry but ``fault``.
         """
         full = [i for i, name in enumerate(self.state_names) if name != "fault"]
         return list(range(len(self.plant_state_names))), full
@@ -124,3 +254,7 @@ class Rig(ABC):
         for name, value in zip(self.plant_state_names, point.state):
             state[self.state_names.index(name)] = value
         return state
+
+    def analysis_extras(self, settings: Settings) -> dict:
+        """Rig-specific results for ``analyze`` (e.g. closed-form equilibria); default none."""
+        return {}

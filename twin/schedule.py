@@ -23,6 +23,7 @@ from typing import Any
 from twin.commands import (
     Command,
     apply_command,
+    apply_commands,
     command_from_dict,
     commands_from_settings,
     default_settings,
@@ -72,9 +73,9 @@ class Schedule:
         settings = data.get("settings", {}) or {}
         if not isinstance(settings, Mapping):
             raise ValidationError("settings", "expected an object of dotted settings")
-        state = default_settings(rig.info)
-        for command in commands_from_settings(settings):
-            state = apply_command(rig.info, state, command)
+        state = default_settings(rig)
+        steps = apply_commands(rig, state, commands_from_settings(settings))
+        state = steps[-1] if steps else state
         raw = data.get("commands", []) or []
         if not isinstance(raw, list):
             raise ValidationError("commands", "expected a list")
@@ -93,7 +94,7 @@ class Schedule:
         timed.sort(key=lambda item: item[0])
         for i, (_, command) in enumerate(timed):
             try:
-                state = apply_command(rig.info, state, command)
+                state = apply_command(rig, state, command)
             except TwinError as error:
                 raise type(error)(f"commands[{i}].{error.field}", error.message) from None
         return Schedule(rig_name, duration, seed, dict(settings), tuple(timed))

@@ -10,11 +10,12 @@ same seed and the same command schedule give bit-identical traces, however a run
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 
+from twin.catalog import RigInfo
 from twin.commands import (
     Command,
     Disturb,
@@ -22,10 +23,13 @@ from twin.commands import (
     SetMode,
     Settings,
     apply_command,
+    apply_commands,
+    command_fields,
     command_to_dict,
     commands_from_settings,
     default_settings,
 )
+from twin.errors import RigFailure
 from twin.rig import Rig
 
 
@@ -36,8 +40,9 @@ class Event:
     Attributes:
         tick: tick index at which it took effect.
         t_s: simulated time at which it took effect, s.
-        kind: ``setpoint``, ``mode``, ``gains``, ``params``, ``disturbance``, ``reset``, ``fault``.
-        data: details (the command's values, the fault's text).
+        kind: ``setpoint``, ``mode``, ``gains``, ``params``, ``disturbance``, ``reset`` (applied
+            commands), ``fault`` (flags raised, latching), ``alarm`` (flags raised or cleared).
+        data: details (the command's values; the flags raised/cleared and their text).
     """
 
     tick: int
@@ -101,19 +106,23 @@ class Simulator:
         self.info = rig.info
         self.seed = seed
         self._rng = np.random.default_rng(seed)
-        configured = default_settings(self.info)
-        for command in commands_from_settings(settings or {}):
-            configured = apply_command(self.info, configured, command)
-        configured = apply_command(self.info, configured, Reset())
+        configured = default_settings(rig)
+        steps = apply_commands(rig, configured, commands_from_settings(settings or {}))
+        configured = steps[-1] if steps else configured
+        configured = apply_command(rig, configured, Reset())
         self._settings = configured
         self._next_settings = configured
-        self._pending: list[Command] = []
+        self._pending: list[tuple[Command, Settings]] = []  # with the settings each leads to
         self._state = rig.initial_state(configured)
         self._disturbance = np.zeros(len(self.info.disturbances))
-        self._disturbance_ticks_left = 0
+        self._disturbance_ticks_left = np.zeros(len(self.info.disturbances), dtype=np.int64)  # per input
         self.tick = 0
         self.events: list[Event] = []
         self._last_row: np.ndarray | None = None
+        self._fault_column = self.info.channel_index("fault")
+        self._alarm_column = self.info.channel_index("alarm")
+        self._alarm_bits = 0  # as of the last row produced
+        self._failure = ""  # text of an exception the rig raised; cleared by a reset
 
     # ----------------------------------------------------------------------------- inspection
     @property
@@ -137,12 +146,30 @@ class Simulator:
         return self._state.copy()
 
     @property
-    def fault(self) -> str:
-        """Current fault, '' if none."""
-        return self._fault_text(self.rig.fault_code(self._state))
+    def faults(self) -> list[str]:
+        """Names of the latched faults (``internal`` once the rig has raised), [] if none."""
+        names = RigInfo.flag_names(self.info.faults, self.rig.fault_bits(self._state))
+        return names + (["internal"] if self._failure else [])
 
-    def _fault_text(self, code: int) -> str:
-        return self.rig.fault_names.get(code, f"fault {code}") if code else ""
+    @property
+    def alarms(self) -> list[str]:
+        """Names of the alarms raised at the last tick, [] if none."""
+        return RigInfo.flag_names(self.info.alarms, self._alarm_bits)
+
+    @property
+    def fault(self) -> str:
+        """Current faults as text ('; '-separated), '' if none."""
+        texts = [f.text for k, f in enumerate(self.info.faults) if self.rig.fault_bits(self._state) >> k & 1]
+        return "; ".join(texts + ([self._failure] if self._failure else []))
+
+    @property
+    def alarm(self) -> str:
+        """Current alarms as text, '' if none."""
+        return "; ".join(f.text for k, f in enumerate(self.info.alarms) if self._alarm_bits >> k & 1)
+
+    def warm_up(self) -> None:
+        """Compile (or load) the rig's kernels now, leaving this twin untouched."""
+        self.rig.warm_up()
 
     def latest_sample(self) -> dict[str, float]:
         """The last produced sample as {channel: value}, plus ``t`` (s) and ``seq``."""
@@ -165,62 +192,84 @@ class Simulator:
             ValidationError: malformed command (names the field); nothing is queued.
             ConflictError: the command does not fit the rig's mode or state.
         """
-        self._next_settings = apply_command(self.info, self._next_settings, command)
-        self._pending.append(command)
+        self._next_settings = apply_command(self.rig, self._next_settings, command)
+        self._pending.append((command, self._next_settings))
 
     def submit_settings(self, settings: Mapping[str, Any]) -> None:
-        """Validate and queue dotted settings as one unit: all or nothing."""
+        """Validate and queue dotted settings as one unit: all or nothing, checked as a whole
+        (``apply_commands``), so that their order does not matter."""
         commands = commands_from_settings(settings)
-        trial = self._next_settings
-        for command in commands:
-            trial = apply_command(self.info, trial, command)
-        self._next_settings = trial
-        self._pending.extend(commands)
+        steps = apply_commands(self.rig, self._next_settings, commands)
+        if steps:
+            self._next_settings = steps[-1]
+        self._pending.extend(zip(commands, steps))
 
     def _apply_pending(self) -> None:
-        for command in self._pending:
+        pending, self._pending = self._pending, []
+        for i, (command, after) in enumerate(pending):
             if isinstance(command, SetMode) and command.mode == self._settings.mode:
                 continue  # already in that mode: nothing to apply, nothing to record
-            self._settings = apply_command(self.info, self._settings, command)
+            before = self._settings
+            self._settings = after  # validated when submitted
             if isinstance(command, Reset):
                 self._state = self.rig.initial_state(self._settings)
                 self._disturbance[:] = 0.0
-                self._disturbance_ticks_left = 0
+                self._disturbance_ticks_left[:] = 0
+                self._failure = ""
             elif isinstance(command, SetMode):
-                self._state = self.rig.on_mode_change(self._state, self._settings)
-            elif isinstance(command, Disturb):
+                self._state, self._settings = self.rig.on_mode_change(self._state, self._settings)
+                if self._settings is not after:  # the rig moved settings (bumpless): the rest follows
+                    settings = self._settings
+                    for j in range(i + 1, len(pending)):
+                        settings = apply_command(self.rig, settings, pending[j][0], check=False)
+                        pending[j] = (pending[j][0], settings)
+            elif isinstance(command, Disturb):  # only the inputs named; a pulse on another runs on
                 names = [d.name for d in self.info.disturbances]
-                self._disturbance[:] = 0.0
+                ticks = max(1, round(command.duration_s * self.info.tick_rate_hz))
                 for name, value in command.values.items():
                     self._disturbance[names.index(name)] = float(value)
-                self._disturbance_ticks_left = max(1, round(command.duration_s * self.info.tick_rate_hz))
+                    self._disturbance_ticks_left[names.index(name)] = ticks
             kind, data = next(iter(command_to_dict(command).items()))
-            self.events.append(Event(self.tick, self.t_s, kind, data if isinstance(data, dict) else {"value": data}))
-        self._pending.clear()
+            data = data if isinstance(data, dict) else {"value": data}
+            derived = _changed(before, self._settings, command)
+            if derived:  # what the rig derived from the command (bumpless transfer, derived gains)
+                data = {**data, "derived": derived}
+            self.events.append(Event(self.tick, self.t_s, kind, data))
         self._next_settings = self._settings
 
     # -------------------------------------------------------------------------------- running
     def run(self, n_ticks: int) -> SampleBlock:
-        """Apply queued commands, then advance ``n_ticks`` ticks and return their samples."""
+        """Apply queued commands, then advance ``n_ticks`` ticks and return their samples.
+
+        Raises:
+            RigFailure: the rig raised inside ``advance``; recorded as the fault ``internal``
+                (an event), nothing advanced; every further run raises it until a reset.
+        """
         if n_ticks < 1:
             raise ValueError("n_ticks must be >= 1")
         self._apply_pending()
+        if self._failure:
+            raise RigFailure("rig", self._failure)
         blocks: list[np.ndarray] = []
         start = self.tick
         remaining = n_ticks
         while remaining:
             chunk = remaining
-            if self._disturbance_ticks_left:
-                chunk = min(chunk, self._disturbance_ticks_left)
-            fault_before = self.rig.fault_code(self._state)
-            self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng)
-            fault_after = self.rig.fault_code(self._state)
-            if fault_after != fault_before:
-                self._record_fault(rows, fault_after)
-            if self._disturbance_ticks_left:
-                self._disturbance_ticks_left -= chunk
-                if not self._disturbance_ticks_left:
-                    self._disturbance[:] = 0.0
+            running = self._disturbance_ticks_left[self._disturbance_ticks_left > 0]
+            if len(running):
+                chunk = min(chunk, int(running.min()))
+            fault_before = self.rig.fault_bits(self._state)
+            try:
+                self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng)
+            except Exception as error:  # a bug or a numerical breakdown: never a silent death
+                self._fail(error)
+                if blocks:  # keep what was computed before the failure
+                    break
+                raise RigFailure("rig", self._failure) from error
+            self._record_flags(rows, fault_before)
+            if len(running):
+                self._disturbance_ticks_left = np.maximum(self._disturbance_ticks_left - chunk, 0)
+                self._disturbance[self._disturbance_ticks_left == 0] = 0.0
             self.tick += chunk
             blocks.append(rows)
             remaining -= chunk
@@ -229,15 +278,40 @@ class Simulator:
         t = np.arange(start, self.tick) * self.info.dt_s
         return SampleBlock(start, t, data, self.info.channel_names)
 
-    def _record_fault(self, rows: np.ndarray, code: int) -> None:
-        column = rows[:, self.info.channel_index("fault")]
-        changed = np.flatnonzero(column == code)
-        offset = int(changed[0]) if len(changed) else len(rows)
-        tick = self.tick + offset
-        self.events.append(
-            Event(tick, tick * self.info.dt_s, "fault", {"code": code, "fault": self._fault_text(code)})
-        )
+    def _fail(self, error: Exception) -> None:
+        self._failure = f"internal error in rig {self.info.name!r} at tick {self.tick}: {type(error).__name__}: {error}"
+        self.events.append(Event(self.tick, self.t_s, "fault", {"raised": ["internal"], "fault": self._failure}))
+
+    def _record_flags(self, rows: np.ndarray, fault_before: int) -> None:
+        """Events for the fault and alarm bits that changed within ``rows`` (at their tick)."""
+        for column, previous, flags, kind in (
+            (self._fault_column, fault_before, self.info.faults, "fault"),
+            (self._alarm_column, self._alarm_bits, self.info.alarms, "alarm"),
+        ):
+            values = rows[:, column].astype(np.int64)
+            if values[-1] == previous and np.all(values == previous):
+                continue
+            changes = np.flatnonzero(np.diff(values, prepend=previous))
+            for offset in changes:
+                now, was = int(values[offset]), int(values[offset - 1]) if offset else previous
+                tick = self.tick + int(offset)
+                data: dict[str, Any] = {"raised": RigInfo.flag_names(flags, now & ~was)}
+                if kind == "alarm":
+                    data["cleared"] = RigInfo.flag_names(flags, was & ~now)
+                data["text"] = "; ".join(f.text for f in flags if f.name in data["raised"])
+                self.events.append(Event(tick, tick * self.info.dt_s, kind, data))
+        self._alarm_bits = int(rows[-1, self._alarm_column])
 
     def run_for(self, duration_s: float) -> SampleBlock:
         """Advance by ``duration_s`` seconds (rounded to whole ticks, at least one)."""
         return self.run(max(1, round(duration_s * self.info.tick_rate_hz)))
+
+
+def _changed(before: Settings, after: Settings, command: Command) -> dict[str, Any]:
+    """Dotted settings that ``command`` changed beyond what it set itself (derived by the rig)."""
+    if isinstance(command, Reset | Disturb):
+        return {}
+    old = replace(before, mode=after.mode).as_dict()  # a mode switch: the new mode's own settings
+    new = after.as_dict()
+    own = {f"{group}.{k}" for group, k in command_fields(command)}
+    return {k: v for k, v in new.items() if old.get(k) != v and k not in own and k != "mode"}

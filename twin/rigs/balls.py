@@ -32,16 +32,20 @@ range, the sensor windows, the start positions and the contacts.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.optimize import fsolve
+from scipy.optimize import brentq, fsolve
 
-from twin.catalog import ChannelSpec, ModeSpec, RigInfo, SettingSpec
+from twin.blocks import has_flag, lowpass_alpha, lowpass_step, raise_flag, saturate
+from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
-from twin.rig import OperatingPoint, Rig
+from twin.integrators import rk4_finish, rk4_position
+from twin.layout import Layout
+from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
 
 MM = 1e-3
 
@@ -121,7 +125,7 @@ class BallsParams:
 
 
 # ------------------------------------------------------------------------------ plant (eqs 1, 4, 5)
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def pm_target_force(z1: float, z2: float, r1: float, r2: float, c45: float, d_min: float) -> float:
     """f1 + f2 + f3 + f4 of eq. (5), N: the PM-target interaction (negative pulls the target up)."""
     d11 = max(z2 - r2 - z1 + r1, d_min)  # PM top charge to target top charge
@@ -131,7 +135,7 @@ def pm_target_force(z1: float, z2: float, r1: float, r2: float, c45: float, d_mi
     return c45 * (1.0 / d11**2 - 1.0 / d12**2 - 1.0 / d21**2 + 1.0 / d22**2)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def accelerations(z1, z2, current, with_target, k, f_dist1, f_dist2):
     """Accelerations (m/s^2, downward) of the PM and the target, eqs. (1) and (4).
 
@@ -147,21 +151,22 @@ def accelerations(z1, z2, current, with_target, k, f_dist1, f_dist2):
     return g + (f1 - f + f_dist1) / m1, g + (f2 + f + f_dist2) / m2
 
 
-@njit(cache=True)
-def _resolve_contacts(x, with_target, k):
+@njit(cache=True, nogil=True)
+def _resolve_contacts(x, v, with_target, k):
     """Inelastic stops: the PM at the EM face (z = 0), the target on its stand and against the
-    PM. A body held by a stop does not yield; otherwise the overlap is shared by mass."""
+    PM. A body held by a stop does not yield; otherwise the overlap is shared by mass.
+    x = [z1, z2] (m), v = [v1, v2] (m/s), in place."""
     r1, r2, m1, m2, stand = k[4], k[5], k[6], k[7], k[9]
     if x[0] < r1:
         x[0] = r1
-        if x[2] < 0.0:
-            x[2] = 0.0
+        if v[0] < 0.0:
+            v[0] = 0.0
     if not with_target:
         return
     if x[1] > stand:
         x[1] = stand
-        if x[3] > 0.0:
-            x[3] = 0.0
+        if v[1] > 0.0:
+            v[1] = 0.0
     overlap = (x[0] + r1 + r2) - x[1]
     if overlap > 0.0:
         pm_held = x[0] <= r1
@@ -173,75 +178,119 @@ def _resolve_contacts(x, with_target, k):
             x[1] += r1 - x[0]
             x[0] = r1
             pm_held = True
-        if x[2] > x[3]:  # closing: the two move on together (momentum kept unless a stop holds)
-            v = 0.0 if pm_held or target_held else (m1 * x[2] + m2 * x[3]) / (m1 + m2)
-            x[2] = v
-            x[3] = v
+        if v[0] > v[1]:  # closing: the two move on together (momentum kept unless a stop holds)
+            together = 0.0 if pm_held or target_held else (m1 * v[0] + m2 * v[1]) / (m1 + m2)
+            v[0] = together
+            v[1] = together
 
 
-@njit(cache=True)
-def _plant_step(x, h, current, with_target, k, fd1, fd2):
-    """One RK4 step of length h (s) of the mechanical state x = [z1, z2, v1, v2] in place."""
-    z1, z2, v1, v2 = x[0], x[1], x[2], x[3]
-    a1, b1 = accelerations(z1, z2, current, with_target, k, fd1, fd2)
-    a2, b2 = accelerations(z1 + 0.5 * h * v1, z2 + 0.5 * h * v2, current, with_target, k, fd1, fd2)
-    a3, b3 = accelerations(
-        z1 + 0.5 * h * (v1 + 0.5 * h * a1), z2 + 0.5 * h * (v2 + 0.5 * h * b1), current, with_target, k, fd1, fd2
-    )
-    a4, b4 = accelerations(
-        z1 + h * (v1 + 0.5 * h * a2), z2 + h * (v2 + 0.5 * h * b2), current, with_target, k, fd1, fd2
-    )
-    # RK4 for z'' = a(z): position uses v and the first three stages (classic Nystrom form).
-    x[0] = z1 + h * v1 + h * h / 6.0 * (a1 + a2 + a3)
-    x[1] = z2 + h * v2 + h * h / 6.0 * (b1 + b2 + b3)
-    x[2] = v1 + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-    x[3] = v2 + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+@njit(cache=True, nogil=True)
+def _plant_step(x, v, h, current, with_target, k, dist):
+    """One shared-RK4 step of length h (s) of the two bodies, in place, coordinate by coordinate
+    (scalars: no allocation in the tick loop)."""
+    z1, z2, v1, v2, f1, f2 = x[0], x[1], v[0], v[1], dist[0], dist[1]
+    a1, b1 = accelerations(z1, z2, current, with_target, k, f1, f2)
+    a2, b2 = accelerations(rk4_position(z1, v1, h, a1, 2), rk4_position(z2, v2, h, b1, 2), current, with_target, k, f1, f2)
+    a3, b3 = accelerations(rk4_position(z1, v1, h, a1, 3), rk4_position(z2, v2, h, b1, 3), current, with_target, k, f1, f2)
+    a4, b4 = accelerations(rk4_position(z1, v1, h, a2, 4), rk4_position(z2, v2, h, b2, 4), current, with_target, k, f1, f2)
+    x[0], v[0] = rk4_finish(z1, v1, h, a1, a2, a3, a4)
+    x[1], v[1] = rk4_finish(z2, v2, h, b1, b2, b3, b4)
 
 
-# Channel columns, in BallsRig.info.channels order.
-(C_Z1, C_Z2, C_V1, C_V2, C_ZM1, C_ZM2, C_SP1, C_SP2, C_E1, C_E2, C_GAP_EM, C_GAP_PT, C_I, C_MODE, C_FAULT) = range(15)
-N_CHANNELS = 15
-FAULT_PM_DROPPED = 1
-FAULT_TARGET_DROPPED = 2
+# ------------------------------------------------------------------------- controller (eqs 2, 6)
+@njit(cache=True, nogil=True)
+def pd_current(with_target, gains, e1, e2, v1, v2):
+    """The PD law, demanded coil current in A: eq. (2) (single) or eq. (6) (indirect).
+
+    gains = [i0 (A), K1 (A/m), K2, K3, K4]; in eq. (6) z* is a length, so K2 is dimensionless and
+    K3 in s (see ``INDIRECT``). e = position - reference (m), v: velocities (m/s). Used by the
+    tick kernel (with estimated velocities) and by the analysis (with exact ones).
+    """
+    i0, k1, k2, k3, k4 = gains[0], gains[1], gains[2], gains[3], gains[4]
+    if with_target:
+        z_star = k2 * (e2 - e1) + k3 * (v2 - v1)  # eq. (6)
+        return i0 + k1 * (e1 - z_star) + k4 * v1
+    return i0 + k1 * e1 + k2 * v1  # eq. (2)
+
+
+@njit(cache=True, nogil=True)
+def controller_tick(c, zm1, zm2, memory):
+    """One period of the digital controller: velocity estimates from the measured positions
+    (m) by a backward difference through a first-order low-pass, then the PD law. Updates
+    ``memory`` = [zm1_prev, zm2_prev, v1_est, v2_est] in place; returns the demanded current, A."""
+    with_target = c[K_MODE] == 1.0
+    dt, alpha = c[K_DT], c[K_ALPHA]
+    memory[2] = lowpass_step(memory[2], (zm1 - memory[0]) / dt, alpha)
+    memory[3] = lowpass_step(memory[3], (zm2 - memory[1]) / dt, alpha)
+    memory[0] = zm1
+    memory[1] = zm2
+    return pd_current(with_target, c[K_GAINS:K_GAINS + 5], zm1 - c[K_SP1], zm2 - c[K_SP2], memory[2], memory[3])
+
+
+# Controller vector layout (BallsRig.prepare).
+K_MODE, K_DT, K_ALPHA, K_SP1, K_SP2, K_NOISE, K_IMAX, K_GAINS = range(8)
+
+# State and channel layouts.
+S = Layout(("z1", "z2", "v1", "v2", "zm1_prev", "zm2_prev", "v1_est", "v2_est", "fault"))
+C = Layout((
+    "position/z1", "position/z2", "velocity/z1", "velocity/z2", "measured/z1", "measured/z2",
+    "setpoint/z1", "setpoint/z2", "error/z1", "error/z2", "gap/em_pm", "gap/pm_target",
+    "current/coil", "mode", "fault", "alarm",
+))
+S_FAULT, S_MEMORY = S.fault, S.zm1_prev  # memory: 4 entries from zm1_prev on
+(C_Z1, C_Z2, C_V1, C_V2, C_ZM1, C_ZM2, C_SP1, C_SP2, C_E1, C_E2, C_GAP_EM, C_GAP_PT, C_I, C_MODE, C_FAULT, C_ALARM) = range(len(C))
+N_CHANNELS = len(C)
+
+FAULTS = (
+    FlagSpec("pm_dropped", "dropped: PM left its sensor window"),
+    FlagSpec("target_dropped", "dropped: target left its sensor window"),
+)
+ALARMS = (
+    FlagSpec("pm_at_face", "PM pinned to the EM pole face"),
+    FlagSpec("pm_on_target", "PM resting on the target (the balls touch)"),
+    FlagSpec("target_on_stand", "target resting on its stand"),
+    FlagSpec("coil_saturated", "coil current demand outside the amplifier's 0..limit range"),
+)
+FAULT_PM_DROPPED, FAULT_TARGET_DROPPED = 1, 2
+ALARM_PM_AT_FACE, ALARM_PM_ON_TARGET, ALARM_TARGET_ON_STAND, ALARM_COIL_SATURATED = 1, 2, 4, 8
+CONTACT_M = 1e-9
+"""A stop is 'touched' within this distance, m (contacts are resolved exactly to the stop)."""
 
 
 @njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
-def _advance(state, n_ticks, dt, substeps, k, c, dist, noise, out):
-    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick.
-
-    c = [mode, i0, k1, k2, k3, k4, setpoint1, setpoint2, filter_alpha, noise_std, current_max].
-    """
-    mode = int(c[0])
-    with_target = mode == 1
-    i0, k1, k2, k3, k4, sp1, sp2 = c[1], c[2], c[3], c[4], c[5], c[6], c[7]
-    alpha, noise_std, i_max = c[8], c[9], c[10]
-    r1, r2, pm_max, target_max, tray = k[4], k[5], k[10], k[11], k[12]
+def _advance(state, n_ticks, substeps, k, c, dist, noise, out):
+    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick."""
+    mode = c[K_MODE]
+    with_target = mode == 1.0
+    dt, sp1, sp2, noise_std, i_max = c[K_DT], c[K_SP1], c[K_SP2], c[K_NOISE], c[K_IMAX]
+    r1, r2, stand, pm_max, target_max, tray = k[4], k[5], k[9], k[10], k[11], k[12]
     nan = np.nan
     h = dt / substeps
-    x = state[0:4].copy()
+    x = state[0:2].copy()
+    v = state[2:4].copy()
+    memory = state[S_MEMORY:S_MEMORY + 4]
     for i in range(n_ticks):
-        fault = state[8]
+        fault = state[S_FAULT]
         # Laser sensors (eq. 2, 6 inputs), with seeded detection error.
         zm1 = x[0] + noise_std * noise[i, 0]
         zm2 = x[1] + noise_std * noise[i, 1]
-        # Velocity estimate: backward difference through a first-order low-pass.
-        state[6] += alpha * ((zm1 - state[4]) / dt - state[6])
-        state[7] += alpha * ((zm2 - state[5]) / dt - state[7])
-        state[4] = zm1
-        state[5] = zm2
-        e1 = zm1 - sp1
-        if with_target:
-            e2 = zm2 - sp2
-            z_star = k2 * (e2 - e1) + k3 * (state[7] - state[6])  # eq. (6)
-            current = i0 + k1 * (e1 - z_star) + k4 * state[6]
-        else:
-            current = i0 + k1 * e1 + k2 * state[6]  # eq. (2)
-        current = min(max(current, 0.0), i_max)
+        demand = controller_tick(c, zm1, zm2, memory)
+        current = saturate(demand, 0.0, i_max)
+        alarm = 0.0
         if fault != 0.0:
             current = 0.0  # a dropped ball trips the amplifier
+        else:
+            if current != demand:
+                alarm = raise_flag(alarm, ALARM_COIL_SATURATED)
+            if x[0] <= r1 + CONTACT_M:
+                alarm = raise_flag(alarm, ALARM_PM_AT_FACE)
+            if with_target and x[1] - x[0] <= r1 + r2 + CONTACT_M:
+                alarm = raise_flag(alarm, ALARM_PM_ON_TARGET)
+            if with_target and x[1] >= stand - CONTACT_M:
+                alarm = raise_flag(alarm, ALARM_TARGET_ON_STAND)
         row = out[i]
         row[C_Z1] = x[0]
-        row[C_V1] = x[2]
+        row[C_V1] = v[0]
         row[C_ZM1] = zm1
         row[C_SP1] = sp1
         row[C_E1] = x[0] - sp1
@@ -249,9 +298,10 @@ def _advance(state, n_ticks, dt, substeps, k, c, dist, noise, out):
         row[C_I] = current
         row[C_MODE] = mode
         row[C_FAULT] = fault
+        row[C_ALARM] = alarm
         if with_target:
             row[C_Z2] = x[1]
-            row[C_V2] = x[3]
+            row[C_V2] = v[1]
             row[C_ZM2] = zm2
             row[C_SP2] = sp2
             row[C_E2] = x[1] - sp2
@@ -266,19 +316,20 @@ def _advance(state, n_ticks, dt, substeps, k, c, dist, noise, out):
         if fault != 0.0:
             continue  # a dropped rig stays where it fell until reset
         for _ in range(substeps):
-            _plant_step(x, h, current, with_target, k, dist[0], dist[1])
-            _resolve_contacts(x, with_target, k)
+            _plant_step(x, v, h, current, with_target, k, dist)
+            _resolve_contacts(x, v, with_target, k)
         if x[0] > pm_max:
-            state[8] = FAULT_PM_DROPPED
+            state[S_FAULT] = raise_flag(state[S_FAULT], FAULT_PM_DROPPED)
         elif with_target and x[1] > target_max:
-            state[8] = FAULT_TARGET_DROPPED
-        if state[8] != 0.0:
-            if state[8] == FAULT_PM_DROPPED:  # falls to the tray, or onto the target if one is below
+            state[S_FAULT] = raise_flag(state[S_FAULT], FAULT_TARGET_DROPPED)
+        if state[S_FAULT] != 0.0:
+            if has_flag(state[S_FAULT], FAULT_PM_DROPPED):  # to the tray, or onto the target below
                 x[0] = min(tray, x[1] - r1 - r2) if with_target else tray
-            x[1] = tray if state[8] == FAULT_TARGET_DROPPED else x[1]
-            x[2] = 0.0
-            x[3] = 0.0
-    state[0:4] = x
+            if has_flag(state[S_FAULT], FAULT_TARGET_DROPPED):
+                x[1] = tray
+            v[:] = 0.0
+    state[0:2] = x
+    state[2:4] = v
 
 
 def _mm(value: float) -> float:
@@ -291,6 +342,7 @@ SINGLE = ModeSpec(
     setpoints=(
         SettingSpec("z1", "m", _mm(12.0), _mm(22.0), _mm(17.61), "PM reference Z~10 (Sec. III-B: 17.61 mm)"),
     ),
+    absent=("position/z2", "velocity/z2", "measured/z2", "setpoint/z2", "error/z2", "gap/pm_target"),
     gains=(
         SettingSpec("i0", "A", 0.0, 1.0, 0.30, "equilibrium current I0 (Sec. III-B)"),
         SettingSpec("k1", "A/m", 0.0, 400.0, 125.0, "position gain K1 (Sec. III-B)"),
@@ -300,13 +352,27 @@ SINGLE = ModeSpec(
 
 INDIRECT = ModeSpec(
     name="indirect",
-    description="PM holds the target: plant eqs. (4)-(5), control eq. (6), Tables 2-3 row alpha.",
+    description=(
+        "PM holds the target: plant eqs. (4)-(5), control eq. (6), Tables 2-3 row alpha. The user "
+        "commands the target's position z2; the PM's reference Z~10 and the current I0 are the "
+        "equilibrium that holds the target there (eq. 4 with both bodies at rest), as the paper's "
+        "Table 2 pairs them: z2 = 35.89 mm gives 17.41 mm and 0.40 A."
+    ),
     setpoints=(
-        SettingSpec("z1", "m", _mm(12.0), _mm(22.0), _mm(17.41), "PM reference Z~10 (Table 2 alpha)"),
-        SettingSpec("z2", "m", _mm(28.0), _mm(36.8), _mm(35.89), "target reference Z~20 (Table 2 alpha); below the stand"),
+        SettingSpec(
+            "z1", "m", _mm(12.0), _mm(22.0), _mm(17.41),
+            "PM reference Z~10, derived from setpoint.z2: the PM position of the equilibrium (Table 2)",
+            derived=True,
+        ),
+        SettingSpec(
+            "z2", "m", _mm(30.5), _mm(36.8), _mm(35.89),
+            "target reference Z~20 (Table 2 alpha); travel chosen so that the derived PM reference stays in its 12..22 mm",
+        ),
     ),
     gains=(
-        SettingSpec("i0", "A", 0.0, 1.0, 0.40, "equilibrium current I0 (Table 2 alpha)"),
+        SettingSpec(
+            "i0", "A", 0.0, 1.0, 0.40, "equilibrium current I0, derived from setpoint.z2 (Table 2)", derived=True,
+        ),
         SettingSpec("k1", "A/m", 0.0, 400.0, 70.0, "K1 (Table 3 alpha)"),
         # Table 3 prints K2 in A/m and K3 in A s/m, but in eq. (6) z* is a length that K1
         # turns into amperes, so K2 is dimensionless and K3 is in s. Only this reading
@@ -332,7 +398,8 @@ CHANNELS = (
     ChannelSpec("gap/pm_target", "m", "PM surface to target surface, (z2 - r2) - (z1 + r1)"),
     ChannelSpec("current/coil", "A", "EM coil current I, after the amplifier's limits"),
     ChannelSpec("mode", "1", "controller mode index: 0 single, 1 indirect"),
-    ChannelSpec("fault", "1", "0 ok, 1 PM dropped, 2 target dropped"),
+    ChannelSpec("fault", "1", "latched fault bits: 1 PM dropped, 2 target dropped (RigInfo.faults)"),
+    ChannelSpec("alarm", "1", "alarm bits: 1 PM at the face, 2 PM on the target, 4 target on its stand, 8 coil saturated"),
 )
 assert len(CHANNELS) == N_CHANNELS
 
@@ -383,6 +450,9 @@ INFO = RigInfo(
     modes=(SINGLE, INDIRECT),
     params=PARAMS,
     disturbances=DISTURBANCES,
+    faults=FAULTS,
+    alarms=ALARMS,
+    max_speed=100.0,
 )
 
 
@@ -390,12 +460,13 @@ class BallsRig(Rig):
     """The EM - PM - target rig of the paper, modes ``single`` and ``indirect``."""
 
     info = INFO
-    state_names = ("z1", "z2", "v1", "v2", "zm1_prev", "zm2_prev", "v1_est", "v2_est", "fault")
+    state_names = S.names
     plant_state_names = ("z1", "z2", "v1", "v2")
     input_names = ("current",)
-    fault_names = {FAULT_PM_DROPPED: "dropped: PM left its sensor window", FAULT_TARGET_DROPPED: "dropped: target left its sensor window"}
     substeps = 2
     """Plant RK4 steps per 1 ms tick: 0.5 ms steps, |lambda| h < 0.05 for the fastest pole."""
+    equilibrium_tolerance = 1e-6
+    """m/s^2: 1e-7 of g."""
 
     def __init__(self, params: BallsParams | None = None) -> None:
         self.params = params or BallsParams()
@@ -408,24 +479,59 @@ class BallsRig(Rig):
             ]
         )
 
-    def _constants_for(self, settings: Settings) -> np.ndarray:
+    # ------------------------------------------------------------------------------ settings
+    def complete_settings(self, settings: Settings, changed: frozenset[str], check: bool = True) -> Settings:
+        """Indirect: the PM reference and I0 follow the target's setpoint (the equilibrium of
+        eq. 4), refused (409) where that equilibrium is not physical with the params as they
+        are now and as they will be after the next reset."""
+        sp = settings.setpoints["indirect"]
+        try:
+            z1, current = indirect_equilibrium(self.params, sp["z2"])
+        except ValueError as error:
+            if not check:
+                return settings
+            raise ConflictError("setpoint.z2", str(error)) from None
+        if check and "reset" not in changed:
+            for params in (settings.active_params, settings.params):
+                problems = self._indirect_limits(z1, sp["z2"], current, params)
+                if problems:  # name the param that made it so, if a param did
+                    field = next((f for f, _ in problems if f in changed), "setpoint.z2")
+                    texts = "; ".join(text for _, text in problems)
+                    raise ConflictError(field, f"no physical equilibrium holds the target at {sp['z2'] * 1e3:.3f} mm: {texts}")
+        setpoints = {**settings.setpoints, "indirect": {**sp, "z1": z1}}
+        gains = {**settings.gains, "indirect": {**settings.gains["indirect"], "i0": current}}
+        return Settings(settings.mode, setpoints, gains, settings.params, settings.active_params)
+
+    def _indirect_limits(self, z1: float, z2: float, current: float, params: Mapping[str, float]) -> list[tuple[str, str]]:
+        """(field responsible, problem) for each limit the indirect equilibrium breaks."""
+        p = self.params
+        problems = []
+        travel = INDIRECT.setpoints[0]
+        if not travel.minimum <= z1 <= travel.maximum:
+            problems.append(("setpoint.z2", f"the PM would sit at {z1 * 1e3:.3f} mm, outside its travel {travel.minimum * 1e3:g}..{travel.maximum * 1e3:g} mm"))
+        if not 0.0 <= current <= params["current_limit_a"]:
+            problems.append(("params.current_limit_a", f"it needs {current:.4f} A, outside the amplifier's 0..{params['current_limit_a']:g} A"))
+        if z2 >= params["target_stand_z_m"] - CONTACT_M:
+            problems.append(("params.target_stand_z_m", f"the target's stand at {params['target_stand_z_m'] * 1e3:.3f} mm is above it"))
+        if z2 - z1 <= p.r1_m + p.r2_m:
+            problems.append(("setpoint.z2", "the balls would overlap"))
+        return problems
+
+    def prepare(self, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
+        """(plant constants, controller vector) for the kernel, once per settings."""
         k = self._constants.copy()
         k[9] = settings.active_params["target_stand_z_m"]
-        return k
-
-    def _controller_vector(self, settings: Settings) -> np.ndarray:
         mode = self.info.mode_names.index(settings.mode)
         gains, sp, par = settings.gain, settings.setpoint, settings.active_params
-        tau = 1.0 / (2 * math.pi * par["velocity_filter_hz"])
         dt = self.info.dt_s
-        return np.array(
-            [
-                mode, gains["i0"], gains["k1"], gains["k2"], gains.get("k3", 0.0), gains.get("k4", 0.0),
-                sp["z1"], sp.get("z2", 0.0), dt / (tau + dt),
-                par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"],
-            ]
-        )
+        c = np.zeros(K_GAINS + 5)
+        c[K_MODE], c[K_DT], c[K_ALPHA] = mode, dt, lowpass_alpha(par["velocity_filter_hz"], dt)
+        c[K_SP1], c[K_SP2] = sp["z1"], sp.get("z2", 0.0)
+        c[K_NOISE], c[K_IMAX] = par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"]
+        c[K_GAINS:] = [gains["i0"], gains["k1"], gains["k2"], gains.get("k3", 0.0), gains.get("k4", 0.0)]
+        return k, c
 
+    # ------------------------------------------------------------------------------- running
     def initial_state(self, settings: Settings) -> np.ndarray:
         z2 = settings.active_params["target_stand_z_m"]
         z1 = settings.active_params["initial_z1_m"]
@@ -433,51 +539,62 @@ class BallsRig(Rig):
             z1 = min(z1, z2 - self.params.r1_m - self.params.r2_m)
         return np.array([z1, z2, 0.0, 0.0, z1, z2, 0.0, 0.0, 0.0])
 
+    def on_mode_change(self, state: np.ndarray, settings: Settings) -> tuple[np.ndarray, Settings]:
+        return self.initial_state(settings), settings  # the configuration changed: bodies start afresh
+
+    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False):
+        k, c = self.prepared(settings)
+        if ideal:
+            c = c.copy()
+            c[K_NOISE] = 0.0
+            noise = np.zeros((n_ticks, 2))
+        else:
+            noise = rng.standard_normal((n_ticks, 2))
+        new_state = state.copy()
+        out = np.empty((n_ticks, N_CHANNELS))
+        _advance(new_state, n_ticks, self.substeps, k, c, np.asarray(disturbance, dtype=float), noise, out)
+        return new_state, out
+
+    def fault_scenarios(self) -> dict[str, FaultScenario]:
+        return {
+            # twice the PM's weight, downward, for 0.2 s: it leaves its sensor window
+            "pm_dropped": FaultScenario({"params.sensor_noise": False}, ({"t": 0.5, "disturbance": {"force/pm": 0.05, "duration_s": 0.2}},), 1.5),
+            # the target's stand beyond its sensor window: it is out of sight from the start
+            "target_dropped": FaultScenario({"mode": "indirect", "params.target_stand_z_m": 0.048}, (), 0.5),
+        }
+
+    # ------------------------------------------------------------------------------ analysis
+    def _active(self, settings: Settings) -> list[int]:
+        return [0, 2] if settings.mode == "single" else [0, 1, 2, 3]  # single: no target
+
+    def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:
+        plant = self._active(settings)
+        memory = [S.zm1_prev, S.v1_est] if settings.mode == "single" else [S.zm1_prev, S.zm2_prev, S.v1_est, S.v2_est]
+        return plant, plant + memory
+
     def steady_state(self, point: OperatingPoint, settings: Settings) -> np.ndarray:
         z1, z2 = point.state[0], point.state[1]
         return np.array([z1, z2, 0.0, 0.0, z1, z2, 0.0, 0.0, 0.0])
 
-    def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:
-        if settings.mode == "single":  # no target: only the PM's states move
-            return [0, 2], [0, 2, 4, 6]
-        return [0, 1, 2, 3], [0, 1, 2, 3, 4, 5, 6, 7]
-
     def analysis_extras(self, settings: Settings) -> dict:
-        """Eq. (3)'s two equilibria (single mode), m, for the current reference, K1 and I0."""
-        if settings.mode != "single":
-            return {}
-        g = settings.gain  # operating_point has already refused settings without a root
-        stable, unstable = single_equilibria(self.params, settings.setpoint["z1"], g["k1"], g["i0"])
-        return {"eq3": {"stable_z1_m": stable, "unstable_z1_m": unstable}}
-
-    def on_mode_change(self, state: np.ndarray, settings: Settings) -> np.ndarray:
-        return self.initial_state(settings)  # the configuration changed: bodies start afresh
-
-    def advance(self, state, settings, disturbance, n_ticks, rng):
-        new_state = state.copy()
-        out = np.empty((n_ticks, N_CHANNELS))
-        noise = rng.standard_normal((n_ticks, 2))
-        _advance(
-            new_state, n_ticks, self.info.dt_s, self.substeps, self._constants_for(settings),
-            self._controller_vector(settings), np.asarray(disturbance, dtype=float), noise, out,
-        )
-        return new_state, out
-
-    # ------------------------------------------------------------------------------- analysis
-    def current_law(self, x: np.ndarray, settings: Settings) -> float:
-        """Continuous PD law of the current mode (eq. 2 or eq. 6) with exact velocities, A."""
-        z1, z2, v1, v2 = x
+        """Eq. (3)'s two equilibria (single mode), m, for the current reference, K1 and I0;
+        indirect: the equilibrium the references are derived from."""
         g, sp = settings.gain, settings.setpoint
-        e1 = z1 - sp["z1"]
         if settings.mode == "single":
-            return g["i0"] + g["k1"] * e1 + g["k2"] * v1
-        z_star = g["k2"] * ((z2 - sp["z2"]) - e1) + g["k3"] * (v2 - v1)
-        return g["i0"] + g["k1"] * (e1 - z_star) + g["k4"] * v1
+            stable, unstable = single_equilibria(self.params, sp["z1"], g["k1"], g["i0"])
+            return {"eq3": {"stable_z1_m": stable, "unstable_z1_m": unstable}}
+        return {"derived": {"setpoint.z1": sp["z1"], "gains.i0": g["i0"]}}
+
+    def current_law(self, x: np.ndarray, settings: Settings) -> float:
+        """The PD law with exact velocities (the continuous controller the paper analyses), A."""
+        _, c = self.prepared(settings)
+        e1, e2 = x[0] - c[K_SP1], x[1] - c[K_SP2]
+        return pd_current(c[K_MODE] == 1.0, c[K_GAINS:], e1, e2, x[2], x[3])
 
     def plant_rhs(self, x, u, settings):
-        k = self._constants_for(settings)
+        k, _ = self.prepared(settings)
         a1, a2 = accelerations(x[0], x[1], float(u[0]), settings.mode == "indirect", k, 0.0, 0.0)
-        return np.array([x[2], x[3], a1, a2])
+        return np.array([x[2], x[3], a1, a2 if settings.mode == "indirect" else 0.0])
 
     def plant_jacobian(self, x, u, settings):
         p = self.params
@@ -505,20 +622,58 @@ class BallsRig(Rig):
             a[1, :] = 0.0  # no target in the single configuration: its rows stay inert
         return a, b
 
-    def feedback_matrix(self, settings):
-        g = settings.gain
-        if settings.mode == "single":
-            return np.array([[g["k1"], 0.0, g["k2"], 0.0]])
-        k1, k2, k3, k4 = g["k1"], g["k2"], g["k3"], g["k4"]
-        # I = i0 + k1 (1 + k2) e1 - k1 k2 e2 + (k4 + k1 k3) v1 - k1 k3 v2   (eq. 6 expanded)
-        return np.array([[k1 * (1 + k2), -k1 * k2, k4 + k1 * k3, -k1 * k3]])
+    def controller_model(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
+        """Eq. (2) or (6) as the paper analyses it: a static gain on positions and exact
+        velocities, read off ``pd_current`` (affine, so unit probes give it exactly)."""
+        active = self._active(settings)
+        base = np.zeros(4)
+        u0 = self.current_law(base + [*self.prepared(settings)[1][[K_SP1, K_SP2]], 0.0, 0.0], settings)
+        gain = np.zeros((1, 4))
+        for j in range(4):
+            probe = base.copy()
+            probe[j] = 1.0
+            probe[:2] += self.prepared(settings)[1][[K_SP1, K_SP2]]
+            gain[0, j] = self.current_law(probe, settings) - u0
+        return ControllerModel.static(gain[:, active], np.eye(len(active)))
+
+    def sampled_controller(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
+        """The twin's own discrete law (``controller_tick``: filtered backward-difference
+        velocities, then the PD law), read off by unit probes (it is affine): inputs the measured
+        positions, states [zm_prev, v_est] per body, no computational delay (the current is
+        applied at the sample)."""
+        _, c = self.prepared(settings)
+        single = settings.mode == "single"
+        inputs = [0] if single else [0, 1]  # measured z1 (and z2)
+        memory_ix = [0, 2] if single else [0, 1, 2, 3]  # in [zm1_prev, zm2_prev, v1_est, v2_est]
+
+        def law(y: np.ndarray, xc: np.ndarray) -> tuple[float, np.ndarray]:
+            memory = np.zeros(4)
+            memory[memory_ix] = xc
+            zm = np.zeros(2)
+            zm[inputs] = y
+            u = controller_tick(c, zm[0], zm[1], memory)
+            return u, memory[memory_ix]
+
+        ny, nc = len(inputs), len(memory_ix)
+        u0, m0 = law(np.zeros(ny), np.zeros(nc))
+        ad, bd = np.zeros((nc, nc)), np.zeros((nc, ny))
+        cd, dd = np.zeros((1, nc)), np.zeros((1, ny))
+        for j in range(nc):
+            u, m = law(np.zeros(ny), np.eye(nc)[j])
+            ad[:, j], cd[0, j] = m - m0, u - u0
+        for j in range(ny):
+            u, m = law(np.eye(ny)[j], np.zeros(nc))
+            bd[:, j], dd[0, j] = m - m0, u - u0
+        measured = np.eye(len(self._active(settings)))[: ny]  # positions lead the active states
+        names = tuple(S.names[S.zm1_prev + i] for i in memory_ix)
+        return ControllerModel(ad, bd, cd, dd, measured, self.info.dt_s, 0.0, names)
 
     def operating_point(self, settings):
         sp = settings.setpoint
         if settings.mode == "single":
             try:
                 stable, _ = single_equilibria(self.params, sp["z1"], settings.gain["k1"], settings.gain["i0"])
-            except ValueError as error:  # e.g. 31 < K1 < 67 A/m at 18.1 mm (Fig. 7)
+            except ValueError as error:  # e.g. K1 = 40..60 A/m at 18.1 mm (Fig. 7)
                 raise ConflictError("operating_point", f"{error}: eq. (3) has no real root, the PM cannot be suspended") from None
             x = np.array([stable, settings.active_params["target_stand_z_m"], 0.0, 0.0])
         else:
@@ -529,6 +684,56 @@ class BallsRig(Rig):
             z = fsolve(residual, [sp["z1"], sp["z2"]], xtol=1e-14)
             x = np.array([z[0], z[1], 0.0, 0.0])
         return OperatingPoint(state=x, inputs=np.array([self.current_law(x, settings)]))
+
+    def operating_limits(self, point: OperatingPoint, settings: Settings) -> list[str]:
+        """The pole face, the sensor windows, the stand, the balls' contact, the amplifier."""
+        p, par = self.params, settings.active_params
+        z1, z2 = point.state[0], point.state[1]
+        current = float(point.inputs[0])
+        problems = []
+        if z1 - p.r1_m <= CONTACT_M:
+            problems.append(f"pole face: the PM's centre at {z1 * 1e3:.3f} mm would be {(p.r1_m - z1) * 1e3:.3f} mm inside the EM (z1 > r1 = {p.r1_m * 1e3:g} mm)")
+        if z1 > p.pm_sensor_max_m:
+            problems.append(f"sensor window: the PM at {z1 * 1e3:.3f} mm is beyond its sensor's {p.pm_sensor_max_m * 1e3:g} mm")
+        if not 0.0 <= current <= par["current_limit_a"]:
+            problems.append(f"amplifier range: {current:.4f} A is outside 0..{par['current_limit_a']:g} A")
+        if settings.mode == "indirect":
+            if z2 - z1 <= p.r1_m + p.r2_m + CONTACT_M:
+                problems.append("contact: the PM would rest on the target")
+            if z2 >= par["target_stand_z_m"] - CONTACT_M:
+                problems.append(f"stand: the target at {z2 * 1e3:.3f} mm would rest on its stand at {par['target_stand_z_m'] * 1e3:.3f} mm")
+            if z2 > p.target_sensor_max_m:
+                problems.append(f"sensor window: the target at {z2 * 1e3:.3f} mm is beyond its sensor's {p.target_sensor_max_m * 1e3:g} mm")
+        return problems
+
+
+def indirect_equilibrium(params: BallsParams, z2_m: float) -> tuple[float, float]:
+    """The PM position (m) and coil current (A) that hold both bodies at rest with the target at
+    ``z2_m`` (eq. 4 with z'' = 0): the sum of the two rows gives the current for a PM position,
+    the target's row then fixes the PM position (one root between the EM face and the target).
+
+    Raises:
+        ValueError: no such equilibrium.
+    """
+    p = params
+    c4, c5, c45 = p.pm_em_coefficient_n_m2_a, p.target_em_coefficient_n_m2_a, p.pm_target_coefficient_n_m2
+    weight = (p.m1_kg + p.m2_kg) * p.g_m_s2
+
+    def current(z1: float) -> float:
+        return -weight / (c4 / (z1 - p.r1_m) ** 2 + c5 / (z2_m - p.r2_m) ** 2)
+
+    def target_row(z1: float) -> float:
+        return p.m2_kg * p.g_m_s2 + c5 * current(z1) / (z2_m - p.r2_m) ** 2 + pm_target_force(z1, z2_m, p.r1_m, p.r2_m, c45, 0.0)
+
+    lo, hi = p.r1_m + 1e-6, z2_m - p.r1_m - p.r2_m - 1e-9
+    grid = np.linspace(lo, hi, 400)
+    values = np.array([target_row(z) for z in grid])
+    crossings = np.flatnonzero(np.sign(values[1:]) != np.sign(values[:-1]))
+    if not len(crossings):
+        raise ValueError(f"no equilibrium holds the target at {z2_m * 1e3:.3f} mm")
+    i = crossings[-1]  # the PM nearest the target: the one of Table 2 (see tests)
+    z1 = brentq(target_row, grid[i], grid[i + 1], xtol=1e-15)
+    return float(z1), float(current(z1))
 
 
 def single_equilibria(params: BallsParams, reference_m: float, k1_a_m: float, i0_a: float) -> tuple[float, float]:

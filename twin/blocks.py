@@ -1,0 +1,96 @@
+"""Discrete building blocks shared by the rigs' tick kernels and their analysis.
+
+The ``@njit`` functions run inside tick kernels; the design functions (plain Python, scipy)
+turn a rig's settings into the coefficients those kernels use, once per change of settings.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from scipy import signal
+
+
+# ------------------------------------------------------------------------------ kernel blocks
+@njit(cache=True, nogil=True)
+def saturate(value: float, lower: float, upper: float) -> float:
+    """``value`` clamped to [lower, upper]."""
+    return min(max(value, lower), upper)
+
+
+@njit(cache=True, nogil=True)
+def lowpass_step(output: float, target: float, alpha: float) -> float:
+    """One step of a first-order low-pass: y += alpha (x - y) (``lowpass_alpha`` gives alpha)."""
+    return output + alpha * (target - output)
+
+
+@njit(cache=True, nogil=True)
+def quantize(value: float, lsb: float, lower: float, upper: float) -> float:
+    """An ADC or DAC: clamp to its range, then round to the nearest code (lsb: one code's
+    width, in the value's unit; lsb <= 0 leaves the value exact, as in the ideal analysis)."""
+    clamped = min(max(value, lower), upper)
+    if lsb <= 0.0:
+        return clamped
+    return lower + round((clamped - lower) / lsb) * lsb
+
+
+@njit(cache=True, nogil=True)
+def raise_flag(bits: float, bit: int) -> float:
+    """``bits`` (a fault or alarm word held as float64) with ``bit`` set."""
+    return float(int(bits) | bit)
+
+
+@njit(cache=True, nogil=True)
+def has_flag(bits: float, bit: int) -> bool:
+    return (int(bits) & bit) != 0
+
+
+@njit(cache=True, nogil=True)
+def fir_decimate(history: np.ndarray, head: int, samples: np.ndarray, taps: np.ndarray) -> tuple[float, int]:
+    """Polyphase FIR decimation of one channel: push ``samples`` (one decimation period) into the
+    circular ``history`` (len(taps) long; ``head`` is the slot of the oldest sample) and return the
+    filter's output at the last of them, with the new head. Only the output that is kept is
+    computed: len(taps) multiply-adds per decimation period instead of per input sample."""
+    n = len(taps)
+    for x in samples:
+        history[head] = x
+        head = (head + 1) % n
+    acc = 0.0
+    for k in range(n):  # taps[0] weighs the newest sample
+        acc += taps[k] * history[(head - 1 - k) % n]
+    return acc, head
+
+
+# ------------------------------------------------------------------------------ design helpers
+def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
+    """Coefficient of ``lowpass_step`` for a first-order low-pass at ``cutoff_hz`` sampled at dt_s
+    (backward Euler of tau y' = x - y)."""
+    tau = 1.0 / (2.0 * math.pi * cutoff_hz)
+    return dt_s / (tau + dt_s)
+
+
+def fir_decimator_taps(n_taps: int, factor: int, cutoff_fraction: float = 0.8) -> np.ndarray:
+    """Low-pass taps (unit DC gain) for decimation by ``factor``: cut-off at ``cutoff_fraction``
+    of the output Nyquist frequency, Hamming window (scipy.signal.firwin)."""
+    taps = signal.firwin(n_taps, cutoff_fraction / factor)
+    return taps / taps.sum()
+
+
+def zoh(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gamma) of x' = A x + B u held constant over dt_s (scipy.signal.cont2discrete)."""
+    n = a.shape[0]
+    if n == 0:
+        return np.zeros((0, 0)), np.zeros((0, b.shape[1]))
+    phi, gamma, *_ = signal.cont2discrete((a, b, np.eye(n), np.zeros((n, b.shape[1]))), dt_s, method="zoh")
+    return phi, gamma
+
+
+def lead_network(p: np.ndarray, r: np.ndarray, omega_r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """State space (A, B, C, D) of the PD loops (P_i + s R_i) / (s / omega_r + 1), one state per
+    axis (LAMSTF eq. 35): G = R wr + wr (P - R wr) / (s + wr), so x' = -wr x + y, u = wr (P - R wr) x + R wr y.
+    ``p``, ``r``: gains per axis; ``omega_r``: roll-off, rad/s."""
+    p, r = np.atleast_1d(np.asarray(p, float)), np.atleast_1d(np.asarray(r, float))
+    n = len(p)
+    return -omega_r * np.eye(n), np.eye(n), np.diag(omega_r * (p - r * omega_r)), np.diag(r * omega_r)
