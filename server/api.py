@@ -122,8 +122,13 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
 
     @api.get("/health")
     def health() -> dict[str, Any]:
+        """``status`` ok/stopped (the loop), ``ready`` (kernels compiled, loop running), ``fault``
+        (the rig's failure or latched fault, '' when none): the service answers through a fault."""
         status = runtime.status()
-        return {"status": "ok" if status["alive"] else "stopped", "rig": status["rig"], "sim_time_s": status["sim_time_s"]}
+        return {
+            "status": "ok" if status["alive"] else "stopped", "ready": status["ready"], "rig": status["rig"],
+            "sim_time_s": status["sim_time_s"], "fault": status["fault"],
+        }
 
     @api.get("/rigs")
     def rigs() -> list[dict[str, Any]]:

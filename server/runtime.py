@@ -5,12 +5,19 @@ they take the runtime's lock, hand the command to the simulator's own validation
 command raises ``TwinError`` and changes nothing) and wake the loop, so that the command takes
 effect at the next tick boundary. Each frame the loop runs the ticks that are due on the wall
 clock, stores them in a bounded ring buffer and hands them to the listeners (zenoh publisher,
-dashboard) outside the lock. A frame that cannot keep up is counted as an overrun and its ticks
-still run; beyond ``max_catch_up_s`` of lag the pacing is re-anchored and the slip reported.
+dashboard) outside the lock. A frame computes for at most its budget (a share of the frame,
+estimated from the cost per tick so far): a rig too heavy for the speed falls behind, is counted
+as an overrun, and beyond ``max_catch_up_s`` of lag the pacing is re-anchored and the slip
+reported; REST and the listeners keep their share of the machine.
+
+A rig that raises (``RigFailure`` from the simulator, or anything else as a last line of
+defence) never kills the loop: the twin pauses, a ``fault`` event goes to the listeners, reads
+and commands keep answering, and a reset recovers (resuming the twin if the fault paused it).
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 import math
 import secrets
@@ -23,14 +30,36 @@ from typing import Any, Protocol
 import numpy as np
 
 from server.threads import name_os_thread
-from twin import Command, ConflictError, Reset, RigInfo, SampleBlock, Simulator, ValidationError, make_rig
+from twin import (
+    Command,
+    ConflictError,
+    Event,
+    Reset,
+    RigInfo,
+    SampleBlock,
+    Simulator,
+    TwinError,
+    ValidationError,
+    make_rig,
+)
 from twin.catalog import SettingSpec
 from twin.commands import check_value
 
 log = logging.getLogger(__name__)
 
 SPEED = SettingSpec("speed", "1", 0.1, 100.0, 1.0, "simulated seconds per wall-clock second")
+"""The speed factor; its maximum is the current rig's ``max_speed`` (see ``speed_spec``)."""
 STEP_TICKS = SettingSpec("ticks", "1", 1, 100_000, 1, "ticks to advance while paused")
+STEP_CHUNK_TICKS = 1000
+"""A step runs in chunks of at most this many ticks (and ``step_chunk_s`` of CPU), releasing the
+runtime lock between them: a 100000-tick step of a heavy rig must not block REST for seconds."""
+COST_EWMA = 0.2
+"""Weight of the newest measurement in the cost-per-tick estimate behind the frame budget."""
+
+
+def speed_spec(info: RigInfo) -> SettingSpec:
+    """The speed range of a rig: 0.1 up to its ``max_speed`` (100 where it declares none)."""
+    return replace(SPEED, maximum=float(getattr(info, "max_speed", SPEED.maximum)))
 
 
 @dataclass(frozen=True)
@@ -69,8 +98,17 @@ class Listener(Protocol):
 
 
 MAX_BATCH_SAMPLES = 1000
-"""Largest batch handed to listeners: a long step or a catch-up frame is cut into pieces of
-at most this many samples, so that no zenoh message grows beyond ~200 kB."""
+"""Most samples in one batch handed to listeners (a long step or a catch-up frame is cut)."""
+MAX_BATCH_BYTES = 200_000
+"""Budget of one batch as JSON: a wide rig (65 channels x 1000 samples is 1.5 MB) is cut into
+more, smaller pieces, so that no zenoh message grows beyond ~200 kB."""
+JSON_NUMBER_BYTES = 24
+"""Bytes of one float in the state message's JSON (orjson: up to 17 digits, sign, exponent, comma)."""
+
+
+def batch_rows(n_channels: int) -> int:
+    """Samples per piece for ``n_channels`` channels (plus ``t``) within ``MAX_BATCH_BYTES``."""
+    return max(1, min(MAX_BATCH_SAMPLES, MAX_BATCH_BYTES // (JSON_NUMBER_BYTES * (n_channels + 1))))
 
 
 def _split(batch: Batch, size: int) -> list[Batch]:
@@ -95,11 +133,20 @@ def _pending_params(settings: Any) -> dict[str, float]:
 
 
 class SampleRing:
-    """Bounded store of the most recent samples (fixed memory: capacity x channels floats)."""
+    """Bounded store of the most recent samples (fixed memory: capacity x channels floats).
+
+    Thread-safe on its own small lock, so that readers need no runtime lock: ``latest`` copies
+    in pieces, newest first, holding the lock for one piece at a time, so that a 60 s history
+    read never holds up the writer (the live loop) for the whole copy.
+    """
+
+    PIECE = 8192
+    """Rows copied per lock hold (8192 x 65 channels: ~4 MB, about a millisecond)."""
 
     def __init__(self, capacity: int, channels: tuple[str, ...]) -> None:
         self.channels = channels
         self.capacity = capacity
+        self._lock = threading.Lock()
         self._seq = np.zeros(capacity, dtype=np.int64)
         self._t = np.zeros(capacity)
         self._data = np.zeros((capacity, len(channels)))
@@ -111,20 +158,44 @@ class SampleRing:
             block = SampleBlock(block.seq + n - self.capacity, block.t_s[-self.capacity:], block.data[-self.capacity:], block.channels)
             seq0 += n - self.capacity
             n = self.capacity
-        index = (self._count + np.arange(n)) % self.capacity
-        self._seq[index] = seq0 + np.arange(n)
-        self._t[index] = block.t_s
-        self._data[index] = block.data
-        self._count += n
+        with self._lock:
+            index = (self._count + np.arange(n)) % self.capacity
+            self._seq[index] = seq0 + np.arange(n)
+            self._t[index] = block.t_s
+            self._data[index] = block.data
+            self._count += n
 
     def __len__(self) -> int:
         return min(self._count, self.capacity)
 
     def latest(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The last ``n`` samples (fewer if fewer are held): (seq, t in s, data)."""
-        n = min(n, len(self))
-        index = (self._count - n + np.arange(n)) % self.capacity
-        return self._seq[index], self._t[index], self._data[index]
+        """The last ``n`` samples (fewer if fewer are held): (seq, t in s, data).
+
+        Consecutive samples always: if appends overwrite the oldest part of the window while
+        it is being copied, the result starts after them.
+        """
+        with self._lock:
+            end = self._count
+        start = end - min(n, end, self.capacity)
+        pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        while end > start:
+            lo = max(start, end - self.PIECE)
+            with self._lock:
+                oldest = self._count - self.capacity  # rows before this one are overwritten
+                trimmed = lo < oldest
+                lo = max(lo, oldest)
+                if lo < end:
+                    index = np.arange(lo, end) % self.capacity
+                    pieces.append((self._seq[index], self._t[index], self._data[index]))
+            if trimmed:
+                break
+            end = lo
+        if not pieces:
+            return self._seq[:0].copy(), self._t[:0].copy(), self._data[:0].copy()
+        if len(pieces) == 1:
+            return pieces[0]
+        pieces.reverse()
+        return tuple(np.concatenate(part) for part in zip(*pieces))  # type: ignore[return-value]
 
 
 class Runtime:
@@ -135,9 +206,15 @@ class Runtime:
         twin_id: name of this twin (zenoh keys ``maglev/<twin_id>/...``).
         seed: noise seed of each new simulator.
         frame_s: pacing frame, s (DESIGN.md: 20 ms).
-        speed: initial speed factor.
+        speed: initial speed factor (up to the rig's ``max_speed``).
         buffer_s: seconds of samples kept in the ring buffer.
         max_catch_up_s: lag beyond which pacing is re-anchored instead of caught up, s.
+        frame_budget_s: most computing time of one frame, s (default half a frame): the rest
+            of the frame is for REST, the listeners and the dashboard.
+        step_chunk_s: most computing time a step holds the lock for, s.
+
+    Raises:
+        ValidationError: unknown rig, speed out of the rig's range.
     """
 
     def __init__(
@@ -150,12 +227,16 @@ class Runtime:
         speed: float = 1.0,
         buffer_s: float = 60.0,
         max_catch_up_s: float = 1.0,
+        frame_budget_s: float | None = None,
+        step_chunk_s: float = 0.05,
     ) -> None:
         self.twin_id = twin_id
         self.seed = seed
         self.frame_s = frame_s
         self.buffer_s = buffer_s
         self.max_catch_up_s = max_catch_up_s
+        self.frame_budget_s = 0.5 * frame_s if frame_budget_s is None else frame_budget_s
+        self.step_chunk_s = step_chunk_s
         self.run_id = secrets.token_hex(4)
         self._lock = threading.RLock()
         # Batches computed in order (loop thread, step from a REST thread) reach the listeners
@@ -164,15 +245,22 @@ class Runtime:
         self._turn = threading.Condition()
         self._next_ticket = 0
         self._serving = 0
+        self._step_lock = threading.Lock()  # one step at a time: its chunks stay consecutive
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._listeners: list[Listener] = []
-        self._speed = check_value("speed", speed, SPEED)
         self._running = True
         self._seq = 0  # runtime-wide sample counter
         self._pending_events: list[dict[str, Any]] = []
+        # A rig failure latches here until a reset: the text, and whether it paused the twin
+        # (then the reset resumes it; a pause the user asked for stays).
+        self._failure = ""
+        self._failure_paused = False
+        self._warm = False
+        self.warm_up_s = 0.0
         self._install(Simulator(make_rig(rig), seed=seed))
+        self._speed = check_value("speed", speed, speed_spec(self._sim.info))
         # metrics
         self._frames: deque[tuple[float, float]] = deque(maxlen=200)  # (wall perf time, sim time total)
         self._sim_total_s = 0.0
@@ -186,6 +274,8 @@ class Runtime:
     def _install(self, sim: Simulator) -> None:
         self._sim = sim
         self._ring = SampleRing(max(1, int(self.buffer_s * sim.info.tick_rate_hz)), sim.info.channel_names)
+        self._view = (self._ring, sim.info.tick_rate_hz)  # one attribute: read without the lock
+        self._cost_per_tick: float | None = None  # CPU s per tick, EWMA; a new rig is measured afresh
         self._anchor(time.perf_counter())
 
     def _anchor(self, now: float) -> None:
@@ -201,9 +291,21 @@ class Runtime:
         return self._anchor_wall + (tick - self._anchor_tick) / (self._sim.info.tick_rate_hz * self._speed)
 
     def start(self) -> None:
-        """Start the real-time loop on its own thread."""
+        """Compile the rig's kernels, then start the real-time loop on its own thread.
+
+        Blocks for the warm-up (a JIT compile can take seconds): the first frames are then on
+        time. A rig that fails to warm up is reported as a fault; the loop starts anyway.
+        """
         if self._thread is not None:
             return
+        started = time.perf_counter()
+        try:
+            _warm_up(self._sim)
+        except Exception as error:
+            with self._lock:
+                self._pending_events.extend(self._fail(error, "warm-up"))
+        self.warm_up_s = time.perf_counter() - started
+        self._warm = True
         with self._lock:
             self._anchor(time.perf_counter())
         self._thread = threading.Thread(target=self._loop, name=f"maglev-runtime-{self.twin_id}", daemon=True)
@@ -220,6 +322,11 @@ class Runtime:
     @property
     def alive(self) -> bool:
         return self._thread is not None and self._thread.is_alive()
+
+    @property
+    def ready(self) -> bool:
+        """The rig's kernels are warmed up and the loop runs (a fault is reported apart)."""
+        return self._warm and self.alive
 
     def add_listener(self, listener: Listener) -> None:
         with self._lock:
@@ -242,6 +349,8 @@ class Runtime:
         """
         with self._lock:
             self._sim.submit(command)
+            if isinstance(command, Reset):
+                self._recover()
             receipt = self._receipt()
         self._wake.set()
         return receipt
@@ -255,7 +364,20 @@ class Runtime:
         return receipt
 
     def reset(self) -> dict[str, Any]:
+        """Queue a reset; after a rig failure it also clears the failure and, if the failure
+        paused the twin, resumes it."""
         return self.submit(Reset())
+
+    def _recover(self) -> None:
+        """Under the lock, a reset queued: the simulator clears its failure when it applies it."""
+        if not self._failure:
+            return
+        self._failure = ""
+        if self._failure_paused:
+            self._failure_paused = False
+            self._running = True
+            self._anchor(time.perf_counter())
+            self._queue_event("run", {"running": True, "reason": "reset after a fault"})
 
     def _receipt(self) -> dict[str, Any]:
         pending = self._sim.pending_settings
@@ -265,12 +387,17 @@ class Runtime:
         """Pause/resume and/or change the speed factor.
 
         Raises:
-            ValidationError: speed not a number in [0.1, 100], running not a bool.
+            ValidationError: speed not a number in [0.1, the rig's max_speed], running not a bool.
+            ConflictError: resuming a twin whose rig failed (field ``running``): reset first.
         """
         if running is not None and not isinstance(running, bool):
             raise ValidationError("running", f"must be true or false, got {running!r}")
-        new_speed = check_value("speed", speed, SPEED) if speed is not None else None
         with self._lock:
+            new_speed = check_value("speed", speed, speed_spec(self._sim.info)) if speed is not None else None
+            if running is True and self._failure:
+                raise ConflictError("running", f"the rig failed ({self._failure}); reset first (POST /api/twin/reset)")
+            if running is False:
+                self._failure_paused = False  # the user owns this pause now: a reset keeps it
             now = time.perf_counter()
             changes: dict[str, Any] = {}
             if new_speed is not None and new_speed != self._speed:
@@ -293,36 +420,81 @@ class Runtime:
     def step(self, ticks: int = 1) -> dict[str, Any]:
         """Advance ``ticks`` ticks now; only while paused.
 
+        Runs in chunks (``STEP_CHUNK_TICKS``, ``step_chunk_s``), releasing the lock between
+        them, so that reads and commands answer during a long step; concurrent steps take turns.
+        A step ends early if the twin is resumed meanwhile or the rig fails.
+
+        Returns:
+            ``{"tick", "t", "ticks": ticks advanced, "fault": the failure's text or ""}``.
+
         Raises:
             ValidationError: ticks not an integer in [1, 100000].
-            ConflictError: the twin is running.
+            ConflictError: the twin is running (field ``running``), or its rig failed and has
+                not been reset (field ``fault``).
         """
         if isinstance(ticks, bool) or not isinstance(ticks, int):
             raise ValidationError("ticks", f"must be an integer, got {ticks!r}")
         check_value("ticks", ticks, STEP_TICKS)
+        done = 0
+        with self._step_lock:
+            while done < ticks:
+                with self._lock:
+                    if self._running or self._failure:
+                        if done:
+                            break  # resumed or failed meanwhile: what was stepped stands
+                        if self._running:
+                            raise ConflictError("running", "the twin is running; pause it (PUT /api/twin/run) before stepping")
+                        raise ConflictError("fault", f"the rig failed ({self._failure}); reset first (POST /api/twin/reset)")
+                    n = min(ticks - done, self._chunk_ticks(self.step_chunk_s, STEP_CHUNK_TICKS))
+                    rows = batch_rows(len(self._sim.info.channel_names))
+                    n -= n % rows if n > rows else 0  # whole pieces: no ragged message per chunk
+                    try:
+                        batch, events = self._advance(n, time.perf_counter())
+                    except Exception as error:  # not the rig's (that is caught in _advance): still no 500
+                        batch, events = None, self._fail(error, "step")
+                    done += len(batch.block) if batch is not None else 0
+                    self._anchor(time.perf_counter())
+                    ticket = self._take_ticket()
+                self._publish(ticket, batch, events)
+                if batch is None:
+                    break
         with self._lock:
-            if self._running:
-                raise ConflictError("running", "the twin is running; pause it (PUT /api/twin/run) before stepping")
-            batch, events = self._advance(ticks, time.perf_counter())
-            self._anchor(time.perf_counter())
-            reply = {"tick": self._sim.tick, "t": self._sim.t_s}
-            ticket = self._take_ticket()
-        self._publish(ticket, batch, events)
-        return reply
+            return {"tick": self._sim.tick, "t": self._sim.t_s, "ticks": done, "fault": self._failure}
 
     def switch_rig(self, name: str) -> dict[str, Any]:
         """Replace the live twin by a new one of rig ``name``, from its initial state.
 
+        The new rig is built and warmed up outside the lock (the old one runs meanwhile). A
+        failure of the old rig does not carry over. A speed above the new rig's ``max_speed``
+        is lowered to it, and a ``run`` event says so.
+
         Raises:
             ValidationError: unknown rig.
+            ConflictError: the new rig failed to warm up (field ``rig``); nothing changed.
         """
-        sim = Simulator(make_rig(name), seed=self.seed)  # built outside the lock: may compile
+        sim = Simulator(make_rig(name), seed=self.seed)
+        try:
+            _warm_up(sim)
+        except Exception as error:
+            log.exception("rig %r failed to warm up", name)
+            raise ConflictError("rig", f"rig {name!r} failed to warm up: {type(error).__name__}: {error}") from error
         with self._lock:
             old = self._sim.info.name
             self._install(sim)
             self._queue_event("rig", {"from": old, "to": name})
+            if self._failure:
+                self._failure = ""
+                if self._failure_paused:
+                    self._failure_paused = False
+                    self._running = True
+                    self._queue_event("run", {"running": True, "reason": "rig switched after a fault"})
+            limit = speed_spec(sim.info).maximum
+            if self._speed > limit:
+                self._queue_event("run", {"speed": limit, "reason": f"rig {name!r} runs at most {limit:g}x (was {self._speed:g}x)"})
+                self._speed = limit
+            self._anchor(time.perf_counter())
         self._wake.set()
-        return {"rig": name}
+        return {"rig": name, "speed": self._speed}
 
     def _queue_event(self, kind: str, data: dict[str, Any]) -> None:
         self._pending_events.append(self._event_dict(kind, self._sim.tick, self._sim.t_s, data))
@@ -346,13 +518,27 @@ class Runtime:
     def speed(self) -> float:
         return self._speed
 
+    @property
+    def fault(self) -> str:
+        """The rig's failure or its latched fault, as text; '' when none."""
+        return self._fault_text()
+
     def simulator_settings(self) -> dict[str, Any]:
         with self._lock:
             return self._sim.settings.as_dict()
 
+    def _flags(self) -> dict[str, Any]:
+        """Under the lock: fault text and the named faults and alarms."""
+        sim = self._sim
+        faults = list(getattr(sim, "faults", []))
+        if self._failure and "internal" not in faults:
+            faults.append("internal")
+        return {"fault": self._fault_text(), "faults": faults, "alarms": list(getattr(sim, "alarms", []))}
+
     def latest(self) -> dict[str, Any]:
         """The latest sample with its context: ``{twin, rig, run, seq, t, channels, units,
-        settings, fault}``; before the first tick, ``seq`` is -1 and channels are empty."""
+        settings, pending_params, fault, faults, alarms}``; before the first tick, ``seq`` is -1
+        and channels are empty."""
         with self._lock:
             seq, t, data = self._ring.latest(1)
             sim = self._sim
@@ -361,18 +547,22 @@ class Runtime:
                 "twin": self.twin_id, "rig": sim.info.name, "run": self.run_id,
                 "seq": int(seq[0]) if len(seq) else -1, "t": float(t[0]) if len(seq) else 0.0,
                 "channels": channels, "units": sim.info.units,
-                "settings": sim.settings.as_dict(), "pending_params": _pending_params(sim.pending_settings), "fault": sim.fault,
+                "settings": sim.settings.as_dict(), "pending_params": _pending_params(sim.pending_settings), **self._flags(),
             }
 
     def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
-        """Samples of the last ``seconds`` of simulated time: (seq, t in s, data, channels)."""
-        with self._lock:
-            n = int(seconds * self._sim.info.tick_rate_hz)
-            seq, t, data = self._ring.latest(max(n, 1))
-            return seq, t, data, self._ring.channels
+        """Samples of the last ``seconds`` of simulated time: (seq, t in s, data, channels).
+
+        Takes no runtime lock: the ring copies consistently on its own (a 60 s history of a
+        wide rig is tens of MB, not to be copied while REST and the loop wait).
+        """
+        ring, rate = self._view
+        seq, t, data = ring.latest(max(int(seconds * rate), 1))
+        return seq, t, data, ring.channels
 
     def status(self) -> dict[str, Any]:
-        """Sim time, run state and the loop's health (real-time factor, lag, overruns, CPU)."""
+        """Sim time, run state, faults and the loop's health (real-time factor, lag, overruns,
+        CPU, the frame budget and the cost per tick it is planned with)."""
         with self._lock:
             frames = list(self._frames)
             lag_p50, lag_p99 = np.percentile(np.array(self._lags) if self._lags else np.zeros(1), [50, 99])
@@ -384,28 +574,81 @@ class Runtime:
             return {
                 "twin_id": self.twin_id, "run": self.run_id, "rig": sim.info.name, "mode": sim.settings.mode,
                 "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
-                "speed": self._speed, "realtime_factor": rtf, "fault": sim.fault,
+                "speed": self._speed, "max_speed": speed_spec(sim.info).maximum, "realtime_factor": rtf, **self._flags(),
                 "frame_s": self.frame_s, "frames": self.frames, "overruns": self.overruns, "slips": self.slips,
                 "lag_p50_s": float(lag_p50), "lag_p99_s": float(lag_p99),
-                "cpu_per_frame_s": float(np.mean(cpu)), "alive": self.alive,
+                "cpu_per_frame_s": float(np.mean(cpu)), "frame_budget_s": self.frame_budget_s,
+                "cost_per_tick_s": self._cost_per_tick or 0.0, "alive": self.alive, "ready": self.ready,
             }
 
     # ----------------------------------------------------------------------------------- loop
     def _advance(self, n: int, now: float) -> tuple[Batch | None, list[dict[str, Any]]]:
-        """Run n ticks under the lock; return the batch and the events to publish."""
+        """Run n ticks under the lock; return the batch (None if the rig failed) and the events
+        to publish."""
         sim = self._sim
         first_tick = sim.tick
-        block = sim.run(n)
+        cpu0 = time.thread_time()
+        try:
+            block = sim.run(n)
+        except Exception as error:  # RigFailure, or whatever a rig's kernel raised
+            return None, self._fail(error, "run")
+        ran = len(block)  # fewer than n: the rig failed part-way, the simulator kept the rows before
+        cost = (time.thread_time() - cpu0) / ran
+        self._cost_per_tick = cost if self._cost_per_tick is None else self._cost_per_tick + COST_EWMA * (cost - self._cost_per_tick)
         seq0 = self._seq
         self._ring.append(seq0, block)
-        self._seq += n
-        events = self._pending_events
-        self._pending_events = []
-        for event in sim.pop_events():
-            events.append(self._event_dict(event.kind, event.tick, event.t_s, event.data))
+        self._seq += ran
+        events, recorded = self._drain_events()
+        if ran < n:
+            text = next((e.data.get("fault", "") for e in recorded if _internal(e)), "") or sim.fault
+            log.error("twin %s: %s; paused until a reset", self.twin_id, text)
+            self._latch(text, events, recorded)
         wall_t0 = time.time() - (now - self._due(first_tick)) if self._running else time.time()
         speed = self._speed if self._running else 0.0
         return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0, speed), events
+
+    def _fail(self, error: BaseException, where: str) -> list[dict[str, Any]]:
+        """Under the lock: latch a failure, pause the twin; return the events to publish (what
+        was pending, the simulator's own, a ``fault`` event and the pause)."""
+        sim = self._sim
+        if isinstance(error, TwinError):
+            text = error.message
+        else:
+            text = f"internal error in rig {sim.info.name!r} at tick {sim.tick} ({where}): {type(error).__name__}: {error}"
+        log.error("twin %s: %s; paused until a reset", self.twin_id, text, exc_info=error)
+        events, recorded = self._drain_events()
+        return self._latch(text, events, recorded)
+
+    def _drain_events(self) -> tuple[list[dict[str, Any]], list[Event]]:
+        """Under the lock: the runtime's pending events and the simulator's, as published."""
+        events, self._pending_events = self._pending_events, []
+        recorded = self._sim.pop_events()
+        events.extend(self._event_dict(e.kind, e.tick, e.t_s, e.data) for e in recorded)
+        return events, recorded
+
+    def _latch(self, text: str, events: list[dict[str, Any]], recorded: list[Event]) -> list[dict[str, Any]]:
+        """Under the lock: hold the failure until a reset, pause, and add to ``events`` a
+        ``fault`` event (unless the simulator recorded one) and the pause."""
+        sim = self._sim
+        self._failure = text
+        if not any(_internal(e) for e in recorded):
+            events.append(self._event_dict("fault", sim.tick, sim.t_s, {"fault": text, "raised": ["internal"], "flags": ["internal"]}))
+        if self._running:
+            self._running = False
+            self._failure_paused = True
+            events.append(self._event_dict("run", sim.tick, sim.t_s, {"running": False, "reason": "fault"}))
+        return events
+
+    def _fault_text(self) -> str:
+        text = self._sim.fault  # holds the simulator's failure text once it latched one
+        if self._failure and self._failure not in text:  # a failure outside the simulator
+            text = "; ".join(filter(None, (text, self._failure)))
+        return text
+
+    def _chunk_ticks(self, budget_s: float, most: int) -> int:
+        """Ticks that fit in ``budget_s`` of CPU at the estimated cost per tick, at most ``most``."""
+        cost = self._cost_per_tick
+        return most if not cost else max(1, min(most, int(budget_s / cost)))
 
     def _take_ticket(self) -> int:
         """Call under ``_lock``: the publishing turn of what was just computed."""
@@ -419,7 +662,7 @@ class Runtime:
             self._turn.wait_for(lambda: self._serving == ticket)
         try:
             listeners = list(self._listeners)
-            parts = _split(batch, MAX_BATCH_SAMPLES) if batch is not None else []
+            parts = _split(batch, batch_rows(len(batch.block.channels))) if batch is not None else []
             for listener in listeners:
                 try:
                     for event in events:
@@ -441,17 +684,27 @@ class Runtime:
             self._wake.clear()
             if self._stop.is_set():
                 break
-            self._frame()
+            try:
+                capped = self._frame()
+            except Exception as error:  # last line of defence: the loop outlives any bug
+                with self._lock:
+                    self._pending_events.extend(self._fail(error, "frame"))
+                capped = False
             now = time.perf_counter()
+            late = False
             if now >= next_frame:
                 next_frame += self.frame_s
-                if now - next_frame > self.frame_s:  # more than a frame late: count, re-phase
-                    self.overruns += 1
+                if now - next_frame > self.frame_s:  # more than a frame late: re-phase
+                    late = True
                     next_frame = now + self.frame_s
+            if capped or late:  # a frame that could not run all its due ticks, or ran late
+                self.overruns += 1
 
-    def _frame(self) -> None:
+    def _frame(self) -> bool:
+        """One frame: run the due ticks within the budget and publish; True if the budget cut it."""
         cpu0 = time.thread_time()
         batch: Batch | None = None
+        capped = False
         with self._lock:
             now = time.perf_counter()
             events: list[dict[str, Any]] = []
@@ -459,21 +712,43 @@ class Runtime:
             if self._running:
                 target = math.floor(self._position(now) + 1e-9)
                 due = target - self._sim.tick
+                # Within the budget: a rig too heavy for the speed falls behind instead of
+                # taking the machine (first frame of a rig: one frame's worth, to measure it).
+                unmeasured = max(1, math.ceil(self.frame_s * self._speed * rate))
+                cap = self._chunk_ticks(self.frame_budget_s, due if self._cost_per_tick is not None else unmeasured)
+                capped = due > cap
+                run = min(due, cap)
                 limit = max(1, int(self.max_catch_up_s * self._speed * rate))
                 if due > limit:  # hopelessly behind: run what we can, re-anchor, report
                     self.slips += 1
-                    due = limit
+                    run = min(limit, cap)
                     self._anchor_wall = now
-                    self._anchor_tick = self._sim.tick + due
-                if due > 0:
-                    batch, events = self._advance(due, now)
-                    self._sim_total_s += due / rate
-                    self._lags.append(max(0.0, time.perf_counter() - self._due(self._sim.tick - 1)))
+                    self._anchor_tick = self._sim.tick + run
+                if run > 0:
+                    batch, events = self._advance(run, now)
+                    if batch is not None:
+                        self._sim_total_s += len(batch.block) / rate
+                        self._lags.append(max(0.0, time.perf_counter() - self._due(self._sim.tick - 1)))
             if self._pending_events and batch is None:
-                events, self._pending_events = self._pending_events, []
+                events, self._pending_events = events + self._pending_events, []
             self.frames += 1
             self._frames.append((now, self._sim_total_s))
             ticket = self._take_ticket()
         self._publish(ticket, batch, events)
         work = time.thread_time() - cpu0
         self._cpu.append(work)
+        return capped
+
+
+def _internal(event: Event) -> bool:
+    """A simulator event that records the rig raising (fault flag ``internal``)."""
+    return event.kind == "fault" and "internal" in (*event.data.get("raised", ()), *event.data.get("flags", ()))
+
+
+def _warm_up(sim: Simulator) -> None:
+    """Compile or load the rig's kernels without touching ``sim``'s state or random stream."""
+    warm_up = getattr(sim, "warm_up", None)
+    if warm_up is not None:
+        warm_up()
+    else:  # until every simulator has warm_up: a throwaway copy runs the same kernels
+        copy.deepcopy(sim).run(1)

@@ -113,7 +113,12 @@ class Service:
     def banner(self) -> str:
         s = self.settings
         host = s.host if s.host not in ("0.0.0.0", "::") else "127.0.0.1"
-        lines = [f"maglev-twin: rig {s.rig}, twin id {s.twin_id!r}"]
+        # Printed after Runtime.start(), which returns once the kernels are compiled: the URLs
+        # appear when the twin is ready.
+        ready = f"ready (warm-up {self.runtime.warm_up_s:.1f} s)" if self.runtime.ready else "NOT running"
+        lines = [f"maglev-twin: rig {s.rig}, twin id {s.twin_id!r}, {ready}"]
+        if self.runtime.fault:
+            lines.append(f"  fault       {self.runtime.fault} (POST /api/twin/reset)")
         if self.dashboard is not None:
             shown = s.effective_dashboard_host if s.effective_dashboard_host not in ("0.0.0.0", "::") else host
             lines.append(f"  dashboard   http://{shown}:{self.dashboard.port}/")

@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from server.runtime import Runtime, SampleRing
+from server.runtime import Runtime, SampleRing, batch_rows
 from twin import ConflictError, SampleBlock, SetSetpoint, Simulator, ValidationError, make_rig
 
 
@@ -121,10 +121,11 @@ def test_a_long_step_reaches_listeners_in_bounded_batches(runtime):
     runtime.set_run(running=False)
     runtime.start()
     runtime.step(2500)
+    rows = batch_rows(len(runtime.info.channel_names))  # 15 channels: 520 samples, ~200 kB of JSON
     sizes = [len(b.block) for b in collector.batches]
-    assert sizes == [1000, 1000, 500]
-    assert [b.seq for b in collector.batches] == [0, 1000, 2000]
-    assert collector.batches[1].block.t_s[0] == pytest.approx(1.0)
+    assert sum(sizes) == 2500 and max(sizes) <= rows and len(sizes) == -(-2500 // rows)
+    assert [b.seq for b in collector.batches] == list(np.cumsum([0, *sizes[:-1]]))
+    assert collector.batches[1].block.t_s[0] == pytest.approx(sizes[0] / 1000.0)
 
 
 def test_run_requests_that_change_nothing_do_not_disturb_the_pacing(runtime):

@@ -7,7 +7,12 @@
 - zenoh end-to-end latency p50/p99 (oldest sample of each message: due time to receipt) and
   sample loss, for three subscriber processes at the full controller rate.
 
+- time from spawning ``serve`` to a ready twin (kernels compiled before the loop starts);
+- REST GET /api/twin latency while a 100000-tick step runs (the step releases the lock between
+  chunks).
+
 Goals (issue 3): lag p99 < one frame, no sample lost, REST p99 < 30 ms, zenoh p99 < 25 ms.
+Goals (issue 7): REST p99 during a long step < 50 ms.
 """
 
 from __future__ import annotations
@@ -67,7 +72,10 @@ def cpu_seconds(pid: int) -> float:
 
 def main() -> None:
     root = os.path.join(os.path.dirname(__file__), "..", "..")
+    spawned = time.perf_counter()
     with ServiceProcess(twin_id="bench") as svc:
+        health = svc.get("/health")
+        print(f"serve answered in {time.perf_counter() - spawned:.2f} s, ready {health['ready']}, sim time then {health['sim_time_s']:.3f} s")
         subs = [
             subprocess.Popen([sys.executable, "-c", SUBSCRIBER, svc.zenoh_endpoint, str(WINDOW_S), root], stdout=subprocess.PIPE, text=True)
             for _ in range(3)
@@ -111,6 +119,7 @@ def main() -> None:
         finally:
             session.close()
         results = [json.loads(sub.communicate(timeout=30)[0].strip().splitlines()[-1]) for sub in subs]
+        step_latency, step_s = rest_during_step(svc)
 
     sim_s = end_status["sim_time_s"] - start_status["sim_time_s"]
     rtf = sim_s / (end_wall - start_wall)
@@ -128,6 +137,35 @@ def main() -> None:
         print(f"zenoh subscriber {k + 1}: {r['samples']} samples in {r['messages']} messages, lost {r['lost']}, "
               f"latency of the oldest sample p50 {r['p50'] * 1e3:.1f} ms, p99 {r['p99'] * 1e3:.1f} ms (goal p99 < 25 ms: ratio {r['p99'] / 0.025:.2f}); "
               f"of the newest p50 {r['newest_p50'] * 1e3:.1f} ms, p99 {r['newest_p99'] * 1e3:.1f} ms; samples per message p99 {r['size_p99']}, max {r['size_max']}")
+
+
+    p99 = np.percentile(step_latency, 99)
+    print(f"REST GET /twin during a 100000-tick step ({step_s:.2f} s): {len(step_latency)} requests, p50 "
+          f"{np.percentile(step_latency, 50) * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms (goal p99 < 50 ms: ratio {p99 / 0.050:.2f})")
+
+
+def rest_during_step(svc: ServiceProcess) -> tuple[np.ndarray, float]:
+    """Latencies of GET /twin while POST /twin/step runs 100000 ticks on the paused twin."""
+    svc.request("PUT", "/twin/run", {"running": False})
+    latency: list[float] = []
+    done = threading.Event()
+    elapsed = [0.0]
+
+    def step() -> None:
+        started = time.perf_counter()
+        svc.request("POST", "/twin/step", {"ticks": 100_000})
+        elapsed[0] = time.perf_counter() - started
+        done.set()
+
+    thread = threading.Thread(target=step)
+    thread.start()
+    while not done.is_set():
+        sent = time.perf_counter()
+        svc.get("/twin")
+        latency.append(time.perf_counter() - sent)
+    thread.join()
+    svc.request("PUT", "/twin/run", {"running": True})
+    return np.array(latency), elapsed[0]
 
 
 if __name__ == "__main__":
