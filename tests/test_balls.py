@@ -95,6 +95,22 @@ def test_fig7_no_suspension_between_31_and_67_a_per_m_at_18_1_mm(k1):
     z = block.column("position/z1")
     stuck_to_em = z[-1] <= P.r1_m + 1e-9
     assert stuck_to_em or sim.fault.startswith("dropped")
+    # Held at a limit is never "fault: none" without a word: the PM at the face is an alarm.
+    assert sim.faults or "pm_at_face" in sim.alarms
+
+
+def test_the_models_own_no_equilibrium_band_at_18_1_mm_lies_inside_the_papers():
+    def has_root(k1):
+        try:
+            single_equilibria(P, 18.1 * MM, k1, 0.30)
+            return True
+        except ValueError:
+            return False
+
+    band = [k1 for k1 in np.arange(30.0, 70.0, 0.01) if not has_root(k1)]
+    # Fig. 7's experiment failed for 31 < K1 < 67 A/m; eq. (3) with the paper's charges has no
+    # root only for 36.0 < K1 < 62.8 A/m: the paper's band is its measurement, not its model's.
+    assert min(band) == pytest.approx(36.04, abs=0.02) and max(band) == pytest.approx(62.82, abs=0.02)
 
 
 def test_indirect_alpha_reaches_references_and_current_returns_to_i0():
@@ -219,3 +235,72 @@ def test_switching_to_the_current_mode_changes_nothing():
     sim.submit(SetMode("single"))
     sim.run(1)
     assert sim.events == [] and abs(sim.state[0] - before[0]) < 1e-6
+
+
+# ------------------------------------------------ what a new user hit: never held at a limit in silence
+def test_indirect_references_of_the_pm_and_i0_are_derived_and_refused_as_input():
+    from twin import ConflictError, SetGains, SetSetpoint
+
+    sim, _ = run({"mode": "indirect"}, 0.01)
+    for command, field in [(SetSetpoint({"z1": 18 * MM}), "setpoint.z1"), (SetSetpoint({"z1": 17.5 * MM}), "setpoint.z1"), (SetGains({"i0": 0.0}), "gains.i0")]:
+        with pytest.raises(ConflictError) as caught:
+            sim.submit(command)
+        assert caught.value.field == field and "derived" in caught.value.message
+    # The pair follows the target: a new z2 moves the PM reference and I0 to its equilibrium.
+    sim.submit(SetSetpoint({"z2": 33 * MM}))
+    block = sim.run_for(3.0)
+    from twin.rigs.balls import indirect_equilibrium
+
+    z1, current = indirect_equilibrium(P, 33 * MM)
+    assert sim.settings.setpoint["z1"] == pytest.approx(z1) and sim.settings.gain["i0"] == pytest.approx(current)
+    assert [e.data.get("derived") for e in sim.events if e.kind == "setpoint"][-1] == {"setpoint.z1": z1, "gains.i0": current}
+    assert block.column("position/z2")[-1] == pytest.approx(33 * MM, abs=1e-6)
+    assert block.column("position/z1")[-1] == pytest.approx(z1, abs=1e-6)
+
+
+@pytest.mark.parametrize("z2_mm", [30.5, 31.5, 33.0, 34.5, 35.89, 36.5, 36.8])
+def test_every_target_setpoint_in_the_travel_is_reached_without_an_alarm(z2_mm):
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False, "mode": "indirect", "setpoint.z2": z2_mm * MM})
+    block = sim.run_for(4.0)
+    assert block.column("position/z2")[-1] == pytest.approx(z2_mm * MM, abs=2e-6)
+    assert block.column("position/z1")[-1] == pytest.approx(sim.settings.setpoint["z1"], abs=2e-6)
+    assert sim.faults == [] and sim.alarms == []
+    # The target starts on its stand (an alarm) and is lifted off it (the alarm clears).
+    stand = [e for e in sim.events if e.kind == "alarm" and "target_on_stand" in e.data["raised"] + e.data["cleared"]]
+    assert "target_on_stand" in stand[0].data["raised"] and "target_on_stand" in stand[-1].data["cleared"]
+
+
+def test_params_that_leave_the_target_no_equilibrium_are_refused_naming_them():
+    from twin import ConflictError, SetParams
+
+    sim, _ = run({"mode": "indirect"}, 0.01)
+    before = sim.pending_settings
+    for values, field, text in [
+        ({"current_limit_a": 0.3}, "params.current_limit_a", "0.3999 A"),
+        ({"target_stand_z_m": 30 * MM}, "params.target_stand_z_m", "stand"),
+    ]:
+        with pytest.raises(ConflictError) as caught:
+            sim.submit(SetParams(values))
+        assert caught.value.field == field and text in caught.value.message
+    assert sim.pending_settings == before
+    # The same params are fine where the setpoint moves with them, in one unit, in any order.
+    sim.submit_settings({"params.target_stand_z_m": 32 * MM, "setpoint.z2": 31 * MM})
+    sim.submit_settings({"setpoint.z2": 31.5 * MM, "params.target_stand_z_m": 33 * MM})
+
+
+def test_a_saturated_coil_and_a_pinned_or_resting_pm_are_alarms():
+    # single, amplifier limited below the current the PM's weight needs: saturation, then a drop.
+    sim, _ = run({"params.current_limit_a": 0.25}, 1.0)
+    alarms = [e.data["raised"] for e in sim.events if e.kind == "alarm"]
+    assert ["coil_saturated"] in alarms and sim.faults == ["pm_dropped"]
+    # 1 A with no feedback holds the PM against the face: an alarm for as long as it lasts.
+    sim, _ = run({"gains.i0": 1.0, "gains.k1": 0.0, "gains.k2": 0.0}, 0.3)
+    assert "pm_at_face" in sim.alarms and sim.faults == []
+    # indirect, the PM pushed down onto the target: they touch, and the alarm says so.
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False, "mode": "indirect"})
+    sim.run_for(2.0)
+    sim.submit(Disturb({"force/pm": 0.05}, 0.5))
+    block = sim.run_for(0.6)
+    touching = np.flatnonzero(block.column("gap/pm_target") <= 1e-9)
+    raised = [e for e in sim.events if e.kind == "alarm" and "pm_on_target" in e.data["raised"]]
+    assert len(touching) and raised and raised[0].tick == block.seq + touching[0]

@@ -164,6 +164,9 @@ def checked_operating_point(rig: Rig, settings: Settings) -> OperatingPoint:
         ConflictError: field ``operating_point``, naming the residual or the limit.
     """
     point = rig.operating_point(settings)
+    violations = rig.operating_limits(point, settings)  # first: inside a magnet, no residual means anything
+    if violations:
+        raise ConflictError("operating_point", "outside the rig's limits: " + "; ".join(violations))
     residual = np.abs(rig.plant_rhs(point.state, point.inputs, settings))
     worst = int(np.argmax(residual))
     if not np.all(np.isfinite(residual)) or residual[worst] > rig.equilibrium_tolerance:
@@ -172,9 +175,6 @@ def checked_operating_point(rig: Rig, settings: Settings) -> OperatingPoint:
             f"not an equilibrium: the plant's d{rig.plant_state_names[worst]}/dt is {residual[worst]:.3g} "
             f"(SI units/s) there, above the tolerance {rig.equilibrium_tolerance:g}",
         )
-    violations = rig.operating_limits(point, settings)
-    if violations:
-        raise ConflictError("operating_point", "outside the rig's limits: " + "; ".join(violations))
     return point
 
 

@@ -482,8 +482,9 @@ class BallsRig(Rig):
     # ------------------------------------------------------------------------------ settings
     def complete_settings(self, settings: Settings, changed: frozenset[str], check: bool = True) -> Settings:
         """Indirect: the PM reference and I0 follow the target's setpoint (the equilibrium of
-        eq. 4), refused (409) where that equilibrium is not physical with the params as they
-        are now and as they will be after the next reset."""
+        eq. 4), refused (409) in indirect mode where that equilibrium is not physical with the
+        params as they are now and as they will be after the next reset (a switch to indirect
+        with such params is refused too)."""
         sp = settings.setpoints["indirect"]
         try:
             z1, current = indirect_equilibrium(self.params, sp["z2"])
@@ -491,11 +492,11 @@ class BallsRig(Rig):
             if not check:
                 return settings
             raise ConflictError("setpoint.z2", str(error)) from None
-        if check and "reset" not in changed:
+        if check and "reset" not in changed and settings.mode == "indirect":
             for params in (settings.active_params, settings.params):
                 problems = self._indirect_limits(z1, sp["z2"], current, params)
                 if problems:  # name the param that made it so, if a param did
-                    field = next((f for f, _ in problems if f in changed), "setpoint.z2")
+                    field = next((f for f, _ in problems if f in changed), problems[0][0])
                     texts = "; ".join(text for _, text in problems)
                     raise ConflictError(field, f"no physical equilibrium holds the target at {sp['z2'] * 1e3:.3f} mm: {texts}")
         setpoints = {**settings.setpoints, "indirect": {**sp, "z1": z1}}
@@ -740,8 +741,10 @@ def single_equilibria(params: BallsParams, reference_m: float, k1_a_m: float, i0
     """Equilibria of eqs. (1)-(2), eq. (3): (Z10^s, Z10^u) in m, stable first.
 
     Raises:
-        ValueError: no equilibrium (negative discriminant), as for 31 < K1 < 67 A/m at
-            18.1 mm (Fig. 7).
+        ValueError: no equilibrium (negative discriminant). At 18.1 mm and I0 = 0.30 A the
+            model has none for 36.0 < K1 < 62.8 A/m (tests/test_balls.py); the paper's
+            experiment (Fig. 7) could not suspend the PM over the wider 31 < K1 < 67 A/m, a
+            band the model does not claim.
     """
     a = params.p0_wb_a * params.m4_wb / (8 * math.pi * params.mu0_h_m * params.m1_kg * params.g_m_s2)
     r1 = params.r1_m
