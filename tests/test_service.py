@@ -215,7 +215,9 @@ def test_experiment_equals_simulate_sample_for_sample_while_the_live_twin_keeps_
     assert rtf >= 0.95 and end["realtime_factor"] >= 0.95
     summary = svc.get(f"/experiments/{ids[-1]}")
     assert summary["metrics"]["samples"] == 20000
-    assert [e["kind"] for e in summary["events"]] == ["setpoint", "disturbance", "gains", "reset"]
+    commands = [e["kind"] for e in summary["events"] if e["kind"] not in ("alarm", "fault")]
+    assert commands == ["setpoint", "disturbance", "gains", "reset"]
+    assert any(e["kind"] == "alarm" and "target_on_stand" in e["data"]["raised"] for e in summary["events"])
     status, csv_text = svc.request("GET", f"/experiments/{ids[-1]}/data")
     assert status == 200
     path = tmp_path / "schedule.json"

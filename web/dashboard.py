@@ -174,7 +174,7 @@ class Dashboard:
                 self._add_number(f"gains.{gain['name']}", gain, settings, "gains", slider=True)
         inputs = tuple(d["name"] for d in info["disturbances"]) or ("-",)
         self._disturb_input.options = inputs
-        present = [name for name, value in self.link.latest().get("channels", {}).items() if value is not None and np.isfinite(value)]
+        present = [c["name"] for c in info["channels"] if c["name"] not in mode.get("absent", ())]
         with self._plot_folder:
             for k, spec in enumerate(plot_specs(info["channels"], present or None)):
                 series = [uplot.Series(label="t [s]")] + [
@@ -197,10 +197,11 @@ class Dashboard:
         label = f"{spec['name']} [{spec['unit']}]"
         step = (spec["max"] - spec["min"]) / 1000.0
         value = float(settings.get(dotted, spec["default"]))
-        if slider:
+        derived = bool(spec.get("derived"))  # computed by the rig from other settings: shown, not set
+        if slider and not derived:
             handle = gui.add_slider(label, min=spec["min"], max=spec["max"], step=step, initial_value=value, hint=spec["description"])
         else:
-            handle = gui.add_number(label, initial_value=value, min=spec["min"], max=spec["max"], step=step / 10, hint=spec["description"])
+            handle = gui.add_number(label, initial_value=value, min=spec["min"], max=spec["max"], step=step / 10, hint=spec["description"], disabled=derived)
         name = spec["name"]
 
         def send(value: float) -> None:
@@ -238,9 +239,11 @@ class Dashboard:
             self._params = {k.split(".", 1)[1]: v for k, v in settings.items() if k.startswith("params.")}
             state = "running" if status["running"] else "paused"
             fault = status.get("fault") or "none"
+            alarms = ", ".join(status.get("alarms") or []) or "none"
             self._status.content = (
                 f"**{status['rig']}** / {status['mode']} - {state} at {status['speed']:g}x  \n"
-                f"sim time {status['sim_time_s']:.3f} s - real-time factor {status['realtime_factor']:.3f} - fault: {fault}"
+                f"sim time {status['sim_time_s']:.3f} s - real-time factor {status['realtime_factor']:.3f}  \n"
+                f"fault: {fault} - alarms: {alarms}"
             )
 
     def _update_scene(self) -> None:
