@@ -170,3 +170,39 @@ def test_schedule_applies_each_command_at_its_tick():
     assert sp[199] == 0.01761 and sp[200] == 0.0175
     # a reset restarts the bodies from rest and keeps the settings
     assert sp[300] == 0.0175 and block.column("position/z1")[300] == 0.017
+
+
+def test_an_enumerated_channel_emits_an_event_at_the_tick_it_changes():
+    from dataclasses import replace
+
+    from twin.rigs.balls import BallsRig
+
+    class Levelled(BallsRig):  # the mode channel declared as enumerated: a sub-mode stand-in
+        info = replace(BallsRig.info, channels=tuple(
+            replace(c, levels=("single", "indirect")) if c.name == "mode" else c for c in BallsRig.info.channels
+        ))
+
+    sim = Simulator(Levelled(), settings={"params.sensor_noise": False})
+    sim.run(10)
+    assert [e.kind for e in sim.events if e.kind == "level"] == []  # the first value is no change
+    sim.submit(SetMode("indirect"))
+    sim.run(5)
+    level = [e for e in sim.events if e.kind == "level"]
+    assert [(e.tick, e.data) for e in level] == [(10, {"channel": "mode", "value": "indirect", "from": "single"})]
+    assert Levelled.info.as_dict()["channels"][Levelled.info.channel_index("mode")]["levels"] == ["single", "indirect"]
+
+
+def test_a_disturbance_on_one_input_leaves_a_pulse_running_on_another():
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False, "mode": "indirect"})
+    sim.run(2000)
+    sim.submit(Disturb({"force/pm": 0.002}, 0.050))  # 50 ticks
+    sim.run(10)
+    sim.submit(Disturb({"force/target": 0.001}, 0.010))  # 10 ticks, must not cancel the PM's pulse
+    sim.run(5)
+    assert list(sim._disturbance) == [0.002, 0.001]
+    sim.run(15)  # the target's pulse is over, the PM's runs on to tick 2050
+    assert list(sim._disturbance) == [0.002, 0.0]
+    sim.run(19)  # tick 2049: the PM's last
+    assert list(sim._disturbance) == [0.002, 0.0]
+    sim.run(1)
+    assert list(sim._disturbance) == [0.0, 0.0]

@@ -21,11 +21,14 @@ class ChannelSpec:
         name: stable lowercase name with ``/`` separators, e.g. ``"gap/em_pm"``.
         unit: SI unit (``"m"``, ``"A"``, ``"m/s"``; ``"1"`` for codes and counts).
         description: what it measures, for humans.
+        levels: for an enumerated channel (a sub-mode per axis), the name of each value 0, 1,
+            ...; the simulator records an event ``level`` whenever such a channel changes.
     """
 
     name: str
     unit: str
     description: str
+    levels: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -218,7 +221,10 @@ class RigInfo:
             "description": self.description,
             "source": self.source,
             "tick_rate_hz": self.tick_rate_hz,
-            "channels": [{"name": c.name, "unit": c.unit, "description": c.description} for c in self.channels],
+            "channels": [
+                {"name": c.name, "unit": c.unit, "description": c.description, **({"levels": list(c.levels)} if c.levels else {})}
+                for c in self.channels
+            ],
             "modes": [m.as_dict() for m in self.modes],
             "default_mode": self.default_mode,
             "params": [p.as_dict() for p in self.params],

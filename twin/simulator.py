@@ -9,6 +9,7 @@ same seed and the same command schedule give bit-identical traces, however a run
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -41,7 +42,8 @@ class Event:
         tick: tick index at which it took effect.
         t_s: simulated time at which it took effect, s.
         kind: ``setpoint``, ``mode``, ``gains``, ``params``, ``disturbance``, ``reset`` (applied
-            commands), ``fault`` (flags raised, latching), ``alarm`` (flags raised or cleared).
+            commands), ``fault`` (flags raised, latching), ``alarm`` (flags raised or cleared),
+            ``level`` (an enumerated channel changed: a sub-mode switch per axis).
         data: details (the command's values; the flags raised/cleared and their text).
     """
 
@@ -122,6 +124,8 @@ class Simulator:
         self._fault_column = self.info.channel_index("fault")
         self._alarm_column = self.info.channel_index("alarm")
         self._alarm_bits = 0  # as of the last row produced
+        self._level_columns = [(i, c) for i, c in enumerate(self.info.channels) if c.levels]
+        self._levels = {i: math.nan for i, _ in self._level_columns}  # last value of each
         self._failure = ""  # text of an exception the rig raised; cleared by a reset
 
     # ----------------------------------------------------------------------------- inspection
@@ -301,10 +305,26 @@ class Simulator:
                 data["text"] = "; ".join(f.text for f in flags if f.name in data["raised"])
                 self.events.append(Event(tick, tick * self.info.dt_s, kind, data))
         self._alarm_bits = int(rows[-1, self._alarm_column])
+        for column, spec in self._level_columns:  # enumerated channels: an event per change
+            values = rows[:, column]
+            previous = self._levels[column]
+            previous = values[0] if math.isnan(previous) else previous  # the first value is no change
+            changes = np.flatnonzero(values != np.concatenate(([previous], values[:-1])))
+            for offset in changes:
+                was = values[offset - 1] if offset else previous
+                tick = self.tick + int(offset)
+                data = {"channel": spec.name, "value": _level(spec.levels, values[offset]), "from": _level(spec.levels, was)}
+                self.events.append(Event(tick, tick * self.info.dt_s, "level", data))
+            self._levels[column] = values[-1]
 
     def run_for(self, duration_s: float) -> SampleBlock:
         """Advance by ``duration_s`` seconds (rounded to whole ticks, at least one)."""
         return self.run(max(1, round(duration_s * self.info.tick_rate_hz)))
+
+
+def _level(levels: tuple[str, ...], value: float) -> str | None:
+    """Name of an enumerated channel's value (None before the first sample)."""
+    return levels[int(value)] if np.isfinite(value) and 0 <= value < len(levels) else None
 
 
 def _changed(before: Settings, after: Settings, command: Command) -> dict[str, Any]:
