@@ -43,7 +43,7 @@ class ModeBody(BaseModel):
 
 class RunBody(BaseModel):
     running: StrictBool | None = Field(None, description="false pauses, true resumes")
-    speed: StrictFloat | StrictInt | None = Field(None, description="simulated s per wall-clock s, 0.1..100")
+    speed: StrictFloat | StrictInt | None = Field(None, description="simulated s per wall-clock s, 0.1 up to the rig's max_speed (GET /api/rigs)")
 
 
 class StepBody(BaseModel):

@@ -52,3 +52,16 @@ def test_analyze_reports_eq3_and_says_when_there_is_no_equilibrium():
     assert report["eq3"]["stable_z1_m"] == pytest.approx(report["operating_point"]["z1"])
     result = run_cli("analyze", "--set", "setpoint.z1=0.0181", "--set", "gains.k1=50", check=False)
     assert result.returncode == 2 and "no real root" in result.stderr  # Fig. 7: no suspension
+
+
+def test_the_readme_schedule_runs_and_holds_the_target_where_it_says():
+    from pathlib import Path
+
+    from twin.schedule import Schedule, run_schedule
+
+    text = Path(__file__).resolve().parents[1].joinpath("README.md").read_text()
+    start = text.index("```json", text.index("A schedule file")) + len("```json")
+    schedule = Schedule.from_dict(json.loads(text[start:text.index("```", start)]))
+    block, events, sim = run_schedule(schedule)
+    assert sim.fault == "" and sim.alarms == []
+    assert abs(block.column("position/z2")[-1] - 0.0345) < 5e-6

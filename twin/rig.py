@@ -184,6 +184,13 @@ class Rig(ABC):
             row k taken at the start of tick k (sensor reading and the output it produced).
         """
 
+    def tick_buffers(self, n_ticks: int, noise_per_tick: int, rng: np.random.Generator, ideal: bool) -> tuple[np.ndarray, np.ndarray]:
+        """The tick kernel's inputs and outputs for ``advance``: standard-normal noise, shape
+        (n_ticks, noise_per_tick), drawn from the twin's generator (the same amount per tick,
+        whatever the cut) or zeros when ``ideal``; and the empty sample block."""
+        noise = np.zeros((n_ticks, noise_per_tick)) if ideal else rng.standard_normal((n_ticks, noise_per_tick))
+        return noise, np.empty((n_ticks, len(self.info.channels)))
+
     def warm_up(self) -> None:
         """Compile (or load from numba's cache) everything ``advance`` runs, without touching
         any twin's state or random stream."""

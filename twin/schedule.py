@@ -5,7 +5,7 @@ JSON::
 
     {"rig": "balls", "seed": 0, "duration_s": 2.0,
      "settings": {"mode": "indirect", "params.sensor_noise": 0},
-     "commands": [{"t": 0.5, "setpoint": {"z1": 0.0175}},
+     "commands": [{"t": 0.5, "setpoint": {"z2": 0.0345}},
                   {"t": 1.0, "disturbance": {"force/pm": 0.005, "duration_s": 0.01}},
                   {"t": 1.5, "gains": {"k1": 80}}, {"t": 1.8, "reset": true}]}
 

@@ -545,14 +545,8 @@ class BallsRig(Rig):
 
     def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False):
         k, c = self.prepared(settings)
-        if ideal:
-            c = c.copy()
-            c[K_NOISE] = 0.0
-            noise = np.zeros((n_ticks, 2))
-        else:
-            noise = rng.standard_normal((n_ticks, 2))
+        noise, out = self.tick_buffers(n_ticks, 2, rng, ideal)  # ideal: zero noise
         new_state = state.copy()
-        out = np.empty((n_ticks, N_CHANNELS))
         _advance(new_state, n_ticks, self.substeps, k, c, np.asarray(disturbance, dtype=float), noise, out)
         return new_state, out
 
