@@ -21,18 +21,19 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from twin import Simulator, make_rig
-from twin.rigs.balls import accelerations
+from twin.rigs.balls import K_IMAX, accelerations, controller_tick
 
 QUIET = {"params.sensor_noise": False}
 
 
 def levitated(mode: str) -> Simulator:
-    """A twin resting at its operating point, then given a 0.05 mm PM setpoint step (so that no
+    """A twin resting at its operating point, then given a 0.05 mm setpoint step (so that no
     body touches a stop: contacts are events that neither integrator resolves exactly)."""
     sim = Simulator(make_rig("balls"), settings={**QUIET, "mode": mode})
     point = sim.rig.operating_point(sim.settings)
     sim._state = sim.rig.steady_state(point, sim.settings)
-    sim.submit_settings({"setpoint.z1": sim.settings.setpoint["z1"] - 0.05e-3})
+    axis = "z1" if mode == "single" else "z2"  # indirect commands the target (z1 is derived)
+    sim.submit_settings({f"setpoint.{axis}": sim.settings.setpoint[axis] - 0.05e-3})
     sim.run(1)
     return sim
 
@@ -46,15 +47,13 @@ def ivp_trace(mode: str, seconds: float, method: str, rtol: float) -> np.ndarray
     """The same rig, integrated per controller tick by solve_ivp; the controller in Python."""
     sim = levitated(mode)
     rig = sim.rig
-    k = rig._constants_for(sim.settings)
-    c = rig._controller_vector(sim.settings)
+    k, c = rig.prepared(sim.settings)  # the twin's own constants and controller vector
     with_target = mode == "indirect"
-    i0, k1, k2, k3, k4, sp1, sp2, alpha, _, i_max = c[1:]
-    dt = sim.info.dt_s
+    dt, i_max = sim.info.dt_s, c[K_IMAX]
     x = sim.state[:4]
-    prev = sim.state[4:6]
-    v_est = sim.state[6:8]
+    memory = sim.state[4:8].copy()  # zm1_prev, zm2_prev, v1_est, v2_est
     accel = accelerations.py_func  # the plain-Python body of the twin's force law
+    law = controller_tick.py_func  # and of its controller: the same law, run in Python
 
     def rhs(_t, y, current):
         a1, a2 = accel(y[0], y[1], current, with_target, k, 0.0, 0.0)
@@ -63,15 +62,7 @@ def ivp_trace(mode: str, seconds: float, method: str, rtol: float) -> np.ndarray
     n = round(seconds / dt)
     out = np.empty((n, 2))
     for i in range(n):
-        v_est += alpha * ((x[:2] - prev) / dt - v_est)
-        prev = x[:2].copy()
-        e1 = x[0] - sp1
-        if with_target:
-            z_star = k2 * ((x[1] - sp2) - e1) + k3 * (v_est[1] - v_est[0])
-            current = i0 + k1 * (e1 - z_star) + k4 * v_est[0]
-        else:
-            current = i0 + k1 * e1 + k2 * v_est[0]
-        current = min(max(current, 0.0), i_max)
+        current = min(max(law(c, x[0], x[1], memory), 0.0), i_max)
         out[i] = x[:2]
         sol = solve_ivp(rhs, (0.0, dt), x, method=method, rtol=rtol, atol=rtol * 1e-3, args=(current,))
         x = sol.y[:, -1]
