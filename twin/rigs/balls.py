@@ -620,15 +620,11 @@ class BallsRig(Rig):
     def controller_model(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
         """Eq. (2) or (6) as the paper analyses it: a static gain on positions and exact
         velocities, read off ``pd_current`` (affine, so unit probes give it exactly)."""
+        _, c = self.prepared(settings)
+        at_reference = np.array([c[K_SP1], c[K_SP2], 0.0, 0.0])  # e = 0, v = 0: u = i0
+        u0 = self.current_law(at_reference, settings)
+        gain = np.array([[self.current_law(at_reference + unit, settings) - u0 for unit in np.eye(4)]])
         active = self._active(settings)
-        base = np.zeros(4)
-        u0 = self.current_law(base + [*self.prepared(settings)[1][[K_SP1, K_SP2]], 0.0, 0.0], settings)
-        gain = np.zeros((1, 4))
-        for j in range(4):
-            probe = base.copy()
-            probe[j] = 1.0
-            probe[:2] += self.prepared(settings)[1][[K_SP1, K_SP2]]
-            gain[0, j] = self.current_law(probe, settings) - u0
         return ControllerModel.static(gain[:, active], np.eye(len(active)))
 
     def sampled_controller(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
