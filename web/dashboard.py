@@ -15,6 +15,7 @@ import io
 import logging
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ from viser import uplot
 from server.threads import name_os_thread
 from twin import TwinError
 from twin.rigs import RIGS
+from web.guard import serve_viser
 from web.link import LocalLink, TwinLink
 from web.plots import PALETTE, PlotSpec, decimate, display_scale, plot_specs
 from web.scenes import SCENES
@@ -45,12 +47,17 @@ class Dashboard:
         pose_hz: scene update rate, Hz.
         plot_hz: plot update rate, Hz.
         sync_hz: status line and control sync rate, Hz.
+        allowed_origins: browser origins besides the dashboard's own that may connect.
+        token: when set, a browser must present it (``?token=...`` in the URL) to connect.
     """
 
-    def __init__(self, twin: Any, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 15.0, sync_hz: float = 5.0) -> None:
+    def __init__(
+        self, twin: Any, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 15.0, sync_hz: float = 5.0,
+        allowed_origins: Sequence[str] = (), token: str | None = None,
+    ) -> None:
         self.link: TwinLink = twin if hasattr(twin, "command") else LocalLink(twin)
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints its own URL box; serve prints ours
-            self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.token = token
+        self.server = serve_viser(host, port, allowed_origins=allowed_origins, token=token)
         self.pose_hz, self.plot_hz, self.sync_hz = pose_hz, plot_hz, sync_hz
         self._lock = threading.RLock()
         self._stop = threading.Event()
