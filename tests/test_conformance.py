@@ -55,6 +55,12 @@ def test_catalog_is_complete_and_its_defaults_are_in_range(rig_name):
     for spec in specs:
         assert spec.minimum <= spec.default <= spec.maximum, spec.name
         assert spec.unit, spec.name
+        # People type it in its display unit: an input step that resolves the range in a few
+        # decimals of that unit (viser's number input rounds to the step's decimals).
+        assert 0 < spec.step <= max(spec.maximum - spec.minimum, spec.step), spec.name
+        assert 1e-6 <= spec.step * spec.display_scale <= 1e6, (spec.name, spec.step, spec.display_unit)
+    for channel in info.channels:  # what a plot shows: a unit in its name's quantity (twin.units)
+        assert channel.as_dict()["display_scale"] == channel.display_scale > 0
     for disturbance in info.disturbances:
         assert disturbance.minimum <= 0.0 <= disturbance.maximum
     flags = [f.name for f in info.faults] + [f.name for f in info.alarms]

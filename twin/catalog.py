@@ -7,8 +7,11 @@ dashboard's plots and controls. Dotted setting names (DESIGN.md "Settings"):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any, Literal
+
+from twin.units import display_scale
 
 SettingKind = Literal["float", "bool"]
 
@@ -23,12 +26,36 @@ class ChannelSpec:
         description: what it measures, for humans.
         levels: for an enumerated channel (a sub-mode per axis), the name of each value 0, 1,
             ...; the simulator records an event ``level`` whenever such a channel changes.
+        display: the unit people read it in (``"mm"``, ``"µm"``, ``"mA"``; ``twin.units``);
+            empty: ``unit``. Plots and labels use it; every API stays SI.
     """
 
     name: str
     unit: str
     description: str
     levels: tuple[str, ...] = ()
+    display: str = ""
+
+    def __post_init__(self) -> None:
+        display_scale(self.unit, self.display_unit)  # refuses a display unit of another quantity
+
+    @property
+    def display_unit(self) -> str:
+        return self.display or self.unit
+
+    @property
+    def display_scale(self) -> float:
+        """Display value per SI value (1000 for m shown in mm)."""
+        return display_scale(self.unit, self.display_unit)
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "name": self.name, "unit": self.unit, "description": self.description,
+            "display_unit": self.display_unit, "display_scale": self.display_scale,
+        }
+        if self.levels:
+            out["levels"] = list(self.levels)
+        return out
 
 
 @dataclass(frozen=True)
@@ -43,6 +70,9 @@ class SettingSpec:
         default: value at start and after a reset, in ``unit``.
         description: meaning and source (paper equation, table).
         kind: ``"float"``, or ``"bool"`` for switches stored as 0.0/1.0.
+        display: the unit people type it in (``"mm"``); empty: ``unit``. The REST API stays SI.
+        resolution: smallest meaningful increment, in ``unit`` (an input's step); 0: about
+            1/10000 of the range.
     """
 
     name: str
@@ -54,6 +84,28 @@ class SettingSpec:
     kind: SettingKind = "float"
     derived: bool = False
     """Computed by the rig from other settings (``Rig.complete_settings``): shown, never set."""
+    display: str = ""
+    resolution: float = 0.0
+
+    def __post_init__(self) -> None:
+        display_scale(self.unit, self.display_unit)
+
+    @property
+    def display_unit(self) -> str:
+        return self.display or self.unit
+
+    @property
+    def display_scale(self) -> float:
+        """Display value per SI value (1000 for m typed in mm)."""
+        return display_scale(self.unit, self.display_unit)
+
+    @property
+    def step(self) -> float:
+        """Input step, in ``unit``: the resolution, else a power of ten near 1/10000 of the range."""
+        if self.resolution > 0:
+            return self.resolution
+        span = self.maximum - self.minimum
+        return 10.0 ** math.floor(math.log10(span / 1e4)) if span > 0 else 1.0
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -65,6 +117,9 @@ class SettingSpec:
             "description": self.description,
             "kind": self.kind,
             "derived": self.derived,
+            "display_unit": self.display_unit,
+            "display_scale": self.display_scale,
+            "step": self.step,
         }
 
 
@@ -221,10 +276,7 @@ class RigInfo:
             "description": self.description,
             "source": self.source,
             "tick_rate_hz": self.tick_rate_hz,
-            "channels": [
-                {"name": c.name, "unit": c.unit, "description": c.description, **({"levels": list(c.levels)} if c.levels else {})}
-                for c in self.channels
-            ],
+            "channels": [c.as_dict() for c in self.channels],
             "modes": [m.as_dict() for m in self.modes],
             "default_mode": self.default_mode,
             "params": [p.as_dict() for p in self.params],

@@ -340,7 +340,7 @@ SINGLE = ModeSpec(
     name="single",
     description="EM holds the PM alone: plant eq. (1), PD control eq. (2), gains of Sec. III-B.",
     setpoints=(
-        SettingSpec("z1", "m", _mm(12.0), _mm(22.0), _mm(17.61), "PM reference Z~10 (Sec. III-B: 17.61 mm)"),
+        SettingSpec("z1", "m", _mm(12.0), _mm(22.0), _mm(17.61), "PM reference Z~10 (Sec. III-B: 17.61 mm)", display="mm"),
     ),
     absent=("position/z2", "velocity/z2", "measured/z2", "setpoint/z2", "error/z2", "gap/pm_target"),
     gains=(
@@ -362,11 +362,12 @@ INDIRECT = ModeSpec(
         SettingSpec(
             "z1", "m", _mm(12.0), _mm(22.0), _mm(17.41),
             "PM reference Z~10, derived from setpoint.z2: the PM position of the equilibrium (Table 2)",
-            derived=True,
+            derived=True, display="mm",
         ),
         SettingSpec(
             "z2", "m", _mm(30.5), _mm(36.8), _mm(35.89),
             "target reference Z~20 (Table 2 alpha); travel chosen so that the derived PM reference stays in its 12..22 mm",
+            display="mm",
         ),
     ),
     gains=(
@@ -384,19 +385,19 @@ INDIRECT = ModeSpec(
 )
 
 CHANNELS = (
-    ChannelSpec("position/z1", "m", "PM centre below the EM face charge"),
-    ChannelSpec("position/z2", "m", "target centre below the EM face charge (NaN in single)"),
-    ChannelSpec("velocity/z1", "m/s", "PM velocity, downward"),
-    ChannelSpec("velocity/z2", "m/s", "target velocity, downward"),
-    ChannelSpec("measured/z1", "m", "PM laser sensor reading, with detection error"),
-    ChannelSpec("measured/z2", "m", "target laser sensor reading, with detection error"),
-    ChannelSpec("setpoint/z1", "m", "PM reference Z~10"),
-    ChannelSpec("setpoint/z2", "m", "target reference Z~20"),
-    ChannelSpec("error/z1", "m", "PM position minus its reference (z1^eps)"),
-    ChannelSpec("error/z2", "m", "target position minus its reference (z2^eps)"),
-    ChannelSpec("gap/em_pm", "m", "EM face to PM surface, z1 - r1"),
-    ChannelSpec("gap/pm_target", "m", "PM surface to target surface, (z2 - r2) - (z1 + r1)"),
-    ChannelSpec("current/coil", "A", "EM coil current I, after the amplifier's limits"),
+    ChannelSpec("position/z1", "m", "PM centre below the EM face charge", display="mm"),
+    ChannelSpec("position/z2", "m", "target centre below the EM face charge (NaN in single)", display="mm"),
+    ChannelSpec("velocity/z1", "m/s", "PM velocity, downward", display="mm/s"),
+    ChannelSpec("velocity/z2", "m/s", "target velocity, downward", display="mm/s"),
+    ChannelSpec("measured/z1", "m", "PM laser sensor reading, with detection error", display="mm"),
+    ChannelSpec("measured/z2", "m", "target laser sensor reading, with detection error", display="mm"),
+    ChannelSpec("setpoint/z1", "m", "PM reference Z~10", display="mm"),
+    ChannelSpec("setpoint/z2", "m", "target reference Z~20", display="mm"),
+    ChannelSpec("error/z1", "m", "PM position minus its reference (z1^eps)", display="µm"),
+    ChannelSpec("error/z2", "m", "target position minus its reference (z2^eps)", display="µm"),
+    ChannelSpec("gap/em_pm", "m", "EM face to PM surface, z1 - r1", display="mm"),
+    ChannelSpec("gap/pm_target", "m", "PM surface to target surface, (z2 - r2) - (z1 + r1)", display="mm"),
+    ChannelSpec("current/coil", "A", "EM coil current I, after the amplifier's limits", display="mA"),
     ChannelSpec("mode", "1", "controller mode index: 0 single, 1 indirect"),
     ChannelSpec("fault", "1", "latched fault bits: 1 PM dropped, 2 target dropped (RigInfo.faults)"),
     ChannelSpec("alarm", "1", "alarm bits: 1 PM at the face, 2 PM on the target, 4 target on its stand, 8 coil saturated"),
@@ -409,6 +410,7 @@ PARAMS = (
         "sensor_noise_std_m", "m", 0.0, 1e-4, 10e-6,
         "Choice: Gaussian detection error, sigma 10 um, so that 3 sigma is the paper's +-30 um "
         "(Sec. III-B) and the PM's jitter matches the 10 um seen in Fig. 3",
+        display="µm", resolution=1e-7,
     ),
     SettingSpec(
         "velocity_filter_hz", "Hz", 10.0, 500.0, 200.0,
@@ -422,17 +424,21 @@ PARAMS = (
     SettingSpec(
         "initial_z1_m", "m", _mm(8.0), _mm(25.0), _mm(17.0),
         "Choice: PM held at rest here and released at t = 0 ('near the magnet', Fig. 3)",
+        display="mm",
     ),
     SettingSpec(
         "target_stand_z_m", "m", _mm(28.0), _mm(50.0), _mm(36.89),
         "Choice: the target rests on a stand 1 mm below its alpha reference until lifted (Fig. 8); "
         "a stand beyond the target's sensor window (45 mm) leaves a falling target out of sight: dropped",
+        display="mm",
     ),
 )
 
 DISTURBANCES = (
-    SettingSpec("force/pm", "N", -0.05, 0.05, 0.0, "external force on the PM, downward"),
-    SettingSpec("force/target", "N", -0.05, 0.05, 0.0, "external force on the target, downward"),
+    # The default is the pulse a client offers first: 5 mN, a fifth of the PM's weight (25.7 mN)
+    # and 0.4 of the target's (12.4 mN): a visible kick that the PD rejects in ~0.2 s.
+    SettingSpec("force/pm", "N", -0.05, 0.05, 0.005, "external force on the PM, downward", display="mN"),
+    SettingSpec("force/target", "N", -0.05, 0.05, 0.005, "external force on the target, downward", display="mN"),
 )
 
 INFO = RigInfo(
