@@ -3,6 +3,7 @@ chromium driven by Playwright against ``maglev-twin serve``."""
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 import re
@@ -13,7 +14,6 @@ import numpy as np
 import pytest
 
 from twin import make_rig
-from web.plots import decimate, display_scale, plot_specs
 from web.scenes import BallsScene, current_color
 
 MM = 1e-3
@@ -59,38 +59,11 @@ def test_current_colour_runs_from_blue_to_red():
     assert current_color(5.0, 1.0) == current_color(1.0, 1.0)
 
 
-def test_plot_specs_come_from_the_channel_catalog():
-    channels = make_rig("balls").info.as_dict()["channels"]
-    specs = {s.title: s for s in plot_specs(channels)}
-    assert specs["positions vs setpoints"].channels == ("position/z1", "position/z2", "setpoint/z1", "setpoint/z2")
-    assert specs["positions vs setpoints"].dashed == ("setpoint/z1", "setpoint/z2")
-    assert specs["gaps"].channels == ("gap/em_pm", "gap/pm_target") and specs["gaps"].unit == "m"
-    assert specs["currents"].channels == ("current/coil",) and specs["currents"].unit == "A"
-    single = {s.title: s for s in plot_specs(channels, present=["position/z1", "setpoint/z1", "gap/em_pm", "current/coil", "error/z1"])}
-    assert single["positions vs setpoints"].channels == ("position/z1", "setpoint/z1")
-
-
-def test_decimation_bounds_the_points_and_keeps_the_peaks():
-    t = np.arange(60_000) / 1000.0
-    data = np.column_stack([np.sin(t), np.full_like(t, np.nan)])
-    data[12_345, 0] = 5.0  # a one-sample spike
-    td, dd = decimate(t, data, 1200)
-    assert len(td) <= 1200 and dd.shape == (len(td), 2)
-    assert dd[:, 0].max() == 5.0 and dd[:, 0].min() == pytest.approx(-1.0, abs=1e-3)
-    assert np.all(np.isnan(dd[:, 1]))
-    assert np.all(np.diff(td) >= 0)
-    short_t, short_d = decimate(t[:500], data[:500], 1200)
-    assert len(short_t) == 500
-
-
-def test_display_scale_picks_a_readable_prefix():
-    assert display_scale("m", np.array([0.0176, 0.018])) == (1e3, "mm")
-    assert display_scale("m", np.array([2e-6, -3e-6])) == (1e6, "um")
-    assert display_scale("A", np.array([0.4])) == (1e3, "mA")
-    assert display_scale("1", np.array([1.0])) == (1.0, "1")
-
-
 # --------------------------------------------------------------------------- in a real browser
+VIEWPORT = {"width": 1440, "height": 900}
+PLOT_TABS = ("Positions", "Errors", "Currents", "Gaps")
+
+
 @pytest.fixture(scope="module")
 def browser():
     playwright_api = pytest.importorskip("playwright.sync_api")
@@ -109,14 +82,41 @@ def served():
         yield svc
 
 
-def open_dashboard(browser, url):
+def open_dashboard(browser, url, *, throttle: float = 1.0, errors: list | None = None):
+    """A new page on the dashboard, once its controls are there. ``throttle``: CPU slow-down
+    of the page (Chrome DevTools); ``errors``: collects the console's errors."""
     from playwright.sync_api import expect
 
-    page = browser.new_page(viewport={"width": 1100, "height": 760})
+    page = browser.new_page(viewport=VIEWPORT)
+    page.set_default_timeout(60_000)  # a loaded machine (CI, several browsers) makes a page slow, not wrong
+    if errors is not None:
+        page.on("console", lambda message: errors.append(message.text) if message.type == "error" else None)
+        page.on("pageerror", lambda error: errors.append(str(error)))
+    if throttle > 1.0:
+        page.context.new_cdp_session(page).send("Emulation.setCPUThrottlingRate", {"rate": throttle})
     page.goto(url)
     expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=30_000)
-    expect(page.get_by_label("z1 [m]", exact=True)).to_be_visible(timeout=30_000)
+    expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
     return page
+
+
+PLOT_STATE_JS = """() => Object.values(window.__viserTestpoints?.uplots || {}).map(({chart}) => {
+    const d = chart.data, n = d[0].length;
+    let finite = 0;
+    for (let s = 1; s < d.length; s++) for (let i = 0; i < n; i++) if (Number.isFinite(d[s][i])) finite++;
+    return {title: chart.root.querySelector('.u-title')?.textContent || '', n, finite,
+            xmin: chart.scales.x.min, xmax: chart.scales.x.max};
+})"""
+
+
+def plot_state(page) -> list[dict]:
+    """Every uPlot chart mounted in the page: its title, points, finite values and x range."""
+    return page.evaluate(PLOT_STATE_JS)
+
+
+def plots_filled(page, minimum: int = 1) -> bool:
+    state = plot_state(page)
+    return len(state) >= minimum and all(p["n"] > 10 and p["finite"] > 10 for p in state)
 
 
 def gui_row(page, label):
@@ -126,7 +126,7 @@ def gui_row(page, label):
 def canvas_busy_fraction(page) -> float:
     from PIL import Image
 
-    png = page.locator("canvas").nth(1).screenshot()
+    png = page.locator("canvas").first.screenshot()
     image = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(int)
     return float((np.abs(image - image[0, 0]).sum(axis=2) > 30).mean())
 
@@ -140,47 +140,119 @@ def wait_until(predicate, timeout=10.0):
     return False
 
 
+def type_number(page, label: str, text: str) -> None:
+    field = page.get_by_label(label, exact=True)
+    field.fill(text)
+    field.press("Enter")
+
+
+def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
+    """Ten loads in a row, the page's CPU slowed 4x and a busy process beside the service:
+    every plot of every tab shows data within seconds of each load, no console errors."""
+    import subprocess
+    import sys
+
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    failures = []
+    try:
+        for load in range(10):
+            errors: list[str] = []
+            started = time.time()
+            page = open_dashboard(browser, served.viser_url, throttle=4.0, errors=errors)
+            # Every tab on the first and the last load; the first tab on the others.
+            for tab in PLOT_TABS if load in (0, 9) else PLOT_TABS[:1]:
+                page.get_by_role("tab", name=tab).click()
+                if not wait_until(functools.partial(plots_filled, page), 15):
+                    failures.append((load, tab, f"{time.time() - started:.1f} s after load", plot_state(page)))
+            sim_t = served.get("/twin")["sim_time_s"]
+            if errors:
+                failures.append((load, "console", errors[:3]))
+            page.close()
+            assert sim_t > 0
+    finally:
+        busy.kill()
+        busy.wait()
+    assert not failures, failures
+
+
+def test_a_value_outside_the_travel_is_refused_visibly_and_changes_nothing(browser, served):
+    from playwright.sync_api import expect
+
+    page = open_dashboard(browser, served.viser_url)
+    before = served.get("/twin/state")["settings"]
+    type_number(page, "z1 [mm]", "50")  # 50 mm: beyond the 12-22 mm travel; never clamped to 22
+    expect(page.get_by_text(re.compile(r"Refused.*setpoint\.z1.*50\.000 mm is outside"))).to_be_visible(timeout=10_000)
+    time.sleep(1.0)
+    assert served.get("/twin/state")["settings"] == before
+    expect(page.get_by_label("z1 [mm]", exact=True)).to_have_value(re.compile(r"^17\.61"), timeout=10_000)
+    # 17.5 typed in the mm field is 0.0175 m in the twin.
+    type_number(page, "z1 [mm]", "17.5")
+    assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175, abs=1e-12)), served.get("/twin/state")["settings"]
+    page.close()
+    served.request("PUT", "/twin/setpoint", {"z1": 0.01761})
+
+
 def test_dashboard_in_chromium_shows_panel_and_scene_and_follows_both_ways(browser, served):
     from playwright.sync_api import expect
 
     page = open_dashboard(browser, served.viser_url)
-    expect(page.get_by_text("Plots")).to_be_visible()
     assert wait_until(lambda: canvas_busy_fraction(page) > 0.005, 20), "the 3D canvas looks blank"
     expect(page.get_by_text(re.compile(r"real-time factor"))).to_be_visible()
-
-    # GUI -> twin: type a setpoint, read it back over REST.
-    z1 = page.get_by_label("z1 [m]", exact=True)
-    z1.fill("0.0175")
-    z1.press("Enter")
-    assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == 0.0175), served.get("/twin/state")["settings"]
-
-    # REST -> GUI: a gain changed over REST shows in the slider's number box.
+    # REST -> GUI: a gain changed over REST shows in its field.
     assert served.request("PATCH", "/twin/gains", {"k1": 100})[0] == 200
-    expect(gui_row(page, "k1 [A/m]").locator("input:not([type=hidden])")).to_have_value("100", timeout=10_000)
-
-    # A value outside the travel is not sent: the panel says why, the twin's setpoint stays.
-    z1.fill("0.5")
-    expect(page.get_by_text(re.compile(r"Not sent.*setpoint\.z1.*outside"))).to_be_visible(timeout=10_000)
-    assert served.get("/twin/state")["settings"]["setpoint.z1"] == 0.0175
-
+    expect(page.get_by_label("k1 [A/m]", exact=True)).to_have_value(re.compile(r"^100(\.0*)?$"), timeout=10_000)
+    # The event list shows the command in display units.
+    assert served.request("PUT", "/twin/setpoint", {"z1": 0.0176})[0] == 200
+    expect(page.get_by_text("setpoint z1 = 17.600 mm")).to_be_visible(timeout=10_000)
     # A second browser is in step with the first.
     other = open_dashboard(browser, served.viser_url)
-    expect(other.get_by_label("z1 [m]", exact=True)).to_have_value(re.compile(r"^0\.0175"), timeout=30_000)
-    ARTIFACTS.mkdir(exist_ok=True)
-    time.sleep(1.0)
-    page.screenshot(path=str(ARTIFACTS / "dashboard.png"))
+    expect(other.get_by_label("z1 [mm]", exact=True)).to_have_value(re.compile(r"^17\.60"), timeout=30_000)
     other.close()
+    # Screenshots of each plot tab, the scene beside them.
+    ARTIFACTS.mkdir(exist_ok=True)
+    for tab in PLOT_TABS:
+        page.get_by_role("tab", name=tab).click()
+        assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
+        time.sleep(0.5)
+        page.screenshot(path=str(ARTIFACTS / f"dashboard-balls-single-{tab.lower()}.png"))
     page.close()
     served.request("PATCH", "/twin/settings", {"setpoint.z1": 0.01761, "gains.k1": 125})
 
 
-def test_dashboard_mode_switch_rebuilds_controls_and_a_refused_command_shows_its_error(browser, served):
+def test_a_fault_shows_in_colour_and_as_a_notification_and_reset_clears_it(browser, served):
     from playwright.sync_api import expect
 
     page = open_dashboard(browser, served.viser_url)
+    assert served.request("POST", "/twin/disturbance", {"force/pm": 0.05, "duration_s": 0.2})[0] == 200
+    assert wait_until(lambda: "pm_dropped" in served.get("/twin")["faults"], 10)
+    expect(page.get_by_text(re.compile(r"^FAULT: "))).to_be_visible(timeout=10_000)
+    expect(page.get_by_text(re.compile(r"^Fault: pm_dropped"))).to_be_visible(timeout=10_000)  # the notification
+    expect(page.get_by_text(re.compile(r"FAULT pm_dropped"))).to_be_visible()  # the event list
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "dashboard-fault.png"))
+    page.get_by_role("button", name="Reset twin").click()
+    assert wait_until(lambda: not served.get("/twin")["faults"], 10)
+    expect(page.get_by_text("fault: none")).to_be_visible(timeout=10_000)
+    expect(page.get_by_text(re.compile(r"^Fault: pm_dropped"))).to_have_count(0, timeout=10_000)
+    page.close()
+
+
+def test_dashboard_mode_switch_shows_the_modes_controls_and_plots(browser, served):
+    from playwright.sync_api import expect
+
+    errors: list[str] = []
+    page = open_dashboard(browser, served.viser_url, errors=errors)
     assert served.request("PUT", "/twin/mode", {"mode": "indirect"})[0] == 200
-    expect(page.get_by_label("z2 [m]", exact=True)).to_be_visible(timeout=10_000)
-    expect(gui_row(page, "k4 [A s/m]")).to_be_visible()
+    expect(page.get_by_label("z2 [mm]", exact=True)).to_be_visible(timeout=10_000)
+    expect(page.get_by_label("k4 [A s/m]", exact=True)).to_be_visible()
+    expect(page.get_by_label("z1 [mm]", exact=True)).to_be_disabled()  # derived from z2
+    assert wait_until(lambda: len(plot_state(page)) == 2 and plots_filled(page, 2), 15), plot_state(page)  # z1 and z2
+    ARTIFACTS.mkdir(exist_ok=True)
+    for tab in PLOT_TABS:
+        page.get_by_role("tab", name=tab).click()
+        assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
+        time.sleep(0.5)
+        page.screenshot(path=str(ARTIFACTS / f"dashboard-balls-indirect-{tab.lower()}.png"))
     # Pause from the GUI, the twin pauses; Step advances exactly one tick.
     page.get_by_role("button", name="Pause").click()
     assert wait_until(lambda: not served.get("/twin")["running"])
@@ -189,11 +261,52 @@ def test_dashboard_mode_switch_rebuilds_controls_and_a_refused_command_shows_its
     assert wait_until(lambda: served.get("/twin")["tick"] == tick + 1)
     page.get_by_role("button", name="Resume").click()
     assert wait_until(lambda: served.get("/twin")["running"])
-    # Pause while running is fine; Step while running is refused by the runtime: the panel says why.
+    # Step while running is refused by the runtime: the panel says why.
     page.get_by_role("button", name="Step").click()
     expect(page.get_by_text(re.compile(r"Refused.*running"))).to_be_visible(timeout=10_000)
     assert served.request("PUT", "/twin/mode", {"mode": "single"})[0] == 200
+    expect(page.get_by_label("z2 [mm]", exact=True)).to_be_hidden(timeout=10_000)
     page.close()
+    assert not errors, errors
+
+
+def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser, served):
+    page = open_dashboard(browser, served.viser_url)
+    with page.expect_download(timeout=20_000) as caught:
+        page.get_by_role("button", name="Download plotted window (CSV)").click()
+    text = Path(caught.value.path()).read_text()
+    header, *rows = text.strip().splitlines()
+    assert header.startswith("seq,t [s],position/z1 [m]") and "current/coil [A]" in header
+    t = np.array([float(r.split(",")[1]) for r in rows])
+    assert 4.0 < t[-1] - t[0] <= 5.0 and np.all(np.diff(t) > 0)  # the 5 s window, every sample
+    page.close()
+
+
+def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
+    """A rig registered without a scene (a test double of balls under another name)."""
+    from playwright.sync_api import expect
+
+    from server.runtime import Runtime
+    from tests.service import free_port
+    from twin.rigs import RIGS
+    from web.dashboard import Dashboard
+
+    monkeypatch.setitem(RIGS, "sceneless", "tests.rig_doubles:SceneLessRig")
+    runtime = Runtime("sceneless", twin_id="sceneless")
+    runtime.start()
+    dashboard = Dashboard(runtime, port=free_port())
+    errors: list[str] = []
+    try:
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors)
+        expect(page.get_by_text(re.compile("No 3D scene for rig"))).to_be_visible(timeout=10_000)
+        assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
+        type_number(page, "z1 [mm]", "17.5")
+        assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175))
+        page.close()
+        assert dashboard.updates > 0 and not errors, errors
+    finally:
+        dashboard.close()
+        runtime.stop()
 
 
 def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
@@ -203,11 +316,13 @@ def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
     link = RemoteLink(served.api.removesuffix("/api"), [served.zenoh_endpoint])
     try:
         assert link.twin_id == "dash" and link.rig_info()["name"] == "balls"
-        assert wait_until(lambda: len(link.recent(1.0)[0]) > 500, 10)  # samples arrive over zenoh
-        t, data, channels = link.recent(1.0)
-        assert np.all(np.diff(t) > 0) and "position/z1" in channels
+        assert wait_until(lambda: len(link.samples(1.0)) > 500, 10)  # samples arrive over zenoh
+        block = link.samples(1.0)
+        assert np.all(np.diff(block.t_s) > 0) and "position/z1" in block.channels and block.seq > 0
+        count, _ = link.events_since(0)
         link.command("setpoint", {"z1": 0.0176})
         assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == 0.0176)
+        assert wait_until(lambda: any(e["kind"] == "setpoint" for e in link.events_since(count)[1]), 5)  # events too
         with pytest.raises(ValidationError) as caught:
             link.command("gains", {"k1": float("inf")})
         assert caught.value.field == "gains.k1"

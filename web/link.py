@@ -6,6 +6,7 @@ command path and validation: a refused command raises ``TwinError`` naming the f
 
 from __future__ import annotations
 
+import collections
 import functools
 import json
 import logging
@@ -14,10 +15,8 @@ import urllib.error
 import urllib.request
 from typing import Any, Protocol
 
-import numpy as np
-
 from server.runtime import SampleRing
-from server.telemetry import decode_state, parse_frame, state_key, zenoh_config
+from server.telemetry import decode_state, events_key, parse_frame, state_key, zenoh_config
 from twin import ConflictError, SampleBlock, TwinError, ValidationError, command_from_dict
 from twin.rigs import make_rig
 
@@ -25,6 +24,30 @@ log = logging.getLogger(__name__)
 TWIN_COMMANDS = ("setpoint", "gains", "params", "mode", "disturbance", "reset")
 """Commands the twin itself validates (``twin.commands.command_from_dict``); the rest
 (run, step, rig) belong to the runtime."""
+
+
+EVENTS_KEPT = 500
+"""Events a link remembers for the dashboard's list (the newest)."""
+
+
+class EventLog:
+    """The newest events, numbered from 0 in the order they arrived (thread-safe)."""
+
+    def __init__(self, kept: int = EVENTS_KEPT) -> None:
+        self._events: collections.deque[dict[str, Any]] = collections.deque(maxlen=kept)
+        self._count = 0
+        self._lock = threading.Lock()
+
+    def append(self, event: dict[str, Any]) -> None:
+        with self._lock:
+            self._events.append(event)
+            self._count += 1
+
+    def since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
+        """(events ever received, those after the first ``count`` of them that are still kept)."""
+        with self._lock:
+            new = min(self._count - count, len(self._events))
+            return self._count, list(self._events)[len(self._events) - new:] if new > 0 else []
 
 
 @functools.cache
@@ -40,7 +63,9 @@ class TwinLink(Protocol):
 
     def latest(self) -> dict[str, Any]: ...  # GET /api/twin/state
 
-    def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]: ...  # t (s), data, channels
+    def samples(self, seconds: float) -> SampleBlock: ...  # the last ``seconds`` of simulated time
+
+    def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]: ...  # see EventLog.since
 
     def command(self, kind: str, payload: Any = None) -> Any: ...
 
@@ -52,6 +77,18 @@ class LocalLink:
 
     def __init__(self, runtime: Any) -> None:
         self.runtime = runtime
+        self._events = EventLog()
+        runtime.add_listener(self)
+
+    # Runtime listener: events only (samples are read from the runtime's own ring).
+    def on_samples(self, batch: Any) -> None:
+        pass
+
+    def on_event(self, event: dict[str, Any]) -> None:
+        self._events.append(event)
+
+    def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
+        return self._events.since(count)
 
     def rig_info(self) -> dict[str, Any]:
         return self.runtime.info.as_dict()
@@ -62,9 +99,9 @@ class LocalLink:
     def latest(self) -> dict[str, Any]:
         return self.runtime.latest()
 
-    def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-        _, t, data, channels = self.runtime.recent(seconds)
-        return t, data, channels
+    def samples(self, seconds: float) -> SampleBlock:
+        seq, t, data, channels = self.runtime.recent(seconds)
+        return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, channels)
 
     def command(self, kind: str, payload: Any = None) -> Any:
         r = self.runtime
@@ -79,7 +116,7 @@ class LocalLink:
         raise ValidationError("command", f"unknown command {kind!r}")
 
     def close(self) -> None:
-        pass
+        self.runtime.remove_listener(self)
 
 
 class RemoteLink:
@@ -110,8 +147,22 @@ class RemoteLink:
         self._rig = twin["rig"]
         self._ring = self._new_ring(self._rig)
         self._latest_seq = -1
+        self._events = EventLog()
         self.session = zenoh.open(zenoh_config(mode="client", connect=zenoh_connect))
         self._sub = self.session.declare_subscriber(state_key(self.twin_id), self._on_state)
+        self._event_sub = self.session.declare_subscriber(events_key(self.twin_id), self._on_event)
+
+    def _on_event(self, sample: Any) -> None:
+        try:
+            event = json.loads(sample.payload.to_bytes())
+        except ValueError:
+            log.warning("ignored a malformed event on %s", sample.key_expr)
+            return
+        if isinstance(event, dict):
+            self._events.append(event)
+
+    def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
+        return self._events.since(count)
 
     def _new_ring(self, rig: str, channels: tuple[str, ...] | None = None) -> Any:
         """A ring for ``rig``'s samples; ``channels`` as the messages name them (default: the
@@ -162,11 +213,11 @@ class RemoteLink:
     def latest(self) -> dict[str, Any]:
         return self._http("GET", "/twin/state")
 
-    def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+    def samples(self, seconds: float) -> SampleBlock:
         with self._lock:
             rate = self._ring.capacity / self.buffer_s
-            _, t, data = self._ring.latest(max(1, int(seconds * rate)))
-            return t, data, self._ring.channels
+            seq, t, data = self._ring.latest(max(1, int(seconds * rate)))
+            return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, self._ring.channels)
 
     def command(self, kind: str, payload: Any = None) -> Any:
         if kind not in self.ROUTES:
@@ -180,6 +231,7 @@ class RemoteLink:
     def close(self) -> None:
         try:
             self._sub.undeclare()
+            self._event_sub.undeclare()
         finally:
             self.session.close()
 

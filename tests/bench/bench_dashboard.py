@@ -1,6 +1,8 @@
 """The dashboard's cost at 1x: CPU of the service process (and of its dashboard threads) with
-0, 1 and 3 connected browsers (Debian's chromium, headless), and the live twin's real-time
-factor meanwhile. Goal (issue 4): real-time factor >= 0.98 with three clients.
+0, 1 and 3 connected browsers (Debian's chromium, headless), the plot refresh rate each browser
+sees, and the live twin's real-time factor meanwhile. Goals: real-time factor >= 0.98 with three
+clients (issue 4); service CPU at most 1.5x that of the issue-4 dashboard, which measured 11.9 %
+(1 browser) and 15.4 % (3 browsers) of a core (issue 8).
 
 Threads are told apart by name (/proc/<pid>/task/*/comm): ``maglev-runtime-*`` is the twin,
 ``maglev-dashboard`` the scene/plot updater; viser's websocket server runs on its own threads.
@@ -35,7 +37,28 @@ def thread_cpu(pid: int) -> dict[str, float]:
     return out
 
 
-def measure(svc: ServiceProcess, label: str) -> None:
+BEFORE = {"1 browser": 0.119, "3 browsers": 0.154}
+"""Service CPU (share of one core) of the issue-4 dashboard, as measured then."""
+
+REFRESH_JS = """async (seconds) => {
+    const charts = () => Object.values(window.__viserTestpoints?.uplots || {});
+    let last = charts()[0]?.chart.data[0], changes = 0;
+    const t0 = performance.now();
+    while (performance.now() - t0 < seconds * 1000) {
+        await new Promise(r => setTimeout(r, 10));
+        const now = charts()[0]?.chart.data[0];
+        if (now !== last) { changes++; last = now; }
+    }
+    return changes / seconds;
+}"""
+
+
+def refresh_hz(pages: list, seconds: float = 3.0) -> list[float]:
+    """Plot updates per second each page draws (its first chart's data replaced)."""
+    return [page.evaluate(REFRESH_JS, seconds) for page in pages]
+
+
+def measure(svc: ServiceProcess, label: str, pages: list | None = None) -> None:
     pid = svc.process.pid
     before, status0, t0 = thread_cpu(pid), svc.get("/twin"), time.time()
     time.sleep(WINDOW_S)
@@ -49,6 +72,12 @@ def measure(svc: ServiceProcess, label: str) -> None:
     print(f"[{label}] service process CPU {total:.1%} of one core; dashboard updater {dashboard:.1%}, "
           f"twin runtime {runtime:.1%}, other threads (viser websockets, uvicorn, zenoh) {total - dashboard - runtime:.1%}; "
           f"real-time factor {rtf:.4f} (goal >= 0.98: {'met' if rtf >= 0.98 else 'NOT met'})")
+    if label in BEFORE:
+        ratio = total / BEFORE[label]
+        print(f"[{label}] vs the issue-4 dashboard ({BEFORE[label]:.1%}): {ratio:.2f}x (goal <= 1.5x: {'met' if ratio <= 1.5 else 'NOT met'})")
+    if pages:
+        rates = refresh_hz(pages)
+        print(f"[{label}] plot refresh seen by each browser: {', '.join(f'{r:.1f} Hz' for r in rates)}")
 
 
 def main() -> None:
@@ -60,9 +89,9 @@ def main() -> None:
         measure(svc, "0 browsers")
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         pages = [open_dashboard(browser, svc.viser_url)]
-        measure(svc, "1 browser")
+        measure(svc, "1 browser", pages)
         pages += [open_dashboard(browser, svc.viser_url) for _ in range(2)]
-        measure(svc, "3 browsers")
+        measure(svc, "3 browsers", pages)
         for page in pages:
             page.close()
         browser.close()

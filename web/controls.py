@@ -1,0 +1,263 @@
+"""The dashboard's controls: rig, mode, run, setpoints, gains, disturbances, in display units.
+
+Every control goes through the twin's command path (``TwinLink.command``) and its validation.
+Number fields are shown and typed in the catalog's display unit (mm, µm, mA, mN) and sent in SI.
+They are never clamped in the browser (viser's number input would silently clamp a value outside
+its min/max and send it): a value is applied once the user has stopped typing for
+``SETTLE_S``, checked against the setting's range here and by the twin, and a refused value
+shows its error and the field returns to the twin's value. Nothing else changes.
+
+Inputs are created once per rig for the settings of every mode and shown or hidden on a mode
+switch (creating and removing components while a browser replays them raced; see web.plots).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from twin import TwinError
+
+SETTLE_S = 0.6
+"""A number field is applied this long after its last keystroke (no half-typed values sent)."""
+HOLD_S = 0.6
+"""After a value is applied, the sync leaves the field alone this long (the twin applies it at
+its next tick; the state read back may still be the old one)."""
+WINDOWS_S = ("2", "5", "10", "30", "60")
+
+
+def decimals_for(step_display: float) -> int:
+    """Decimals that show a value to its input step (0.001 mm -> 3)."""
+    return max(0, -math.floor(math.log10(step_display) + 1e-9)) if step_display > 0 else 3
+
+
+def display_text(value_si: float, spec: dict[str, Any]) -> str:
+    """``17.610 mm``: an SI value in the spec's display unit, to its input step."""
+    scale = float(spec.get("display_scale", 1.0))
+    digits = decimals_for(float(spec.get("step", 0.0)) * scale)
+    return f"{value_si * scale:.{digits}f} {spec.get('display_unit', spec['unit'])}"
+
+
+def range_error(value_si: float, spec: dict[str, Any]) -> str | None:
+    """Why ``value_si`` cannot be applied (outside the range, not finite), or None."""
+    if not math.isfinite(value_si):
+        return "must be a finite number"
+    if not spec["min"] <= value_si <= spec["max"]:
+        return f"{display_text(value_si, spec)} is outside [{display_text(spec['min'], spec)}, {display_text(spec['max'], spec)}]"
+    return None
+
+
+@dataclass
+class NumberEntry:
+    """One number field bound to a dotted setting, typed in its display unit."""
+
+    dotted: str
+    group: str  # command kind: "setpoint", "gains", "run"
+    spec: dict[str, Any]
+    handle: Any
+    pending: tuple[float, float] | None = None  # (display value, when typed)
+    applied_at: float = 0.0
+    modes: set[str] = field(default_factory=set)
+
+    @property
+    def scale(self) -> float:
+        return float(self.spec.get("display_scale", 1.0))
+
+    def shown_value(self, value_si: float) -> float:
+        return round(value_si * self.scale, decimals_for(float(self.spec.get("step", 0.0)) * self.scale))
+
+
+class Controls:
+    """The control folders of the main panel, for one rig at a time."""
+
+    def __init__(self, gui: Any, command: Callable[[str, Any], Any], rigs: tuple[str, ...], rig: str) -> None:
+        self.gui = gui
+        self._command = command
+        self.entries: dict[str, NumberEntry] = {}
+        self._rig_handles: list[Any] = []
+        self.message = gui.add_html("")
+        with gui.add_folder("Twin"):
+            self.rig = gui.add_dropdown("Rig", options=rigs, initial_value=rig)
+            self._on_user(self.rig, lambda v: self.send("rig", v))
+            self.mode = gui.add_dropdown("Mode", options=("-",), initial_value="-")
+            self._on_user(self.mode, lambda v: self.send("mode", v))
+            self.run_buttons = gui.add_button_group("Run", options=("Pause", "Resume", "Step", "Reset"))
+            self.run_buttons.on_click(lambda event: self._run_action(event.target.value))
+            self.speed = gui.add_number("Speed [x]", initial_value=1.0, step=0.1, hint="real-time factor the twin is driven at")
+            self._speed_entry = NumberEntry("speed", "run", {"name": "speed", "unit": "1", "min": 0.1, "max": 100.0, "step": 0.1}, self.speed)
+            self._on_user(self.speed, lambda v: self._typed(self._speed_entry, v))
+        self.setpoint_folder = gui.add_folder("Setpoints")
+        self.gain_folder = gui.add_folder("Gains")
+        with gui.add_folder("Disturbance", expand_by_default=False):
+            self.disturb_input = gui.add_dropdown("Input", options=("-",))
+            self.disturb_value = gui.add_number("Value", initial_value=0.0, hint="size of the pulse, in the unit shown")
+            self.disturb_duration = gui.add_number("Duration [ms]", initial_value=20.0, step=1.0, hint="length of the pulse")
+            self.disturb_button = gui.add_button("Apply disturbance")
+            self.disturb_button.on_click(lambda _e: self.apply_disturbance())
+            self.disturb_input.on_update(lambda _e: self._show_disturbance_unit())
+        self._disturbances: dict[str, dict[str, Any]] = {}
+        self._max_disturbance_s = 1.0
+        self._entry_by_handle: dict[int, NumberEntry] = {}
+
+    # ---------------------------------------------------------------------------- commands
+    def send(self, kind: str, payload: Any = None) -> bool:
+        """Send a command; show the twin's refusal (naming the field) if it refuses."""
+        try:
+            self._command(kind, payload)
+        except TwinError as error:
+            self.refuse(error.field, error.message)
+            return False
+        except Exception as error:  # e.g. the remote twin is unreachable
+            self.message.content = f"<div style='color:#c92a2a;font-size:0.85em'><b>Error</b>: {html.escape(str(error))}</div>"
+            return False
+        self.message.content = ""
+        return True
+
+    def refuse(self, field_name: str, message: str) -> None:
+        self.message.content = (
+            f"<div style='color:#c92a2a;font-size:0.85em'><b>Refused</b> <code>{html.escape(field_name)}</code>: "
+            f"{html.escape(message)}. Nothing was changed.</div>"
+        )
+
+    def _on_user(self, handle: Any, action: Callable[[Any], Any]) -> None:
+        """Register ``action(value)`` for changes made in a browser (not by our own sync)."""
+
+        def callback(event: Any) -> None:
+            if event.client_id is not None:
+                action(event.target.value)
+
+        handle.on_update(callback)
+
+    def _run_action(self, action: str) -> None:
+        if action == "Pause":
+            self.send("run", {"running": False})
+        elif action == "Resume":
+            self.send("run", {"running": True})
+        elif action == "Step":
+            self.send("step", 1)
+        elif action == "Reset":
+            self.send("reset")
+
+    def _typed(self, entry: NumberEntry, value: Any) -> None:
+        entry.pending = (float(value), time.monotonic())
+
+    def apply_pending(self, now: float | None = None) -> None:
+        """Apply the number fields whose typing has settled (call often: ~10 Hz or more)."""
+        now = time.monotonic() if now is None else now
+        for entry in (*self.entries.values(), self._speed_entry):
+            if entry.pending is None or now - entry.pending[1] < SETTLE_S:
+                continue
+            value_si = entry.pending[0] / entry.scale
+            entry.pending = None
+            entry.applied_at = now
+            problem = range_error(value_si, entry.spec)
+            if problem is not None:
+                self.refuse(entry.dotted, problem)
+                entry.applied_at = 0.0  # the next sync puts the twin's value back
+                continue
+            if entry.group == "run":
+                ok = self.send("run", {"speed": value_si})
+            else:
+                ok = self.send(entry.group, {entry.spec["name"]: value_si})
+            if not ok:
+                entry.applied_at = 0.0
+
+    # ------------------------------------------------------------------------------ layout
+    def build(self, info: dict[str, Any]) -> None:
+        """Inputs for every setpoint and gain of every mode of a rig (shown per mode)."""
+        for handle in self._rig_handles:
+            handle.remove()
+        self._rig_handles, self.entries = [], {}
+        self.mode.options = tuple(m["name"] for m in info["modes"])
+        self.rig.value = info["name"]
+        for mode in info["modes"]:
+            key = mode.get("shares") or mode["name"]
+            for group, folder, specs in (("setpoint", self.setpoint_folder, mode["setpoints"]), ("gains", self.gain_folder, mode["gains"])):
+                for spec in specs:
+                    entry_key = f"{key}:{group}.{spec['name']}"
+                    if entry_key not in self.entries:
+                        with folder:
+                            self.entries[entry_key] = self._add_entry(f"{group}.{spec['name']}", group, spec)
+                    self.entries[entry_key].modes.add(mode["name"])
+        self._disturbances = {d["name"]: d for d in info["disturbances"]}
+        self._max_disturbance_s = float(info.get("max_disturbance_s", 1.0))
+        self.disturb_input.options = tuple(self._disturbances) or ("-",)
+        self._show_disturbance_unit()
+
+    def _add_entry(self, dotted: str, group: str, spec: dict[str, Any]) -> NumberEntry:
+        scale = float(spec.get("display_scale", 1.0))
+        unit = spec.get("display_unit", spec["unit"])
+        label = f"{spec['name']} [{unit}]" if unit not in ("1", "") else spec["name"]
+        hint = f"{spec['description']}. Range {display_text(spec['min'], spec)} to {display_text(spec['max'], spec)}."
+        derived = bool(spec.get("derived"))
+        if derived:
+            hint = f"{spec['description']}. Derived by the twin: shown, not set."
+        step = float(spec.get("step", (spec["max"] - spec["min"]) / 1e4)) * scale
+        handle = self.gui.add_number(label, initial_value=round(spec["default"] * scale, decimals_for(step)), step=step, hint=hint, disabled=derived, visible=False)
+        entry = NumberEntry(dotted, group, spec, handle)
+        self._on_user(handle, lambda v: self._typed(entry, v))
+        self._rig_handles.append(handle)
+        return entry
+
+    def show_mode(self, mode: str) -> None:
+        self.mode.value = mode
+        for entry in self.entries.values():
+            visible = mode in entry.modes
+            if entry.handle.visible != visible:
+                entry.handle.visible = visible
+
+    def sync(self, settings: dict[str, Any], mode: str, speed: float, now: float | None = None) -> None:
+        """Bring the fields back to the twin's values, except those being typed or just applied."""
+        now = time.monotonic() if now is None else now
+        for entry in (*self.entries.values(), self._speed_entry):
+            if entry is not self._speed_entry and mode not in entry.modes:
+                continue
+            if entry.pending is not None or now - entry.applied_at < HOLD_S:
+                continue
+            value_si = speed if entry is self._speed_entry else settings.get(entry.dotted)
+            if value_si is None:
+                continue
+            shown = entry.shown_value(float(value_si))
+            if float(entry.handle.value) != shown:
+                entry.handle.value = shown
+
+    def entry(self, dotted: str, mode: str) -> NumberEntry | None:
+        """The field of ``dotted`` (``setpoint.z1``) shown in ``mode``."""
+        return next((e for e in self.entries.values() if e.dotted == dotted and mode in e.modes), None)
+
+    # ------------------------------------------------------------------------ disturbance
+    def _show_disturbance_unit(self) -> None:
+        spec = self._disturbances.get(self.disturb_input.value)
+        if spec is None:
+            self.disturb_value.label = "Value"
+            return
+        scale = float(spec.get("display_scale", 1.0))
+        self.disturb_value.label = f"Value [{spec.get('display_unit', spec['unit'])}]"
+        step = float(spec.get("step", 1e-4)) * scale
+        self.disturb_value.step = step
+        self.disturb_value.precision = decimals_for(step)
+        self.disturb_value.value = round(float(spec["default"]) * scale, 6)
+        self.disturb_value.hint = f"{spec['description']}. Range {display_text(spec['min'], spec)} to {display_text(spec['max'], spec)}."
+
+    def apply_disturbance(self) -> bool:
+        spec = self._disturbances.get(self.disturb_input.value)
+        if spec is None:
+            self.refuse("disturbance", "this rig has no disturbance inputs")
+            return False
+        value_si = float(self.disturb_value.value) / float(spec.get("display_scale", 1.0))
+        duration_s = float(self.disturb_duration.value) * 1e-3
+        problem = range_error(value_si, spec)
+        if problem is not None:
+            self.refuse(f"disturbance.{spec['name']}", problem)
+            return False
+        if value_si == 0.0:
+            self.refuse(f"disturbance.{spec['name']}", "a pulse of 0 changes nothing; enter its size")
+            return False
+        if not 0.0 < duration_s <= self._max_disturbance_s:
+            self.refuse("disturbance.duration_s", f"{duration_s * 1e3:g} ms is outside (0, {self._max_disturbance_s * 1e3:g}] ms")
+            return False
+        return self.send("disturbance", {spec["name"]: value_si, "duration_s": duration_s})

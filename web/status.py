@@ -1,0 +1,188 @@
+"""The dashboard's status line, its alarms and faults, and the list of events.
+
+A fault (latched: a body dropped) or an alarm (a body on a stop, an amplifier at its limit)
+shows in the status line in colour and as a notification in every browser, with its text and
+tick; the Reset button sits right under the status line. Events (commands applied, mode
+switches, resets, faults) are listed newest first with their simulated time and tick, values in
+the catalog's display units.
+"""
+
+from __future__ import annotations
+
+import html
+from collections import deque
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from web.plots import format_value
+
+EVENTS_SHOWN = 12
+RED, ORANGE, GREEN = "#c92a2a", "#e8590c", "#2b8a3e"
+
+
+def _setting_units(info: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """``"setpoint.z1"`` -> its spec (any mode), ``"force/pm"`` -> disturbance spec."""
+    out: dict[str, dict[str, Any]] = {}
+    for mode in info.get("modes", ()):
+        for group, specs in (("setpoint", mode["setpoints"]), ("gains", mode["gains"])):
+            for spec in specs:
+                out.setdefault(f"{group}.{spec['name']}", spec)
+    for spec in info.get("params", ()):
+        out[f"params.{spec['name']}"] = spec
+    for spec in info.get("disturbances", ()):
+        out[f"disturbance.{spec['name']}"] = spec
+    return out
+
+
+def _value(spec: Mapping[str, Any] | None, value: Any) -> str:
+    if spec is None or not isinstance(value, (int, float)):
+        return html.escape(str(value))
+    unit = spec.get("display_unit", spec.get("unit", ""))
+    return format_value(float(value) * float(spec.get("display_scale", 1.0)), "" if unit == "1" else unit)
+
+
+def describe_event(event: Mapping[str, Any], info: Mapping[str, Any]) -> str:
+    """One line of plain text for an event (values in display units)."""
+    kind, data = event.get("kind", "?"), event.get("data") or {}
+    specs = _setting_units(info)
+    if kind in ("setpoint", "gains", "params", "disturbance"):
+        parts = []
+        for name, value in data.items():
+            if name == "derived":
+                continue
+            if name == "duration_s":
+                parts.append(f"for {float(value) * 1e3:g} ms")
+                continue
+            parts.append(f"{name} = {_value(specs.get(f'{kind}.{name}'), value)}")
+        derived = data.get("derived") or {}
+        if derived:
+            parts.append("(derived: " + ", ".join(f"{k} = {_value(specs.get(k), v)}" for k, v in derived.items()) + ")")
+        return f"{kind} " + ", ".join(parts)
+    if kind == "mode":
+        return f"mode switched to {data.get('value', '?')}"
+    if kind == "reset":
+        return "reset"
+    if kind == "fault":
+        return f"FAULT {', '.join(data.get('raised', []))}: {data.get('text') or data.get('fault', '')}"
+    if kind == "alarm":
+        text = []
+        if data.get("raised"):
+            text.append(f"alarm {', '.join(data['raised'])}: {data.get('text', '')}")
+        if data.get("cleared"):
+            text.append(f"cleared {', '.join(data['cleared'])}")
+        return "; ".join(text) or "alarm"
+    if kind == "level":
+        return f"{data.get('channel')} {data.get('from')} -> {data.get('value')}"
+    if kind == "run":
+        parts = [f"{k} = {v}" for k, v in data.items() if k != "reason"]
+        return "run " + ", ".join(parts) + (f" ({data['reason']})" if data.get("reason") else "")
+    if kind == "rig":
+        return f"rig {data.get('from')} -> {data.get('to')}"
+    return f"{kind} {html.escape(str(data))}"
+
+
+def status_html(status: Mapping[str, Any], info: Mapping[str, Any]) -> str:
+    """The status line: rig, mode, run state, time, real-time factor; fault and alarms in colour."""
+    state = "running" if status.get("running") else "paused"
+    lines = [
+        f"<b>{html.escape(str(status.get('rig', '?')))}</b> / {html.escape(str(status.get('mode', '?')))}"
+        f" &middot; {state} at {float(status.get('speed', 0.0)):g}x",
+        f"sim time {float(status.get('sim_time_s', 0.0)):.3f} s &middot; tick {int(status.get('tick', 0))}"
+        f" &middot; real-time factor {float(status.get('realtime_factor', 0.0)):.3f}",
+    ]
+    texts = {f["name"]: f["text"] for f in (*info.get("faults", ()), *info.get("alarms", ()))}
+    fault, alarms = status.get("fault") or "", status.get("alarms") or []
+    if fault:
+        lines.append(f"<span style='color:{RED};font-weight:700'>FAULT: {html.escape(fault)}</span> (Reset clears it)")
+    else:
+        lines.append(f"<span style='color:{GREEN}'>fault: none</span>")
+    if alarms:
+        described = "; ".join(f"{a}: {texts.get(a, '')}" for a in alarms)
+        lines.append(f"<span style='color:{ORANGE};font-weight:700'>ALARM: {html.escape(described)}</span>")
+    else:
+        lines.append("alarms: none")
+    if not status.get("ready", True):
+        lines.append(f"<span style='color:{ORANGE}'>warming up...</span>")
+    return "<div style='font-size:0.85em;line-height:1.45'>" + "<br>".join(lines) + "</div>"
+
+
+class StatusPanel:
+    """Status line, Reset button, notifications for faults and alarms, the event list."""
+
+    def __init__(self, server: Any, send: Callable[[str, Any], bool]) -> None:
+        gui = server.gui
+        self.server = server
+        self.line = gui.add_html("connecting...")
+        self.reset_button = gui.add_button("Reset twin", hint="reset the twin to its initial state: clears faults")
+        self.reset_button.on_click(lambda _e: send("reset", None))
+        self.event_list: Any = None
+        self.events: deque[tuple[dict[str, Any], str]] = deque(maxlen=EVENTS_SHOWN)
+        self.notifications: list[Any] = []  # fault notifications, removed by a reset
+        self.notified = 0
+        self._fault = ""
+        self._info: Mapping[str, Any] = {}
+        server.on_client_connect(self._greet)
+
+    def build_events(self) -> None:
+        """The event list, in a folder of its own (called where it should appear in the panel)."""
+        with self.server.gui.add_folder("Events"):
+            self.event_list = self.server.gui.add_html("<i>none yet</i>")
+
+    def _greet(self, client: Any) -> None:
+        """A browser that opens while a fault is latched is told at once."""
+        if self._fault:
+            self.notifications.append(client.add_notification("Fault", f"{self._fault}. Reset clears it.", color="red", with_close_button=True))
+
+    def set_info(self, info: Mapping[str, Any]) -> None:
+        self._info = info
+
+    def update(self, status: Mapping[str, Any]) -> None:
+        self.line.content = status_html(status, self._info)
+        fault = status.get("fault") or ""
+        if fault != self._fault:
+            self.reset_button.color = "red" if fault else None
+            if not fault:
+                self.clear_notifications()
+            self._fault = fault
+
+    def clear_notifications(self) -> None:
+        for handle in self.notifications:
+            try:
+                handle.remove()
+            except Exception:  # the browser it was on has gone
+                pass
+        self.notifications = []
+
+    def add_events(self, events: list[dict[str, Any]]) -> None:
+        """New events from the twin: listed, and faults and alarms notified to every browser."""
+        if not events:
+            return
+        for event in events:
+            text = describe_event(event, self._info)
+            self.events.appendleft((event, text))
+            kind, data = event.get("kind"), event.get("data") or {}
+            where = f"at t = {float(event.get('t', 0.0)):.3f} s (tick {event.get('tick', '?')})"
+            if kind == "fault" and data.get("raised"):
+                self._notify("Fault: " + ", ".join(data["raised"]), f"{data.get('text') or data.get('fault', '')} {where}. Reset clears it.", "red", None)
+            elif kind == "alarm" and data.get("raised"):
+                self._notify("Alarm: " + ", ".join(data["raised"]), f"{data.get('text', '')} {where}", "orange", 8.0)
+            elif kind == "reset":
+                self.clear_notifications()
+        rows = []
+        for event, text in self.events:
+            colour = RED if event.get("kind") == "fault" else ORANGE if event.get("kind") == "alarm" else "inherit"
+            rows.append(
+                f"<tr style='color:{colour}'><td style='padding-right:6px;white-space:nowrap'>{float(event.get('t', 0.0)):.3f} s</td>"
+                f"<td>{html.escape(text)}</td></tr>"
+            )
+        if self.event_list is not None:
+            self.event_list.content = "<table style='font-size:0.8em'>" + "".join(rows) + "</table>"
+
+    def _notify(self, title: str, body: str, color: str, auto_close_s: float | None) -> None:
+        for client in self.server.get_clients().values():
+            try:
+                handle = client.add_notification(title, body, color=color, with_close_button=True, auto_close_seconds=auto_close_s)
+            except Exception:  # a browser that is just leaving
+                continue
+            if auto_close_s is None:
+                self.notifications.append(handle)
