@@ -187,11 +187,18 @@ def test_alarm_bits_name_catalog_alarms_and_mode_switches_are_recorded(rig_name,
 # ------------------------------------------------------------------------------------- scene
 @pytest.mark.parametrize("rig_name,mode", RIG_MODES, ids=IDS)
 def test_a_scene_exists_and_draws_every_sample(rig_name, mode):
-    from web.scenes import SCENES
+    from tests.scene_doubles import FakeSceneApi
+    from web.scenes import SCENES, RigScene, scene_for
 
     assert rig_name in SCENES
-    scene = SCENES[rig_name]()
+    scene = scene_for(rig_name)
+    assert isinstance(scene, RigScene) and scene.cameras() and scene.magnifications
     sim = in_mode(rig_name, mode)
     sample = dict(zip(sim.info.channel_names, sim.run(5).data[-1].tolist()))
-    nodes = scene.nodes(sample, dict(sim.settings.active_params), 1.0)
-    assert nodes and all(np.all(np.isfinite(n.position)) for n in nodes.values())
+    api = FakeSceneApi()
+    handles = scene.build(api)
+    for magnification in scene.magnifications:
+        scene.apply(handles, sample, dict(sim.settings.active_params), magnification)
+        assert isinstance(scene.caption(sample, magnification), str)
+    poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz")]
+    assert poses and all(np.all(np.isfinite(v)) for v in poses)

@@ -1,5 +1,5 @@
-"""The dashboard: scene and plot adapters (no browser), then the real thing in Debian's
-chromium driven by Playwright against ``maglev-twin serve``."""
+"""The dashboard in Debian's chromium driven by Playwright against ``maglev-twin serve``
+(the scenes' pure part is tested in tests/test_scenes.py)."""
 
 from __future__ import annotations
 
@@ -13,50 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from twin import make_rig
-from web.scenes import BallsScene, current_color
-
-MM = 1e-3
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
     "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
     "--disable-background-networking", "--disable-component-update", "--disable-sync",
 ]
-
-
-def sample(**values):
-    channels = {name: float("nan") for name in make_rig("balls").info.channel_names}
-    channels.update({k.replace("__", "/"): v for k, v in values.items()})
-    return channels
-
-
-def test_balls_scene_flips_the_downward_axis_and_hides_the_absent_target():
-    scene = BallsScene()
-    nodes = scene.nodes(sample(position__z1=17.6 * MM, setpoint__z1=17.61 * MM, current__coil=0.3), {"current_limit_a": 1.0})
-    assert nodes["/rig/pm"].position == pytest.approx((0.0, 0.0, -17.6 * MM))
-    assert nodes["/rig/ghost/pm"].position == pytest.approx((0.0, 0.0, -17.61 * MM))
-    assert nodes["/rig/pm"].visible and not nodes["/rig/target"].visible and not nodes["/rig/ghost/target"].visible
-    assert nodes["/rig/em/coil"].color == current_color(0.3, 1.0)
-    segments = scene.gap_segments(nodes)
-    assert segments.shape == (1, 2, 3)
-    assert segments[0, 1, 2] - segments[0, 0, 2] == pytest.approx(-(17.6 - 5.0) * MM)  # the EM-PM gap
-
-
-def test_balls_scene_magnifies_displacements_about_the_setpoint():
-    scene = BallsScene()
-    channels = sample(position__z1=17.62 * MM, setpoint__z1=17.61 * MM, position__z2=35.9 * MM, setpoint__z2=35.89 * MM, current__coil=0.4)
-    nodes = scene.nodes(channels, {"target_stand_z_m": 36.89 * MM}, magnification=100.0)
-    assert nodes["/rig/pm"].position[2] == pytest.approx(-(17.61 + 100 * 0.01) * MM)
-    assert nodes["/rig/target"].position[2] == pytest.approx(-(35.89 + 100 * 0.01) * MM)
-    assert nodes["/rig/target"].visible and nodes["/rig/stand"].visible
-    assert len(scene.gap_segments(nodes)) == 2
-
-
-def test_current_colour_runs_from_blue_to_red():
-    assert current_color(0.0, 1.0) == (40, 0, 255)
-    assert current_color(1.0, 1.0) == (255, 0, 0)
-    assert current_color(5.0, 1.0) == current_color(1.0, 1.0)
 
 
 # --------------------------------------------------------------------------- in a real browser
