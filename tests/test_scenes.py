@@ -82,6 +82,27 @@ def test_apply_nodes_sets_only_what_a_node_has_and_hides_without_updating():
     assert handles["d"].assigned["text"] == "hi" and "position" not in handles["d"].assigned
 
 
+def test_apply_nodes_skips_what_it_applied_last_time():
+    handle = FakeHandle("x", "a", {})
+    applied: dict[str, NodeState] = {}
+    apply_nodes({"a": handle}, {"a": NodeState(position=(1.0, 2.0, 3.0))}, applied)
+    handle.assigned.clear()
+    apply_nodes({"a": handle}, {"a": NodeState(position=(1.0, 2.0, 3.0))}, applied)
+    assert handle.assigned == {}
+    apply_nodes({"a": handle}, {"a": NodeState(position=(1.0, 2.0, 4.0))}, applied)
+    assert handle.assigned == {"position": (1.0, 2.0, 4.0), "visible": True}
+    scene, api = BallsScene(), FakeSceneApi()
+    handles = scene.build(api)
+    scene.apply(handles, indirect_alpha(), STAND, 1.0)
+    for h in api.nodes.values():
+        h.assigned.clear()
+    scene.apply(handles, indirect_alpha(), STAND, 1.0)
+    assert not any(h.assigned for h in api.nodes.values())  # a still rig: nothing assigned
+    rebuilt = scene.build(FakeSceneApi())  # a rebuilt scene gets every node again
+    scene.apply(rebuilt, indirect_alpha(), STAND, 1.0)
+    assert rebuilt["/rig/pm"].assigned["position"] == pytest.approx((0.0, 0.0, -17.41 * MM))
+
+
 # -------------------------------------------------------------------------------- colour maps
 def test_current_colour_runs_from_blue_to_red():
     assert current_color(0.0, 1.0) == (40, 0, 255)

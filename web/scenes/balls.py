@@ -145,6 +145,8 @@ class BallsScene:
 
     def __init__(self, params: BallsParams | None = None) -> None:
         self.p = params or BallsParams()
+        self._applied: dict[str, NodeState] = {}
+        self._applied_to: object = None  # the handles ``_applied`` describes
         self.floor_z_m = -(self.p.tray_z_m + self.p.r1_m)
         """World z of the tray's surface, m: a dropped PM comes to rest on it."""
 
@@ -372,5 +374,7 @@ class BallsScene:
 
     def apply(self, handles: dict[str, Any], channels: Mapping[str, float], params: Mapping[str, float], magnification: float) -> None:
         """Move the nodes to one sample (call inside ``server.atomic()``)."""
-        apply_nodes(handles, self.nodes(channels, params, magnification))
+        if handles is not self._applied_to:  # built anew: nothing applied to these yet
+            self._applied, self._applied_to = {}, handles
+        apply_nodes(handles, self.nodes(channels, params, magnification), self._applied)
 

@@ -93,13 +93,19 @@ class NodeState:
     text: str | None = None
 
 
-def apply_nodes(handles: Mapping[str, Any], nodes: Mapping[str, NodeState]) -> None:
+def apply_nodes(handles: Mapping[str, Any], nodes: Mapping[str, NodeState], applied: dict[str, NodeState] | None = None) -> None:
     """Copy node states onto viser handles (call inside ``server.atomic()``).
 
     Only what a state sets is assigned, and viser's setters send only values that changed, so
-    a still scene costs no traffic.
+    a still scene costs no traffic. ``applied`` (the states applied last time to these
+    handles, updated in place) skips unchanged nodes before viser's own checks: at 30 Hz
+    those cost the twin's process more than the rest of a frame.
     """
     for name, node in nodes.items():
+        if applied is not None:
+            if applied.get(name) == node:
+                continue
+            applied[name] = node
         handle = handles[name]
         if not node.visible or (node.points is not None and not node.points):
             handle.visible = False
@@ -279,12 +285,14 @@ def _vec(v: Sequence[float] | np.ndarray) -> Vec3:
 
 def force_arrow(anchor_m: Sequence[float], force_n: Sequence[float], scale_m_per_n: float, min_length_m: float = 0.0) -> Segments:
     """One arrow for a force: from ``anchor_m`` along ``force_n`` (N, world frame), drawn
-    ``scale_m_per_n`` m per newton; no arrow when it would be shorter than ``min_length_m``."""
-    start = np.asarray(anchor_m, dtype=float)
-    delta = np.asarray(force_n, dtype=float) * scale_m_per_n
-    if not np.all(np.isfinite(delta)) or float(np.linalg.norm(delta)) <= max(min_length_m, 0.0) or not np.any(delta):
+    ``scale_m_per_n`` m per newton; no arrow when it would be shorter than ``min_length_m``
+    (or is not finite)."""
+    delta = [float(f) * scale_m_per_n for f in force_n]
+    length = math.sqrt(sum(d * d for d in delta))
+    if not math.isfinite(length) or length == 0.0 or length <= min_length_m:
         return ()
-    return ((_vec(start), _vec(start + delta)),)
+    start = _vec(anchor_m)
+    return ((start, (start[0] + delta[0], start[1] + delta[1], start[2] + delta[2])),)
 
 
 def ring_segments(radius_m: float, n: int = 48, normal: Sequence[float] = (0.0, 0.0, 1.0)) -> Segments:
