@@ -153,6 +153,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             twin_id=args.twin_id, zenoh_listen=args.zenoh_listen or [], zenoh_connect=args.zenoh_connect or [],
             zenoh_config_file=args.zenoh_config, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
             speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
+            dashboard_origins=args.dashboard_origin or [],
         )
     )
 
@@ -160,26 +161,43 @@ def cmd_serve(args: argparse.Namespace) -> int:
 def cmd_dashboard(args: argparse.Namespace) -> int:
     import threading
 
-    from server.service import TOKEN_ENV
+    from server.service import TOKEN_ENV, resolve_token
     from server.threads import exit_now, stop_on_signals
     from web.dashboard import Dashboard
+    from web.guard import dashboard_url
     from web.link import RemoteLink
 
+    # The dashboard's own token, by serve's rule: --token (or the environment) if given, else
+    # none on loopback, else a fresh one; the twin's write endpoints get --token as before.
+    token = resolve_token(args.token, [args.host])
     stop = threading.Event()
     with stop_on_signals(stop):  # from the start: a Ctrl-C during start-up still closes zenoh
         link = RemoteLink(args.api, args.connect, token=args.token or os.environ.get(TOKEN_ENV))
         try:
-            dashboard = Dashboard(link, host=args.host, port=args.viser_port)
+            dashboard = Dashboard(link, host=args.host, port=args.viser_port, allowed_origins=args.dashboard_origin or [], token=token)
         except BaseException:
             link.close()
             raise
         try:
-            print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   http://{args.host}:{dashboard.port}/\n  Ctrl-C stops", file=sys.stderr)
+            url = dashboard_url(args.host, dashboard.port, token)
+            print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   {url}\n  Ctrl-C stops", file=sys.stderr)
             while not stop.wait(0.5):  # a plain wait() would not wake for the signal handler
                 pass
         finally:
             dashboard.close()  # closes the link too
     exit_now(0)  # all closed: skip the native runtimes' slow teardown, as serve does
+
+
+DASHBOARD_ORIGIN_HELP = "another browser origin allowed to open the dashboard's websocket, e.g. https://proxy.example (repeatable)"
+
+
+def origin_arg(text: str) -> str:
+    from web.guard import normalize_origin  # does not import viser
+
+    try:
+        return normalize_origin(text)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -197,7 +215,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--zenoh-config", metavar="FILE", help="full zenoh JSON5 config (auth, TLS)")
     serve.add_argument("--no-zenoh", action="store_true", help="do not publish over zenoh")
     serve.add_argument("--no-dashboard", action="store_true", help="do not start the viser dashboard")
-    serve.add_argument("--dashboard-host", help="bind address of the dashboard (default: --host on loopback, else 127.0.0.1: it has no authentication)")
+    serve.add_argument("--dashboard-host", help="bind address of the dashboard (default: --host on loopback, else 127.0.0.1; off loopback it needs the token)")
+    serve.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
     serve.add_argument("--speed", type=float, default=1.0, help="speed factor 0.1..100")
     serve.add_argument("--seed", type=int, default=0)
     serve.add_argument("--token", help="bearer token for write endpoints (or $MAGLEV_TWIN_TOKEN)")
@@ -208,7 +227,8 @@ def build_parser() -> argparse.ArgumentParser:
     dashboard.add_argument("--api", required=True, help="the twin's REST API, e.g. http://127.0.0.1:8000")
     dashboard.add_argument("--host", default="127.0.0.1")
     dashboard.add_argument("--viser-port", type=int, default=8081)
-    dashboard.add_argument("--token", help="bearer token for the twin's write endpoints (or $MAGLEV_TWIN_TOKEN)")
+    dashboard.add_argument("--token", help="bearer token for the twin's write endpoints (or $MAGLEV_TWIN_TOKEN); the dashboard then needs it too")
+    dashboard.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
     dashboard.set_defaults(func=cmd_dashboard)
 
     simulate = sub.add_parser("simulate", help="batch run, faster than real time, to CSV")

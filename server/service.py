@@ -46,27 +46,39 @@ class ServiceSettings:
     frame_s: float = 0.02
     token: str | None = None
     dashboard_host: str | None = None
+    dashboard_origins: list[str] = field(default_factory=list)
 
     @property
     def effective_dashboard_host(self) -> str:
-        """The dashboard has no authentication: it follows ``host`` only on loopback, and is
-        exposed elsewhere only when asked for explicitly (``--dashboard-host``)."""
+        """The dashboard follows ``host`` only on loopback, and is exposed elsewhere only when
+        asked for explicitly (``--dashboard-host``; it then needs the token, see ``web.guard``)."""
         if self.dashboard_host:
             return self.dashboard_host
         return self.host if self.loopback_only else "127.0.0.1"
 
     @property
     def loopback_only(self) -> bool:
-        try:
-            return ipaddress.ip_address(self.host).is_loopback
-        except ValueError:
-            return self.host == "localhost"
+        return is_loopback(self.host)
 
     def resolved_token(self) -> str | None:
-        """The bearer token write endpoints require: none on loopback, else --token, the
-        environment, or a fresh random one."""
-        given = self.token or os.environ.get(TOKEN_ENV) or None
-        return given if given or self.loopback_only else secrets.token_urlsafe(18)
+        """The token write endpoints and the dashboard require: --token or the environment,
+        else none when everything is bound to loopback, else a fresh random one."""
+        hosts = [self.host, self.effective_dashboard_host] if self.dashboard else [self.host]
+        return resolve_token(self.token, hosts)
+
+
+def is_loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def resolve_token(given: str | None, hosts: list[str]) -> str | None:
+    """``given``, else ``$MAGLEV_TWIN_TOKEN``, else none if every host is loopback, else a
+    fresh random token (the rule for ``serve`` and ``dashboard``)."""
+    given = given or os.environ.get(TOKEN_ENV) or None
+    return given if given or all(is_loopback(h) for h in hosts) else secrets.token_urlsafe(18)
 
 
 class Service:
@@ -96,7 +108,9 @@ class Service:
         if s.dashboard:
             from web.dashboard import Dashboard
 
-            self.dashboard = Dashboard(self.runtime, host=s.effective_dashboard_host, port=s.viser_port)
+            self.dashboard = Dashboard(
+                self.runtime, host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins, token=self.token,
+            )
         self.experiments.start()
         self.runtime.start()  # last: the first samples already reach the publisher
 
@@ -120,10 +134,12 @@ class Service:
         if self.runtime.fault:
             lines.append(f"  fault       {self.runtime.fault} (POST /api/twin/reset)")
         if self.dashboard is not None:
+            from web.guard import dashboard_url
+
             shown = s.effective_dashboard_host if s.effective_dashboard_host not in ("0.0.0.0", "::") else host
-            lines.append(f"  dashboard   http://{shown}:{self.dashboard.port}/")
+            lines.append(f"  dashboard   {dashboard_url(shown, self.dashboard.port, self.token)}")
             if not s.loopback_only and not s.dashboard_host:
-                lines.append("              (loopback only: the dashboard has no authentication; --dashboard-host exposes it)")
+                lines.append("              (loopback only; --dashboard-host exposes it, behind the same token)")
         lines.append(f"  REST API    http://{host}:{s.api_port}/api   (docs http://{host}:{s.api_port}/docs)")
         if self.telemetry is not None:
             where = self.zenoh_listen or s.zenoh_connect or [f"as configured in {s.zenoh_config_file}"]
