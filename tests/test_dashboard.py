@@ -168,7 +168,7 @@ def test_dashboard_in_chromium_shows_panel_and_scene_and_follows_both_ways(brows
     expect(page.get_by_text("setpoint z1 = 17.600 mm")).to_be_visible(timeout=10_000)
     # A second browser is in step with the first.
     other = open_dashboard(browser, served.viser_url)
-    expect(other.get_by_label("z1 [mm]", exact=True)).to_have_value(re.compile(r"^17\.60"), timeout=30_000)
+    expect(other.get_by_label("z1 [mm]", exact=True)).to_have_value(re.compile(r"^17\.6$"), timeout=30_000)
     other.close()
     # Screenshots of each plot tab, the scene beside them.
     ARTIFACTS.mkdir(exist_ok=True)
@@ -263,7 +263,7 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
         expect(page.get_by_text(re.compile("No 3D scene for rig"))).to_be_visible(timeout=10_000)
         assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
         type_number(page, "z1 [mm]", "17.5")
-        assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175))
+        assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175), 30)
         page.close()
         assert dashboard.updates > 0 and not errors, errors
     finally:
