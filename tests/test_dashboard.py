@@ -108,6 +108,16 @@ def type_number(page, label: str, text: str) -> None:
     field.press("Enter")
 
 
+def screenshot_plot_tabs(page, name: str) -> None:
+    """Each plot tab, filled, saved as test-artifacts/dashboard-<name>-<tab>.png (the scene beside it)."""
+    ARTIFACTS.mkdir(exist_ok=True)
+    for tab in PLOT_TABS:
+        page.get_by_role("tab", name=tab).click()
+        assert wait_until(functools.partial(plots_filled, page), 15), plot_state(page)
+        time.sleep(0.5)
+        page.screenshot(path=str(ARTIFACTS / f"dashboard-{name}-{tab.lower()}.png"))
+
+
 def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
     """Ten loads in a row, the page's CPU slowed 4x and a busy process beside the service:
     every plot of every tab shows data within seconds of each load, no console errors."""
@@ -170,13 +180,7 @@ def test_dashboard_in_chromium_shows_panel_and_scene_and_follows_both_ways(brows
     other = open_dashboard(browser, served.viser_url)
     expect(other.get_by_label("z1 [mm]", exact=True)).to_have_value(re.compile(r"^17\.6$"), timeout=30_000)
     other.close()
-    # Screenshots of each plot tab, the scene beside them.
-    ARTIFACTS.mkdir(exist_ok=True)
-    for tab in PLOT_TABS:
-        page.get_by_role("tab", name=tab).click()
-        assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
-        time.sleep(0.5)
-        page.screenshot(path=str(ARTIFACTS / f"dashboard-balls-single-{tab.lower()}.png"))
+    screenshot_plot_tabs(page, "balls-single")
     page.close()
     served.request("PATCH", "/twin/settings", {"setpoint.z1": 0.01761, "gains.k1": 125})
 
@@ -209,12 +213,7 @@ def test_dashboard_mode_switch_shows_the_modes_controls_and_plots(browser, serve
     expect(page.get_by_label("k4 [A s/m]", exact=True)).to_be_visible()
     expect(page.get_by_label("z1 [mm]", exact=True)).to_be_disabled()  # derived from z2
     assert wait_until(lambda: len(plot_state(page)) == 2 and plots_filled(page, 2), 15), plot_state(page)  # z1 and z2
-    ARTIFACTS.mkdir(exist_ok=True)
-    for tab in PLOT_TABS:
-        page.get_by_role("tab", name=tab).click()
-        assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
-        time.sleep(0.5)
-        page.screenshot(path=str(ARTIFACTS / f"dashboard-balls-indirect-{tab.lower()}.png"))
+    screenshot_plot_tabs(page, "balls-indirect")
     # Pause from the GUI, the twin pauses; Step advances exactly one tick.
     page.get_by_role("button", name="Pause").click()
     assert wait_until(lambda: not served.get("/twin")["running"])

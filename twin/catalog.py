@@ -16,8 +16,27 @@ from twin.units import display_scale
 SettingKind = Literal["float", "bool"]
 
 
+class _Displayed:
+    """A quantity with an SI ``unit`` and an optional ``display`` unit for people."""
+
+    unit: str
+    display: str
+
+    @property
+    def display_unit(self) -> str:
+        return self.display or self.unit
+
+    @property
+    def display_scale(self) -> float:
+        """Display value per SI value (1000 for m shown in mm)."""
+        return display_scale(self.unit, self.display_unit)
+
+    def __post_init__(self) -> None:
+        display_scale(self.unit, self.display_unit)  # refuses a display unit of another quantity
+
+
 @dataclass(frozen=True)
-class ChannelSpec:
+class ChannelSpec(_Displayed):
     """One published signal, sampled once per controller tick.
 
     Attributes:
@@ -36,18 +55,6 @@ class ChannelSpec:
     levels: tuple[str, ...] = ()
     display: str = ""
 
-    def __post_init__(self) -> None:
-        display_scale(self.unit, self.display_unit)  # refuses a display unit of another quantity
-
-    @property
-    def display_unit(self) -> str:
-        return self.display or self.unit
-
-    @property
-    def display_scale(self) -> float:
-        """Display value per SI value (1000 for m shown in mm)."""
-        return display_scale(self.unit, self.display_unit)
-
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "name": self.name, "unit": self.unit, "description": self.description,
@@ -59,7 +66,7 @@ class ChannelSpec:
 
 
 @dataclass(frozen=True)
-class SettingSpec:
+class SettingSpec(_Displayed):
     """One adjustable number: a setpoint axis, a gain, a param or a disturbance input.
 
     Attributes:
@@ -86,18 +93,6 @@ class SettingSpec:
     """Computed by the rig from other settings (``Rig.complete_settings``): shown, never set."""
     display: str = ""
     resolution: float = 0.0
-
-    def __post_init__(self) -> None:
-        display_scale(self.unit, self.display_unit)
-
-    @property
-    def display_unit(self) -> str:
-        return self.display or self.unit
-
-    @property
-    def display_scale(self) -> float:
-        """Display value per SI value (1000 for m typed in mm)."""
-        return display_scale(self.unit, self.display_unit)
 
     @property
     def step(self) -> float:

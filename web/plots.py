@@ -34,7 +34,7 @@ TABS = (("position", "Positions"), ("error", "Errors"), ("current", "Currents"),
 GROUPS_PLOTTED = ("position", "error", "current", "gap", "force", "torque", "angle", "attitude")
 MAX_PLOT_POINTS = 1000
 """Points per series sent to the browser: min/max pairs over 500 buckets (a plot is ~500 px wide)."""
-PLOT_HEIGHT_PX = 190
+PLOT_HEIGHT_PX = 230
 
 
 @dataclass(frozen=True)
@@ -183,7 +183,7 @@ class PlotPanel:
                     data=empty, series=tuple(series), title=f"{spec.title} [{spec.display_unit}]",
                     scales={"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": uplot.Scale(auto=True)},
                     axes=(uplot.Axis(label="simulated time relative to now [s]"), uplot.Axis(size=64, label=spec.display_unit)),
-                    legend=uplot.Legend(show=True), height=PLOT_HEIGHT_PX,
+                    legend=uplot.Legend(show=True), height=PLOT_HEIGHT_PX, padding=(14, 24, 0, 0),  # top: room for the highest tick label
                 ))
                 self.readouts.append(self.gui.add_markdown(""))
         self._visible = [True] * len(self.specs)
