@@ -16,7 +16,7 @@ Conventions (all rigs):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -338,5 +338,3 @@ def orbit(look_at_m: Sequence[float], distance_m: float, azimuth_rad: float, ele
     ])
     return _vec(c + offset), _vec(c)
 
-
-SceneFactory = Callable[[], RigScene]
