@@ -1,3 +1,5 @@
+import os
+
 import pytest
 
 from twin import Simulator, make_rig
@@ -14,3 +16,21 @@ def quiet_sim():
         return Simulator(make_rig("balls"), settings=merged)
 
     return make
+
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+    "--disable-background-networking", "--disable-component-update", "--disable-sync",
+]
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """Debian's chromium, headless, driven by Playwright (one per test module)."""
+    playwright_api = pytest.importorskip("playwright.sync_api")
+    assert os.path.exists(CHROMIUM), "Debian chromium is required (make test installs it)"
+    with playwright_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        yield b
+        b.close()

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import functools
 import io
-import os
 import re
 import time
 from pathlib import Path
@@ -14,26 +13,11 @@ import numpy as np
 import pytest
 
 ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]
 
 
 # --------------------------------------------------------------------------- in a real browser
 VIEWPORT = {"width": 1440, "height": 900}
 PLOT_TABS = ("Positions", "Errors", "Currents", "Gaps")
-
-
-@pytest.fixture(scope="module")
-def browser():
-    playwright_api = pytest.importorskip("playwright.sync_api")
-    assert os.path.exists(CHROMIUM), "Debian chromium is required (make test installs it)"
-    with playwright_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

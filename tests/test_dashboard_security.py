@@ -15,7 +15,7 @@ import pytest
 import viser
 
 from tests.service import ServiceProcess, free_port, port_is_free
-from tests.test_dashboard import browser, open_dashboard, type_number, wait_until  # noqa: F401  (browser: the shared fixture)
+from tests.test_dashboard import open_dashboard, type_number, wait_until
 from web.guard import Guard, dashboard_url, normalize_origin
 
 TOKEN = "SECRET-tok/en"  # a '/' checks the quoting in the printed URL
@@ -201,7 +201,7 @@ def test_a_foreign_origin_is_refused_and_the_dashboards_own_is_accepted(open_svc
     assert probe(url) == "open"  # no Origin: not a browser; no token needed on loopback
 
 
-def test_the_dashboards_own_page_works_in_chromium_and_another_page_cannot_reach_it(browser, open_svc, pages_port):  # noqa: F811
+def test_the_dashboards_own_page_works_in_chromium_and_another_page_cannot_reach_it(browser, open_svc, pages_port):
     page = open_dashboard(browser, open_svc.viser_url)
     page.close()
 
@@ -249,7 +249,7 @@ def test_with_a_token_the_websocket_needs_it(token_svc):
     assert probe(url, origin=own, headers={"Cookie": cookie}) == "open"
 
 
-def test_with_a_token_the_printed_url_opens_a_working_dashboard_and_the_bare_one_does_not(browser, token_svc):  # noqa: F811
+def test_with_a_token_the_printed_url_opens_a_working_dashboard_and_the_bare_one_does_not(browser, token_svc):
     from playwright.sync_api import expect
 
     port = token_svc.viser_port

@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from tests.scene_doubles import FakeHandle, FakeSceneApi
+from tests.test_dashboard import ARTIFACTS, wait_until
 from twin import make_rig
 from twin.rigs.balls import BallsParams
 from web.scenes import (
@@ -40,12 +39,6 @@ from web.scenes.base import (
 )
 
 MM = 1e-3
-ARTIFACTS = Path(__file__).resolve().parent.parent / "test-artifacts"
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-    "--disable-background-networking", "--disable-component-update", "--disable-sync",
-]
 STAND = {"current_limit_a": 1.0, "target_stand_z_m": 36.89 * MM}
 
 
@@ -326,25 +319,6 @@ def red_pixels(image: np.ndarray) -> int:
     """Pixels of the PM's red (200, 60, 60), lit or shaded."""
     r, g, b = image[..., 0], image[..., 1], image[..., 2]
     return int(((r > 120) & (r > 2 * g) & (r > 2 * b)).sum())
-
-
-def wait_until(predicate, timeout: float = 10.0) -> bool:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.1)
-    return False
-
-
-@pytest.fixture(scope="module")
-def browser():
-    playwright_api = pytest.importorskip("playwright.sync_api")
-    assert os.path.exists(CHROMIUM), "Debian chromium is required (make test installs it)"
-    with playwright_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        yield b
-        b.close()
 
 
 def test_balls_scene_in_chromium_single_and_indirect(browser):

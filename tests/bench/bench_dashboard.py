@@ -16,8 +16,9 @@ import time
 from collections import defaultdict
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
+from tests.conftest import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 from tests.service import ServiceProcess  # noqa: E402
-from tests.test_dashboard import CHROMIUM, CHROMIUM_ARGS, open_dashboard  # noqa: E402
+from tests.test_dashboard import open_dashboard  # noqa: E402
 
 WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 20.0))
 TICK = os.sysconf("SC_CLK_TCK")
