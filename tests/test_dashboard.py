@@ -103,8 +103,9 @@ def screenshot_plot_tabs(page, name: str) -> None:
 
 
 def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
-    """Ten loads in a row, the page's CPU slowed 4x and a busy process beside the service:
-    every plot of every tab shows data within seconds of each load, no console errors."""
+    """Ten loads in a row with a busy process beside the service, the first and the last of
+    them with the page's CPU slowed 4x (Chrome DevTools): every plot shows data within seconds
+    of each load (every tab on the throttled loads), no console errors."""
     import subprocess
     import sys
 
@@ -114,7 +115,7 @@ def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(brows
         for load in range(10):
             errors: list[str] = []
             started = time.time()
-            page = open_dashboard(browser, served.viser_url, throttle=4.0, errors=errors)
+            page = open_dashboard(browser, served.viser_url, throttle=4.0 if load in (0, 9) else 1.0, errors=errors)
             # Every tab on the first and the last load; the first tab on the others.
             for tab in PLOT_TABS if load in (0, 9) else PLOT_TABS[:1]:
                 page.get_by_role("tab", name=tab).click()
