@@ -62,7 +62,8 @@ class ServiceProcess:
                 return self
             except (urllib.error.URLError, ConnectionError, OSError):
                 time.sleep(0.1)
-        raise RuntimeError("serve did not come up")
+        self.stop(timeout=5.0)  # __exit__ is not called when __enter__ raises: leave nothing running
+        raise RuntimeError(f"serve did not come up in 60 s: {self.stderr[-2000:]}")
 
     def stop(self, timeout: float = 10.0) -> float:
         """Ctrl-C the service; return how long it took to exit, s."""

@@ -259,7 +259,7 @@ def test_non_loopback_host_requires_a_token():
     assert ServiceSettings(host="127.0.0.1").resolved_token() is None
     assert len(ServiceSettings(host="0.0.0.0").resolved_token()) > 16
     assert ServiceSettings(host="0.0.0.0", token="abc").resolved_token() == "abc"
-    # The dashboard has no authentication: off loopback it stays on loopback unless asked.
+    # Off loopback the dashboard stays on loopback unless asked (and then needs the token too).
     assert ServiceSettings(host="0.0.0.0").effective_dashboard_host == "127.0.0.1"
     assert ServiceSettings(host="0.0.0.0", dashboard_host="0.0.0.0").effective_dashboard_host == "0.0.0.0"
     assert ServiceSettings(host="127.0.0.1").effective_dashboard_host == "127.0.0.1"
