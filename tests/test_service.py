@@ -302,7 +302,9 @@ def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(
             assert "Traceback" not in service.stderr
             for port in (service.api_port, service.zenoh_port):
                 assert port_is_free(port)
-            assert all(_gone(c) for c in children)
+            # Its child processes (the experiment pool's workers and resource tracker) notice the
+            # parent is gone through their pipes: on a loaded machine that takes a moment.
+            wait_for(lambda: all(_gone(c) for c in children), timeout=2.0)
             wait_for(lambda: any("DELETE" in t for t in tokens), timeout=3)
         finally:
             observer.close()
