@@ -10,6 +10,7 @@ Threads are told apart by name (/proc/<pid>/task/*/comm): ``maglev-runtime-*`` i
 
 from __future__ import annotations
 
+import inspect
 import os
 import sys
 import time
@@ -19,6 +20,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from tests.conftest import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 from tests.service import ServiceProcess  # noqa: E402
 from tests.test_dashboard import open_dashboard  # noqa: E402
+from web.dashboard import Dashboard  # noqa: E402
 
 WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 20.0))
 TICK = os.sysconf("SC_CLK_TCK")
@@ -38,6 +40,7 @@ def thread_cpu(pid: int) -> dict[str, float]:
     return out
 
 
+PLOT_HZ = inspect.signature(Dashboard).parameters["plot_hz"].default
 BEFORE = {"1 browser": 0.119, "3 browsers": 0.154}
 """Service CPU (share of one core) of the issue-4 dashboard, as measured then."""
 
@@ -78,7 +81,8 @@ def measure(svc: ServiceProcess, label: str, pages: list | None = None) -> None:
         print(f"[{label}] vs the issue-4 dashboard ({BEFORE[label]:.1%}): {ratio:.2f}x (goal <= 1.5x: {'met' if ratio <= 1.5 else 'NOT met'})")
     if pages:
         rates = refresh_hz(pages)
-        print(f"[{label}] plot refresh seen by each browser: {', '.join(f'{r:.1f} Hz' for r in rates)}")
+        print(f"[{label}] plot refresh seen by each browser: {', '.join(f'{r:.1f} Hz' for r in rates)} "
+              f"(the service sends {PLOT_HZ:g} Hz; headless chromium draws the 3D view in software on the same cores)")
 
 
 def main() -> None:
