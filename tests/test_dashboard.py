@@ -229,7 +229,8 @@ def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser,
 
 
 def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
-    """A rig registered without a scene (a test double of balls under another name)."""
+    """A rig registered without a scene (a test double of balls under another name), reached by
+    a rig switch while a page is open: the scene goes, plots and controls are rebuilt and fill."""
     from playwright.sync_api import expect
 
     from server.runtime import Runtime
@@ -238,16 +239,19 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
     from web.dashboard import Dashboard
 
     monkeypatch.setitem(RIGS, "sceneless", "tests.rig_doubles:SceneLessRig")
-    runtime = Runtime("sceneless", twin_id="sceneless")
+    runtime = Runtime("balls", twin_id="sceneless")
     runtime.start()
     dashboard = Dashboard(runtime, port=free_port())
     errors: list[str] = []
     try:
         page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors)
-        expect(page.get_by_text(re.compile("No 3D scene for rig"))).to_be_visible(timeout=10_000)
-        assert wait_until(lambda: plots_filled(page), 15), plot_state(page)
+        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
+        runtime.switch_rig("sceneless")
+        expect(page.get_by_text(re.compile("No 3D scene for rig"))).to_be_visible(timeout=30_000)
+        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         type_number(page, "z1 [mm]", "17.5")
         assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175), 30)
+        assert runtime.info.name == "sceneless"
         page.close()
         assert dashboard.updates > 0 and not errors, errors
     finally:
