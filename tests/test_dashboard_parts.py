@@ -181,3 +181,17 @@ def test_events_read_in_display_units():
     assert describe_event(fault, BALLS) == "FAULT pm_dropped: PM fell"
     pulse = {"kind": "disturbance", "data": {"force/pm": 0.005, "duration_s": 0.02}}
     assert describe_event(pulse, BALLS) == "disturbance force/pm = 5.0000 mN, for 20 ms"
+
+
+def test_the_speed_field_follows_the_rigs_largest_speed():
+    sent = []
+    controls = Controls(FakeGui(), lambda kind, payload: sent.append((kind, payload)), ("balls",), "balls")
+    controls.build(BALLS)
+    controls.sync({}, "single", 1.0, max_speed=20.0)
+    entry = controls._speed_entry
+    controls._typed(entry, 50.0)
+    controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
+    assert sent == [] and "speed" in controls.message.content and "outside" in controls.message.content
+    controls._typed(entry, 5.0)
+    controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
+    assert sent == [("run", {"speed": 5.0})]

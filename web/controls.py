@@ -210,9 +210,12 @@ class Controls:
             if entry.handle.visible != visible:
                 entry.handle.visible = visible
 
-    def sync(self, settings: dict[str, Any], mode: str, speed: float, now: float | None = None) -> None:
-        """Bring the fields back to the twin's values, except those being typed or just applied."""
+    def sync(self, settings: dict[str, Any], mode: str, speed: float, now: float | None = None, max_speed: float | None = None) -> None:
+        """Bring the fields back to the twin's values, except those being typed or just applied;
+        ``max_speed``: the largest speed factor the twin's rig accepts."""
         now = time.monotonic() if now is None else now
+        if max_speed is not None:
+            self._speed_entry.spec["max"] = float(max_speed)
         for entry in (*self.entries.values(), self._speed_entry):
             if entry is not self._speed_entry and mode not in entry.modes:
                 continue

@@ -177,7 +177,7 @@ class Dashboard:
             with self.server.atomic():
                 if mode != self._mode:
                     self._show_mode(mode)
-                self.controls.sync(settings, mode, float(status["speed"]))
+                self.controls.sync(settings, mode, float(status["speed"]), max_speed=status.get("max_speed"))
                 self._params = {k.split(".", 1)[1]: v for k, v in settings.items() if k.startswith("params.")}
                 self._events_seen, events = self.link.events_since(self._events_seen)
                 self.status.add_events(events)
