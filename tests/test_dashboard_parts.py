@@ -195,3 +195,38 @@ def test_the_speed_field_follows_the_rigs_largest_speed():
     controls._typed(entry, 5.0)
     controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
     assert sent == [("run", {"speed": 5.0})]
+
+
+def test_a_chattering_alarm_is_notified_once_and_a_fault_until_reset():
+    from web.status import StatusPanel
+
+    notes = []
+
+    class Client:
+        def add_notification(self, title, body, **kwargs):
+            notes.append((title, kwargs.get("color")))
+            return FakeHandle()
+
+    class Server:
+        gui = FakeGui()
+
+        def on_client_connect(self, callback):
+            self.greet = callback
+
+        def get_clients(self):
+            return {0: Client()}
+
+    panel = StatusPanel(Server(), lambda kind, payload: True)
+    panel.set_info(BALLS)
+    panel.build_events()
+    chatter = []
+    for tick in range(200):  # raised and cleared tick by tick, as a saturating amplifier does
+        chatter.append({"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": ["coil_saturated"], "cleared": [], "text": "limit"}})
+        chatter.append({"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": [], "cleared": ["coil_saturated"], "text": ""}})
+    panel.add_events(chatter)
+    assert notes == [("Alarm: coil_saturated", "orange")]
+    assert len(panel.events) == 12  # the list keeps the newest
+    panel.add_events([{"kind": "fault", "t": 1.0, "tick": 1000, "data": {"raised": ["pm_dropped"], "text": "PM fell"}}])
+    assert notes[-1] == ("Fault: pm_dropped", "red") and len(panel.notifications) == 1
+    panel.add_events([{"kind": "reset", "t": 1.1, "tick": 1100, "data": {"value": True}}])
+    assert panel.notifications == []

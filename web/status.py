@@ -10,6 +10,8 @@ the catalog's display units.
 from __future__ import annotations
 
 import html
+import math
+import time
 from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -17,6 +19,8 @@ from typing import Any
 from web.plots import format_value
 
 EVENTS_SHOWN = 12
+ALARM_RENOTIFY_S = 10.0
+"""An alarm that chatters (raised and cleared tick by tick) is notified once per this long."""
 RED, ORANGE, GREEN = "#c92a2a", "#e8590c", "#2b8a3e"
 
 
@@ -120,6 +124,7 @@ class StatusPanel:
         self.notifications: list[Any] = []  # fault notifications, removed by a reset
         self.notified = 0
         self._fault = ""
+        self._alarm_notified: dict[str, float] = {}  # alarm -> when it was last notified (monotonic s)
         self._info: Mapping[str, Any] = {}
         server.on_client_connect(self._greet)
 
@@ -165,7 +170,11 @@ class StatusPanel:
             if kind == "fault" and data.get("raised"):
                 self._notify("Fault: " + ", ".join(data["raised"]), f"{data.get('text') or data.get('fault', '')} {where}. Reset clears it.", "red", None)
             elif kind == "alarm" and data.get("raised"):
-                self._notify("Alarm: " + ", ".join(data["raised"]), f"{data.get('text', '')} {where}", "orange", 8.0)
+                now = time.monotonic()
+                fresh = [a for a in data["raised"] if now - self._alarm_notified.get(a, -math.inf) >= ALARM_RENOTIFY_S]
+                if fresh:
+                    self._alarm_notified.update({a: now for a in fresh})
+                    self._notify("Alarm: " + ", ".join(fresh), f"{data.get('text', '')} {where}", "orange", 8.0)
             elif kind == "reset":
                 self.clear_notifications()
         rows = []
