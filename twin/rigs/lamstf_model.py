@@ -1,0 +1,135 @@
+"""LAMSTF's magnetic model from its paper (Cox & Groom, NASA Langley; seeds/003): the parameter
+tables, the bias currents and the linearized plant. Groundwork for the LAMSTF rig (issue 9): the
+rig class, its controller, sensors and catalog build on this module; it is not registered yet.
+
+Frames (paper Fig. 1): inertial x, y, z with z up; the cylinder's body axis x-bar is along x at
+equilibrium, its core magnetized along x-bar (M_x-bar > 0, aligned 180 degrees from the
+suspension field B_x < 0). Pitch theta_y and yaw theta_z rotate about y and z; roll about the
+cylinder's own axis (x-bar) is not controlled (the magnet is axisymmetric: no magnetic torque
+about its axis) and not modelled.
+
+The coil tables (Table A3) give, per ampere of each coil, the field, its first-order gradients and
+its second-order gradients at the suspension point. The field near that point is their Taylor
+expansion. The printed second-order gradients do not satisfy Laplace's equation (for coil 1,
+K_xxx + K_xyy + K_xzz = 3.434e-3 - 2.1916e-2 + 2.54e-4 = -1.82e-2 T/m^2/A, not 0), while the
+first-order ones are divergence-free (K_xx + K_yy + K_zz = 0 for every coil): they are used as
+printed, so that Table 1 reproduces.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+G_STANDARD_M_S2 = 9.80665
+"""Standard gravity. The paper does not give g. The bias fields scale with g and the eigenvalues
+with sqrt(g), and the paper's two tables do not quite agree: with 9.80665 the eigenvalues match
+Table 1 to 0.002 % and the bias fields are 0.038 % below Table A2; with 9.81 the fields match Table
+A2 to 0.005 % and the eigenvalues are 0.015 % above Table 1 (Table A2 fits g = 9.8137, Table 1
+g = 9.8067). Both agree within 0.1 % either way; the twin takes standard gravity."""
+
+COIL_TABLE: dict[str, tuple[float, float, float, float, float]] = {
+    # Table A3, coils 1..5. Fields, T/A:
+    "x": (2.3100e-04, 7.1000e-05, -1.8700e-04, -1.8700e-04, 7.1000e-05),
+    "y": (0.0, 2.2000e-04, 1.3600e-04, -1.3600e-04, -2.2000e-04),
+    "z": (-9.4000e-05, -9.4000e-05, -9.4000e-05, -9.4000e-05, -9.4000e-05),
+    # first-order gradients, T/m/A:
+    "xx": (2.1790e-03, -1.5030e-03, 7.7200e-04, 7.7200e-04, -1.5030e-03),
+    "xy": (0.0, 1.1960e-03, -1.9360e-03, 1.9360e-03, -1.1960e-03),
+    "xz": (-2.7230e-03, -8.4100e-04, 2.2030e-03, 2.2030e-03, -8.4100e-04),
+    "yy": (-1.8920e-03, 1.7900e-03, -4.8500e-04, -4.8500e-04, 1.7900e-03),
+    "yz": (0.0, -2.5900e-03, -1.6000e-03, 1.6000e-03, 2.5900e-03),
+    "zz": (-2.8700e-04, -2.8700e-04, -2.8700e-04, -2.8700e-04, -2.8700e-04),
+    # second-order gradients, T/m^2/A (B_ijk = B_ikj; only these are printed):
+    "xxx": (3.4340e-03, -1.8276e-02, 1.6559e-02, 1.6559e-02, -1.8276e-02),
+    "xyx": (0.0, -1.4560e-02, 1.3733e-02, -1.3733e-02, 1.4560e-02),
+    "xzx": (-5.3466e-02, 1.6371e-02, -2.6790e-02, -2.6790e-02, 1.6371e-02),
+    "xyy": (-2.1916e-02, -1.1938e-02, 2.2896e-02, 2.2896e-02, -1.1938e-02),
+    "xyz": (0.0, 8.7350e-03, -1.4134e-02, 1.4134e-02, -8.7350e-03),
+    "xzz": (2.5400e-04, 7.8000e-05, -2.0500e-04, -2.0500e-04, 7.8000e-05),
+}
+COMPONENTS = tuple(COIL_TABLE)
+AXES = ("theta_y", "theta_z", "x", "y", "z")
+"""The five controlled degrees of freedom, in the paper's order (eqs. 3-7, 10)."""
+
+
+@dataclass(frozen=True)
+class LamstfParams:
+    """Table A1 (SI units)."""
+
+    mass_kg: float = 22.124e-3
+    inertia_kg_m2: float = 5.508e-6
+    """I_c about the pitch and yaw axes, kg m^2 (the paper prints no unit; a solid cylinder of the
+    core's size and the element's mass has m (L^2/12 + r^2/4) = 4.86e-6 kg m^2: the element is a
+    little longer than its core)."""
+    core_volume_m3: float = 2.889e-6
+    magnetization_a_m: float = 7.785e5
+    suspension_height_m: float = 0.1
+    core_diameter_m: float = 8.509e-3
+    core_length_m: float = 5.08e-2
+    coil_outer_radius_m: float = 0.0825
+    coil_inner_radius_m: float = 0.0475
+    coil_height_m: float = 0.105
+    iron_core_radius_m: float = 0.038
+    coil_location_radius_m: float = 0.1375
+    g_m_s2: float = G_STANDARD_M_S2
+
+    @property
+    def vm_a_m2(self) -> float:
+        """v M_x-bar: the core's magnetic moment, A m^2."""
+        return self.core_volume_m3 * self.magnetization_a_m
+
+
+def coil_table() -> dict[str, np.ndarray]:
+    """Table A3 as arrays: component -> (5,) per-ampere values of coils 1..5."""
+    return {k: np.array(v) for k, v in COIL_TABLE.items()}
+
+
+def b_tilde(p: LamstfParams) -> np.ndarray:
+    """Eq. (9): (5, 5) map from coil currents (A) to the controlled torques (N m) about y and z and
+    forces (N) along x, y, z: vM [-K_z; K_y; K_xx; K_xy; K_xz]."""
+    k = coil_table()
+    return p.vm_a_m2 * np.array([-k["z"], k["y"], k["xx"], k["xy"], k["xz"]])
+
+
+def bias_currents(p: LamstfParams) -> np.ndarray:
+    """Eq. (11): the suspension currents I_o (A, coils 1..5) whose force carries the weight and
+    whose torques and other forces vanish."""
+    return np.linalg.solve(b_tilde(p), np.array([0.0, 0.0, 0.0, 0.0, p.mass_kg * p.g_m_s2]))
+
+
+def fields_at(currents_a: np.ndarray) -> dict[str, float]:
+    """Field (T), gradients (T/m) and second-order gradients (T/m^2) at the suspension point for
+    the given coil currents (A): every component of Table A3, summed over the coils."""
+    return {name: float(values @ currents_a) for name, values in coil_table().items()}
+
+
+def linear_model(p: LamstfParams, currents_a: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. (2)-(7): the plant linearized about the suspension point with bias currents
+    ``currents_a`` (default: eq. 11). State (10,): theta_y, theta_z (rad), x, y, z (m), then their
+    rates (rad/s, m/s); input (5,): coil currents about the bias (A). Returns (A, B)."""
+    bias = bias_currents(p) if currents_a is None else np.asarray(currents_a, dtype=float)
+    b = fields_at(bias)
+    b_xxy, b_xxz = b["xyx"], b["xzx"]  # B_ijk = B_ikj
+    stiffness = np.array([
+        [-b["x"], 0.0, -b["xz"], -b["yz"], -b["zz"]],  # eq. (3): I_c d(Omega_y)/dt
+        [0.0, -b["x"], b["xy"], b["yy"], b["yz"]],  # eq. (4)
+        [-b["xz"], 2.0 * b["xy"], b["xxx"], b_xxy, b_xxz],  # eq. (5): m_c dV_x/dt
+        [b["yz"], b["yy"] - b["xx"], b["xyx"], b["xyy"], b["xyz"]],  # eq. (6)
+        [b["xx"] - b["zz"], b["yz"], b["xzx"], b["xyz"], b["xzz"]],  # eq. (7)
+    ])
+    inertia = np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
+    a = np.zeros((10, 10))
+    a[:5, 5:] = np.eye(5)
+    a[5:, :5] = p.vm_a_m2 * stiffness / inertia[:, None]
+    bm = np.zeros((10, 5))
+    bm[5:] = b_tilde(p) / inertia[:, None]
+    return a, bm
+
+
+def laplace_residuals() -> dict[str, np.ndarray]:
+    """Per coil, the divergence of the printed first-order gradients (T/m/A, zero) and the
+    Laplacian of B_x from the printed second-order ones (T/m^2/A, not zero: see the docstring)."""
+    k = coil_table()
+    return {"first_order": k["xx"] + k["yy"] + k["zz"], "second_order_bx": k["xxx"] + k["xyy"] + k["xzz"]}
