@@ -49,3 +49,56 @@ def test_the_printed_gradients_are_used_as_printed_though_not_harmonic():
     residuals = laplace_residuals()
     assert np.abs(residuals["first_order"]).max() < 1e-9  # divergence-free
     assert residuals["second_order_bx"][0] == pytest.approx(-1.8228e-2)  # not Laplace: documented
+
+
+# ------------------------------------------------------------------------------------- design
+from twin.rigs.lamstf_model import closed_loop_matrix, design_gains, designed_omega_zeta  # noqa: E402
+
+TABLE_4 = [  # (natural frequency rad/s, damping) of the closed loop, omega = 75, zeta = 0.707, roll-off 750 rad/s
+    (85.39, 0.648), (76.91, 0.730), (81.48, 0.703), (81.09, 0.669), (81.50, 0.703),
+    (635.2, 1.0), (635.3, 1.0), (635.4, 1.0), (641.4, 1.0), (641.4, 1.0),
+]
+TABLE_2_AT_75 = [(76.820, 0.690), (73.133, 0.725)]  # the coupled pitch/x poles for a 75 rad/s, 0.707 design
+
+
+def frequency_damping(matrix: np.ndarray) -> list[tuple[float, float]]:
+    """(|s|, -Re s / |s|) of each pole pair (one per conjugate pair, each real pole on its own)."""
+    poles = np.linalg.eigvals(matrix)
+    return sorted((abs(s), -s.real / abs(s)) for s in poles if s.imag >= -1e-9)
+
+
+def test_table_4_closed_loop_poles_with_the_lead_network():
+    twin = frequency_damping(closed_loop_matrix(P, *design_gains(P, 75.0, 0.707)))
+    assert len(twin) == len(TABLE_4)
+    for printed in TABLE_4:
+        nearest = min(twin, key=lambda fz: abs(fz[0] - printed[0]) + 100 * abs(fz[1] - printed[1]))
+        assert nearest[0] == pytest.approx(printed[0], rel=5e-3) and nearest[1] == pytest.approx(printed[1], abs=5e-3), (printed, nearest)
+
+
+@pytest.mark.parametrize("omega", [20.0, 75.0, 150.0, 400.0])
+@pytest.mark.parametrize("zeta", [0.1, 0.5, 0.707, 1.0])
+def test_the_designed_gains_place_the_poles_of_every_decoupled_axis(omega, zeta):
+    position, rate = design_gains(P, omega, zeta)
+    omegas, zetas = designed_omega_zeta(P, position, rate)  # P/R and omega/zeta always agree
+    assert np.allclose(omegas, omega) and np.allclose(zetas, zeta)
+    pd = frequency_damping(closed_loop_matrix(P, position, rate, roll_off_rad_s=None))
+    # yaw, y and z are uncoupled (eqs. 13, 15, 16): their poles are the design's (with zeta = 1
+    # a double real pole at -omega, which the eigenvalue solver splits by ~1e-5 of omega).
+    at_design = [fz for fz in pd if abs(fz[0] - omega) < 1e-4 * omega and abs(fz[1] - zeta) < 1e-4]
+    assert len(at_design) >= 3, pd
+
+
+def test_table_2_follows_from_a_coupling_without_the_cores_moment():
+    """Table 2's coupled poles do not follow from eq. (27) with the paper's own K B_xz = v M B_xz:
+    they do when the coupling term is (B_xz)^2 / (I_c m_c), the v M factor left out."""
+    position, rate = design_gains(P, 75.0, 0.707)
+    omega2 = 75.0**2
+    kb_xz = P.vm_a_m2 * fields_at(bias_currents(P))["xz"]
+    for coupling, expected in ((kb_xz, "differs"), (kb_xz / P.vm_a_m2, "matches")):
+        split = coupling / np.sqrt(P.inertia_kg_m2 * P.mass_kg)  # (s^2 + 2 zeta w s + w^2)^2 = split^2
+        frequencies = sorted(np.sqrt([omega2 + split, omega2 - split]))
+        matches = np.allclose(frequencies, sorted(f for f, _ in TABLE_2_AT_75), rtol=2e-3)
+        assert matches == (expected == "matches"), (coupling, frequencies)
+    # The twin's full coupled model (pure PD) agrees with eq. (27) done right: 79.0 and 70.7 rad/s.
+    twin = [f for f, _ in frequency_damping(closed_loop_matrix(P, position, rate, roll_off_rad_s=None))]
+    assert any(abs(f - 79.035) < 0.01 for f in twin) and any(abs(f - 70.735) < 0.01 for f in twin)

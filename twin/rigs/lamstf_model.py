@@ -133,3 +133,60 @@ def laplace_residuals() -> dict[str, np.ndarray]:
     Laplacian of B_x from the printed second-order ones (T/m^2/A, not zero: see the docstring)."""
     k = coil_table()
     return {"first_order": k["xx"] + k["yy"] + k["zz"], "second_order_bx": k["xxx"] + k["xyy"] + k["xzz"]}
+
+
+# ------------------------------------------------------------------------------------- design
+ROLL_OFF_RAD_S = 750.0
+"""Eq. (35)'s roll-off frequency omega_r (Sec. 4: 750 rad/s, a decade above the design poles)."""
+
+
+def bias_stiffness(p: LamstfParams) -> np.ndarray:
+    """Per axis (theta_y, theta_z, x, y, z) the KB term of eqs. (30)-(34): K B_x (N m/rad) for
+    pitch and yaw, K B_xxx, K B_xyy, K B_xzz (N/m) for x, y, z."""
+    b = fields_at(bias_currents(p))
+    return p.vm_a_m2 * np.array([b["x"], b["x"], b["xxx"], b["xyy"], b["xzz"]])
+
+
+def design_gains(p: LamstfParams, omega_rad_s: np.ndarray | float, zeta: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Eqs. (30)-(34): position and rate gains (P, R) per axis for the decoupled pole placement
+    at natural frequency ``omega_rad_s`` and damping ``zeta`` (scalars or one per axis).
+    Units: P in N m/rad and N/m, R in N m s/rad and N s/m (pitch, yaw; x, y, z). Eq. (34) prints
+    omega_x for the z loop: a typo for omega_z (its R_z uses omega_z)."""
+    omega = np.broadcast_to(np.asarray(omega_rad_s, float), (5,))
+    zeta = np.broadcast_to(np.asarray(zeta, float), (5,))
+    inertia = np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
+    kb = bias_stiffness(p)
+    # Pitch and yaw: I s^2 + R s + P + K B_x; translations: m s^2 + R s + P - K B (eqs. 25-29).
+    sign = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
+    return omega**2 * inertia + sign * kb, 2.0 * zeta * omega * inertia
+
+
+def designed_omega_zeta(p: LamstfParams, position_gain: np.ndarray, rate_gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse of ``design_gains`` (eqs. 28-29): (omega in rad/s, zeta) per axis; NaN where the
+    position gain does not overcome the bias stiffness (no oscillatory design)."""
+    inertia = np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
+    sign = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
+    stiffness = np.asarray(position_gain, float) - sign * bias_stiffness(p)
+    with np.errstate(invalid="ignore"):
+        omega = np.where(stiffness > 0, np.sqrt(np.abs(stiffness) / inertia), np.nan)
+        zeta = np.asarray(rate_gain, float) / (2.0 * np.sqrt(np.abs(stiffness) * inertia))
+    return omega, np.where(stiffness > 0, zeta, np.nan)
+
+
+def closed_loop_matrix(p: LamstfParams, position_gain: np.ndarray, rate_gain: np.ndarray, roll_off_rad_s: float | None = ROLL_OFF_RAD_S) -> np.ndarray:
+    """State matrix of the coupled linear plant (eqs. 3-7) under the decoupled controller: the
+    commanded wrench -(P + s R) q per axis, through B-tilde^-1 to coil currents (eq. 10); each loop
+    the lead network of eq. (35) with ``roll_off_rad_s`` (one state per axis), or the pure PD of
+    eqs. (17)-(21) when None. States: the plant's 10, then the controller's."""
+    from twin.analysis import continuous_closed_loop
+    from twin.blocks import lead_network
+    from twin.rig import ControllerModel
+
+    a, b = linear_model(p)
+    to_currents = np.linalg.inv(b_tilde(p))
+    if roll_off_rad_s is None:  # wrench = -(P q + R q'), with q' a state of the plant
+        gain = -np.hstack([np.diag(position_gain), np.diag(rate_gain)])
+        return continuous_closed_loop(a, b, ControllerModel.static(to_currents @ gain, np.eye(10)))
+    ac, bc, cc, dc = lead_network(position_gain, rate_gain, roll_off_rad_s)
+    measured = np.hstack([np.eye(5), np.zeros((5, 5))])  # the sensors give positions only
+    return continuous_closed_loop(a, b, ControllerModel(ac, bc, -to_currents @ cc, -to_currents @ dc, measured))
