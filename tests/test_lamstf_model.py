@@ -102,3 +102,61 @@ def test_table_2_follows_from_a_coupling_without_the_cores_moment():
     # The twin's full coupled model (pure PD) agrees with eq. (27) done right: 79.0 and 70.7 rad/s.
     twin = [f for f, _ in frequency_damping(closed_loop_matrix(P, position, rate, roll_off_rad_s=None))]
     assert any(abs(f - 79.035) < 0.01 for f in twin) and any(abs(f - 70.735) < 0.01 for f in twin)
+
+
+# --------------------------------------------------------------------------- nonlinear plant
+from twin.rigs.lamstf_model import axis_of, pitch_yaw, plant_rhs  # noqa: E402
+
+
+def reduced(state: np.ndarray) -> np.ndarray:
+    """The paper's 10 states (theta_y, theta_z, x, y, z and rates) of a nonlinear plant state."""
+    ty, tz = pitch_yaw(state[3:6])
+    w = state[9:12]
+    return np.array([ty, tz, *state[0:3], w[1], w[2], *state[6:9]])
+
+
+def full(q: np.ndarray) -> np.ndarray:
+    """A plant state with pitch/yaw q[0:2], position q[2:5], their rates q[5:10] (small angles)."""
+    return np.concatenate([q[2:5], axis_of(q[0], q[1]), q[7:10], [0.0, q[5], q[6]]])
+
+
+def test_the_nonlinear_plant_rests_at_the_bias_currents_and_linearizes_to_eqs_3_to_7():
+    currents = bias_currents(P)
+    rest = full(np.zeros(10))
+    assert plant_rhs(P, rest, currents) == pytest.approx(np.zeros(12), abs=1e-9)
+    a, b = linear_model(P)
+    # Jacobian of the nonlinear plant in the paper's coordinates, by central differences.
+    jac = np.zeros((10, 10))
+    for k in range(10):
+        step = np.zeros(10)
+        step[k] = 1e-7
+        plus, minus = full(step), full(-step)
+        # rates of the reduced coordinates from the full rates (small angles: w_y, w_z are the pitch, yaw rates)
+        d_plus, d_minus = plant_rhs(P, plus, currents), plant_rhs(P, minus, currents)
+        dq_plus = np.array([plus[10], plus[11], *d_plus[0:3], d_plus[10], d_plus[11], *d_plus[6:9]])
+        dq_minus = np.array([minus[10], minus[11], *d_minus[0:3], d_minus[10], d_minus[11], *d_minus[6:9]])
+        jac[:, k] = (dq_plus - dq_minus) / 2e-7
+    # Pitch rate: rotating about +y by theta_y lowers the axis tip (u_z = -sin theta_y).
+    assert jac == pytest.approx(a, rel=1e-5, abs=1e-6 * np.abs(a).max())
+    eig = np.sort(np.abs(np.linalg.eigvals(jac)))
+    assert eig[-1] == pytest.approx(58.7793, rel=1e-4)
+    du = np.zeros(5)
+    du[4] = 0.1  # 0.1 A more in coil 5 pulls as B predicts
+    response = plant_rhs(P, rest, currents + du)
+    expected = b @ du
+    assert response[6:9] == pytest.approx(expected[7:10], rel=1e-9)
+    assert response[10:12] == pytest.approx(expected[5:7], rel=1e-9)
+
+
+def test_the_nonlinear_plant_is_nonlinear_away_from_the_point():
+    currents = bias_currents(P)
+    a, _ = linear_model(P)
+    q = np.zeros(10)
+    q[4] = 2e-3  # 2 mm up: the printed field model is linear in z for a level cylinder
+    assert plant_rhs(P, full(q), currents)[8] == pytest.approx((a @ q)[9], rel=1e-6)
+    q = np.zeros(10)
+    q[0] = 0.3  # 0.3 rad of pitch: the compass-needle torque goes as sin(theta), not theta
+    nonlinear = plant_rhs(P, full(q), currents)[10]
+    assert nonlinear == pytest.approx((a @ q)[5] * np.sin(0.3) / 0.3, rel=1e-6)
+    # and the magnetic lift falls with cos(theta): the cylinder sinks
+    assert plant_rhs(P, full(q), currents)[8] == pytest.approx(-P.g_m_s2 * (1 - np.cos(0.3)), rel=1e-6)

@@ -190,3 +190,71 @@ def closed_loop_matrix(p: LamstfParams, position_gain: np.ndarray, rate_gain: np
     ac, bc, cc, dc = lead_network(position_gain, rate_gain, roll_off_rad_s)
     measured = np.hstack([np.eye(5), np.zeros((5, 5))])  # the sensors give positions only
     return continuous_closed_loop(a, b, ControllerModel(ac, bc, -to_currents @ cc, -to_currents @ dc, measured))
+
+
+# --------------------------------------------------------------------------- nonlinear plant
+PLANT_STATE = ("x", "y", "z", "u_x", "u_y", "u_z", "v_x", "v_y", "v_z", "w_x", "w_y", "w_z")
+"""Nonlinear plant state, world frame (z up, origin at the suspension point): position r (m),
+the cylinder's axis u (unit vector; the core's moment is vM u), velocity v (m/s) and the angular
+velocity w (rad/s) perpendicular to u. The cylinder is axisymmetric and its magnet has no torque
+about its own axis (m x B is perpendicular to m), so a roll rate never starts: roll is not a
+state, which is how the twin treats the uncontrolled axis."""
+
+
+def field_model(currents_a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Taylor model of the field near the suspension point for coil currents (A):
+    (B0 (3,) in T, G (3, 3) with G[i, j] = dB_i/dx_j in T/m, H (3, 3) with H[j, k] = d2 B_x /
+    dx_j dx_k in T/m^2). Only the second-order gradients of B_x are printed (Table A3); those of
+    B_y and B_z would only act through the small transverse moment (angle x offset) and are left out."""
+    f = fields_at(np.asarray(currents_a, float))
+    b0 = np.array([f["x"], f["y"], f["z"]])
+    g = np.array([
+        [f["xx"], f["xy"], f["xz"]],
+        [f["xy"], f["yy"], f["yz"]],
+        [f["xz"], f["yz"], f["zz"]],
+    ])
+    h = np.array([
+        [f["xxx"], f["xyx"], f["xzx"]],
+        [f["xyx"], f["xyy"], f["xyz"]],
+        [f["xzx"], f["xyz"], f["xzz"]],
+    ])
+    return b0, g, h
+
+
+def plant_rhs(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray, wrench_n: np.ndarray | None = None) -> np.ndarray:
+    """d(state)/dt of the rigid cylinder in the coils' field (``PLANT_STATE``), gravity along -z.
+
+    The core is a dipole m = vM u. Force F_j = m_i dB_i/dx_j at r (B_x to second order, B_y and
+    B_z to first: ``field_model``); torque m x B(r). ``wrench_n``: extra (torque y, torque z in
+    N m, force x, y, z in N) in the paper's axes (a disturbance), optional."""
+    r, u, v, w = state[0:3], state[3:6], state[6:9], state[9:12]
+    b0, g, h = field_model(currents_a)
+    grad_bx = g[0] + h @ r  # dB_x/dx_j at r
+    grad = np.vstack([grad_bx, g[1], g[2]])  # rows i: dB_i/dx_j
+    b_at_r = b0 + g @ r
+    b_at_r[0] += 0.5 * r @ h @ r
+    moment = p.vm_a_m2 * u
+    force = grad.T @ moment + np.array([0.0, 0.0, -p.mass_kg * p.g_m_s2])
+    torque = np.cross(moment, b_at_r)
+    if wrench_n is not None:
+        torque = torque + np.array([0.0, wrench_n[0], wrench_n[1]])
+        force = force + np.asarray(wrench_n[2:5], float)
+    torque_perp = torque - (torque @ u) * u  # no roll: the axis carries no torque about itself
+    w_perp = w - (w @ u) * u
+    out = np.empty(12)
+    out[0:3] = v
+    out[3:6] = np.cross(w_perp, u)
+    out[6:9] = force / p.mass_kg
+    # L = I w for the non-spinning symmetric body; keep w perpendicular to u as u turns.
+    out[9:12] = torque_perp / p.inertia_kg_m2 - (w_perp @ out[3:6]) * u
+    return out
+
+
+def pitch_yaw(u: np.ndarray) -> tuple[float, float]:
+    """(theta_y, theta_z) in rad of the axis u: u = (cos ty cos tz, cos ty sin tz, -sin ty)."""
+    return float(np.arcsin(np.clip(-u[2], -1.0, 1.0))), float(np.arctan2(u[1], u[0]))
+
+
+def axis_of(theta_y: float, theta_z: float) -> np.ndarray:
+    """The inverse of ``pitch_yaw``: the unit axis for a pitch and a yaw (rad)."""
+    return np.array([np.cos(theta_y) * np.cos(theta_z), np.cos(theta_y) * np.sin(theta_z), -np.sin(theta_y)])
