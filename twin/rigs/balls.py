@@ -136,6 +136,13 @@ def pm_target_force(z1: float, z2: float, r1: float, r2: float, c45: float, d_mi
 
 
 @njit(cache=True, nogil=True)
+def coil_force(coefficient: float, current: float, gap: float, d_min: float) -> float:
+    """The EM's pull on a ball, N (downward positive, eqs. 1, 4): ``coefficient`` (N m^2/A) times
+    the current (A) over the squared charge distance ``gap`` (m), floored at ``d_min``."""
+    return coefficient * current / max(gap, d_min) ** 2
+
+
+@njit(cache=True, nogil=True)
 def accelerations(z1, z2, current, with_target, k, f_dist1, f_dist2):
     """Accelerations (m/s^2, downward) of the PM and the target, eqs. (1) and (4).
 
@@ -143,10 +150,10 @@ def accelerations(z1, z2, current, with_target, k, f_dist1, f_dist2):
     forces, N, downward.
     """
     g, c4, c5, c45, r1, r2, m1, m2, d_min = k[0], k[1], k[2], k[3], k[4], k[5], k[6], k[7], k[8]
-    f1 = c4 * current / max(z1 - r1, d_min) ** 2
+    f1 = coil_force(c4, current, z1 - r1, d_min)
     if not with_target:
         return g + (f1 + f_dist1) / m1, 0.0
-    f2 = c5 * current / max(z2 - r2, d_min) ** 2
+    f2 = coil_force(c5, current, z2 - r2, d_min)
     f = pm_target_force(z1, z2, r1, r2, c45, d_min)
     return g + (f1 - f + f_dist1) / m1, g + (f2 + f + f_dist2) / m2
 

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.rigs.balls import BallsParams, pm_target_force
+from twin.rigs.balls import BallsParams, coil_force, pm_target_force
 from web.scenes.base import (
     Camera,
     NodeState,
@@ -106,12 +106,12 @@ def balls_forces(params: BallsParams, channels: Mapping[str, float | None]) -> B
     current = finite(channels, "current/coil") or 0.0
     d_min = p.charge_distance_min_m
     # Rig frame, positive down (as in the plant), turned to world (up) by the minus signs.
-    em_on_pm = p.pm_em_coefficient_n_m2_a * current / max(z1 - p.r1_m, d_min) ** 2
+    em_on_pm = float(coil_force(p.pm_em_coefficient_n_m2_a, current, z1 - p.r1_m, d_min))
     weight_pm = p.m1_kg * p.g_m_s2
     if z2 is None:
         return BallsForces(-em_on_pm, -weight_pm)
     f = float(pm_target_force(z1, z2, p.r1_m, p.r2_m, p.pm_target_coefficient_n_m2, d_min))
-    em_on_target = p.target_em_coefficient_n_m2_a * current / max(z2 - p.r2_m, d_min) ** 2
+    em_on_target = float(coil_force(p.target_em_coefficient_n_m2_a, current, z2 - p.r2_m, d_min))
     return BallsForces(-em_on_pm, -weight_pm, f, -f, -em_on_target, -p.m2_kg * p.g_m_s2)
 
 
