@@ -101,7 +101,6 @@ class Controls:
             self.disturb_input.on_update(lambda _e: self._show_disturbance_unit())
         self._disturbances: dict[str, dict[str, Any]] = {}
         self._max_disturbance_s = 1.0
-        self._entry_by_handle: dict[int, NumberEntry] = {}
 
     # ---------------------------------------------------------------------------- commands
     def send(self, kind: str, payload: Any = None) -> bool:

@@ -19,7 +19,7 @@ replays the GUI state was the race behind plots that stayed empty on a busy mach
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -135,11 +135,17 @@ def format_value(value: float, unit: str, digits: int = 5) -> str:
     return f"{value:.{decimals}f} {unit}".rstrip()
 
 
-def latest_values(spec: PlotSpec, data: np.ndarray, channels: Sequence[str]) -> list[tuple[str, float]]:
-    """(channel, newest value in the plot's display unit) for every channel of ``spec``."""
-    index = {name: i for i, name in enumerate(channels)}
-    row = data[-1] if len(data) else np.full(len(channels), np.nan)
+def latest_values(spec: PlotSpec, row: np.ndarray, index: Mapping[str, int]) -> list[tuple[str, float]]:
+    """(channel, value in the plot's display unit) for every channel of ``spec`` in one sample
+    ``row`` whose columns are ``index`` (channel -> column)."""
     return [(name, float(row[index[name]]) * spec.scale if name in index else float("nan")) for name in spec.channels]
+
+
+def _scales(window_s: float) -> dict[str, Any]:
+    """uPlot scales: x fixed at [-window, 0] s (never auto: see the module docstring), y auto."""
+    from viser import uplot
+
+    return {"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": uplot.Scale(auto=True)}
 
 
 class PlotPanel:
@@ -181,7 +187,7 @@ class PlotPanel:
                 empty = (np.array([-window_s, 0.0]), *[np.full(2, np.nan) for _ in spec.channels])
                 self.handles.append(self.gui.add_uplot(
                     data=empty, series=tuple(series), title=f"{spec.title} [{spec.display_unit}]",
-                    scales={"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": uplot.Scale(auto=True)},
+                    scales=_scales(window_s),
                     axes=(uplot.Axis(label="simulated time relative to now [s]"), uplot.Axis(size=64, label=spec.display_unit)),
                     legend=uplot.Legend(show=True), height=PLOT_HEIGHT_PX, padding=(14, 24, 0, 0),  # top: room for the highest tick label
                 ))
@@ -206,13 +212,11 @@ class PlotPanel:
 
     def set_window(self, window_s: float) -> None:
         """A new time window, s: the x range is fixed at [-window, 0]."""
-        from viser import uplot
-
         if window_s == self._window_s:
             return
         self._window_s = window_s
         for handle in self.handles:
-            handle.scales = {"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": uplot.Scale(auto=True)}
+            handle.scales = _scales(window_s)
 
     def update(self, t: np.ndarray, data: np.ndarray, channels: Sequence[str], *, readouts: bool = True) -> None:
         """Draw the samples (SI, columns ``channels``); ``t`` in s. Call inside ``server.atomic()``."""
@@ -228,7 +232,7 @@ class PlotPanel:
             columns = dd[:, [index[name] for name in spec.channels]] * spec.scale
             self.handles[k].data = (x, *[np.ascontiguousarray(columns[:, i]) for i in range(columns.shape[1])])
             if readouts:
-                values = latest_values(spec, data, channels)
+                values = latest_values(spec, data[-1], index)
                 self.readouts[k].content = " · ".join(
                     f"`{name}` **{format_value(v, spec.display_unit)}**" for name, v in values if np.isfinite(v)
                 )

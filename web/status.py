@@ -24,8 +24,9 @@ ALARM_RENOTIFY_S = 10.0
 RED, ORANGE, GREEN = "#c92a2a", "#e8590c", "#2b8a3e"
 
 
-def _setting_units(info: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
-    """``"setpoint.z1"`` -> its spec (any mode), ``"force/pm"`` -> disturbance spec."""
+def setting_specs(info: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Every setting of a catalog by dotted name: ``"setpoint.z1"`` -> its spec (any mode),
+    ``"disturbance.force/pm"`` -> the disturbance input's."""
     out: dict[str, dict[str, Any]] = {}
     for mode in info.get("modes", ()):
         for group, specs in (("setpoint", mode["setpoints"]), ("gains", mode["gains"])):
@@ -45,10 +46,11 @@ def _value(spec: Mapping[str, Any] | None, value: Any) -> str:
     return format_value(float(value) * float(spec.get("display_scale", 1.0)), "" if unit == "1" else unit)
 
 
-def describe_event(event: Mapping[str, Any], info: Mapping[str, Any]) -> str:
-    """One line of plain text for an event (values in display units)."""
+def describe_event(event: Mapping[str, Any], info: Mapping[str, Any], specs: Mapping[str, dict[str, Any]] | None = None) -> str:
+    """One line of plain text for an event (values in display units); ``specs``: the catalog's
+    ``setting_specs(info)`` when the caller already has them."""
     kind, data = event.get("kind", "?"), event.get("data") or {}
-    specs = _setting_units(info)
+    specs = setting_specs(info) if specs is None else specs
     if kind in ("setpoint", "gains", "params", "disturbance"):
         parts = []
         for name, value in data.items():
@@ -122,10 +124,10 @@ class StatusPanel:
         self.event_list: Any = None
         self.events: deque[tuple[dict[str, Any], str]] = deque(maxlen=EVENTS_SHOWN)
         self.notifications: list[Any] = []  # fault notifications, removed by a reset
-        self.notified = 0
         self._fault = ""
         self._alarm_notified: dict[str, float] = {}  # alarm -> when it was last notified (monotonic s)
         self._info: Mapping[str, Any] = {}
+        self._specs: dict[str, dict[str, Any]] = {}
         server.on_client_connect(self._greet)
 
     def build_events(self) -> None:
@@ -140,6 +142,7 @@ class StatusPanel:
 
     def set_info(self, info: Mapping[str, Any]) -> None:
         self._info = info
+        self._specs = setting_specs(info)
 
     def update(self, status: Mapping[str, Any]) -> None:
         self.line.content = status_html(status, self._info)
@@ -163,7 +166,7 @@ class StatusPanel:
         if not events:
             return
         for event in events:
-            text = describe_event(event, self._info)
+            text = describe_event(event, self._info, self._specs)
             self.events.appendleft((event, text))
             kind, data = event.get("kind"), event.get("data") or {}
             where = f"at t = {float(event.get('t', 0.0)):.3f} s (tick {event.get('tick', '?')})"
