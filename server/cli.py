@@ -164,7 +164,6 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     from server.service import TOKEN_ENV, resolve_token
     from server.threads import exit_now, stop_on_signals
     from web.dashboard import Dashboard
-    from web.guard import dashboard_url
     from web.link import RemoteLink
 
     # The dashboard's own token, by serve's rule: --token (or the environment) if given, else
@@ -179,8 +178,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
             link.close()
             raise
         try:
-            url = dashboard_url(args.host, dashboard.port, token)
-            print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   {url}\n  Ctrl-C stops", file=sys.stderr)
+            print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   {dashboard.url}\n  Ctrl-C stops", file=sys.stderr)
             while not stop.wait(0.5):  # a plain wait() would not wake for the signal handler
                 pass
         finally:

@@ -27,7 +27,7 @@ from server.records import csv_text
 from server.threads import name_os_thread
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
-from web.guard import serve_viser
+from web.guard import dashboard_url, serve_viser
 from web.link import LocalLink, TwinLink
 from web.plots import PlotPanel
 from web.scenes import scene_for
@@ -82,8 +82,6 @@ class Dashboard:
     @property
     def url(self) -> str:
         """The address to open, with ``?token=`` when the dashboard needs one (``web.guard``)."""
-        from web.guard import dashboard_url
-
         return dashboard_url(self.server.get_host(), self.port, self.token)
 
     def close(self) -> None:
