@@ -5,7 +5,20 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin.rigs.lamstf_model import LamstfParams, b_tilde, bias_currents, fields_at, laplace_residuals, linear_model
+from twin.rigs.lamstf_model import (
+    LamstfParams,
+    axis_of,
+    b_tilde,
+    bias_currents,
+    closed_loop_matrix,
+    design_gains,
+    designed_omega_zeta,
+    fields_at,
+    laplace_residuals,
+    linear_model,
+    pitch_yaw,
+    plant_rhs,
+)
 
 P = LamstfParams()
 
@@ -52,8 +65,6 @@ def test_the_printed_gradients_are_used_as_printed_though_not_harmonic():
 
 
 # ------------------------------------------------------------------------------------- design
-from twin.rigs.lamstf_model import closed_loop_matrix, design_gains, designed_omega_zeta  # noqa: E402
-
 TABLE_4 = [  # (natural frequency rad/s, damping) of the closed loop, omega = 75, zeta = 0.707, roll-off 750 rad/s
     (85.39, 0.648), (76.91, 0.730), (81.48, 0.703), (81.09, 0.669), (81.50, 0.703),
     (635.2, 1.0), (635.3, 1.0), (635.4, 1.0), (641.4, 1.0), (641.4, 1.0),
@@ -105,18 +116,17 @@ def test_table_2_follows_from_a_coupling_without_the_cores_moment():
 
 
 # --------------------------------------------------------------------------- nonlinear plant
-from twin.rigs.lamstf_model import axis_of, pitch_yaw, plant_rhs  # noqa: E402
 
-
-def reduced(state: np.ndarray) -> np.ndarray:
-    """The paper's 10 states (theta_y, theta_z, x, y, z and rates) of a nonlinear plant state."""
-    ty, tz = pitch_yaw(state[3:6])
-    w = state[9:12]
-    return np.array([ty, tz, *state[0:3], w[1], w[2], *state[6:9]])
+def reduced_rates(state: np.ndarray) -> np.ndarray:
+    """d/dt of the paper's 10 states (theta_y, theta_z, x, y, z, then their rates) at a plant
+    state near the point (small angles: w_y and w_z are the pitch and yaw rates)."""
+    d = plant_rhs(P, state, bias_currents(P))
+    return np.array([state[10], state[11], *d[0:3], d[10], d[11], *d[6:9]])
 
 
 def full(q: np.ndarray) -> np.ndarray:
     """A plant state with pitch/yaw q[0:2], position q[2:5], their rates q[5:10] (small angles)."""
+    assert pitch_yaw(axis_of(q[0], q[1])) == pytest.approx((q[0], q[1]), abs=1e-15)
     return np.concatenate([q[2:5], axis_of(q[0], q[1]), q[7:10], [0.0, q[5], q[6]]])
 
 
@@ -130,12 +140,7 @@ def test_the_nonlinear_plant_rests_at_the_bias_currents_and_linearizes_to_eqs_3_
     for k in range(10):
         step = np.zeros(10)
         step[k] = 1e-7
-        plus, minus = full(step), full(-step)
-        # rates of the reduced coordinates from the full rates (small angles: w_y, w_z are the pitch, yaw rates)
-        d_plus, d_minus = plant_rhs(P, plus, currents), plant_rhs(P, minus, currents)
-        dq_plus = np.array([plus[10], plus[11], *d_plus[0:3], d_plus[10], d_plus[11], *d_plus[6:9]])
-        dq_minus = np.array([minus[10], minus[11], *d_minus[0:3], d_minus[10], d_minus[11], *d_minus[6:9]])
-        jac[:, k] = (dq_plus - dq_minus) / 2e-7
+        jac[:, k] = (reduced_rates(full(step)) - reduced_rates(full(-step))) / 2e-7
     # Pitch rate: rotating about +y by theta_y lowers the axis tip (u_z = -sin theta_y).
     assert jac == pytest.approx(a, rel=1e-5, abs=1e-6 * np.abs(a).max())
     eig = np.sort(np.abs(np.linalg.eigvals(jac)))

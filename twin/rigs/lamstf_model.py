@@ -22,6 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from twin.analysis import continuous_closed_loop
+from twin.blocks import lead_network
+from twin.rig import ControllerModel
+
 G_STANDARD_M_S2 = 9.80665
 """Standard gravity. The paper does not give g. The bias fields scale with g and the eigenvalues
 with sqrt(g), and the paper's two tables do not quite agree: with 9.80665 the eigenvalues match
@@ -119,7 +123,7 @@ def linear_model(p: LamstfParams, currents_a: np.ndarray | None = None) -> tuple
         [b["yz"], b["yy"] - b["xx"], b["xyx"], b["xyy"], b["xyz"]],  # eq. (6)
         [b["xx"] - b["zz"], b["yz"], b["xzx"], b["xyz"], b["xzz"]],  # eq. (7)
     ])
-    inertia = np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
+    inertia = axis_inertia(p)
     a = np.zeros((10, 10))
     a[:5, 5:] = np.eye(5)
     a[5:, :5] = p.vm_a_m2 * stiffness / inertia[:, None]
@@ -140,6 +144,16 @@ ROLL_OFF_RAD_S = 750.0
 """Eq. (35)'s roll-off frequency omega_r (Sec. 4: 750 rad/s, a decade above the design poles)."""
 
 
+BIAS_SIGN = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
+"""How the bias stiffness enters each axis's loop (eqs. 25-29): pitch and yaw I s^2 + R s + P + K B_x,
+translations m s^2 + R s + P - K B."""
+
+
+def axis_inertia(p: LamstfParams) -> np.ndarray:
+    """Per axis (theta_y, theta_z, x, y, z): I_c (kg m^2) for pitch and yaw, m_c (kg) for x, y, z."""
+    return np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
+
+
 def bias_stiffness(p: LamstfParams) -> np.ndarray:
     """Per axis (theta_y, theta_z, x, y, z) the KB term of eqs. (30)-(34): K B_x (N m/rad) for
     pitch and yaw, K B_xxx, K B_xyy, K B_xzz (N/m) for x, y, z."""
@@ -154,19 +168,15 @@ def design_gains(p: LamstfParams, omega_rad_s: np.ndarray | float, zeta: np.ndar
     omega_x for the z loop: a typo for omega_z (its R_z uses omega_z)."""
     omega = np.broadcast_to(np.asarray(omega_rad_s, float), (5,))
     zeta = np.broadcast_to(np.asarray(zeta, float), (5,))
-    inertia = np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
-    kb = bias_stiffness(p)
-    # Pitch and yaw: I s^2 + R s + P + K B_x; translations: m s^2 + R s + P - K B (eqs. 25-29).
-    sign = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
-    return omega**2 * inertia + sign * kb, 2.0 * zeta * omega * inertia
+    inertia = axis_inertia(p)
+    return omega**2 * inertia + BIAS_SIGN * bias_stiffness(p), 2.0 * zeta * omega * inertia
 
 
 def designed_omega_zeta(p: LamstfParams, position_gain: np.ndarray, rate_gain: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The inverse of ``design_gains`` (eqs. 28-29): (omega in rad/s, zeta) per axis; NaN where the
     position gain does not overcome the bias stiffness (no oscillatory design)."""
-    inertia = np.array([p.inertia_kg_m2, p.inertia_kg_m2, p.mass_kg, p.mass_kg, p.mass_kg])
-    sign = np.array([-1.0, -1.0, 1.0, 1.0, 1.0])
-    stiffness = np.asarray(position_gain, float) - sign * bias_stiffness(p)
+    inertia = axis_inertia(p)
+    stiffness = np.asarray(position_gain, float) - BIAS_SIGN * bias_stiffness(p)
     with np.errstate(invalid="ignore"):
         omega = np.where(stiffness > 0, np.sqrt(np.abs(stiffness) / inertia), np.nan)
         zeta = np.asarray(rate_gain, float) / (2.0 * np.sqrt(np.abs(stiffness) * inertia))
@@ -178,10 +188,6 @@ def closed_loop_matrix(p: LamstfParams, position_gain: np.ndarray, rate_gain: np
     commanded wrench -(P + s R) q per axis, through B-tilde^-1 to coil currents (eq. 10); each loop
     the lead network of eq. (35) with ``roll_off_rad_s`` (one state per axis), or the pure PD of
     eqs. (17)-(21) when None. States: the plant's 10, then the controller's."""
-    from twin.analysis import continuous_closed_loop
-    from twin.blocks import lead_network
-    from twin.rig import ControllerModel
-
     a, b = linear_model(p)
     to_currents = np.linalg.inv(b_tilde(p))
     if roll_off_rad_s is None:  # wrench = -(P q + R q'), with q' a state of the plant
