@@ -230,13 +230,16 @@ def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser,
 
 def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
     """A rig registered without a scene (a test double of balls under another name), reached by
-    a rig switch while a page is open: the scene goes, plots and controls are rebuilt and fill."""
+    a rig switch while a page is open: the scene goes, plots and controls are rebuilt and fill.
+    Switching back and forth on a throttled page logs no error: the plots of the rig not shown
+    are hidden, not removed, so no update in flight lands on a removed plot."""
     from playwright.sync_api import expect
 
     from server.runtime import Runtime
     from tests.service import free_port
     from twin.rigs import RIGS
     from web.dashboard import Dashboard
+    from web.plots import plot_specs
 
     monkeypatch.setitem(RIGS, "sceneless", "tests.rig_doubles:SceneLessRig")
     runtime = Runtime("balls", twin_id="sceneless")
@@ -244,11 +247,14 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
     dashboard = Dashboard(runtime, port=free_port())
     errors: list[str] = []
     try:
-        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors)
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", throttle=4.0, errors=errors)
         assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
-        runtime.switch_rig("sceneless")
-        expect(page.get_by_text(re.compile("No 3D scene for rig"))).to_be_visible(timeout=30_000)
-        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
+        plots_per_rig = len(plot_specs(runtime.info.as_dict()["channels"]))
+        for rig in ("sceneless", "balls", "sceneless"):
+            runtime.switch_rig(rig)
+            caption = page.get_by_text(re.compile("No 3D scene for rig"))
+            expect(caption).to_be_visible(timeout=30_000) if rig == "sceneless" else expect(caption).to_be_hidden(timeout=30_000)
+            assert wait_until(lambda: plots_filled(page) and len(plot_state(page)) <= plots_per_rig, 30), plot_state(page)  # the hidden panel's plots are not drawn
         type_number(page, "z1 [mm]", "17.5")
         assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175), 30)
         assert runtime.info.name == "sceneless"

@@ -78,7 +78,7 @@ class Controls:
         self.gui = gui
         self._command = command
         self.entries: dict[str, NumberEntry] = {}
-        self._rig_handles: list[Any] = []
+        self._entries_by_rig: dict[str, dict[str, NumberEntry]] = {}
         self.message = gui.add_html("")
         with gui.add_folder("Twin"):
             self.rig = gui.add_dropdown("Rig", options=rigs, initial_value=rig)
@@ -167,25 +167,36 @@ class Controls:
 
     # ------------------------------------------------------------------------------ layout
     def build(self, info: dict[str, Any]) -> None:
-        """Inputs for every setpoint and gain of every mode of a rig (shown per mode)."""
-        for handle in self._rig_handles:
-            handle.remove()
-        self._rig_handles, self.entries = [], {}
+        """Inputs for every setpoint and gain of every mode of a rig (shown per mode).
+
+        A rig's inputs are created on its first build and hidden, never removed, while another
+        rig is shown (see ``web.plots.PlotPanel`` for the client race that removal runs into)."""
+        for entry in self.entries.values():
+            if entry.handle.visible:
+                entry.handle.visible = False
         self.mode.options = tuple(m["name"] for m in info["modes"])
         self.rig.value = info["name"]
+        if info["name"] not in self._entries_by_rig:
+            self._entries_by_rig[info["name"]] = self._add_entries(info)
+        self.entries = self._entries_by_rig[info["name"]]
+        self._disturbances = {d["name"]: d for d in info["disturbances"]}
+        self._max_disturbance_s = float(info.get("max_disturbance_s", 1.0))
+        self.disturb_input.options = tuple(self._disturbances) or ("-",)
+        self._show_disturbance_unit()
+
+    def _add_entries(self, info: dict[str, Any]) -> dict[str, NumberEntry]:
+        """One hidden field per setting; modes that share a design share its fields."""
+        entries: dict[str, NumberEntry] = {}
         for mode in info["modes"]:
             key = mode.get("shares") or mode["name"]
             for group, folder, specs in (("setpoint", self.setpoint_folder, mode["setpoints"]), ("gains", self.gain_folder, mode["gains"])):
                 for spec in specs:
                     entry_key = f"{key}:{group}.{spec['name']}"
-                    if entry_key not in self.entries:
+                    if entry_key not in entries:
                         with folder:
-                            self.entries[entry_key] = self._add_entry(f"{group}.{spec['name']}", group, spec)
-                    self.entries[entry_key].modes.add(mode["name"])
-        self._disturbances = {d["name"]: d for d in info["disturbances"]}
-        self._max_disturbance_s = float(info.get("max_disturbance_s", 1.0))
-        self.disturb_input.options = tuple(self._disturbances) or ("-",)
-        self._show_disturbance_unit()
+                            entries[entry_key] = self._add_entry(f"{group}.{spec['name']}", group, spec)
+                    entries[entry_key].modes.add(mode["name"])
+        return entries
 
     def _add_entry(self, dotted: str, group: str, spec: dict[str, Any]) -> NumberEntry:
         scale = float(spec.get("display_scale", 1.0))
@@ -199,7 +210,6 @@ class Controls:
         handle = self.gui.add_number(label, initial_value=round(spec["default"] * scale, decimals_for(step)), step=step, hint=hint, disabled=derived, visible=False)
         entry = NumberEntry(dotted, group, spec, handle)
         self._on_user(handle, lambda v: self._typed(entry, v))
-        self._rig_handles.append(handle)
         return entry
 
     def show_mode(self, mode: str) -> None:

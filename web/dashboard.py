@@ -116,7 +116,7 @@ class Dashboard:
         self._info = info
         self.status.set_info(info)
         self.controls.build(info)
-        self.plots.build(info["channels"], float(self._window.value))
+        self.plots.build(info["channels"], float(self._window.value), rig=info["name"])
         self.server.scene.reset()
         self._scene = scene_for(info["name"])
         self._handles = self._scene.build(self.server.scene) if self._scene is not None else {}

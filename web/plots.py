@@ -12,8 +12,8 @@ new rig needs no plot code. Rules, for a lab's eyes:
 - the x axis is simulated time relative to the newest sample, a fixed [-window, 0] s, so the
   view never depends on the browser keeping up with a moving range.
 
-Plot components are created once per rig and never removed on a mode switch: a plot whose
-channels are all absent in the mode is hidden. Creating and removing components while a page
+Plot components are created once per rig and never removed: a plot whose channels are all
+absent in the mode is hidden, and so is the panel of a rig not shown. Creating and removing components while a page
 replays the GUI state was the race behind plots that stayed empty on a busy machine.
 """
 
@@ -148,35 +148,67 @@ def _scales(window_s: float) -> dict[str, Any]:
     return {"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": uplot.Scale(auto=True)}
 
 
+@dataclass
+class _RigPlots:
+    """One rig's panel and its plots (kept, hidden, while another rig is shown)."""
+
+    panel: Any
+    specs: list[PlotSpec]
+    handles: list[Any]
+    readouts: list[Any]
+    visible: list[bool]
+    window_s: float
+
+
 class PlotPanel:
-    """A dockable viser panel with one tab per channel group and one uPlot per ``PlotSpec``.
+    """A dockable viser panel per rig with one tab per channel group and one uPlot per ``PlotSpec``.
 
     The dashboard thread owns it: ``build`` for a rig, ``show_mode`` on a mode switch (hides
-    plots, never removes them), ``update`` with the newest samples at the plot rate.
+    plots, never removes them), ``update`` with the newest samples at the plot rate. A rig switch
+    hides the previous rig's panel instead of removing it: viser's client applies the GUI updates
+    of a message batch after that batch's removals, so an update still in flight to a removed plot
+    is logged as an error ("Tried to update non-existent component") on a slow browser.
     """
 
     def __init__(self, gui: Any, *, width_px: float = 540.0) -> None:
         self.gui = gui
         self.width_px = width_px
-        self.panel: Any = None
-        self.specs: list[PlotSpec] = []
-        self.handles: list[Any] = []
-        self.readouts: list[Any] = []
+        self._rigs: dict[str, _RigPlots] = {}
+        self._current: _RigPlots | None = None
         self._window_s = 5.0
-        self._visible: list[bool] = []
 
-    def build(self, channels: Sequence[dict[str, Any]], window_s: float) -> None:
-        """Create the panel, its tabs and its plots for a rig's channel catalog."""
+    @property
+    def specs(self) -> list[PlotSpec]:
+        return self._current.specs if self._current is not None else []
+
+    @property
+    def handles(self) -> list[Any]:
+        return self._current.handles if self._current is not None else []
+
+    def build(self, channels: Sequence[dict[str, Any]], window_s: float, rig: str = "") -> None:
+        """Show the panel of ``rig`` (created, with its tabs and plots, from the rig's channel
+        catalog on first use) and hide the one shown before."""
+        self._window_s = window_s
+        previous, current = self._current, self._rigs.get(rig)
+        if current is None:
+            current = self._rigs[rig] = self._create(channels, window_s)
+        elif current is not previous:
+            current.panel.visible = True
+        if previous is not None and previous is not current:
+            previous.panel.visible = False
+        self._current = current
+        self.set_window(window_s)
+
+    def _create(self, channels: Sequence[dict[str, Any]], window_s: float) -> _RigPlots:
         from viser import uplot
 
-        self.remove()
-        self._window_s = window_s
-        self.specs = plot_specs(channels)
-        self.panel = self.gui.add_panel()
+        specs = plot_specs(channels)
+        panel = self.gui.add_panel()
+        plots = _RigPlots(panel, specs, [], [], [True] * len(specs), window_s)
         tabs: dict[str, Any] = {}
-        for spec in self.specs:
+        for spec in specs:
             if spec.tab not in tabs:
-                tabs[spec.tab] = self.panel.add_tab(spec.tab)
+                tabs[spec.tab] = panel.add_tab(spec.tab)
             with tabs[spec.tab]:
                 series = [uplot.Series(label="t - now [s]")]
                 for i, name in enumerate(spec.channels):
@@ -185,54 +217,55 @@ class PlotPanel:
                     else:
                         series.append(uplot.Series(label=name, stroke=PALETTE[i % len(PALETTE)], width=1.5))
                 empty = (np.array([-window_s, 0.0]), *[np.full(2, np.nan) for _ in spec.channels])
-                self.handles.append(self.gui.add_uplot(
+                plots.handles.append(self.gui.add_uplot(
                     data=empty, series=tuple(series), title=f"{spec.title} [{spec.display_unit}]",
                     scales=_scales(window_s),
                     axes=(uplot.Axis(label="simulated time relative to now [s]"), uplot.Axis(size=64, label=spec.display_unit)),
                     legend=uplot.Legend(show=True), height=PLOT_HEIGHT_PX, padding=(14, 24, 0, 0),  # top: room for the highest tick label
                 ))
-                self.readouts.append(self.gui.add_markdown(""))
-        self._visible = [True] * len(self.specs)
-        self.panel.dock_right()
-        self.panel.set_width(self.width_px)
-
-    def remove(self) -> None:
-        if self.panel is not None:
-            self.panel.remove()
-        self.panel, self.specs, self.handles, self.readouts, self._visible = None, [], [], [], []
+                plots.readouts.append(self.gui.add_markdown(""))
+        panel.dock_right()
+        panel.set_width(self.width_px)
+        return plots
 
     def show_mode(self, absent: Sequence[str]) -> None:
         """Hide the plots that have no channel with values in this mode."""
-        for k, spec in enumerate(self.specs):
+        plots = self._current
+        if plots is None:
+            return
+        for k, spec in enumerate(plots.specs):
             visible = bool(shown(spec, absent))
-            if visible != self._visible[k]:
-                self.handles[k].visible = visible
-                self.readouts[k].visible = visible
-                self._visible[k] = visible
+            if visible != plots.visible[k]:
+                plots.handles[k].visible = visible
+                plots.readouts[k].visible = visible
+                plots.visible[k] = visible
 
     def set_window(self, window_s: float) -> None:
         """A new time window, s: the x range is fixed at [-window, 0]."""
-        if window_s == self._window_s:
-            return
         self._window_s = window_s
-        for handle in self.handles:
+        plots = self._current
+        if plots is None or window_s == plots.window_s:
+            return
+        plots.window_s = window_s
+        for handle in plots.handles:
             handle.scales = _scales(window_s)
 
     def update(self, t: np.ndarray, data: np.ndarray, channels: Sequence[str], *, readouts: bool = True) -> None:
         """Draw the samples (SI, columns ``channels``); ``t`` in s. Call inside ``server.atomic()``."""
-        if len(t) < 2 or not self.specs:
+        plots = self._current
+        if len(t) < 2 or plots is None:
             return
         index = {name: i for i, name in enumerate(channels)}
         now = float(t[-1])
         td, dd = decimate(t, data, MAX_PLOT_POINTS)
         x = td - now
-        for k, spec in enumerate(self.specs):
-            if not self._visible[k] or not all(name in index for name in spec.channels):
+        for k, spec in enumerate(plots.specs):
+            if not plots.visible[k] or not all(name in index for name in spec.channels):
                 continue
             columns = dd[:, [index[name] for name in spec.channels]] * spec.scale
-            self.handles[k].data = (x, *[np.ascontiguousarray(columns[:, i]) for i in range(columns.shape[1])])
+            plots.handles[k].data = (x, *[np.ascontiguousarray(columns[:, i]) for i in range(columns.shape[1])])
             if readouts:
                 values = latest_values(spec, data[-1], index)
-                self.readouts[k].content = " · ".join(
+                plots.readouts[k].content = " · ".join(
                     f"`{name}` **{format_value(v, spec.display_unit)}**" for name, v in values if np.isfinite(v)
                 )
