@@ -16,7 +16,7 @@ from twin.rigs.lamstf_model import (
     fields_at,
     laplace_residuals,
     linear_model,
-    pitch_yaw,
+    plant_jacobian,
     plant_rhs,
 )
 
@@ -116,41 +116,25 @@ def test_table_2_follows_from_a_coupling_without_the_cores_moment():
 
 
 # --------------------------------------------------------------------------- nonlinear plant
-
-def reduced_rates(state: np.ndarray) -> np.ndarray:
-    """d/dt of the paper's 10 states (theta_y, theta_z, x, y, z, then their rates) at a plant
-    state near the point (small angles: w_y and w_z are the pitch and yaw rates)."""
-    d = plant_rhs(P, state, bias_currents(P))
-    return np.array([state[10], state[11], *d[0:3], d[10], d[11], *d[6:9]])
-
-
-def full(q: np.ndarray) -> np.ndarray:
-    """A plant state with pitch/yaw q[0:2], position q[2:5], their rates q[5:10] (small angles)."""
-    assert pitch_yaw(axis_of(q[0], q[1])) == pytest.approx((q[0], q[1]), abs=1e-15)
-    return np.concatenate([q[2:5], axis_of(q[0], q[1]), q[7:10], [0.0, q[5], q[6]]])
-
-
 def test_the_nonlinear_plant_rests_at_the_bias_currents_and_linearizes_to_eqs_3_to_7():
     currents = bias_currents(P)
-    rest = full(np.zeros(10))
-    assert plant_rhs(P, rest, currents) == pytest.approx(np.zeros(12), abs=1e-9)
+    rest = np.zeros(10)
+    assert plant_rhs(P, rest, currents) == pytest.approx(np.zeros(10), abs=1e-9)
     a, b = linear_model(P)
-    # Jacobian of the nonlinear plant in the paper's coordinates, by central differences.
-    jac = np.zeros((10, 10))
-    for k in range(10):
-        step = np.zeros(10)
-        step[k] = 1e-7
-        jac[:, k] = (reduced_rates(full(step)) - reduced_rates(full(-step))) / 2e-7
-    # Pitch rate: rotating about +y by theta_y lowers the axis tip (u_z = -sin theta_y).
-    assert jac == pytest.approx(a, rel=1e-5, abs=1e-6 * np.abs(a).max())
-    eig = np.sort(np.abs(np.linalg.eigvals(jac)))
-    assert eig[-1] == pytest.approx(58.7793, rel=1e-4)
-    du = np.zeros(5)
-    du[4] = 0.1  # 0.1 A more in coil 5 pulls as B predicts
-    response = plant_rhs(P, rest, currents + du)
-    expected = b @ du
-    assert response[6:9] == pytest.approx(expected[7:10], rel=1e-9)
-    assert response[10:12] == pytest.approx(expected[5:7], rel=1e-9)
+    jac_a, jac_b = plant_jacobian(P, rest, currents)
+    assert jac_a == pytest.approx(a, rel=1e-9, abs=1e-9 * np.abs(a).max())
+    assert jac_b == pytest.approx(b, rel=1e-9, abs=1e-9 * np.abs(b).max())
+    # The complex-step Jacobian against central differences of the same plant, away from the point.
+    state = np.array([0.02, -0.01, 3e-4, -2e-4, 1e-4, 0.3, -0.2, 1e-3, 2e-3, -1e-3])
+    jac_a, jac_b = plant_jacobian(P, state, currents + 0.5)
+    fd_a = np.column_stack([(plant_rhs(P, state + h, currents + 0.5) - plant_rhs(P, state - h, currents + 0.5)) / 2e-7 for h in 1e-7 * np.eye(10)])
+    assert jac_a == pytest.approx(fd_a, rel=1e-5, abs=1e-6 * np.abs(fd_a).max())
+    assert pitch_of(state) == pytest.approx((0.02, -0.01))
+
+
+def pitch_of(state: np.ndarray) -> tuple[float, float]:
+    u = axis_of(state[0], state[1])
+    return float(np.arcsin(-u[2])), float(np.arctan2(u[1], u[0]))
 
 
 def test_the_nonlinear_plant_is_nonlinear_away_from_the_point():
@@ -158,10 +142,26 @@ def test_the_nonlinear_plant_is_nonlinear_away_from_the_point():
     a, _ = linear_model(P)
     q = np.zeros(10)
     q[4] = 2e-3  # 2 mm up: the printed field model is linear in z for a level cylinder
-    assert plant_rhs(P, full(q), currents)[8] == pytest.approx((a @ q)[9], rel=1e-6)
+    assert plant_rhs(P, q, currents)[9] == pytest.approx((a @ q)[9], rel=1e-6)
     q = np.zeros(10)
     q[0] = 0.3  # 0.3 rad of pitch: the compass-needle torque goes as sin(theta), not theta
-    nonlinear = plant_rhs(P, full(q), currents)[10]
-    assert nonlinear == pytest.approx((a @ q)[5] * np.sin(0.3) / 0.3, rel=1e-6)
+    b_z = fields_at(currents)["z"]  # ~0: the bias currents sum to ~0 and K_z is the same for every coil
+    compass = P.vm_a_m2 * (-np.sin(0.3) * fields_at(currents)["x"] - np.cos(0.3) * b_z) / P.inertia_kg_m2
+    assert plant_rhs(P, q, currents)[5] == pytest.approx(compass, rel=1e-9)
+    assert abs(compass - (a @ q)[5] * np.sin(0.3) / 0.3) < 1e-3 * abs(compass)
     # and the magnetic lift falls with cos(theta): the cylinder sinks
-    assert plant_rhs(P, full(q), currents)[8] == pytest.approx(-P.g_m_s2 * (1 - np.cos(0.3)), rel=1e-6)
+    assert plant_rhs(P, q, currents)[9] == pytest.approx(-P.g_m_s2 * (1 - np.cos(0.3)), rel=1e-3)
+
+
+def test_a_yaw_rate_and_a_pitch_rate_exchange_energy_as_a_rigid_body_does():
+    """No field: the free axis turns at constant |u'| (kinetic energy conserved, Lagrange's
+    equations of the non-spinning symmetric body), whatever mix of pitch and yaw rates."""
+    from scipy.integrate import solve_ivp
+
+    state = np.array([0.2, 0.1, 0, 0, 0, 3.0, 5.0, 0, 0, 0])
+    sol = solve_ivp(lambda _t, x: plant_rhs(P, x, np.zeros(5), np.array([0, 0, 0, 0, P.mass_kg * P.g_m_s2])), (0, 0.5), state, rtol=1e-11, atol=1e-12)
+
+    def energy(x):
+        return x[5] ** 2 + np.cos(x[0]) ** 2 * x[6] ** 2
+
+    assert energy(sol.y[:, -1]) == pytest.approx(energy(state), rel=1e-8)

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.linalg import expm
 
 from twin.blocks import zoh
 from twin.commands import Settings
@@ -60,12 +61,18 @@ def continuous_closed_loop(a: np.ndarray, b: np.ndarray, controller: ControllerM
     ])
 
 
-def sampled_closed_loop(a: np.ndarray, b: np.ndarray, controller: ControllerModel) -> np.ndarray:
+def sampled_closed_loop(a: np.ndarray, b: np.ndarray, controller: ControllerModel, dt_s: float | None = None) -> np.ndarray:
     """One-period transition matrix of the sampled loop, states [x, xc] (and the held output
     u[k-1] where the controller has a computational delay): the plant is held at u[k-1] from
-    the sample to ``delay_s``, then at u[k] to the end of the period."""
+    the sample to ``delay_s``, then at u[k] to the end of the period.
+
+    A continuous controller (``dt_s`` None: one that the twin integrates with the plant inside
+    its ticks, as LAMSTF's analog lead networks) has as its transition over a tick of ``dt_s``
+    the matrix exponential of the continuous loop."""
     if controller.dt_s is None:
-        raise ValueError("the sampled loop needs a discrete controller")
+        if dt_s is None:
+            raise ValueError("a continuous controller needs the tick dt_s")
+        return expm(continuous_closed_loop(a, b, controller) * dt_s)
     dt, delay = controller.dt_s, controller.delay_s
     nc, m_in = controller.order, b.shape[1]
     m = controller.measured
@@ -144,7 +151,7 @@ class Linearization:
 
     @property
     def sampled_closed_loop_matrix(self) -> np.ndarray:
-        return sampled_closed_loop(self.a, self.b, self.sampled)
+        return sampled_closed_loop(self.a, self.b, self.sampled, self.dt_s)
 
     @property
     def sampled_closed_loop_poles(self) -> np.ndarray:

@@ -237,7 +237,9 @@ class Rig(ABC):
     def sampled_controller(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
         """The controller as the twin runs it: discrete at the tick, with its delay. Default: the
         continuous model discretized by ZOH at the tick; rigs with their own discrete law (a
-        filtered difference, a c2d with delay) override this."""
+        filtered difference, a c2d with delay) override this. A rig that integrates a continuous
+        controller with its plant inside each tick returns the continuous model (``dt_s`` None):
+        the analysis then takes the loop's matrix exponential over the tick."""
         return self.controller_model(settings, point).discretized(self.info.dt_s)
 
     def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:

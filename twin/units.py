@@ -11,6 +11,7 @@ SI_PER_DISPLAY: dict[str, tuple[str, float]] = {
     "mrad/s": ("rad/s", 1e-3), "µrad/s": ("rad/s", 1e-6),
     "mN": ("N", 1e-3), "µN": ("N", 1e-6),
     "mN m": ("N m", 1e-3), "µN m": ("N m", 1e-6),
+    "mN m/rad": ("N m/rad", 1e-3), "mN m s/rad": ("N m s/rad", 1e-3),
     "ms": ("s", 1e-3), "µs": ("s", 1e-6),
     "mT": ("T", 1e-3),
 }

@@ -1,12 +1,12 @@
 """LAMSTF's magnetic model from its paper (Cox & Groom, NASA Langley; seeds/003): the parameter
-tables, the bias currents and the linearized plant. Groundwork for the LAMSTF rig (issue 9): the
-rig class, its controller, sensors and catalog build on this module; it is not registered yet.
+tables, the bias currents, the linearized plant, the pole-placement design and the nonlinear
+plant. The rig (``twin.rigs.lamstf``: controller, sensors, catalog) builds on this module.
 
 Frames (paper Fig. 1): inertial x, y, z with z up; the cylinder's body axis x-bar is along x at
 equilibrium, its core magnetized along x-bar (M_x-bar > 0, aligned 180 degrees from the
 suspension field B_x < 0). Pitch theta_y and yaw theta_z rotate about y and z; roll about the
 cylinder's own axis (x-bar) is not controlled (the magnet is axisymmetric: no magnetic torque
-about its axis) and not modelled.
+about its axis) and not modelled (``PLANT_STATE``).
 
 The coil tables (Table A3) give, per ampere of each coil, the field, its first-order gradients and
 its second-order gradients at the suspension point. The field near that point is their Taylor
@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from twin.analysis import continuous_closed_loop
 from twin.blocks import lead_network
@@ -183,84 +184,145 @@ def designed_omega_zeta(p: LamstfParams, position_gain: np.ndarray, rate_gain: n
     return omega, np.where(stiffness > 0, zeta, np.nan)
 
 
-def closed_loop_matrix(p: LamstfParams, position_gain: np.ndarray, rate_gain: np.ndarray, roll_off_rad_s: float | None = ROLL_OFF_RAD_S) -> np.ndarray:
-    """State matrix of the coupled linear plant (eqs. 3-7) under the decoupled controller: the
-    commanded wrench -(P + s R) q per axis, through B-tilde^-1 to coil currents (eq. 10); each loop
-    the lead network of eq. (35) with ``roll_off_rad_s`` (one state per axis), or the pure PD of
-    eqs. (17)-(21) when None. States: the plant's 10, then the controller's."""
-    a, b = linear_model(p)
+def lead_controller(p: LamstfParams, position_gain: np.ndarray, rate_gain: np.ndarray, roll_off_rad_s: float = ROLL_OFF_RAD_S) -> ControllerModel:
+    """The decoupled controller as a linear system from the five measured positions (theta_y,
+    theta_z, x, y, z; rad, m) to the coil currents about the bias (A): per axis the lead network
+    of eq. (35), (P + s R) / (s / omega_r + 1), one state each, its torque or force commanded
+    with the sign of eqs. (17)-(21) and turned into currents by B-tilde^-1 (eq. 10). ``measured``
+    picks the positions out of the 10 plant states."""
+    ac, bc, cc, dc = lead_network(position_gain, rate_gain, roll_off_rad_s)
     to_currents = np.linalg.inv(b_tilde(p))
+    measured = np.hstack([np.eye(5), np.zeros((5, 5))])
+    return ControllerModel(ac, bc, -to_currents @ cc, -to_currents @ dc, measured, state_names=tuple(f"lead_{a}" for a in AXES))
+
+
+def closed_loop_matrix(p: LamstfParams, position_gain: np.ndarray, rate_gain: np.ndarray, roll_off_rad_s: float | None = ROLL_OFF_RAD_S) -> np.ndarray:
+    """State matrix of the coupled linear plant (eqs. 3-7) under the decoupled controller
+    (``lead_controller``), or under the pure PD of eqs. (17)-(21) when ``roll_off_rad_s`` is None.
+    States: the plant's 10, then the controller's."""
+    a, b = linear_model(p)
     if roll_off_rad_s is None:  # wrench = -(P q + R q'), with q' a state of the plant
         gain = -np.hstack([np.diag(position_gain), np.diag(rate_gain)])
-        return continuous_closed_loop(a, b, ControllerModel.static(to_currents @ gain, np.eye(10)))
-    ac, bc, cc, dc = lead_network(position_gain, rate_gain, roll_off_rad_s)
-    measured = np.hstack([np.eye(5), np.zeros((5, 5))])  # the sensors give positions only
-    return continuous_closed_loop(a, b, ControllerModel(ac, bc, -to_currents @ cc, -to_currents @ dc, measured))
+        return continuous_closed_loop(a, b, ControllerModel.static(np.linalg.inv(b_tilde(p)) @ gain, np.eye(10)))
+    return continuous_closed_loop(a, b, lead_controller(p, position_gain, rate_gain, roll_off_rad_s))
 
 
 # --------------------------------------------------------------------------- nonlinear plant
-PLANT_STATE = ("x", "y", "z", "u_x", "u_y", "u_z", "v_x", "v_y", "v_z", "w_x", "w_y", "w_z")
-"""Nonlinear plant state, world frame (z up, origin at the suspension point): position r (m),
-the cylinder's axis u (unit vector; the core's moment is vM u), velocity v (m/s) and the angular
-velocity w (rad/s) perpendicular to u. The cylinder is axisymmetric and its magnet has no torque
-about its own axis (m x B is perpendicular to m), so a roll rate never starts: roll is not a
-state, which is how the twin treats the uncontrolled axis."""
+PLANT_STATE = ("theta_y", "theta_z", "x", "y", "z", "omega_y", "omega_z", "v_x", "v_y", "v_z")
+"""The paper's state X (eq. 1): pitch and yaw (rad), position of the centroid from the suspension
+point (m, world frame, z up), and their time derivatives (rad/s, m/s).
+
+The attitude is the cylinder's axis u = Rz(theta_z) Ry(theta_y) x = (cos ty cos tz, cos ty sin tz,
+-sin ty). Roll about that axis is not controlled and is not a state: the core is magnetized along
+its axis, so the field exerts no torque about it (m x B is perpendicular to m), and a roll rate
+that is zero stays zero (Euler's equation of the symmetric body about its axis). The kinetic
+energy is then 1/2 m |v|^2 + 1/2 I_c |u'|^2 = ... + 1/2 I_c (theta_y'^2 + cos^2 ty theta_z'^2), and
+Lagrange's equations give the exact rigid-body motion in these coordinates (singular only at
+theta_y = +-90 degrees, far outside the field model's reach)."""
+
+COMPONENT_INDEX = {name: k for k, name in enumerate(COMPONENTS)}
+(
+    _BX, _BY, _BZ, _BXX, _BXY, _BXZ, _BYY, _BYZ, _BZZ, _BXXX, _BXYX, _BXZX, _BXYY, _BXYZ, _BXZZ,
+) = range(len(COMPONENTS))
 
 
-def field_model(currents_a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The Taylor model of the field near the suspension point for coil currents (A):
-    (B0 (3,) in T, G (3, 3) with G[i, j] = dB_i/dx_j in T/m, H (3, 3) with H[j, k] = d2 B_x /
-    dx_j dx_k in T/m^2). Only the second-order gradients of B_x are printed (Table A3); those of
-    B_y and B_z would only act through the small transverse moment (angle x offset) and are left out."""
-    f = fields_at(np.asarray(currents_a, float))
-    b0 = np.array([f["x"], f["y"], f["z"]])
-    g = np.array([
-        [f["xx"], f["xy"], f["xz"]],
-        [f["xy"], f["yy"], f["yz"]],
-        [f["xz"], f["yz"], f["zz"]],
-    ])
-    h = np.array([
-        [f["xxx"], f["xyx"], f["xzx"]],
-        [f["xyx"], f["xyy"], f["xyz"]],
-        [f["xzx"], f["xyz"], f["xzz"]],
-    ])
-    return b0, g, h
+def coil_matrix() -> np.ndarray:
+    """Table A3 as a (15, 5) array: rows ``COMPONENTS``, columns coils 1..5 (per ampere)."""
+    return np.array([COIL_TABLE[name] for name in COMPONENTS])
+
+
+def plant_constants(p: LamstfParams) -> np.ndarray:
+    """The constants ``plant_derivative`` reads: [vM (A m^2), m_c (kg), I_c (kg m^2), g (m/s^2)]."""
+    return np.array([p.vm_a_m2, p.mass_kg, p.inertia_kg_m2, p.g_m_s2])
+
+
+@njit(cache=True, nogil=True)
+def plant_derivative(state, currents, coils, constants, wrench, out):
+    """d(state)/dt of the rigid cylinder in the coils' field (``PLANT_STATE``), into ``out``.
+
+    The core is a dipole m = vM u at r. The field near the suspension point is the Taylor
+    expansion of Table A3 summed over the coils (``currents`` in A, ``coils`` from
+    ``coil_matrix``): B_x to second order (the printed second-order gradients), B_y and B_z to
+    first (their second-order gradients are not printed; they act only through the transverse
+    moment, angle times offset). Force F_j = m_i dB_i/dx_j at r, torque m x B(r); the torque's
+    generalized components are tau . (u x du/dtheta). ``wrench``: an extra torque about y, z (N m)
+    and force along x, y, z (N), world axes (a disturbance). Gravity along -z.
+
+    Written on scalars, with no type of its own: it runs in the tick kernels on floats and, for
+    the exact Jacobian (``plant_jacobian``), on complex numbers (complex-step derivative)."""
+    vm, mass, inertia, g = constants[0], constants[1], constants[2], constants[3]
+    ty, tz, x, y, z = state[0], state[1], state[2], state[3], state[4]
+    wy, wz = state[5], state[6]
+    f = np.zeros(coils.shape[0], dtype=out.dtype)
+    for j in range(coils.shape[0]):
+        for k in range(coils.shape[1]):
+            f[j] += coils[j, k] * currents[k]
+    # B at r and its gradient J[i][j] = dB_i/dx_j.
+    bx = f[_BX] + f[_BXX] * x + f[_BXY] * y + f[_BXZ] * z + 0.5 * (
+        f[_BXXX] * x * x + f[_BXYY] * y * y + f[_BXZZ] * z * z
+        + 2.0 * (f[_BXYX] * x * y + f[_BXZX] * x * z + f[_BXYZ] * y * z)
+    )
+    by = f[_BY] + f[_BXY] * x + f[_BYY] * y + f[_BYZ] * z
+    bz = f[_BZ] + f[_BXZ] * x + f[_BYZ] * y + f[_BZZ] * z
+    jxx = f[_BXX] + f[_BXXX] * x + f[_BXYX] * y + f[_BXZX] * z
+    jxy = f[_BXY] + f[_BXYX] * x + f[_BXYY] * y + f[_BXYZ] * z
+    jxz = f[_BXZ] + f[_BXZX] * x + f[_BXYZ] * y + f[_BXZZ] * z
+    cy, sy, cz, sz = np.cos(ty), np.sin(ty), np.cos(tz), np.sin(tz)
+    ux, uy, uz = cy * cz, cy * sz, -sy
+    mx, my, mz = vm * ux, vm * uy, vm * uz
+    fx = mx * jxx + my * f[_BXY] + mz * f[_BXZ] + wrench[2]
+    fy = mx * jxy + my * f[_BYY] + mz * f[_BYZ] + wrench[3]
+    fz = mx * jxz + my * f[_BYZ] + mz * f[_BZZ] + wrench[4] - mass * g
+    tx = my * bz - mz * by
+    t_y = mz * bx - mx * bz + wrench[0]
+    t_z = mx * by - my * bx + wrench[1]
+    # u x du/dtheta_y = (-sz, cz, 0) and u x du/dtheta_z = (sy cy cz, sy cy sz, cy^2).
+    q_y = -sz * tx + cz * t_y
+    q_z = cy * (sy * (cz * tx + sz * t_y) + cy * t_z)
+    out[0] = wy
+    out[1] = wz
+    out[2] = state[7]
+    out[3] = state[8]
+    out[4] = state[9]
+    out[5] = q_y / inertia - sy * cy * wz * wz
+    out[6] = (q_z / inertia + 2.0 * sy * cy * wy * wz) / (cy * cy)
+    out[7] = fx / mass
+    out[8] = fy / mass
+    out[9] = fz / mass
 
 
 def plant_rhs(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray, wrench_n: np.ndarray | None = None) -> np.ndarray:
-    """d(state)/dt of the rigid cylinder in the coils' field (``PLANT_STATE``), gravity along -z.
-
-    The core is a dipole m = vM u. Force F_j = m_i dB_i/dx_j at r (B_x to second order, B_y and
-    B_z to first: ``field_model``); torque m x B(r). ``wrench_n``: extra (torque y, torque z in
-    N m, force x, y, z in N) in the paper's axes (a disturbance), optional."""
-    r, u, v, w = state[0:3], state[3:6], state[6:9], state[9:12]
-    b0, g, h = field_model(currents_a)
-    grad_bx = g[0] + h @ r  # dB_x/dx_j at r
-    grad = np.vstack([grad_bx, g[1], g[2]])  # rows i: dB_i/dx_j
-    b_at_r = b0 + g @ r
-    b_at_r[0] += 0.5 * r @ h @ r
-    moment = p.vm_a_m2 * u
-    force = grad.T @ moment + np.array([0.0, 0.0, -p.mass_kg * p.g_m_s2])
-    torque = np.cross(moment, b_at_r)
-    if wrench_n is not None:
-        torque = torque + np.array([0.0, wrench_n[0], wrench_n[1]])
-        force = force + np.asarray(wrench_n[2:5], float)
-    torque_perp = torque - (torque @ u) * u  # no roll: the axis carries no torque about itself
-    w_perp = w - (w @ u) * u
-    out = np.empty(12)
-    out[0:3] = v
-    out[3:6] = np.cross(w_perp, u)
-    out[6:9] = force / p.mass_kg
-    # L = I w for the non-spinning symmetric body; keep w perpendicular to u as u turns.
-    out[9:12] = torque_perp / p.inertia_kg_m2 - (w_perp @ out[3:6]) * u
+    """``plant_derivative`` as a function: d(state)/dt for coil currents (A) and an optional
+    wrench (torque y, z in N m, force x, y, z in N)."""
+    state = np.asarray(state)
+    currents = np.asarray(currents_a)
+    dtype = np.result_type(state.dtype, currents.dtype, float)
+    wrench = np.zeros(5, dtype) if wrench_n is None else np.asarray(wrench_n, dtype)
+    out = np.empty(10, dtype)
+    plant_derivative(state.astype(dtype), currents.astype(dtype), coil_matrix(), plant_constants(p), wrench, out)
     return out
 
 
-def pitch_yaw(u: np.ndarray) -> tuple[float, float]:
-    """(theta_y, theta_z) in rad of the axis u: u = (cos ty cos tz, cos ty sin tz, -sin ty)."""
-    return float(np.arcsin(np.clip(-u[2], -1.0, 1.0))), float(np.arctan2(u[1], u[0]))
+COMPLEX_STEP = 1e-30
+
+
+def plant_jacobian(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) = d(rhs)/d(state), d(rhs)/d(currents) at (state, currents), exact to rounding: the
+    complex-step derivative Im f(x + i h e_k) / h (Squire & Trapp 1998) of ``plant_derivative``,
+    which has no subtraction to lose digits in (unlike finite differences). At the suspension
+    point it is the paper's eqs. (3)-(7) (tests/test_lamstf_model.py)."""
+    state = np.asarray(state, float)
+    currents = np.asarray(currents_a, float)
+
+    def column(x: np.ndarray, i: np.ndarray) -> np.ndarray:
+        return plant_rhs(p, x, i).imag / COMPLEX_STEP
+
+    step_x, step_i = 1j * COMPLEX_STEP * np.eye(10), 1j * COMPLEX_STEP * np.eye(5)
+    a = np.column_stack([column(state + step_x[k], currents.astype(complex)) for k in range(10)])
+    b = np.column_stack([column(state.astype(complex), currents + step_i[k]) for k in range(5)])
+    return a, b
 
 
 def axis_of(theta_y: float, theta_z: float) -> np.ndarray:
-    """The inverse of ``pitch_yaw``: the unit axis for a pitch and a yaw (rad)."""
+    """The cylinder's unit axis for a pitch and a yaw (rad): (cos ty cos tz, cos ty sin tz, -sin ty)."""
     return np.array([np.cos(theta_y) * np.cos(theta_z), np.cos(theta_y) * np.sin(theta_z), -np.sin(theta_y)])
