@@ -130,14 +130,19 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         print(json.dumps(report, indent=2))
         return 0
     print(f"{report['rig']} mode {report['mode']}, controller {report['controller_rate_hz']:g} Hz")
-    units = {g.name: g.unit for g in sim.info.mode(report["mode"]).gains}
-    print("setpoint:         " + ", ".join(f"{k} = {v:.6g} m" for k, v in report["setpoint"].items()))
+    mode = sim.info.mode(report["mode"])
+    units = {g.name: g.unit for g in mode.gains}
+    setpoint_units = {s.name: s.unit for s in mode.setpoints}
+    print("setpoint:         " + ", ".join(f"{k} = {v:.6g} {setpoint_units[k]}" for k, v in report["setpoint"].items()))
     print("operating point:  " + ", ".join(f"{k} = {v:.6g}" for k, v in report["operating_point"].items()))
     print("gains:            " + ", ".join(f"{k} = {v:g} {units[k]}" for k, v in report["gains"].items()))
     for key in ("open_loop_poles", "closed_loop_poles", "sampled_closed_loop_poles"):
         poles = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in report[key])
         print(f"{key.replace('_', ' ') + ' (rad/s):':30s} {poles}")
     print(f"analytic vs finite-difference Jacobian: relative error {report['jacobian_relative_error']:.2e}")
+    for key, rows in report.items():  # Table 4 style: natural frequency and damping per pole pair
+        if key.endswith("_frequency_damping"):
+            print(f"{key.replace('_', ' ')} (rad/s, damping): " + ", ".join(f"{f:.2f}/{z:.3f}" for f, z in rows))
     if "eq3" in report:
         eq3 = report["eq3"]
         print(f"eq. (3) equilibria:  stable {eq3['stable_z1_m']:.6g} m, unstable {eq3['unstable_z1_m']:.6g} m")
