@@ -290,3 +290,41 @@ def test_analyze_on_the_command_line():
     assert set(report["design"]) == set(AXES) and report["roll_off_rad_s"] == 750.0
     text = subprocess.run([sys.executable, "-m", "server.cli", "analyze", "--rig", "lamstf"], capture_output=True, text=True, check=True).stdout
     assert "analog frequency damping" in text and "85.39/0.649" in text and "theta_y = 0 rad" in text
+
+
+# ------------------------------------------------------------------------------ over REST
+def test_the_gains_endpoint_takes_either_pair_and_refuses_disagreement_over_http():
+    """A real ``maglev-twin serve --rig lamstf``: omega/zeta or P/R per axis through PATCH
+    /twin/gains, the other pair following; bad gains refused with the field named, nothing
+    changed, the twin levitating throughout."""
+    import time
+
+    from tests.service import ServiceProcess
+
+    def wait_for(condition, timeout=30.0):
+        deadline = time.monotonic() + timeout
+        while not (value := condition()):
+            assert time.monotonic() < deadline, "timed out"
+            time.sleep(0.05)
+        return value
+
+    with ServiceProcess("--rig", "lamstf", twin_id="lamstf-rest") as svc:
+        assert svc.request("PATCH", "/twin/gains", {"omega_z": 100.0})[0] == 200
+        settings = wait_for(lambda: (s := svc.get("/twin/state")["settings"])["gains.omega_z"] == 100.0 and s)
+        p = LamstfParams()
+        assert settings["gains.p_z"] == pytest.approx(100.0**2 * p.mass_kg + p.vm_a_m2 * TABLE_A2["xzz"], rel=1e-3)
+        assert svc.request("PATCH", "/twin/gains", {"p_x": 200.0, "r_x": 3.0})[0] == 200
+        settings = wait_for(lambda: (s := svc.get("/twin/state")["settings"])["gains.p_x"] == 200.0 and s)
+        omega_x = settings["gains.omega_x"]
+        for raw, code, field in (
+            (b'{"omega_z": NaN}', 422, "gains.omega_z"),
+            (b'{"zeta_y": 5}', 422, "gains.zeta_y"),
+            (b'{"omega_z": 80, "p_z": 124.4}', 409, "gains.p_z"),
+            (b'{"omega_q": 80}', 422, "gains.omega_q"),
+        ):
+            status, body = svc.request("PATCH", "/twin/gains", raw=raw)
+            assert (status, body["field"]) == (code, field), body
+        time.sleep(0.5)
+        state = svc.get("/twin/state")
+        assert state["settings"]["gains.omega_x"] == omega_x and state["settings"]["gains.omega_z"] == 100.0
+        assert abs(state["channels"]["position/z"]) < 50e-6 and svc.get("/twin")["fault"] == ""
