@@ -48,6 +48,17 @@ def test_plots_for_a_rig_with_many_axes_and_mixed_units():
     assert len(next(s for s in specs if s.key == "current/A").channels) == 12
 
 
+def test_lamstf_plots_each_axis_with_its_setpoint_angles_included():
+    specs = {s.key: s for s in plot_specs(make_rig("lamstf").info.as_dict()["channels"])}
+    for axis, unit in (("x", "mm"), ("y", "mm"), ("z", "mm")):
+        assert specs[f"position/{axis}"].channels == (f"position/{axis}", f"setpoint/{axis}") and specs[f"position/{axis}"].display_unit == unit
+    for axis in ("theta_y", "theta_z"):
+        spec = specs[f"angle/{axis}"]
+        assert spec.tab == "Positions" and spec.dashed == (f"setpoint/{axis}",) and spec.display_unit == "mrad"
+    assert specs["error/µm"].channels == ("error/x", "error/y", "error/z") and specs["error/µrad"].channels == ("error/theta_y", "error/theta_z")
+    assert len(specs["current/A"].channels) == 5
+
+
 def test_decimation_bounds_the_points_and_keeps_the_peaks():
     t = np.arange(60_000) / 1000.0
     data = np.column_stack([np.sin(t), np.full_like(t, np.nan)])

@@ -7,7 +7,7 @@ new rig needs no plot code. Rules, for a lab's eyes:
 - one plot per quantity and display unit; a quantity read as an absolute value (a position, a
   gap, a sensor reading) gets one plot per axis, so that µm motion of a body 17 mm away is not
   flattened by another body 36 mm away; deviations (errors) and actuator currents share one plot;
-- a position plot carries its setpoint, drawn last (on top), dashed and in black;
+- a position (or angle) plot carries its setpoint, drawn last (on top), dashed and in black;
 - units are the catalog's display units, fixed per plot (they never flip between mA and A);
 - the x axis is simulated time relative to the newest sample, a fixed [-window, 0] s, so the
   view never depends on the browser keeping up with a moving range.
@@ -27,9 +27,11 @@ import numpy as np
 
 PALETTE = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22", "#7f7f7f")
 SETPOINT_COLOR = "#111111"
-ABSOLUTE = ("position", "gap", "measured")
+ABSOLUTE = ("position", "angle", "gap", "measured")
 """Quantities read as absolute values: one plot per axis."""
-TABS = (("position", "Positions"), ("error", "Errors"), ("current", "Currents"), ("gap", "Gaps"))
+WITH_SETPOINT = ("position", "angle")
+"""Quantities plotted with their axis's setpoint (``setpoint/<axis>``)."""
+TABS = (("position", "Positions"), ("angle", "Positions"), ("error", "Errors"), ("current", "Currents"), ("gap", "Gaps"))
 """Channel group -> tab, in tab order; other groups get a tab of their own after these."""
 GROUPS_PLOTTED = ("position", "error", "current", "gap", "force", "torque", "angle", "attitude")
 MAX_PLOT_POINTS = 1000
@@ -94,8 +96,8 @@ def plot_specs(channels: Sequence[dict[str, Any]]) -> list[PlotSpec]:
         if group in ABSOLUTE:
             for name in names:
                 setpoint = f"setpoint/{_axis(name)}"
-                extra = (setpoint,) if group == "position" and setpoint in by_name else ()
-                title = f"{_axis(name)} position and setpoint" if extra else f"{group} {_axis(name)}"
+                extra = (setpoint,) if group in WITH_SETPOINT and setpoint in by_name else ()
+                title = f"{_axis(name)} {group} and setpoint" if extra else f"{group} {_axis(name)}"
                 specs.append(spec(name, title, (name, *extra), extra))
         else:
             specs.append(spec(f"{group}/{_unit}", f"{group}s", tuple(names)))
