@@ -14,9 +14,12 @@ from tests.scene_doubles import FakeHandle, FakeSceneApi
 from tests.test_dashboard import ARTIFACTS, wait_until
 from twin import make_rig
 from twin.rigs.balls import BallsParams
+from twin.rigs.lamstf import AXIAL_ARM_M, SENSOR_ARM_M, SUPPORT_Z_M
+from twin.rigs.lamstf_model import LamstfParams, axis_of
 from web.scenes import (
     SCENES,
     BallsScene,
+    LamstfScene,
     NodeState,
     RigScene,
     apply_nodes,
@@ -194,6 +197,7 @@ def test_registry_gives_a_scene_per_rig_and_none_for_a_rig_without_one():
         for position, look_at in cameras.values():
             assert np.linalg.norm(np.subtract(position, look_at)) > 0.02  # outside viser's near plane
     assert isinstance(scene_for("balls"), BallsScene)
+    assert isinstance(scene_for("lamstf"), LamstfScene)
 
 
 # ------------------------------------------------------------------------------- balls scene
@@ -299,6 +303,220 @@ def test_balls_caption_gives_the_gaps_in_mm():
     text = scene.caption(indirect_alpha(), 1.0)
     assert "EM-PM gap 12.41 mm" in text and "PM-target gap 9.48 mm" in text and "true scale" in text
     assert "PM-target" not in scene.caption(sample(position__z1=17.6 * MM, gap__em_pm=12.6 * MM), 10.0)
+
+
+# ------------------------------------------------------------------------------ lamstf scene
+LIMIT = {"current_limit_a": 30.0}
+BIAS_A = (-14.17, -4.38, 11.47, 11.47, -4.38)  # eq. (11)
+LAMSTF_POSE = ("angle/theta_y", "angle/theta_z", "position/x", "position/y", "position/z")
+
+
+def lamstf_sample(**values: float) -> dict[str, float]:
+    channels = {name: float("nan") for name in make_rig("lamstf").info.channel_names}
+    channels.update({k.replace("__", "/"): v for k, v in values.items()})
+    return channels
+
+
+def lamstf_readings(theta_y: float, theta_z: float, x: float, y: float, z: float) -> list[float]:
+    """The rig's sensor geometry (``twin.rigs.lamstf.sensor_readings``), written out."""
+    u = axis_of(theta_y, theta_z)
+    a, arm = SENSOR_ARM_M, AXIAL_ARM_M
+    return [z + a * u[2], z - a * u[2], y + a * u[1], y - a * u[1], x + arm * (u[0] - 1.0)]
+
+
+def levitated(**values: float) -> dict[str, float]:
+    """Levitated at the bias currents, setpoints 0, the sensors reading the pose exactly (no noise)."""
+    channels = lamstf_sample(
+        **{f"setpoint__{a}": 0.0 for a in ("theta_y", "theta_z", "x", "y", "z")},
+        **{f"current__coil{k}": i for k, i in enumerate(BIAS_A, start=1)},
+        angle__theta_y=0.0, angle__theta_z=0.0, position__x=0.0, position__y=0.0, position__z=0.0, fault=0.0, alarm=0.0,
+    )
+    channels.update({k.replace("__", "/"): v for k, v in values.items()})
+    if not any(k.startswith("measured__") for k in values):
+        pose = [channels[name] for name in LAMSTF_POSE]
+        if all(math.isfinite(v) for v in pose):
+            channels.update({f"measured/s{k}": v for k, v in enumerate(lamstf_readings(*pose), start=1)})
+    return channels
+
+
+def rotate(q, v) -> np.ndarray:
+    """``v`` turned by the unit quaternion ``q`` (wxyz)."""
+    turned = quat_multiply(quat_multiply(q, (0.0, *v)), (q[0], -q[1], -q[2], -q[3]))
+    return np.array(turned[1:])
+
+
+def test_lamstf_coils_sit_on_table_a1s_circle_and_show_the_sign_of_their_current():
+    p, scene, api = LamstfParams(), LamstfScene(), FakeSceneApi()
+    scene.build(api)
+    for k in range(1, 6):
+        coil = api.nodes[f"/rig/coils/coil{k}"].kwargs
+        angle = math.radians(72.0 * (k - 1))  # coil 1 on +x
+        assert coil["position"] == pytest.approx((0.1375 * math.cos(angle), 0.1375 * math.sin(angle), -0.1 - 0.105 / 2))
+        assert coil["radius"] == p.coil_outer_radius_m == 0.0825 and coil["height"] == p.coil_height_m == 0.105
+        core = api.nodes[f"/rig/coils/coil{k}/core"].kwargs
+        assert core["radius"] == 0.038 and core["position"][2] + core["height"] / 2 > coil["height"] / 2  # its top shows
+        inner = api.nodes[f"/rig/coils/coil{k}/inner"].kwargs["points"]
+        assert np.allclose(np.linalg.norm(inner[..., :2], axis=2), 0.0475)
+        label = api.nodes[f"/rig/coils/coil{k}/label"].kwargs
+        assert math.hypot(*label["position"][:2]) > coil["radius"]  # beside the coil, not over it
+        assert label["anchor"].endswith("left" if math.cos(angle) > 0 else "right")  # runs away from the array
+    nodes = scene.nodes(levitated(), LIMIT)
+    for k, current in enumerate(BIAS_A, start=1):
+        color = nodes[f"/rig/coils/coil{k}"].color
+        assert color == signed_current_color(current, 30.0)
+        assert (color[2] > color[0]) if current < 0 else (color[0] > color[2])  # blue negative, red positive
+        assert nodes[f"/rig/coils/coil{k}/label"].text == f"coil {k}: {current:+.1f} A"
+    assert scene.nodes(levitated(), {"current_limit_a": 15.0})["/rig/coils/coil1"].color == signed_current_color(-14.17, 15.0)
+    assert scene.nodes(levitated(), {})["/rig/coils/coil1"].color == signed_current_color(-14.17, 30.0)  # the default limit
+    grey = scene.nodes(levitated(current__coil3=float("nan")), LIMIT)["/rig/coils/coil3"].color
+    assert grey == signed_current_color(0.0, 30.0) and grey[0] == grey[1] == grey[2]
+
+
+def test_lamstf_element_is_the_core_along_its_axis_with_the_n_pole_marked():
+    scene, api = LamstfScene(), FakeSceneApi()
+    scene.build(api)
+    body = api.nodes["/rig/element/body"].kwargs
+    assert body["radius"] == pytest.approx(8.509e-3 / 2) and body["height"] == pytest.approx(50.8e-3)
+    assert rotate(body["wxyz"], (0.0, 0.0, 1.0)) == pytest.approx([1.0, 0.0, 0.0])  # viser's cylinder axis onto x-bar
+    north = api.nodes["/rig/element/north"].kwargs
+    assert north["position"][0] > 0.0 and north["radius"] > body["radius"]  # the +u end, a little proud
+    ((start, end),) = api.nodes["/rig/element/moment"].kwargs["points"]
+    assert end[0] > start[0] > body["height"] / 2  # magnetized along +u, beyond the N end
+    for theta_y, theta_z in ((0.0, 0.0), (3e-3, -2e-3), (-0.05, 0.3)):
+        nodes = scene.nodes(levitated(angle__theta_y=theta_y, angle__theta_z=theta_z, position__x=1e-4, position__y=-2e-4, position__z=3e-4), LIMIT)
+        element = nodes["/rig/element"]
+        assert rotate(element.wxyz, (1.0, 0.0, 0.0)) == pytest.approx(axis_of(theta_y, theta_z), abs=1e-12)
+        assert element.position == pytest.approx((1e-4, -2e-4, 3e-4))
+    assert rotate(scene.nodes(levitated(angle__theta_y=0.1), LIMIT)["/rig/element"].wxyz, (1.0, 0.0, 0.0))[2] < 0  # pitch up y tips +u down
+
+
+def test_lamstf_magnifies_the_offsets_about_the_setpoint_and_clamps_them():
+    scene = LamstfScene()
+    sp = dict(setpoint__theta_y=1e-3, setpoint__theta_z=-2e-3, setpoint__x=0.0, setpoint__y=0.0, setpoint__z=0.1 * MM)
+    channels = levitated(**sp, angle__theta_y=1.5e-3, angle__theta_z=-2.2e-3, position__x=10e-6, position__y=-5e-6, position__z=0.1 * MM - 200e-6)
+    true = scene.nodes(channels, LIMIT, 1.0)["/rig/element"]
+    assert true.position == pytest.approx((10e-6, -5e-6, -100e-6))
+    assert rotate(true.wxyz, (1, 0, 0)) == pytest.approx(axis_of(1.5e-3, -2.2e-3), abs=1e-12)
+    nodes = scene.nodes(channels, LIMIT, 10.0)
+    assert nodes["/rig/element"].position == pytest.approx((100e-6, -50e-6, 0.1 * MM - 2.0 * MM))
+    assert rotate(nodes["/rig/element"].wxyz, (1, 0, 0)) == pytest.approx(axis_of(1e-3 + 5e-3, -2e-3 - 2e-3), abs=1e-12)
+    ghost = nodes["/rig/ghost"]  # the setpoint is not magnified
+    assert ghost.position == pytest.approx((0.0, 0.0, 0.1 * MM))
+    assert rotate(ghost.wxyz, (1, 0, 0)) == pytest.approx(axis_of(1e-3, -2e-3), abs=1e-12)
+    assert "x10" in scene.caption(channels, 10.0) and "clamped" not in scene.caption(channels, 10.0)
+    # x100: 20 mm of z would be drawn, cut to the visible range keeping the direction; the tilt
+    # (50 mrad, 20 mrad) is within its range.
+    nodes = scene.nodes(channels, LIMIT, 100.0)
+    cut = scene.VISIBLE_RANGE_M / 200e-6
+    assert nodes["/rig/element"].position == pytest.approx((10e-6 * cut, -5e-6 * cut, 0.1 * MM - scene.VISIBLE_RANGE_M))
+    assert rotate(nodes["/rig/element"].wxyz, (1, 0, 0)) == pytest.approx(axis_of(1e-3 + 0.05, -2e-3 - 0.02), abs=1e-12)
+    text = scene.caption(channels, 100.0)
+    assert "x100" in text and "position clamped" in text and "attitude" not in text
+    tilted = levitated(**sp, angle__theta_y=6e-3, angle__theta_z=-2e-3)  # 5 mrad x100: 0.5 rad, cut to the range
+    shown = scene.shown(tilted, 100.0)
+    assert shown.angles_rad == pytest.approx((1e-3 + scene.VISIBLE_ANGLE_RAD, -2e-3)) and "attitude" in shown.clamped
+    drop = levitated(**sp, position__z=0.1 * MM - 3 * MM)  # a 3 mm drop at x10: cut to the range
+    assert scene.shown(drop, 10.0).position_m[2] == pytest.approx(0.1 * MM - scene.VISIBLE_RANGE_M)
+    far = levitated(**sp, position__z=0.1 * MM - 9 * MM)  # beyond the range: drawn at its true place, not nearer
+    assert scene.shown(far, 10.0).position_m[2] == pytest.approx(0.1 * MM - 9 * MM)
+    assert scene.shown(far, 1.0).clamped == ()
+
+
+def test_lamstf_resting_element_is_drawn_on_its_support():
+    scene, api = LamstfScene(), FakeSceneApi()
+    scene.build(api)
+    thickness = api.nodes["/rig/support"].kwargs["dimensions"][2]
+    radius = 8.509e-3 / 2
+    for setpoint_z in (0.0, 0.5 * MM):
+        channels = levitated(position__z=SUPPORT_Z_M, setpoint__z=setpoint_z, alarm=2.0, **{f"current__coil{k}": 0.0 for k in range(1, 6)})
+        for magnification in scene.magnifications:
+            nodes = scene.nodes(channels, LIMIT, magnification)
+            support_top = nodes["/rig/support"].position[2] + thickness / 2
+            assert nodes["/rig/element"].position[2] - radius == pytest.approx(support_top, abs=1e-12), magnification
+        assert "on its support" in scene.caption(channels, 1.0)
+    post = api.nodes["/rig/support/post"].kwargs  # down between the coils, into the base plate
+    bottom = api.nodes["/rig/support"].kwargs.get("position", (0, 0, 0))[2] + post["position"][2] - post["height"] / 2
+    at_rest = SUPPORT_Z_M - radius - thickness / 2
+    base = api.nodes["/rig/base"].kwargs
+    assert base["position"][2] - base["height"] / 2 < at_rest + bottom - scene.VISIBLE_RANGE_M
+    assert at_rest + bottom < base["position"][2] + base["height"] / 2
+    assert post["radius"] < 0.1375 - 0.0825
+
+
+def test_lamstf_sensor_beams_read_the_pose_and_turn_red_when_lost():
+    scene = LamstfScene()
+    pose = (2e-3, -1e-3, 30e-6, -20e-6, -50e-6)
+    readings = lamstf_readings(*pose)
+    noisy = [r + 3e-6 for r in readings]
+    channels = levitated(**dict(zip(("angle__theta_y", "angle__theta_z", "position__x", "position__y", "position__z"), pose)),
+                         **{f"measured__s{k}": v for k, v in enumerate(noisy, start=1)})
+    nodes = scene.nodes(channels, LIMIT, 1.0)
+    beams = np.array(nodes["/rig/sensors/beams"].points)
+    assert beams.shape == (5, 2, 3) and nodes["/rig/sensors/lost"].points == ()
+    a, s = SENSOR_ARM_M, noisy
+    assert beams[0, :, 0] == pytest.approx([a, a]) and beams[0, :, 2] == pytest.approx([s[0], s[0]])  # vertical, front: along y at z = s1
+    assert beams[1, :, 0] == pytest.approx([-a, -a]) and beams[1, :, 2] == pytest.approx([s[1], s[1]])
+    assert beams[2, :, 1] == pytest.approx([s[2], s[2]]) and beams[2, 0, 2] != beams[2, 1, 2]  # horizontal: along z at y = s3
+    assert beams[3, :, 1] == pytest.approx([s[3], s[3]])
+    assert beams[4, :, 0] == pytest.approx([AXIAL_ARM_M + s[4]] * 2)  # axial: at the end face
+    # Magnified, a beam stays on the drawn element: the drawn pose's reading plus the magnified error.
+    shown = scene.shown(channels, 10.0)
+    drawn = lamstf_readings(*shown.angles_rad, *shown.position_m)
+    assert shown.beams_m == pytest.approx([d + 10 * 3e-6 for d in drawn], abs=1e-12)
+    lost = scene.nodes(levitated(fault=2.0 + 16.0), LIMIT)
+    assert len(lost["/rig/sensors/lost"].points) == 2 and len(lost["/rig/sensors/beams"].points) == 3
+    assert lost["/rig/sensors/lost"].points[0][0][0] == pytest.approx(-a)  # sensor 2, the rear station
+    assert "sensors 2, 5 lost" in scene.caption(levitated(fault=18.0), 1.0)
+    assert "element lost" in scene.caption(levitated(fault=32.0, position__z=SUPPORT_Z_M, alarm=2.0), 1.0)
+    assert "sensor 1 lost" in scene.caption(levitated(fault=1.0), 1.0)
+
+
+def test_lamstf_caption_gives_the_offsets_in_um_and_mrad():
+    scene = LamstfScene()
+    text = scene.caption(levitated(position__z=-780.26e-6, angle__theta_y=-0.0111e-3, angle__theta_z=0.0082e-3), 1.0)
+    assert "z -780.3 µm" in text and "pitch -0.011 mrad" in text and "yaw +0.008 mrad" in text and "true scale" in text
+    assert "z +1.200 mm" in scene.caption(levitated(position__z=1.7e-3, setpoint__z=0.5e-3), 1.0)
+    assert "z +0.0 µm" in scene.caption(levitated(position__z=-1e-9), 1.0)  # no "-0.0"
+    assert "no element" in scene.caption(lamstf_sample(), 10.0)
+
+
+def test_lamstf_scene_builds_every_node_it_moves_and_survives_any_sample():
+    scene = LamstfScene()
+    api = FakeSceneApi()
+    handles = scene.build(api)
+    assert api.nodes["/rig/ghost/outline"].kind == "add_line_segments"  # an outline, not a coincident mesh
+    inf, nan = float("inf"), float("nan")
+    samples = (
+        levitated(), lamstf_sample(), {}, levitated(position__z=inf), levitated(angle__theta_y=nan), levitated(setpoint__z=nan),
+        levitated(current__coil2=nan, fault=nan, alarm=nan), lamstf_sample(setpoint__z=0.0), levitated(measured__s1=nan),
+    )
+    for channels in samples:
+        for params in (LIMIT, {}, {"current_limit_a": nan}, {"current_limit_a": 0.0}):
+            for magnification in scene.magnifications:
+                nodes = scene.nodes(channels, params, magnification)
+                assert set(nodes) <= set(handles)
+                scene.apply(handles, channels, params, magnification)
+                assert isinstance(scene.caption(channels, magnification), str)
+    poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz", "points")]
+    assert poses and all(np.all(np.isfinite(v)) for v in poses)
+    assert not scene.nodes(lamstf_sample(), LIMIT)["/rig/element"].visible
+    assert not scene.nodes(levitated(setpoint__x=nan), LIMIT)["/rig/ghost"].visible
+    assert scene.nodes(levitated(setpoint__x=nan), LIMIT)["/rig/element"].visible
+    assert not scene.nodes(levitated(position__y=inf), LIMIT)["/rig/sensors/beams"].points  # no pose, no beams
+    # An axis without a setpoint is drawn as it is.
+    assert scene.shown(levitated(setpoint__x=nan, position__x=1e-4), 100.0).position_m[0] == pytest.approx(1e-4)
+
+
+def test_lamstf_scene_is_registered_with_its_cameras():
+    assert isinstance(SCENES["lamstf"](), LamstfScene)
+    scene = scene_for("lamstf")
+    cameras = scene.cameras()
+    assert list(cameras) == ["front", "side", "top", "close-up"]
+    position, look_at = cameras["close-up"]
+    assert np.linalg.norm(np.subtract(position, look_at)) < 0.2 and abs(look_at[2]) < 0.01  # at the element
+    position, look_at = cameras["side"]
+    assert abs(position[0] - look_at[0]) < 1e-12 and position[1] < look_at[1]  # square on the x-z plane, from -y
+    assert scene.magnifications[0] == 1.0 and 1000.0 in scene.magnifications
 
 
 # --------------------------------------------------------------------------- in a real browser

@@ -35,7 +35,10 @@ def _lazy(target: str) -> Callable[[], RigScene]:
     return make
 
 
-SCENES: dict[str, Callable[[], RigScene]] = {"balls": _lazy("web.scenes.balls:BallsScene")}
+SCENES: dict[str, Callable[[], RigScene]] = {
+    "balls": _lazy("web.scenes.balls:BallsScene"),
+    "lamstf": _lazy("web.scenes.lamstf:LamstfScene"),
+}
 """Rig name -> a factory of its scene."""
 
 
@@ -51,10 +54,14 @@ def __getattr__(name: str) -> Any:  # ``from web.scenes import BallsScene`` with
         from web.scenes.balls import BallsScene
 
         return BallsScene
+    if name == "LamstfScene":
+        from web.scenes.lamstf import LamstfScene
+
+        return LamstfScene
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
-    "SCENES", "BallsScene", "NodeState", "RigScene", "apply_nodes", "current_color", "magnify_offset", "magnify_pose",
+    "SCENES", "BallsScene", "LamstfScene", "NodeState", "RigScene", "apply_nodes", "current_color", "magnify_offset", "magnify_pose",
     "magnify_position", "magnify_rotation", "magnify_value", "scene_for", "signed_current_color",
 ]
