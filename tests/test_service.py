@@ -158,12 +158,17 @@ def test_a_barrage_of_bad_requests_changes_nothing_and_the_twin_keeps_running(sv
 
 
 def test_rigs_catalog_lists_channels_modes_gains_and_travel(svc):
-    (balls,) = svc.get("/rigs")
-    assert balls["name"] == "balls" and balls["tick_rate_hz"] == 1000.0
+    rigs = {r["name"]: r for r in svc.get("/rigs")}
+    assert set(rigs) == {"balls", "lamstf"}
+    balls = rigs["balls"]
+    assert balls["tick_rate_hz"] == 1000.0
     assert {"name": "current/coil", "unit": "A"}.items() <= {**balls["channels"][12]}.items()
     single = balls["modes"][0]
     assert single["name"] == "single" and single["setpoints"][0]["min"] == pytest.approx(0.012)
     assert [g["name"] for g in single["gains"]] == ["i0", "k1", "k2"]
+    lamstf = rigs["lamstf"]
+    assert [m["name"] for m in lamstf["modes"]] == ["digital", "analog", "off"] and lamstf["modes"][0]["shares"] == "analog"
+    assert {"omega_z", "zeta_z", "p_z", "r_z", "roll_off"} <= {g["name"] for g in lamstf["modes"][0]["gains"]}
 
 
 def test_zenoh_subscriber_receives_every_sample_for_10_s_snapshot_and_liveliness(svc):
