@@ -28,7 +28,7 @@ def served():
         yield svc
 
 
-def open_dashboard(browser, url, *, throttle: float = 1.0, errors: list | None = None):
+def open_dashboard(browser, url, *, throttle: float = 1.0, errors: list | None = None, ready_label: str = "z1 [mm]"):
     """A new page on the dashboard, once its controls are there. ``throttle``: CPU slow-down
     of the page (Chrome DevTools); ``errors``: collects the console's errors."""
     from playwright.sync_api import expect
@@ -42,7 +42,7 @@ def open_dashboard(browser, url, *, throttle: float = 1.0, errors: list | None =
         page.context.new_cdp_session(page).send("Emulation.setCPUThrottlingRate", {"rate": throttle})
     page.goto(url)
     expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=30_000)
-    expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
+    expect(page.get_by_label(ready_label, exact=True)).to_be_visible(timeout=30_000)
     return page
 
 
@@ -317,3 +317,36 @@ def test_the_dashboard_command_serves_a_remote_twin_and_stops_on_ctrl_c(served):
         _, stderr = process.communicate(timeout=10)
     assert process.returncode == 0, stderr
     assert f"http://127.0.0.1:{port}/" in stderr and "twin 'dash'" in stderr
+
+
+def test_lamstf_in_the_browser_plots_fill_the_scene_draws_and_a_design_frequency_moves_its_gains(browser):
+    """The LAMSTF rig as a user meets it: the cylinder over its coils, a plot per axis that
+    fills, the pitch setpoint typed in mrad, omega_z typed and P_z following; no console error."""
+    from server.runtime import Runtime
+    from tests.service import free_port
+    from web.dashboard import Dashboard
+
+    runtime = Runtime("lamstf", twin_id="lamstf-dash")
+    runtime.start()
+    dashboard = Dashboard(runtime, port=free_port())
+    errors: list[str] = []
+    try:
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors, ready_label="theta_y [mrad]")
+        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
+        titles = [p["title"] for p in plot_state(page)]
+        assert "z position and setpoint [mm]" in titles and "theta_y angle and setpoint [mrad]" in titles
+        type_number(page, "theta_y [mrad]", "2")
+        assert wait_until(lambda: runtime.latest()["settings"]["setpoint.theta_y"] == pytest.approx(2e-3), 30)
+        type_number(page, "omega_z [rad/s]", "100")
+        assert wait_until(lambda: runtime.latest()["settings"]["gains.omega_z"] == 100.0, 30)
+        p_z = runtime.latest()["settings"]["gains.p_z"]
+        field = page.get_by_label("p_z [N/m]", exact=True)
+        assert wait_until(lambda: abs(float(field.input_value()) - p_z) < 1e-2, 30), (field.input_value(), p_z)
+        assert canvas_busy_fraction(page) > 0.02  # the coils and the element are drawn
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "dashboard-lamstf.png"))
+        page.close()
+        assert dashboard.updates > 0 and not errors, errors
+    finally:
+        dashboard.close()
+        runtime.stop()
