@@ -216,37 +216,27 @@ def test_noise_is_about_ten_microns_and_the_pose_is_held_to_it():
 
 
 # ------------------------------------------------------------------------------ bad gains
-@pytest.mark.parametrize("gains,field", [
-    ({"omega_z": float("nan")}, "gains.omega_z"),
-    ({"omega_z": 5.0}, "gains.omega_z"),
-    ({"zeta_y": 3.0}, "gains.zeta_y"),
-    ({"omega_x": "fast"}, "gains.omega_x"),
-    ({"p_theta_y": float("inf")}, "gains.p_theta_y"),
-    ({"p_theta_y": 0.0185}, "gains.p_theta_y"),  # below the compass-needle stiffness plus 10 rad/s
-    ({"kp": 1.0}, "gains.kp"),
+@pytest.mark.parametrize("gains,field,error", [
+    ({"omega_z": float("nan")}, "gains.omega_z", ValidationError),
+    ({"omega_z": 5.0}, "gains.omega_z", ValidationError),
+    ({"zeta_y": 3.0}, "gains.zeta_y", ValidationError),
+    ({"omega_x": "fast"}, "gains.omega_x", ValidationError),
+    ({"p_theta_y": float("inf")}, "gains.p_theta_y", ValidationError),
+    ({"p_theta_y": 0.0185}, "gains.p_theta_y", ValidationError),  # below the compass-needle stiffness plus 10 rad/s
+    ({"kp": 1.0}, "gains.kp", ValidationError),
+    # Each value in range, the design they make is not:
+    ({"omega_z": 80.0, "p_z": 124.4}, "gains.p_z", ConflictError),  # both pairs, disagreeing
+    ({"zeta_x": 0.5, "r_x": 2.3}, "gains.r_x", ConflictError),
+    ({"p_y": GAIN_UNITS["p_y"].maximum, "r_y": GAIN_UNITS["r_y"].minimum}, "gains.r_y", ConflictError),  # zeta 0.0017
+    ({"r_theta_z": GAIN_UNITS["r_theta_z"].maximum}, "gains.r_theta_z", ConflictError),  # with P of 75 rad/s: zeta 8
 ])
-def test_bad_gains_are_refused_naming_the_field(gains, field):
+def test_bad_gains_are_refused_naming_the_field_and_change_nothing(gains, field, error):
     sim = twin()
     before = sim.settings
-    with pytest.raises(ValidationError) as caught:
+    with pytest.raises(error) as caught:
         sim.submit(command_from_dict({"gains": gains}))
     assert caught.value.field == field
     sim.run(1)
-    assert sim.settings == before
-
-
-@pytest.mark.parametrize("gains,field", [
-    ({"omega_z": 80.0, "p_z": 124.4}, "gains.p_z"),  # both pairs, disagreeing
-    ({"zeta_x": 0.5, "r_x": 2.3}, "gains.r_x"),
-    ({"p_y": GAIN_UNITS["p_y"].maximum, "r_y": GAIN_UNITS["r_y"].minimum}, "gains.r_y"),  # each in range, zeta 0.0017
-    ({"r_theta_z": GAIN_UNITS["r_theta_z"].maximum}, "gains.r_theta_z"),  # with P of 75 rad/s: zeta 8
-])
-def test_gains_that_do_not_make_a_design_in_range_are_refused_naming_the_field(gains, field):
-    sim = twin()
-    before = sim.settings
-    with pytest.raises(ConflictError) as caught:
-        sim.submit(command_from_dict({"gains": gains}))
-    assert caught.value.field == field
     assert sim.settings == before
 
 

@@ -11,13 +11,10 @@ Goal (issue 2): >= 1000x real time and >= 10x faster than solve_ivp.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
+from numba_timing import compile_time_s
 from scipy.integrate import solve_ivp
 
 from twin import Simulator, make_rig
@@ -69,18 +66,8 @@ def ivp_trace(mode: str, seconds: float, method: str, rtol: float) -> np.ndarray
     return out
 
 
-def compile_time_s() -> float:
-    """Wall time of a first run in a fresh process with an empty numba cache."""
-    code = "import time; t=time.perf_counter(); from twin import Simulator, make_rig; Simulator(make_rig('balls')).run(1); print(time.perf_counter()-t)"
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        first = float(subprocess.check_output([sys.executable, "-c", code], env=env))
-        cached = float(subprocess.check_output([sys.executable, "-c", code], env=env))
-    return first, cached
-
-
 def main() -> None:
-    first, cached = compile_time_s()
+    first, cached = compile_time_s('balls')
     print(f"numba first run (compile) {first:.2f} s; with the on-disk cache {cached:.2f} s")
     twin_trace("single", 0.01)  # warm up
     for mode in ("single", "indirect"):

@@ -32,14 +32,11 @@ Goal: >= 300x real time and >= 10x faster than solve_ivp.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-import tempfile
 import time
 
 import numpy as np
 from numba import njit
+from numba_timing import compile_time_s
 from scipy.integrate import solve_ivp
 
 from twin import Simulator, make_rig
@@ -261,18 +258,8 @@ def best_rate(fn, seconds: float, repeats: int = 3) -> float:
     return max(seconds / timed(fn, seconds)[1] for _ in range(repeats))
 
 
-def compile_time_s() -> tuple[float, float]:
-    """Wall time of a first run in a fresh process with an empty numba cache, then with it filled."""
-    code = "import time; t=time.perf_counter(); from twin import Simulator, make_rig; Simulator(make_rig('lamstf')).run(1); print(time.perf_counter()-t)"
-    with tempfile.TemporaryDirectory() as cache:
-        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
-        first = float(subprocess.check_output([sys.executable, "-c", code], env=env))
-        cached = float(subprocess.check_output([sys.executable, "-c", code], env=env))
-    return first, cached
-
-
 def main() -> None:
-    first, cached = compile_time_s()
+    first, cached = compile_time_s('lamstf')
     print(f"numba first run (compile) {first:.2f} s; with the on-disk cache {cached:.2f} s")
 
     seconds = 60.0
