@@ -8,7 +8,9 @@
 - closed loop (continuous): the plant interconnected with the rig's controller written as a
   linear system (Ac, Bc, Cc, Dc) from measured outputs to inputs, as the papers analyse it;
 - closed loop (sampled): the plant discretized by zero-order hold over the tick (split at the
-  computational delay where the rig has one), with the controller's discrete form. The
+  computational delay where the rig has one), with the controller's discrete form; where the
+  sensors are oversampled through an FIR prefilter, over each sensor sample, with the sensor
+  history in the state (``oversampled_closed_loop``). The
   finite-difference Jacobian of the simulator's own tick (``tick_jacobian``, run "ideal":
   noise and quantization off) is the test that the two agree.
 
@@ -22,7 +24,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm
+from scipy.linalg import expm, matrix_balance
 
 from twin.blocks import zoh
 from twin.commands import Settings
@@ -68,11 +70,16 @@ def sampled_closed_loop(a: np.ndarray, b: np.ndarray, controller: ControllerMode
 
     A continuous controller (``dt_s`` None: one that the twin integrates with the plant inside
     its ticks, as LAMSTF's analog lead networks) has as its transition over a tick of ``dt_s``
-    the matrix exponential of the continuous loop."""
+    the matrix exponential of the continuous loop.
+
+    An oversampled controller (``controller.oversampled``: N = ``oversample`` > 1 or a
+    ``prefilter``) gets ``oversampled_closed_loop``: states [x, sensor history, xc]."""
     if controller.dt_s is None:
         if dt_s is None:
             raise ValueError("a continuous controller needs the tick dt_s")
         return expm(continuous_closed_loop(a, b, controller) * dt_s)
+    if controller.oversampled:
+        return oversampled_closed_loop(a, b, controller)
     dt, delay = controller.dt_s, controller.delay_s
     nc, m_in = controller.order, b.shape[1]
     m = controller.measured
@@ -93,9 +100,100 @@ def sampled_closed_loop(a: np.ndarray, b: np.ndarray, controller: ControllerMode
     ])
 
 
-def sampled_poles(transition: np.ndarray, dt_s: float) -> np.ndarray:
-    """Poles s = ln(z) / T of a one-period transition matrix, the exact z = 0 ones left out."""
-    z = np.linalg.eigvals(transition) if transition.size else np.zeros(0)
+def oversampled_closed_loop(a: np.ndarray, b: np.ndarray, controller: ControllerModel) -> np.ndarray:
+    """One-period transition matrix of a loop whose sensors are sampled N times per controller
+    period through an FIR prefilter (taps[0] on the newest sample; L taps; ny measured channels).
+
+    Timing: tick k spans [t_k, t_k + T), T = ``controller.dt_s``, h = T / N.
+
+    - At t_k the controller computes u_k = C xc_k + D yf_k and xc_{k+1} = A xc_k + B yf_k, with
+      yf_k = sum_{m<L} taps[m] y_{newest-m} over the history as it stands at t_k: the L newest
+      sensor samples taken before t_k (one period of latency). u_k is held over the whole tick.
+    - For j = 0..N-1: the sample y = measured @ x(t_k + j h) is pushed into the history (the
+      sample at t_k is the first of this tick), then the plant advances over h with u_k by zero-
+      order hold, x <- Phi_h x + Gamma_h u_k (``twin.blocks.zoh(a, b, h)``).
+
+    States [x (n), history (L blocks of ny, newest first), xc (nc)]: at t_k block 0 holds
+    y(t_k - h), block i holds y(t_k - (i + 1) h). With N = 1 and taps [1.0] this is the plain
+    sampled loop with a one-tick delay register in front of the controller.
+
+    Raises:
+        NotImplementedError: with ``delay_s`` > 0 (not modelled inside the oversampled period).
+    """
+    if controller.delay_s > 0.0:
+        raise NotImplementedError("oversampled sensors with a computational delay (delay_s > 0)")
+    period = float(controller.dt_s)
+    n_over, taps = controller.oversample, controller.taps
+    measured = controller.measured
+    n, n_in = a.shape[0], b.shape[1]
+    ny, n_taps, nc = measured.shape[0], len(taps), controller.order
+    hist = n_taps * ny
+    phi_h, gamma_h = zoh(a, b, period / n_over)
+    # x(t_k + j h) = P[j] x_k + G[j] u_k, j = 0..N
+    powers, gains = np.empty((n_over + 1, n, n)), np.empty((n_over + 1, n, n_in))
+    powers[0], gains[0] = np.eye(n), 0.0
+    for j in range(n_over):
+        powers[j + 1] = phi_h @ powers[j]
+        gains[j + 1] = phi_h @ gains[j] + gamma_h
+    # u_k = C xc_k + D F h_k with F = [taps[0] I, taps[1] I, ...] (ny x L ny); yf_k = F h_k.
+    fir = np.kron(taps[None, :], np.eye(ny))
+    u_of_h, u_of_xc = controller.d @ fir, controller.c
+
+    ix_x, ix_h, ix_c = slice(0, n), slice(n, n + hist), slice(n + hist, n + hist + nc)
+    t = np.zeros((n + hist + nc, n + hist + nc))
+    t[ix_x, ix_x] = powers[n_over]
+    t[ix_x, ix_h] = gains[n_over] @ u_of_h
+    t[ix_x, ix_c] = gains[n_over] @ u_of_xc
+    # This tick's samples land in blocks 0..K-1 (block i: the sample at j = N - 1 - i) ...
+    fresh = min(n_over, n_taps)
+    j = n_over - 1 - np.arange(fresh)
+    sample_of_x = (measured @ powers[j]).reshape(fresh * ny, n)
+    sample_of_u = (measured @ gains[j]).reshape(fresh * ny, n_in)
+    rows = slice(n, n + fresh * ny)
+    t[rows, ix_x] = sample_of_x
+    t[rows, ix_h] = sample_of_u @ u_of_h
+    t[rows, ix_c] = sample_of_u @ u_of_xc
+    # ... and the older ones shift down by N blocks (block i <- block i - N), the rest drop out.
+    kept = hist - n_over * ny
+    if kept > 0:
+        r = np.arange(kept)
+        t[n + n_over * ny + r, n + r] = 1.0
+    t[ix_c, ix_h] = controller.b @ fir
+    t[ix_c, ix_c] = controller.a
+    return t
+
+
+def nonzero_eigenvalues(transition: np.ndarray, rtol: float | None = None) -> np.ndarray:
+    """The eigenvalues of ``transition`` with its exact z = 0 ones deflated (staircase: balance,
+    then repeatedly split off the numerical null space by an SVD, an orthogonal similarity).
+
+    A sensor history (``oversampled_closed_loop``) gives hundreds of exact zeros in Jordan blocks
+    of a few ticks' length; ``np.linalg.eigvals`` spreads a block of size k to |z| ~ eps**(1/k)
+    (1e-6 to 1e-3), far above ``ZERO_POLE_TOLERANCE``, and those would read as poles. The null
+    space is decided by the singular values: below ``rtol`` (default: size * eps) times the
+    largest, step by step. For a matrix known only to ~1e-9 (a finite-difference Jacobian),
+    pass an ``rtol`` above its noise, e.g. 1e-7."""
+    x = np.asarray(transition, dtype=float)
+    if not x.size:
+        return np.zeros(0, dtype=complex)
+    x, _ = matrix_balance(x, permute=False)  # a diagonal similarity by powers of 2: exact
+    while x.shape[0]:
+        _, sv, vh = np.linalg.svd(x)
+        tol = (rtol if rtol is not None else x.shape[0] * np.finfo(float).eps) * sv[0]
+        rank = int(np.count_nonzero(sv > tol))
+        if rank == x.shape[0]:
+            break
+        keep = vh[:rank].T  # [keep, null]' X [keep, null] = [[keep' X keep, 0], [*, 0]]
+        x = keep.T @ x @ keep
+    return np.linalg.eigvals(x).astype(complex) if x.size else np.zeros(0, dtype=complex)
+
+
+def sampled_poles(transition: np.ndarray, dt_s: float, deflate: bool = False) -> np.ndarray:
+    """Poles s = ln(z) / T of a one-period transition matrix, the exact z = 0 ones left out.
+
+    ``deflate``: remove the exact zeros structurally first (``nonzero_eigenvalues``), as an
+    oversampled loop's sensor history needs; otherwise they are told by |z| alone."""
+    z = nonzero_eigenvalues(transition) if deflate else (np.linalg.eigvals(transition) if transition.size else np.zeros(0))
     if not len(z):
         return z.astype(complex)
     z = z[np.abs(z) > ZERO_POLE_TOLERANCE * max(1.0, float(np.max(np.abs(z))))]
@@ -155,7 +253,8 @@ class Linearization:
 
     @property
     def sampled_closed_loop_poles(self) -> np.ndarray:
-        return sampled_poles(self.sampled_closed_loop_matrix, self.dt_s)
+        """The sampled loop's poles; an oversampled loop's sensor history deflated exactly."""
+        return sampled_poles(self.sampled_closed_loop_matrix, self.dt_s, deflate=self.sampled.oversampled)
 
     @property
     def jacobian_error(self) -> float:
@@ -256,6 +355,7 @@ def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
         "sampled_closed_loop_poles": _pairs(lin.sampled_closed_loop_poles),
         "controller_rate_hz": rig.info.tick_rate_hz,
         "computational_delay_s": lin.sampled.delay_s,
+        **({"sensor_oversample": lin.sampled.oversample, "prefilter_taps": len(lin.sampled.taps)} if lin.sampled.oversampled else {}),
         "jacobian_relative_error": lin.jacobian_error,
         **rig.analysis_extras(settings),
     }

@@ -53,12 +53,32 @@ class ControllerModel:
     Discrete (period ``dt_s``): xc[k+1] = A xc[k] + B y[k], du[k] = C xc[k] + D y[k], with
     y[k] sampled at the start of period k and du[k] applied ``delay_s`` later, held for a period.
 
+    Oversampled sensors (``oversample`` N > 1, or a ``prefilter``; discrete controllers only):
+    the sensors are sampled N times per period, at t_k + j T / N (j = 0..N-1), into a history
+    of the L = len(prefilter) newest samples, and the controller's input is the FIR output
+    yf[k] = sum_m prefilter[m] y[newest - m] over the history as it stands at t_k, i.e. over the
+    samples taken before t_k (the DSP filters while the next period runs: one period of latency,
+    on top of the filter's own group delay). ``prefilter`` None with N > 1 is plain decimation,
+    taps [1.0] (the last sample before t_k). ``twin.analysis.sampled_closed_loop`` gives the
+    exact convention and the state ordering. With the defaults (N = 1, no prefilter) y[k] is
+    sampled at t_k and used at once, as above.
+
     Attributes:
         a, b, c, d: the state-space matrices (A may be 0 x 0: a static gain).
         measured: y = measured @ x, rows over the plant states taking part in the analysis.
         dt_s: sampling period, s; None for a continuous controller.
         delay_s: computational delay between sampling and output, s (0 <= delay < dt).
         state_names: names of the controller states, for reports.
+        oversample: sensor samples per controller period (>= 1; > 1 needs a discrete controller).
+        prefilter: FIR anti-alias taps over the sensor samples, taps[0] weighing the newest
+            (the convention of ``twin.blocks.fir_decimate``), applied per measured channel;
+            None: no filter. Needs a discrete controller.
+
+    Raises:
+        ValueError: ``oversample`` not an integer >= 1, ``prefilter`` not a finite non-empty
+            1-D array, or either of them on a continuous controller.
+        NotImplementedError: oversampling or a prefilter combined with ``delay_s`` > 0 (the
+            analysis does not model an output delay inside the oversampled period).
     """
 
     a: np.ndarray
@@ -69,25 +89,74 @@ class ControllerModel:
     dt_s: float | None = None
     delay_s: float = 0.0
     state_names: tuple[str, ...] = ()
+    oversample: int = 1
+    prefilter: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.oversample, bool) or not isinstance(self.oversample, int | np.integer) or self.oversample < 1:
+            raise ValueError(f"oversample must be an integer >= 1, not {self.oversample!r}")
+        object.__setattr__(self, "oversample", int(self.oversample))
+        if self.prefilter is not None:
+            taps = np.array(self.prefilter, dtype=float)  # a copy: the model stays frozen
+            if taps.ndim != 1 or not len(taps) or not np.all(np.isfinite(taps)):
+                raise ValueError("prefilter must be a non-empty 1-D array of finite taps")
+            taps.flags.writeable = False
+            object.__setattr__(self, "prefilter", taps)
+        if self.oversampled:
+            if self.dt_s is None:
+                raise ValueError("oversample > 1 and prefilter need a discrete controller (dt_s)")
+            if self.delay_s > 0.0:
+                raise NotImplementedError("oversampled sensors with a computational delay (delay_s > 0)")
 
     @staticmethod
-    def static(gain: np.ndarray, measured: np.ndarray, dt_s: float | None = None, delay_s: float = 0.0) -> ControllerModel:
+    def static(
+        gain: np.ndarray,
+        measured: np.ndarray,
+        dt_s: float | None = None,
+        delay_s: float = 0.0,
+        *,
+        oversample: int = 1,
+        prefilter: np.ndarray | None = None,
+    ) -> ControllerModel:
         """A static gain du = gain @ y (no controller states)."""
         gain = np.atleast_2d(np.asarray(gain, float))
         m, p = gain.shape
-        return ControllerModel(np.zeros((0, 0)), np.zeros((0, p)), np.zeros((m, 0)), gain, np.asarray(measured, float), dt_s, delay_s)
+        return ControllerModel(
+            np.zeros((0, 0)), np.zeros((0, p)), np.zeros((m, 0)), gain, np.asarray(measured, float), dt_s, delay_s,
+            oversample=oversample, prefilter=prefilter,
+        )
 
     @property
     def order(self) -> int:
+        """Number of controller states (the oversampled sensor history is not counted)."""
         return self.a.shape[0]
 
-    def discretized(self, dt_s: float, delay_s: float = 0.0) -> ControllerModel:
+    @property
+    def oversampled(self) -> bool:
+        """True where the sensors run faster than the controller or through a prefilter: the
+        sampled loop then carries the sensor history (``twin.analysis.sampled_closed_loop``)."""
+        return self.oversample > 1 or self.prefilter is not None
+
+    @property
+    def taps(self) -> np.ndarray:
+        """The prefilter's taps, newest sample first; [1.0] (the newest sample) without one."""
+        return self.prefilter if self.prefilter is not None else np.ones(1)
+
+    def discretized(
+        self, dt_s: float, delay_s: float = 0.0, *, oversample: int = 1, prefilter: np.ndarray | None = None
+    ) -> ControllerModel:
         """This continuous controller sampled by a zero-order hold at ``dt_s``
-        (scipy.signal.cont2discrete), as a digital implementation of it runs."""
+        (scipy.signal.cont2discrete), as a digital implementation of it runs. A continuous model
+        has no sensor chain of its own (``oversample`` and ``prefilter`` need a discrete one), so
+        the digital implementation's is given here: ``oversample`` samples per period through
+        ``prefilter`` (see the class doc)."""
         if self.dt_s is not None:
             raise ValueError("already discrete")
         phi, gamma = zoh(self.a, self.b, dt_s)
-        return ControllerModel(phi, gamma, self.c, self.d, self.measured, dt_s, delay_s, self.state_names)
+        return ControllerModel(
+            phi, gamma, self.c, self.d, self.measured, dt_s, delay_s, self.state_names,
+            oversample=oversample, prefilter=prefilter,
+        )
 
 
 @dataclass(frozen=True)
