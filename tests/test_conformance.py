@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from twin import ConflictError, Reset, SetMode, SetParams, Simulator, make_rig
-from twin.analysis import checked_operating_point, linearize, sampled_poles, tick_jacobian
+from twin.analysis import checked_operating_point, linearize, nonzero_eigenvalues, sampled_poles, tick_jacobian
 from twin.commands import command_from_dict
 from twin.rigs import RIGS
 from twin.schedule import Schedule, run_schedule
@@ -123,8 +123,12 @@ def test_the_operating_point_is_an_equilibrium_and_the_jacobian_is_right(rig_nam
 def test_the_structural_sampled_loop_is_what_the_simulator_runs(rig_name, mode):
     sim = analysable(rig_name, mode)
     lin = linearize(sim.rig, sim.settings)
-    structural = np.linalg.eigvals(lin.sampled_closed_loop_matrix)
-    measured = np.linalg.eigvals(tick_jacobian(sim.rig, sim.settings))
+    if lin.sampled.oversampled:  # a sensor history: hundreds of exact zeros, deflated on both sides
+        structural = nonzero_eigenvalues(lin.sampled_closed_loop_matrix)
+        measured = nonzero_eigenvalues(tick_jacobian(sim.rig, sim.settings), rtol=1e-6)  # above the differences' noise
+    else:
+        structural = np.linalg.eigvals(lin.sampled_closed_loop_matrix)
+        measured = np.linalg.eigvals(tick_jacobian(sim.rig, sim.settings))
     # Every structural z has its twin in the finite difference of the simulator's own tick; what
     # the finite difference adds beyond them is the controller's exact memory (z = 0) blurred.
     unmatched = list(measured)
@@ -133,7 +137,7 @@ def test_the_structural_sampled_loop_is_what_the_simulator_runs(rig_name, mode):
         assert abs(unmatched[nearest] - z) < 1e-4 + 1e-4 * abs(z), (z, unmatched)
         unmatched.pop(nearest)
     assert all(abs(z) < 1e-3 for z in unmatched)
-    poles = sampled_poles(lin.sampled_closed_loop_matrix, lin.dt_s)
+    poles = sampled_poles(lin.sampled_closed_loop_matrix, lin.dt_s, deflate=lin.sampled.oversampled)
     assert max(p.real for p in poles) < 0
     assert all(abs(p.imag) < math.pi / lin.dt_s + 1e-6 for p in poles)
 

@@ -166,9 +166,9 @@ def damping_constants() -> np.ndarray:
 
 def rotation(theta: np.ndarray) -> np.ndarray:
     """R = Rz(theta_z) Ry(theta_y) Rx(theta_x) (rad)."""
-    cx, sx = math.cos(theta[0]), math.sin(theta[0])
-    cy, sy = math.cos(theta[1]), math.sin(theta[1])
-    cz, sz = math.cos(theta[2]), math.sin(theta[2])
+    cx, sx = np.cos(theta[0]), np.sin(theta[0])
+    cy, sy = np.cos(theta[1]), np.sin(theta[1])
+    cz, sz = np.cos(theta[2]), np.sin(theta[2])
     rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
     ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
     rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
