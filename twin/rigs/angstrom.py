@@ -129,17 +129,16 @@ def _geometry(pose, points, normals, null_gaps, rot, gaps, w):
     ``wrench_directions``)."""
     _rotation(pose[3:6], rot)
     for k in range(points.shape[0]):
-        moved = np.zeros(3)
-        arm = np.zeros(3)
-        for i in range(3):
-            arm[i] = rot[i, 0] * points[k, 0] + rot[i, 1] * points[k, 1] + rot[i, 2] * points[k, 2]
-            moved[i] = pose[i] + arm[i] - points[k, i]
+        px, py, pz = points[k, 0], points[k, 1], points[k, 2]
+        ax = rot[0, 0] * px + rot[0, 1] * py + rot[0, 2] * pz  # the arm R p
+        ay = rot[1, 0] * px + rot[1, 1] * py + rot[1, 2] * pz
+        az = rot[2, 0] * px + rot[2, 1] * py + rot[2, 2] * pz
         n0, n1, n2 = normals[k, 0], normals[k, 1], normals[k, 2]
-        gaps[k] = null_gaps[k] - (n0 * moved[0] + n1 * moved[1] + n2 * moved[2])
+        gaps[k] = null_gaps[k] - (n0 * (pose[0] + ax - px) + n1 * (pose[1] + ay - py) + n2 * (pose[2] + az - pz))
         w[k, 0], w[k, 1], w[k, 2] = n0, n1, n2
-        w[k, 3] = arm[1] * n2 - arm[2] * n1
-        w[k, 4] = arm[2] * n0 - arm[0] * n2
-        w[k, 5] = arm[0] * n1 - arm[1] * n0
+        w[k, 3] = ay * n2 - az * n1
+        w[k, 4] = az * n0 - ax * n2
+        w[k, 5] = ax * n1 - ay * n0
 
 
 @njit(cache=True, nogil=True)
@@ -166,14 +165,15 @@ def _exact_step_matrices(b, mass, h, phi, psi, settle):
         for j in range(6):
             s[i, j] = b[i, j] / (root[i] * root[j])
     lam, q = np.linalg.eigh(s)
+    decay = np.exp(-lam * h)
     for i in range(6):
         for j in range(6):
             p, r, t = 0.0, 0.0, 0.0
             for k in range(6):
-                e = math.exp(-lam[k] * h)
-                p += q[i, k] * e * q[j, k]
-                r += q[i, k] * (1.0 - e) / lam[k] * q[j, k]
-                t += q[i, k] / lam[k] * q[j, k]
+                qq = q[i, k] * q[j, k]
+                p += qq * decay[k]
+                r += qq * (1.0 - decay[k]) / lam[k]
+                t += qq / lam[k]
             phi[i, j] = p * root[j] / root[i]
             psi[i, j] = r * root[j] / root[i]
             settle[i, j] = t / (root[i] * root[j])
@@ -286,6 +286,7 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
     q = state[S_POSE:S_POSE + 6]
     v = state[S_VEL:S_VEL + 6]
     nan = np.nan
+    _geometry(q, points, normals, true_null, rot, gaps, w)  # then kept from each tick's end
     for i in range(n_ticks):
         fault = state[S_FAULT]
         fir_output(state, taps, readings)
@@ -319,7 +320,6 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
         row[C_MODE] = mode
         row[C_FAULT] = fault
         # The plant over the tick: B and the forces frozen at its start, integrated exactly.
-        _geometry(q, points, normals, true_null, rot, gaps, w)
         _damping(gaps, w, constants, b)
         actuator_wrench(currents, gaps, w, model.FORCE_CONSTANT_N_M2_A2, force)
         force[2] -= scalars[K_WEIGHT_TRUE]
@@ -356,10 +356,9 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
                 state[base + m] = state[base + m - DECIMATION]
             for j in range(DECIMATION):
                 state[base + j] = fresh[c, DECIMATION - 1 - j]
-        if fault == 0.0:
-            _geometry(q, points, normals, true_null, rot, gaps, w)
-            if gaps.min() < TOUCHDOWN_GAP_M:
-                fault = raise_flag(fault, FAULT_TOUCHDOWN)
+        _geometry(q, points, normals, true_null, rot, gaps, w)
+        if fault == 0.0 and gaps.min() < TOUCHDOWN_GAP_M:
+            fault = raise_flag(fault, FAULT_TOUCHDOWN)
         if fault != 0.0:
             v[:] = 0.0  # touched down: the platen rests on the frame
         state[S_FAULT] = fault
