@@ -11,10 +11,12 @@ Map of the rig
 Pose q = (x, y, z, theta_x, theta_y, theta_z) of the platen (m, rad; z up), velocity V = q'.
 Plant: M V' = sum_k C (i_k / g_k)^2 w_k - B(q) V - net weight + disturbance (eqs. 1, 6), the
 damping matrix at the instantaneous gaps. Its mechanical time constant is ~16 us, far below the
-45 us sensor period: within a controller tick B and the actuator forces are frozen at the tick's
-start and the 30 sensor periods are integrated exactly for them (the exponential of the damped
-mass, from one symmetric eigendecomposition per tick), which is stable at any step and exact for
-the frozen forces (tests/test_angstrom.py checks it against a fine Radau reference).
+45 us sensor period: within a controller tick B and the actuator forces are frozen at the pose of
+mid-tick (predicted from the tick start's settled velocity B^-1 F) and the 30 sensor periods are
+integrated exactly for them (the exponential of the damped mass, from one symmetric
+eigendecomposition per tick): stable at any step, exact for the frozen forces, second order in
+the motion per tick (tests/test_angstrom.py: within 3e-6 of a Radau reference at the
+controller's largest speed).
 
 Chain (Sec. Controller): the six probes sampled at 22.3 kHz by a 16-bit ADC over +-50 um of gap
 about their nominal 100 um (1.53 nm per code) with white noise (``params.probe_noise_std_m``,
@@ -180,6 +182,17 @@ def _exact_step_matrices(b, mass, h, phi, psi, settle):
 
 
 @njit(cache=True, nogil=True)
+def _loads(pose, currents, disturbance, weight, gaps, w, constants, b, force):
+    """At ``pose`` (its gaps and wrench directions given): the damping matrix into ``b`` and the
+    actuators' pull minus the net weight plus the disturbance into ``force``."""
+    _damping(gaps, w, constants, b)
+    actuator_wrench(currents, gaps, w, model.FORCE_CONSTANT_N_M2_A2, force)
+    force[2] -= weight
+    for j in range(6):
+        force[j] += disturbance[j]
+
+
+@njit(cache=True, nogil=True)
 def actuator_wrench(currents, gaps, w, c_force, out):
     """sum_k C (i_k / g_k)^2 w_k over the 12 actuators (eq. 1), into ``out`` (6)."""
     out[:] = 0.0
@@ -281,7 +294,8 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
     m_gaps, m_w, b, m_b = np.empty(18), np.empty((18, 6)), np.empty((6, 6)), np.empty((6, 6))
     phi, psi, settle = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
     readings, pose_hat, vd, currents, force = np.empty(6), np.empty(6), np.empty(6), np.empty(12), np.empty(6)
-    v_inf, dv, q0 = np.empty(6), np.empty(6), np.empty(6)
+    v_inf, dv, q0, q_mid = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
+    mid_gaps, mid_w = np.empty(18), np.empty((18, 6))
     fresh = np.empty((6, DECIMATION))
     q = state[S_POSE:S_POSE + 6]
     v = state[S_VEL:S_VEL + 6]
@@ -319,19 +333,21 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
         row[C_I:C_I + 12] = currents
         row[C_MODE] = mode
         row[C_FAULT] = fault
-        # The plant over the tick: B and the forces frozen at its start, integrated exactly.
-        _damping(gaps, w, constants, b)
-        actuator_wrench(currents, gaps, w, model.FORCE_CONSTANT_N_M2_A2, force)
-        force[2] -= scalars[K_WEIGHT_TRUE]
-        for j in range(6):
-            force[j] += disturbance[j]
+        # The plant over the tick: B and the forces frozen at the pose of mid-tick (predicted
+        # from the start's settled velocity), the 30 sensor periods integrated exactly for them.
+        _loads(q, currents, disturbance, scalars[K_WEIGHT_TRUE], gaps, w, constants, b, force)
+        v_inf[:] = np.linalg.solve(b, force)
+        for r in range(6):
+            q0[r] = q[r]
+            q_mid[r] = q[r] + 0.5 * DECIMATION * h * v_inf[r]
+        _geometry(q_mid, points, normals, true_null, rot, mid_gaps, mid_w)
+        _loads(q_mid, currents, disturbance, scalars[K_WEIGHT_TRUE], mid_gaps, mid_w, constants, b, force)
         _exact_step_matrices(b, mass, h, phi, psi, settle)
         for r in range(6):
             acc = 0.0
             for j in range(6):
                 acc += settle[r, j] * force[j]
             v_inf[r] = acc
-            q0[r] = q[r]
         for j in range(DECIMATION):
             for c in range(6):  # the probes at this sample (their geometry linear within the tick)
                 g = gaps[12 + c]
