@@ -4,6 +4,7 @@ browser, then the balls scene drawn by Debian's chromium against ``maglev-twin s
 from __future__ import annotations
 
 import io
+import itertools
 import math
 import time
 
@@ -13,11 +14,15 @@ import pytest
 from tests.scene_doubles import FakeHandle, FakeSceneApi
 from tests.test_dashboard import ARTIFACTS, wait_until
 from twin import make_rig
+from twin.rigs import angstrom_model
+from twin.rigs.angstrom import ACTUATOR_ERROR_PATTERN, PROBE_ERROR_PATTERN
+from twin.rigs.angstrom import CHANNELS as ANGSTROM_CHANNELS
 from twin.rigs.balls import BallsParams
 from twin.rigs.lamstf import AXIAL_ARM_M, SENSOR_ARM_M, SUPPORT_Z_M
 from twin.rigs.lamstf_model import LamstfParams, axis_of
 from web.scenes import (
     SCENES,
+    AngstromScene,
     BallsScene,
     LamstfScene,
     NodeState,
@@ -27,6 +32,7 @@ from web.scenes import (
     scene_for,
     signed_current_color,
 )
+from web.scenes.angstrom import platen_attitude
 from web.scenes.base import (
     force_arrow,
     magnify_offset,
@@ -191,13 +197,16 @@ def test_registry_gives_a_scene_per_rig_and_none_for_a_rig_without_one():
     for rig, factory in SCENES.items():
         scene = factory()
         assert isinstance(scene, RigScene), rig
-        assert scene.magnifications[0] == 1.0 and all(m >= 1.0 for m in scene.magnifications)
+        assert 1.0 in scene.magnifications and all(m >= 1.0 for m in scene.magnifications)  # the truth is always offered
         cameras = scene.cameras()
         assert next(iter(cameras)) == "front" and {"side", "close-up"} <= set(cameras)
         for position, look_at in cameras.values():
             assert np.linalg.norm(np.subtract(position, look_at)) > 0.02  # outside viser's near plane
     assert isinstance(scene_for("balls"), BallsScene)
     assert isinstance(scene_for("lamstf"), LamstfScene)
+    assert isinstance(scene_for("angstrom"), AngstromScene)
+    # Rigs whose motion shows at true scale start there; the Angstrom Stage's nm would not.
+    assert scene_for("balls").magnifications[0] == scene_for("lamstf").magnifications[0] == 1.0
 
 
 # ------------------------------------------------------------------------------- balls scene
@@ -517,6 +526,292 @@ def test_lamstf_scene_is_registered_with_its_cameras():
     position, look_at = cameras["side"]
     assert abs(position[0] - look_at[0]) < 1e-12 and position[1] < look_at[1]  # square on the x-z plane, from -y
     assert scene.magnifications[0] == 1.0 and 1000.0 in scene.magnifications
+
+
+# ---------------------------------------------------------------------------- angstrom scene
+ANGSTROM_LIMIT = {"current_limit_a": 1.0}
+ANGSTROM_POSE = ("position/x", "position/y", "position/z", "angle/theta_x", "angle/theta_y", "angle/theta_z")
+ANGSTROM_AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
+
+
+def angstrom_sample(**values: float) -> dict[str, float]:
+    channels = {spec.name: float("nan") for spec in ANGSTROM_CHANNELS}
+    channels.update({k.replace("__", "/"): v for k, v in values.items()})
+    return channels
+
+
+def angstrom_pose(pose, setpoint=None, **values: float) -> dict[str, float]:
+    """Held at ``pose`` (x, y, z m; theta_x..z rad), setpoints ``setpoint`` (None: velocity mode),
+    every actuator at 0.3 A and every probe reading its nominal 100 um."""
+    channels = angstrom_sample(
+        **{f"current__a{k}": 0.3 for k in range(1, 13)}, **{f"measured__c{k}": 100e-6 for k in range(1, 7)}, fault=0.0, alarm=0.0,
+    )
+    channels.update(dict(zip(ANGSTROM_POSE, pose)))
+    if setpoint is not None:
+        channels.update({f"setpoint/{a}": v for a, v in zip(ANGSTROM_AXES, setpoint)})
+    channels.update({k.replace("__", "/"): v for k, v in values.items()})
+    return channels
+
+
+def held(**values: float) -> dict[str, float]:
+    return angstrom_pose((0.0,) * 6, (0.0,) * 6, **values)
+
+
+def drawn_gaps(scene: AngstromScene, channels, params, magnification: float) -> np.ndarray:
+    """(18,) each element's gap as drawn: its drawn null gap minus the drawn platen's closure."""
+    shown = scene.shown(channels, magnification)
+    points, normals = angstrom_model.points(), angstrom_model.normals()
+    moved = np.array(shown.position_m) + np.array([rotate(shown.wxyz, p) for p in points]) - points
+    return scene.gap_scale(magnification) * scene.null_gaps(params) - np.einsum("kj,kj->k", normals, moved)
+
+
+def test_angstrom_actuators_and_probes_face_the_platen_across_their_gaps():
+    scene, api = AngstromScene(), FakeSceneApi()
+    scene.build(api)
+    k = scene.gap_scale(scene.magnifications[0])
+    assert k == 50.0
+    half = np.array(angstrom_model.PLATEN_SIZE_M) / 2
+    for element in angstrom_model.ELEMENTS:
+        p, n = np.array(element.point_m), np.array(element.normal)
+        pad = element.name.startswith("a")
+        node = api.nodes[f"/rig/{'actuators' if pad else 'probes'}/{element.name}"]
+        depth = scene.PAD_DEPTH_M if pad else scene.PROBE_LENGTH_M
+        assert element.nominal_gap_m == (300e-6 if pad else 100e-6)
+        # Local z (a box's depth, a cylinder's axis) along the normal: the face towards the platen.
+        assert rotate(node.kwargs["wxyz"], (0.0, 0.0, 1.0)) == pytest.approx(n, abs=1e-12)
+        face = np.array(node.kwargs["position"]) - 0.5 * depth * n
+        assert face == pytest.approx(p + k * element.nominal_gap_m * n, abs=1e-12)  # across the drawn gap from its point
+        u, v = rotate(node.kwargs["wxyz"], (1.0, 0.0, 0.0)), rotate(node.kwargs["wxyz"], (0.0, 1.0, 0.0))
+        if pad:
+            assert node.kind == "add_box" and node.kwargs["dimensions"] == pytest.approx((0.06, 0.025, depth))
+            corners = [p + a * 0.03 * u + b * 0.0125 * v for a in (-1, 1) for b in (-1, 1)]
+        else:
+            assert node.kind == "add_cylinder" and node.kwargs["radius"] == 0.01
+            corners = [p + 0.01 * (a * u + b * v) for a, b in ((1, 0), (-1, 0), (0, 1), (0, -1))]
+        assert all(np.all(np.abs(c) <= half + 1e-12) for c in corners), element.name  # its footprint on the platen's face
+        assert api.nodes[f"{node.name}/label"].kwargs["text"] == element.name
+    # No two footprints on a face overlap (sampled).
+    footprints = {}
+    for element in angstrom_model.ELEMENTS:
+        node = api.nodes[f"/rig/{'actuators' if element.name.startswith('a') else 'probes'}/{element.name}"]
+        u, v = rotate(node.kwargs["wxyz"], (1.0, 0.0, 0.0)), rotate(node.kwargs["wxyz"], (0.0, 1.0, 0.0))
+        footprints[element.name] = (np.array(element.point_m), u, v, element.normal)
+
+    def inside(name: str, q: np.ndarray) -> bool:
+        p, u, v, _ = footprints[name]
+        a, b = float((q - p) @ u), float((q - p) @ v)
+        return (abs(a) < 0.03 and abs(b) < 0.0125) if name.startswith("a") else math.hypot(a, b) < 0.01
+
+    for name, (p, u, v, n) in footprints.items():
+        samples = [p + a * u + b * v for a in np.linspace(-0.03, 0.03, 13) for b in np.linspace(-0.0125, 0.0125, 6)] if name.startswith("a") else \
+            [p + 0.01 * (math.cos(t) * u + math.sin(t) * v) for t in np.linspace(0, 2 * math.pi, 24)] + [p]
+        for other, (_, _, _, m) in footprints.items():
+            if other != name and m == n:
+                assert not any(inside(other, q) for q in samples), (name, other)
+    # True scale: the true gaps; with the plant's null-gap errors, where the plant has its faces.
+    nodes = scene.nodes(held(), ANGSTROM_LIMIT, 1.0)
+    p, n = np.array(angstrom_model.ELEMENTS[6].point_m), np.array(angstrom_model.ELEMENTS[6].normal)  # a7, under the platen
+    assert nodes["/rig/actuators/a7"].position == pytest.approx(p + (300e-6 + 0.5 * scene.PAD_DEPTH_M) * n, abs=1e-12)
+    errors = {"actuator_null_gap_error_m": 20e-6, "probe_null_gap_error_m": -10e-6}
+    nodes = scene.nodes(held(), errors, 1e4)
+    true_null = angstrom_model.nominal_gaps() + np.concatenate([20e-6 * ACTUATOR_ERROR_PATTERN, -10e-6 * PROBE_ERROR_PATTERN])
+    for i, element in enumerate(angstrom_model.ELEMENTS):
+        pad = element.name.startswith("a")
+        position = nodes[f"/rig/{'actuators' if pad else 'probes'}/{element.name}"].position
+        depth = scene.PAD_DEPTH_M if pad else scene.PROBE_LENGTH_M
+        assert position == pytest.approx(np.array(element.point_m) + (50 * true_null[i] + 0.5 * depth) * np.array(element.normal), abs=1e-12)
+    # The bottom plate is under the bottom pads' faces (no coplanar faces), the frame 30 x 30 x 20 cm.
+    base = api.nodes["/rig/frame/base"].kwargs
+    assert base["position"][2] + base["dimensions"][2] / 2 < -(0.04 + 50 * 330e-6)
+    assert base["position"][2] - base["dimensions"][2] / 2 == pytest.approx(-0.10)
+    outline = api.nodes["/rig/frame/outline"].kwargs["points"]
+    assert outline.shape == (12, 2, 3) and np.abs(outline).max(axis=(0, 1)) == pytest.approx([0.15, 0.15, 0.10])
+
+
+def test_angstrom_actuator_colours_follow_their_currents():
+    scene = AngstromScene()
+    currents = {f"current__a{k}": 0.1 * (k - 1) for k in range(1, 13)}  # 0 .. 1.1 A
+    nodes = scene.nodes(held(**currents), ANGSTROM_LIMIT)
+    reds = []
+    for k in range(1, 13):
+        color = nodes[f"/rig/actuators/a{k}"].color
+        assert color == current_color(0.1 * (k - 1), 1.0)
+        reds.append(color[0] - color[2])
+    assert reds == sorted(reds) and reds[0] < 0 < reds[-1]  # blue at 0 A through to red at the limit
+    assert nodes["/rig/actuators/a12"].color == nodes["/rig/actuators/a11"].color  # saturates beyond the limit
+    assert scene.nodes(held(**currents), {"current_limit_a": 2.0})["/rig/actuators/a6"].color == current_color(0.5, 2.0)
+    assert scene.nodes(held(**currents), {})["/rig/actuators/a6"].color == current_color(0.5, 1.0)  # the default limit
+    assert scene.nodes(held(**currents), {"current_limit_a": float("nan")})["/rig/actuators/a6"].color == current_color(0.5, 1.0)
+    grey = scene.nodes(held(current__a4=float("nan")), ANGSTROM_LIMIT)["/rig/actuators/a4"].color
+    assert grey == scene.COLORS["absent"] and grey[0] == grey[1] == grey[2]  # no current known: neither blue nor red
+
+
+def test_angstrom_platen_is_posed_rz_ry_rx_at_true_scale():
+    scene, api = AngstromScene(), FakeSceneApi()
+    scene.build(api)
+    assert api.nodes["/rig/platen"].kwargs["dimensions"] == (0.17, 0.17, 0.08)
+    for angles in ((0.0, 0.0, 0.0), (2e-4, -1e-4, 3e-4), (0.3, -0.2, 0.5)):
+        q = platen_attitude(*angles)
+        for v in ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.3, -0.4, 0.5)):
+            assert rotate(q, v) == pytest.approx(angstrom_model.rotation(np.array(angles)) @ v, abs=1e-12)
+    pose = (1e-6, -2e-6, 3e-6, 2e-4, -1e-4, 3e-4)
+    nodes = scene.nodes(angstrom_pose(pose, (0.0,) * 6), ANGSTROM_LIMIT, 1.0)
+    assert nodes["/rig/platen"].position == pytest.approx(pose[:3], abs=1e-15)
+    assert rotate(nodes["/rig/platen"].wxyz, (0.0, 0.0, 1.0)) == pytest.approx(angstrom_model.rotation(np.array(pose[3:])) @ (0, 0, 1), abs=1e-12)
+    assert drawn_gaps(scene, angstrom_pose(pose, (0.0,) * 6), {}, 1.0) == pytest.approx(angstrom_model.gaps(np.array(pose)), abs=1e-12)
+    assert nodes["/rig/platen"].color == scene.COLORS["platen"]
+
+
+def test_angstrom_magnifies_the_offsets_about_the_setpoint_and_clamps_them():
+    scene = AngstromScene()
+    setpoint = (10e-6, -5e-6, 2e-6, 0.0, 50e-6, -100e-6)
+    error = (50e-9, 0.0, -20e-9, 0.0, 0.5e-6, 0.0)
+    channels = angstrom_pose(tuple(s + e for s, e in zip(setpoint, error)), setpoint)
+    sp_q = platen_attitude(*setpoint[3:])
+
+    def turned(q) -> np.ndarray:  # the drawn rotation from the setpoint attitude, rad
+        return np.array(rotvec_from_quat(quat_multiply(q, (sp_q[0], -sp_q[1], -sp_q[2], -sp_q[3]))))
+
+    nodes = scene.nodes(channels, ANGSTROM_LIMIT, 1e4)
+    assert nodes["/rig/platen"].position == pytest.approx((10e-6 + 0.5e-3, -5e-6, 2e-6 - 0.2e-3), abs=1e-12)
+    true_turn = turned(platen_attitude(*(s + e for s, e in zip(setpoint[3:], error[3:]))))
+    assert turned(nodes["/rig/platen"].wxyz) == pytest.approx(1e4 * true_turn, abs=1e-9)  # 5 mrad about y
+    ghost = nodes["/rig/ghost"]  # the setpoint is not magnified
+    assert ghost.position == pytest.approx(setpoint[:3]) and ghost.wxyz == pytest.approx(sp_q)
+    text = scene.caption(channels, 1e4)
+    assert "x10000" in text and "gaps x50" in text and "clamped" not in text
+    # x100000: 5 mm of x would be drawn, cut to 2 mm keeping the direction; 50 mrad cut to 10 mrad.
+    limit_m, limit_rad = scene.limits(1e5)
+    assert (limit_m, limit_rad) == pytest.approx((2e-3, 10e-3))
+    shown = scene.shown(channels, 1e5)
+    assert np.subtract(shown.position_m, setpoint[:3]) == pytest.approx((2e-3, 0.0, -0.8e-3), abs=1e-12)
+    assert turned(shown.wxyz) == pytest.approx(true_turn / np.abs(true_turn).max() * 10e-3, abs=1e-9)
+    assert shown.clamped == ("position", "attitude")
+    assert "position and attitude clamped" in scene.caption(channels, 1e5)
+    # x1 is the truth: nothing magnified, the true gaps.
+    shown = scene.shown(channels, 1.0)
+    assert shown.position_m == pytest.approx(tuple(s + e for s, e in zip(setpoint[:3], error[:3])), abs=1e-15)
+    assert shown.gap_scale == 1.0 and shown.clamped == () and "true scale" in scene.caption(channels, 1.0)
+    assert "10 mm = 1 µm offset" in scene.nodes(channels, ANGSTROM_LIMIT, 1e4)["/rig/ruler/label"].text
+    assert scene.nodes(channels, ANGSTROM_LIMIT, 1.0)["/rig/ruler/label"].text == "10 mm"
+
+
+def test_angstrom_drawn_platen_never_meets_the_drawn_frame():
+    # Setpoints at the travel's corners, errors of 100 um and 600 urad the other way (beyond the
+    # travel), the null gaps at their extremes: every drawn film keeps over a quarter of its
+    # drawn null gap, the platen's corners stay in the drawn cavity.
+    scene = AngstromScene()
+    corners = np.array(angstrom_model.PLATEN_SIZE_M) / 2 * np.array(list(itertools.product((-1, 1), repeat=3)))
+    rng = np.random.default_rng(3)
+    for params in ({}, {"actuator_null_gap_error_m": 30e-6, "probe_null_gap_error_m": 20e-6}, {"actuator_null_gap_error_m": -30e-6, "probe_null_gap_error_m": -20e-6}):
+        for magnification in scene.magnifications:
+            if magnification == 1.0:
+                continue
+            k = scene.gap_scale(magnification)
+            cavity = np.array(scene.cavity_size(magnification)) / 2
+            for signs in itertools.product((-1.0, 1.0), repeat=6):
+                setpoint = rng.choice((-1.0, 1.0), 6) * (50e-6, 50e-6, 50e-6, 300e-6, 300e-6, 300e-6)
+                pose = setpoint - np.array(signs) * (100e-6, 100e-6, 100e-6, 600e-6, 600e-6, 600e-6)
+                channels = angstrom_pose(tuple(pose), tuple(setpoint))
+                gaps = drawn_gaps(scene, channels, params, magnification)
+                assert np.all(gaps > 0.25 * k * scene.null_gaps(params)), (magnification, signs)
+                shown = scene.shown(channels, magnification)
+                drawn = np.array(shown.position_m) + np.array([rotate(shown.wxyz, c) for c in corners])
+                assert np.all(np.abs(drawn) < cavity)
+    # Velocity mode: no setpoints, magnified about the nominal pose, within the same bounds.
+    far = angstrom_pose((50e-6, -50e-6, 50e-6, 3e-4, -3e-4, 3e-4), None)
+    assert np.all(drawn_gaps(scene, far, {}, 1e4) > 0.25 * 50 * angstrom_model.nominal_gaps())
+
+
+def test_angstrom_velocity_mode_is_magnified_about_the_nominal_pose():
+    scene = AngstromScene()
+    channels = angstrom_pose((100e-9, 0.0, -50e-9, 0.0, 0.0, 0.2e-6), None, mode=1.0)
+    nodes = scene.nodes(channels, ANGSTROM_LIMIT, 1e4)
+    assert nodes["/rig/platen"].position == pytest.approx((1e-3, 0.0, -0.5e-3), abs=1e-12)
+    assert rotvec_from_quat(nodes["/rig/platen"].wxyz) == pytest.approx((0.0, 0.0, 2e-3), abs=1e-12)
+    assert not nodes["/rig/ghost"].visible and nodes["/rig/platen"].visible
+    text = scene.caption(channels, 1e4)
+    assert "from nominal: x +100.0 nm" in text and "about the nominal pose" in text
+    assert scene.shown(angstrom_pose((5e-6, 0.0, 0.0, 0.0, 0.0, 0.0), None), 1e4).clamped == ("position",)  # 50 mm: cut to 2 mm
+
+
+def test_angstrom_probes_and_gauges_show_the_gaps():
+    scene, api = AngstromScene(), FakeSceneApi()
+    scene.build(api)
+    channels = held(measured__c1=100e-6, measured__c2=80e-6, measured__c3=150e-6, measured__c5=float("nan"))
+    nodes = scene.nodes(channels, ANGSTROM_LIMIT)
+    bars = np.array(nodes["/rig/gauges/bars"].points)
+    assert bars.shape == (4, 2, 3)  # c1, c2, c4, c6; c3 is at its range's end, c5 absent
+    assert bars[:, 0, 0] == pytest.approx([scene.gauge_x(k) for k in (1, 2, 4, 6)])
+    heights = bars[:, 1, 2] - bars[:, 0, 2]
+    assert heights == pytest.approx([40e-3, 32e-3, 40e-3, 40e-3])  # 400 m per m: 100 um is 40 mm
+    (bar,) = nodes["/rig/gauges/at_range"].points
+    assert bar[0][0] == pytest.approx(scene.gauge_x(3)) and bar[1][2] - bar[0][2] == pytest.approx(60e-3)
+    assert nodes["/rig/probes/c3"].color == scene.COLORS["at_range"] and nodes["/rig/probes/c1"].color == scene.COLORS["probe"]
+    nominal = api.nodes["/rig/gauges/nominal"].kwargs["points"]
+    assert nominal[0, 0, 2] - scene.GAUGE_ORIGIN_M[2] == pytest.approx(40e-3)
+    assert api.nodes["/rig/gauges/marks/nominal"].kwargs["text"] == "100 µm"
+    assert not scene.nodes(held(measured__c3=100e-6), ANGSTROM_LIMIT)["/rig/gauges/at_range"].points
+    assert scene.gauge_x(6) - 0.01 > 0.15  # beside the frame
+
+
+def test_angstrom_caption_gives_the_offsets_in_nm_and_urad_and_the_touchdown():
+    scene = AngstromScene()
+    setpoint = (1e-6, 0.0, 0.0, 0.0, 0.0, 10e-6)
+    channels = angstrom_pose((1e-6 + 0.4e-9, -2.5e-6, 3e-9, 0.01e-6, -0.002e-6, 10e-6), setpoint)
+    text = scene.caption(channels, 1.0)
+    assert "from setpoint: x +0.4 nm, y -2.500 µm, z +3.0 nm" in text
+    assert "θx +0.010 µrad, θy -0.002 µrad, θz +0.000 µrad" in text and "true scale" in text
+    assert "x +0.0 nm" in scene.caption(held(position__x=-1e-12), 1.0)  # no "-0.0"
+    assert "touchdown" in scene.caption(held(fault=1.0), 1e4) and "touchdown" not in scene.caption(held(), 1e4)
+    assert scene.nodes(held(fault=1.0), ANGSTROM_LIMIT)["/rig/platen"].color == scene.COLORS["touchdown"]
+    assert "current limited" in scene.caption(held(alarm=1.0), 1.0) and "probe at range" in scene.caption(held(alarm=2.0), 1.0)
+    assert "no platen" in scene.caption(angstrom_sample(), 1e4)
+
+
+def test_angstrom_scene_builds_every_node_it_moves_and_survives_any_sample():
+    scene, api = AngstromScene(), FakeSceneApi()
+    handles = scene.build(api)
+    assert api.nodes["/rig/ghost"].kind == "add_line_segments"  # an outline, not a coincident mesh
+    inf, nan = float("inf"), float("nan")
+    samples = (
+        held(), angstrom_sample(), {}, held(position__z=inf), held(angle__theta_y=nan), held(setpoint__z=nan), held(fault=nan, alarm=nan),
+        held(current__a2=nan, measured__c4=nan), angstrom_sample(setpoint__x=0.0), held(measured__c1=-1.0), held(angle__theta_x=1e3),
+    )
+    for channels in samples:
+        for params in (ANGSTROM_LIMIT, {}, {"current_limit_a": nan}, {"current_limit_a": 0.0}, {"actuator_null_gap_error_m": nan}):
+            for magnification in scene.magnifications:
+                nodes = scene.nodes(channels, params, magnification)
+                assert set(nodes) <= set(handles)
+                scene.apply(handles, channels, params, magnification)
+                assert isinstance(scene.caption(channels, magnification), str)
+    poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz", "points")]
+    assert poses and all(np.all(np.isfinite(v)) for v in poses)
+    assert not scene.nodes(angstrom_sample(), ANGSTROM_LIMIT)["/rig/platen"].visible
+    assert not scene.nodes(held(setpoint__y=nan), ANGSTROM_LIMIT)["/rig/ghost"].visible
+    assert scene.nodes(held(setpoint__y=nan), ANGSTROM_LIMIT)["/rig/platen"].visible
+    # A still stage: nothing assigned the second time.
+    scene.apply(handles, held(), ANGSTROM_LIMIT, 1e4)
+    for h in api.nodes.values():
+        h.assigned.clear()
+    scene.apply(handles, held(), ANGSTROM_LIMIT, 1e4)
+    assert not any(h.assigned for h in api.nodes.values())
+
+
+def test_angstrom_scene_is_registered_with_its_cameras():
+    assert isinstance(SCENES["angstrom"](), AngstromScene)
+    scene = scene_for("angstrom")
+    assert isinstance(scene, AngstromScene)
+    cameras = scene.cameras()
+    assert list(cameras) == ["front", "side", "top", "close-up"]
+    position, look_at = cameras["close-up"]
+    assert np.linalg.norm(np.subtract(position, look_at)) < 0.2 and look_at[1] == pytest.approx(-0.085)  # at the -y face
+    position, look_at = cameras["side"]
+    assert abs(position[1] - look_at[1]) < 1e-12 and position[0] < -0.15  # square on the y-z plane, from -x
+    position, _ = cameras["front"]
+    assert position[1] < -0.15 and position[2] > 0.1  # from the front, above the frame
+    # The default shows nm-sized motion (100 nm as 1 mm); x1, the truth, is offered.
+    assert scene.magnifications[0] == 1e4 and {1.0, 1e3, 1e5} <= set(scene.magnifications)
 
 
 # --------------------------------------------------------------------------- in a real browser

@@ -36,6 +36,7 @@ def _lazy(target: str) -> Callable[[], RigScene]:
 
 
 SCENES: dict[str, Callable[[], RigScene]] = {
+    "angstrom": _lazy("web.scenes.angstrom:AngstromScene"),
     "balls": _lazy("web.scenes.balls:BallsScene"),
     "lamstf": _lazy("web.scenes.lamstf:LamstfScene"),
 }
@@ -50,6 +51,10 @@ def scene_for(rig: str) -> RigScene | None:
 
 
 def __getattr__(name: str) -> Any:  # ``from web.scenes import BallsScene`` without importing it eagerly
+    if name == "AngstromScene":
+        from web.scenes.angstrom import AngstromScene
+
+        return AngstromScene
     if name == "BallsScene":
         from web.scenes.balls import BallsScene
 
@@ -62,6 +67,6 @@ def __getattr__(name: str) -> Any:  # ``from web.scenes import BallsScene`` with
 
 
 __all__ = [
-    "SCENES", "BallsScene", "LamstfScene", "NodeState", "RigScene", "apply_nodes", "current_color", "magnify_offset", "magnify_pose",
+    "SCENES", "AngstromScene", "BallsScene", "LamstfScene", "NodeState", "RigScene", "apply_nodes", "current_color", "magnify_offset", "magnify_pose",
     "magnify_position", "magnify_rotation", "magnify_value", "scene_for", "signed_current_color",
 ]
