@@ -152,9 +152,13 @@ def test_the_tick_integration_matches_a_fine_radau_reference():
     currents = block.data[:, [sim.info.channel_index(f"current/a{k}") for k in range(1, 13)]]
     x, dt = start, 1.0 / TICK_RATE_HZ
     worst = 0.0
+    def rhs(s: np.ndarray, held: np.ndarray) -> np.ndarray:
+        return plant_rhs(s, held, null, mass)
+
     for k in range(len(block) - 1):
-        sol = solve_ivp(lambda _t, s: plant_rhs(s, currents[k], null, mass), (0, dt), x, method="Radau", rtol=1e-9, atol=1e-15,
-                        jac=lambda _t, s: complex_step_jacobian(lambda xx, uu: plant_rhs(xx, uu, null, mass), s, currents[k])[0])
+        held = currents[k]
+        sol = solve_ivp(lambda _t, s, i=held: rhs(s, i), (0, dt), x, method="Radau", rtol=1e-9, atol=1e-15,
+                        jac=lambda _t, s, i=held: complex_step_jacobian(rhs, s, i)[0])
         x = sol.y[:, -1]
         worst = max(worst, np.abs(x[:3] - block.data[k + 1, :3]).max())
     moved = np.abs(block.data[-1, :3] - block.data[0, :3]).max()

@@ -12,7 +12,7 @@ from twin.commands import short_repr
 from twin.errors import ValidationError
 from twin.rig import Rig
 
-RIGS: dict[str, str] = {"balls": "twin.rigs.balls:BallsRig", "lamstf": "twin.rigs.lamstf:LamstfRig"}
+RIGS: dict[str, str] = {"balls": "twin.rigs.balls:BallsRig", "lamstf": "twin.rigs.lamstf:LamstfRig", "angstrom": "twin.rigs.angstrom:AngstromRig"}
 DEFAULT_RIG = "balls"
 
 
