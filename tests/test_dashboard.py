@@ -350,3 +350,35 @@ def test_lamstf_in_the_browser_plots_fill_the_scene_draws_and_a_design_frequency
     finally:
         dashboard.close()
         runtime.stop()
+
+
+def test_angstrom_in_the_browser_plots_fill_and_a_target_typed_in_nm_reaches_the_twin(browser):
+    """The Angstrom Stage as a user meets it: the platen in its frame, plots that fill, a target
+    typed in nm, the auto mode's sub-mode switches listed as events; no console error."""
+    from playwright.sync_api import expect
+
+    from server.runtime import Runtime
+    from tests.service import free_port
+    from web.dashboard import Dashboard
+
+    runtime = Runtime("angstrom", twin_id="angstrom-dash")
+    runtime.start()
+    dashboard = Dashboard(runtime, port=free_port())
+    errors: list[str] = []
+    try:
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors, ready_label="x [nm]")
+        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
+        titles = [p["title"] for p in plot_state(page)]
+        assert "x position and setpoint [nm]" in titles
+        type_number(page, "x [nm]", "150")
+        assert wait_until(lambda: runtime.latest()["settings"]["setpoint.x"] == pytest.approx(150e-9), 30)
+        assert wait_until(lambda: abs(runtime.latest()["channels"]["position/x"] - 150e-9) < 5e-9, 30)
+        assert canvas_busy_fraction(page) > 0.02  # the frame and the platen are drawn
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "dashboard-angstrom.png"))
+        expect(page.get_by_text("angstrom", exact=True).first).to_be_visible()
+        page.close()
+        assert dashboard.updates > 0 and not errors, errors
+    finally:
+        dashboard.close()
+        runtime.stop()

@@ -159,7 +159,7 @@ def test_a_barrage_of_bad_requests_changes_nothing_and_the_twin_keeps_running(sv
 
 def test_rigs_catalog_lists_channels_modes_gains_and_travel(svc):
     rigs = {r["name"]: r for r in svc.get("/rigs")}
-    assert set(rigs) == {"balls", "lamstf"}
+    assert set(rigs) == {"balls", "lamstf", "angstrom"}
     balls = rigs["balls"]
     assert balls["tick_rate_hz"] == 1000.0
     assert {"name": "current/coil", "unit": "A"}.items() <= {**balls["channels"][12]}.items()

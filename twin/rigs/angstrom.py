@@ -243,7 +243,8 @@ def linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, con
     """Eqs. (9)-(10): F_d = B_hat(q_hat) V_d + the net weight, the six pairs' net forces
     u = P^-1 F_d, each pair preloaded (F+ = p + u/2, F- = p - u/2, clipped at 0), then
     i = g_hat sqrt(F / C_hat) with the model's gaps at q_hat, and the DAC (``ideal``: not
-    quantized). Returns whether a demand was clipped (a pair at zero or the amplifier limit)."""
+    quantized). A pair asked for more than twice its preload lets its other side go to zero (the
+    force is still exact). Returns whether a current demand was beyond the amplifier's limit."""
     _geometry(pose_hat, points, normals, model_null, rot, gaps, w)
     _damping(gaps, w, constants, b)
     force = np.zeros(6)
@@ -259,10 +260,10 @@ def linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, con
         for j in range(6):
             u += pair_map[p, j] * force[j]
         plus, minus = preload + 0.5 * u, preload - 0.5 * u
-        if minus < 0.0:
-            plus, minus, clipped = u, 0.0, True
+        if minus < 0.0:  # beyond the preload one side lets go: the pair's force is still u
+            plus, minus = u, 0.0
         elif plus < 0.0:
-            plus, minus, clipped = 0.0, -u, True
+            plus, minus = 0.0, -u
         for k, f in ((pair_elements[p, 0], plus), (pair_elements[p, 1], minus)):
             demand = gaps[k] * math.sqrt(f / c_hat)
             clipped = clipped or demand > i_max
@@ -448,7 +449,7 @@ VELOCITY = ModeSpec(
 )
 
 CHANNELS = (
-    *(ChannelSpec(f"position/{a}", "m", f"platen {a} from the nominal pose", display="µm") for a in AXES[:3]),
+    *(ChannelSpec(f"position/{a}", "m", f"platen {a} from the nominal pose", display="nm") for a in AXES[:3]),
     *(ChannelSpec(f"angle/{a}", "rad", f"platen rotation {a}", display="µrad") for a in AXES[3:]),
     *(ChannelSpec(f"velocity/{a}", "m/s", f"platen velocity along {a}", display="µm/s") for a in AXES[:3]),
     *(ChannelSpec(f"rate/{a}", "rad/s", f"platen rate about {a[-1]}", display="µrad/s") for a in AXES[3:]),
@@ -461,7 +462,7 @@ CHANNELS = (
     *(ChannelSpec(f"submode/{a}", "1", f"{a}: 0 constant velocity, 1 position control", levels=("velocity", "position")) for a in AXES),
     ChannelSpec("mode", "1", "controller mode index: 0 position, 1 velocity, 2 auto"),
     ChannelSpec("fault", "1", "latched fault bits: 1 touchdown (RigInfo.faults)"),
-    ChannelSpec("alarm", "1", "alarm bits: 1 a current or a pair clipped, 2 a probe at the end of its ADC range"),
+    ChannelSpec("alarm", "1", "alarm bits: 1 a current clipped at the amplifier's limit, 2 a probe at the end of its ADC range"),
 )
 assert len(CHANNELS) == len(C)
 
@@ -500,7 +501,7 @@ INFO = RigInfo(
     disturbances=DISTURBANCES,
     faults=(FlagSpec("touchdown", "touchdown: a film closed below 5 um, the platen rests on the frame; amplifiers off"),),
     alarms=(
-        FlagSpec("current_limited", "a demanded force needs a current outside 0..limit or a pair below zero (clipped)"),
+        FlagSpec("current_limited", "a demanded force needs a current beyond the amplifier's limit (clipped)"),
         FlagSpec("probe_at_range", "a probe reading at the end of its +-50 um ADC range"),
     ),
     max_speed=20.0,
