@@ -140,6 +140,10 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         poles = ", ".join(f"{re:.4g}{im:+.4g}j" for re, im in report[key])
         print(f"{key.replace('_', ' ') + ' (rad/s):':30s} {poles}")
     print(f"analytic vs finite-difference Jacobian: relative error {report['jacobian_relative_error']:.2e}")
+    if "damping_matrix" in report:
+        print("damping matrix at the operating point (N s/m, N s, N m s/rad by block):")
+        for row in report["damping_matrix"]:
+            print("  " + " ".join(f"{v:11.4g}" for v in row))
     for key, rows in report.items():  # Table 4 style: natural frequency and damping per pole pair
         if key.endswith("_frequency_damping"):
             print(f"{key.replace('_', ' ')} (rad/s, damping): " + ", ".join(f"{f:.2f}/{z:.3f}" for f, z in rows))

@@ -199,3 +199,12 @@ def test_bad_input_is_refused_and_changes_nothing():
         assert caught.value.field == field
     sim.run(1)
     assert sim.settings == before
+
+
+def test_analyze_on_the_command_line_prints_the_damping_matrix():
+    import subprocess
+    import sys
+
+    text = subprocess.run([sys.executable, "-m", "server.cli", "analyze", "--rig", "angstrom"], capture_output=True, text=True, check=True).stdout
+    assert "damping matrix at the operating point" in text and "1.925e+05" in text  # b_xx at the nominal gaps
+    assert "sampled closed loop poles" in text
