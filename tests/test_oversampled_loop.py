@@ -320,3 +320,19 @@ def test_discretized_takes_the_sensor_chain_and_the_model_checks_it():
     assert delayed.delay_s == 0.2 * PERIOD and not delayed.oversampled
     assert sampled_closed_loop(np.zeros((1, 1)), np.ones((1, 1)), ControllerModel.static(
         np.ones((1, 1)), np.ones((1, 1)), PERIOD, 0.2 * PERIOD)).shape == (2, 2)  # [x, u held]
+
+
+def test_the_kernel_fir_blocks_are_a_decimating_convolution():
+    """``fir_push`` / ``fir_output`` (the shift register the Angstrom kernel runs): pushing a
+    period of N samples and reading once equals np.convolve's output at every N-th sample."""
+    from twin.blocks import fir_decimator_taps, fir_output, fir_push
+
+    taps = fir_decimator_taps(100, 30)
+    signal = np.random.default_rng(4).standard_normal(30 * 20)
+    history = np.zeros(100)
+    outputs = []
+    for k in range(20):
+        fir_push(history, signal[30 * k:30 * (k + 1)])
+        outputs.append(fir_output(history, taps))
+    full = np.convolve(signal, taps)[: len(signal)]
+    assert np.allclose(outputs, full[29::30], rtol=1e-12, atol=1e-14)

@@ -48,19 +48,26 @@ def has_flag(bits: float, bit: int) -> bool:
 
 
 @njit(cache=True, nogil=True)
-def fir_decimate(history: np.ndarray, head: int, samples: np.ndarray, taps: np.ndarray) -> tuple[float, int]:
-    """Polyphase FIR decimation of one channel: push ``samples`` (one decimation period) into the
-    circular ``history`` (len(taps) long; ``head`` is the slot of the oldest sample) and return the
-    filter's output at the last of them, with the new head. Only the output that is kept is
-    computed: len(taps) multiply-adds per decimation period instead of per input sample."""
-    n = len(taps)
-    for x in samples:
-        history[head] = x
-        head = (head + 1) % n
+def fir_push(history: np.ndarray, samples: np.ndarray) -> None:
+    """Push one decimation period's ``samples`` (oldest first) into a FIR's ``history`` (newest
+    first, len(taps) long), in place: a shift register, so that each entry keeps its meaning from
+    period to period (the analysis takes the history as states: ``ControllerModel.prefilter``)."""
+    n, m = len(history), len(samples)
+    for k in range(n - 1, m - 1, -1):
+        history[k] = history[k - m]
+    for j in range(min(m, n)):
+        history[j] = samples[m - 1 - j]
+
+
+@njit(cache=True, nogil=True)
+def fir_output(history: np.ndarray, taps: np.ndarray) -> float:
+    """The FIR's output over ``history`` (newest first; ``taps[0]`` weighs the newest sample).
+    Called once per decimation period, it is a polyphase decimator: len(taps) multiply-adds per
+    output kept instead of per input sample."""
     acc = 0.0
-    for k in range(n):  # taps[0] weighs the newest sample
-        acc += taps[k] * history[(head - 1 - k) % n]
-    return acc, head
+    for k in range(len(taps)):
+        acc += taps[k] * history[k]
+    return acc
 
 
 # ------------------------------------------------------------------------------ design helpers

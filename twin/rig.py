@@ -71,7 +71,7 @@ class ControllerModel:
         state_names: names of the controller states, for reports.
         oversample: sensor samples per controller period (>= 1; > 1 needs a discrete controller).
         prefilter: FIR anti-alias taps over the sensor samples, taps[0] weighing the newest
-            (the convention of ``twin.blocks.fir_decimate``), applied per measured channel;
+            (the convention of ``twin.blocks.fir_output``), applied per measured channel;
             None: no filter. Needs a discrete controller.
 
     Raises:

@@ -41,7 +41,7 @@ import math
 import numpy as np
 from numba import njit
 
-from twin.blocks import fir_decimator_taps, quantize, raise_flag
+from twin.blocks import fir_decimator_taps, fir_output, fir_push, quantize, raise_flag
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
@@ -272,15 +272,11 @@ def linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, con
 
 
 @njit(cache=True, nogil=True)
-def fir_output(state, taps, out):
-    """The FIR's output per probe channel over the history as it stands (newest first)."""
+def probe_filter_outputs(state, taps, out):
+    """The FIR's output per probe channel over its history in ``state`` (newest first)."""
     n = taps.shape[0]
     for c in range(6):
-        acc = 0.0
-        base = S_FIR + c * n
-        for m in range(n):
-            acc += taps[m] * state[base + m]
-        out[c] = acc
+        out[c] = fir_output(state[S_FIR + c * n:S_FIR + (c + 1) * n], taps)
 
 
 @njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
@@ -304,7 +300,7 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
     _geometry(q, points, normals, true_null, rot, gaps, w)  # then kept from each tick's end
     for i in range(n_ticks):
         fault = state[S_FAULT]
-        fir_output(state, taps, readings)
+        probe_filter_outputs(state, taps, readings)
         for r in range(6):
             acc = 0.0
             for j in range(6):
@@ -367,12 +363,8 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
                     dvel += phi[r, a] * dv[a]
                 q[r] += h * v_inf[r] + dq
                 v[r] = v_inf[r] + dvel
-        for c in range(6):  # the history, newest first: the tick's samples in front
-            base = S_FIR + c * n_taps
-            for m in range(n_taps - 1, DECIMATION - 1, -1):
-                state[base + m] = state[base + m - DECIMATION]
-            for j in range(DECIMATION):
-                state[base + j] = fresh[c, DECIMATION - 1 - j]
+        for c in range(6):  # the tick's samples into each probe's history
+            fir_push(state[S_FIR + c * n_taps:S_FIR + (c + 1) * n_taps], fresh[c])
         _geometry(q, points, normals, true_null, rot, gaps, w)
         if fault == 0.0 and gaps.min() < TOUCHDOWN_GAP_M:
             fault = raise_flag(fault, FAULT_TOUCHDOWN)
@@ -588,7 +580,7 @@ class AngstromRig(Rig):
     def estimated_pose(self, state: np.ndarray) -> np.ndarray:
         """The controller's pose estimate from its FIR history (m, rad)."""
         readings = np.empty(6)
-        fir_output(state, self._taps, readings)
+        probe_filter_outputs(state, self._taps, readings)
         return self._pose_map @ (-readings)
 
     def on_mode_change(self, state: np.ndarray, settings: Settings) -> tuple[np.ndarray, Settings]:
