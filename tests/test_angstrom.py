@@ -82,16 +82,20 @@ def test_fig_9_half_nanometre_steps_and_the_noise_through_a_1_hz_filter():
     resolved because the noise dithers it and the FIR, the loop and the 1 Hz filter average it."""
     sim = twin("position", seed=3)
     sim.run_for(1.0)
-    steady = one_hz(sim.run_for(10.0).column("position/x"))[3 * 743:]
-    sigma = steady.std()
+    quiet = sim.run_for(60.0)
+    # Expected for y, read by one probe (c1): the noise's density, sqrt(2 / 22.3 kHz) x 4.2 nm =
+    # 0.040 nm/sqrt(Hz), through the 1 Hz filter and the 5 Hz loop (noise bandwidth (pi/2) 5/6 Hz):
+    # 0.046 nm. x is read by two probes (c2, c3), so its noise is 1/sqrt(2) of that.
+    sigma = one_hz(quiet.column("position/y"))[3 * 743:].std()
+    sigma_x = one_hz(quiet.column("position/x"))[3 * 743:].std()
     levels = []
     for k in range(1, 5):
         sim.submit_settings({"setpoint.x": 0.5e-9 * k})
         x = one_hz(sim.run_for(2.0).column("position/x"))
         levels.append(x[-370:].mean())
     steps = np.diff(levels)
-    print(f"noise through 1 Hz: {sigma * 1e9:.3f} nm (paper: about 0.05 nm); steps {np.round(steps * 1e9, 3)} nm; ADC code {2 * PROBE_RANGE_M / 65536 * 1e9:.2f} nm")
-    assert 0.02e-9 < sigma < 0.1e-9
+    print(f"noise through 1 Hz: y {sigma * 1e9:.3f} nm, x {sigma_x * 1e9:.3f} nm (paper: about 0.05 nm); steps {np.round(steps * 1e9, 3)} nm; ADC code {2 * PROBE_RANGE_M / 65536 * 1e9:.2f} nm")
+    assert 0.035e-9 < sigma < 0.06e-9 and 0.6 < sigma_x / sigma < 0.85
     assert np.all(np.abs(steps - 0.5e-9) < 0.2e-9)
 
 

@@ -463,7 +463,8 @@ PARAMS = (
     SettingSpec(
         "probe_noise_std_m", "m", 0.0, 50 * NM, 4.2 * NM,
         "Choice, derived from the paper's result: white noise of 4.2 nm rms per 22.3 kHz sample (0.040 nm/sqrt(Hz)) "
-        "puts the platen's position through a 1 Hz filter (noise bandwidth pi/2 Hz) at 0.05 nm rms, the paper's figure",
+        "puts an axis read by one probe (y), through a 1 Hz filter and the 5 Hz loop, at 0.046 nm rms, the paper's "
+        "'about 0.05 nm' (x, read by two probes, 0.033 nm; z by three, 0.027 nm)",
         display="nm", resolution=0.1 * NM,
     ),
     SettingSpec("current_limit_a", "A", 0.1, 2.0, 1.0, "Choice: amplifiers of 0..1 A, the low-current region of eq. (1) ('less than about 1 A')"),
