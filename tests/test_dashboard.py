@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import io
 import re
@@ -84,6 +85,24 @@ def wait_until(predicate, timeout=10.0):
             return True
         time.sleep(0.05)
     return False
+
+
+@contextlib.contextmanager
+def live_dashboard(rig: str, twin_id: str):
+    """A live runtime on ``rig`` with its dashboard in this process, on a free port; both stopped
+    afterwards. Yields (runtime, dashboard)."""
+    from server.runtime import Runtime
+    from tests.service import free_port
+    from web.dashboard import Dashboard
+
+    runtime = Runtime(rig, twin_id=twin_id)
+    runtime.start()
+    dashboard = Dashboard(runtime, port=free_port())
+    try:
+        yield runtime, dashboard
+    finally:
+        dashboard.close()
+        runtime.stop()
 
 
 def type_number(page, label: str, text: str) -> None:
@@ -235,18 +254,12 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
     are hidden, not removed, so no update in flight lands on a removed plot."""
     from playwright.sync_api import expect
 
-    from server.runtime import Runtime
-    from tests.service import free_port
     from twin.rigs import RIGS
-    from web.dashboard import Dashboard
     from web.plots import plot_specs
 
     monkeypatch.setitem(RIGS, "sceneless", "tests.rig_doubles:SceneLessRig")
-    runtime = Runtime("balls", twin_id="sceneless")
-    runtime.start()
-    dashboard = Dashboard(runtime, port=free_port())
     errors: list[str] = []
-    try:
+    with live_dashboard("balls", "sceneless") as (runtime, dashboard):
         page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", throttle=4.0, errors=errors)
         assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         plots_per_rig = len(plot_specs(runtime.info.as_dict()["channels"]))
@@ -260,9 +273,6 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
         assert runtime.info.name == "sceneless"
         page.close()
         assert dashboard.updates > 0 and not errors, errors
-    finally:
-        dashboard.close()
-        runtime.stop()
 
 
 def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
@@ -322,15 +332,8 @@ def test_the_dashboard_command_serves_a_remote_twin_and_stops_on_ctrl_c(served):
 def test_lamstf_in_the_browser_plots_fill_the_scene_draws_and_a_design_frequency_moves_its_gains(browser):
     """The LAMSTF rig as a user meets it: the cylinder over its coils, a plot per axis that
     fills, the pitch setpoint typed in mrad, omega_z typed and P_z following; no console error."""
-    from server.runtime import Runtime
-    from tests.service import free_port
-    from web.dashboard import Dashboard
-
-    runtime = Runtime("lamstf", twin_id="lamstf-dash")
-    runtime.start()
-    dashboard = Dashboard(runtime, port=free_port())
     errors: list[str] = []
-    try:
+    with live_dashboard("lamstf", "lamstf-dash") as (runtime, dashboard):
         page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors, ready_label="theta_y [mrad]")
         assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         titles = [p["title"] for p in plot_state(page)]
@@ -347,25 +350,15 @@ def test_lamstf_in_the_browser_plots_fill_the_scene_draws_and_a_design_frequency
         page.screenshot(path=str(ARTIFACTS / "dashboard-lamstf.png"))
         page.close()
         assert dashboard.updates > 0 and not errors, errors
-    finally:
-        dashboard.close()
-        runtime.stop()
 
 
 def test_angstrom_in_the_browser_plots_fill_and_a_target_typed_in_nm_reaches_the_twin(browser):
     """The Angstrom Stage as a user meets it: the platen in its frame, plots that fill, a target
-    typed in nm, the auto mode's sub-mode switches listed as events; no console error."""
+    typed in nm that the platen reaches; no console error."""
     from playwright.sync_api import expect
 
-    from server.runtime import Runtime
-    from tests.service import free_port
-    from web.dashboard import Dashboard
-
-    runtime = Runtime("angstrom", twin_id="angstrom-dash")
-    runtime.start()
-    dashboard = Dashboard(runtime, port=free_port())
     errors: list[str] = []
-    try:
+    with live_dashboard("angstrom", "angstrom-dash") as (runtime, dashboard):
         page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors, ready_label="x [nm]")
         assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         titles = [p["title"] for p in plot_state(page)]
@@ -379,6 +372,3 @@ def test_angstrom_in_the_browser_plots_fill_and_a_target_typed_in_nm_reaches_the
         expect(page.get_by_text("angstrom", exact=True).first).to_be_visible()
         page.close()
         assert dashboard.updates > 0 and not errors, errors
-    finally:
-        dashboard.close()
-        runtime.stop()

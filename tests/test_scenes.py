@@ -489,6 +489,20 @@ def test_lamstf_caption_gives_the_offsets_in_um_and_mrad():
     assert "no element" in scene.caption(lamstf_sample(), 10.0)
 
 
+def exercise(scene, api, handles, samples, params_list) -> None:
+    """Every sample, with every params, at every magnification: the scene moves only nodes it
+    built, always has a caption, and every pose it assigns is finite."""
+    for channels in samples:
+        for params in params_list:
+            for magnification in scene.magnifications:
+                nodes = scene.nodes(channels, params, magnification)
+                assert set(nodes) <= set(handles)
+                scene.apply(handles, channels, params, magnification)
+                assert isinstance(scene.caption(channels, magnification), str)
+    poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz", "points")]
+    assert poses and all(np.all(np.isfinite(v)) for v in poses)
+
+
 def test_lamstf_scene_builds_every_node_it_moves_and_survives_any_sample():
     scene = LamstfScene()
     api = FakeSceneApi()
@@ -499,15 +513,7 @@ def test_lamstf_scene_builds_every_node_it_moves_and_survives_any_sample():
         levitated(), lamstf_sample(), {}, levitated(position__z=inf), levitated(angle__theta_y=nan), levitated(setpoint__z=nan),
         levitated(current__coil2=nan, fault=nan, alarm=nan), lamstf_sample(setpoint__z=0.0), levitated(measured__s1=nan),
     )
-    for channels in samples:
-        for params in (LIMIT, {}, {"current_limit_a": nan}, {"current_limit_a": 0.0}):
-            for magnification in scene.magnifications:
-                nodes = scene.nodes(channels, params, magnification)
-                assert set(nodes) <= set(handles)
-                scene.apply(handles, channels, params, magnification)
-                assert isinstance(scene.caption(channels, magnification), str)
-    poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz", "points")]
-    assert poses and all(np.all(np.isfinite(v)) for v in poses)
+    exercise(scene, api, handles, samples, (LIMIT, {}, {"current_limit_a": nan}, {"current_limit_a": 0.0}))
     assert not scene.nodes(lamstf_sample(), LIMIT)["/rig/element"].visible
     assert not scene.nodes(levitated(setpoint__x=nan), LIMIT)["/rig/ghost"].visible
     assert scene.nodes(levitated(setpoint__x=nan), LIMIT)["/rig/element"].visible
@@ -778,15 +784,7 @@ def test_angstrom_scene_builds_every_node_it_moves_and_survives_any_sample():
         held(), angstrom_sample(), {}, held(position__z=inf), held(angle__theta_y=nan), held(setpoint__z=nan), held(fault=nan, alarm=nan),
         held(current__a2=nan, measured__c4=nan), angstrom_sample(setpoint__x=0.0), held(measured__c1=-1.0), held(angle__theta_x=1e3),
     )
-    for channels in samples:
-        for params in (ANGSTROM_LIMIT, {}, {"current_limit_a": nan}, {"current_limit_a": 0.0}, {"actuator_null_gap_error_m": nan}):
-            for magnification in scene.magnifications:
-                nodes = scene.nodes(channels, params, magnification)
-                assert set(nodes) <= set(handles)
-                scene.apply(handles, channels, params, magnification)
-                assert isinstance(scene.caption(channels, magnification), str)
-    poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz", "points")]
-    assert poses and all(np.all(np.isfinite(v)) for v in poses)
+    exercise(scene, api, handles, samples, (ANGSTROM_LIMIT, {}, {"current_limit_a": nan}, {"current_limit_a": 0.0}, {"actuator_null_gap_error_m": nan}))
     assert not scene.nodes(angstrom_sample(), ANGSTROM_LIMIT)["/rig/platen"].visible
     assert not scene.nodes(held(setpoint__y=nan), ANGSTROM_LIMIT)["/rig/ghost"].visible
     assert scene.nodes(held(setpoint__y=nan), ANGSTROM_LIMIT)["/rig/platen"].visible
