@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from server.logger import add_log_parser
-from twin.errors import TwinError
+from twin.errors import TwinError, ValidationError
 from twin.rigs import DEFAULT_RIG, RIGS
 
 
@@ -153,6 +153,43 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from server.sweeps import heat_map, run_sweep, write_csv
+    from twin.sweep import SweepSpec, parse_axis
+
+    data: dict[str, Any] = json.loads(Path(args.spec).read_text()) if args.spec else {}
+    if args.schedule:
+        data = {**json.loads(Path(args.schedule).read_text()), **data}
+    if args.rig:
+        data["rig"] = args.rig
+    data.setdefault("rig", DEFAULT_RIG)
+    if args.duration is not None:
+        data["duration_s"] = args.duration
+    data.setdefault("duration_s", 2.0)
+    if args.seed is not None:
+        data["seed"] = args.seed
+    data["settings"] = {**(data.get("settings") or {}), **parse_assignments(args.set or [])}
+    data["grid"] = {**(data.get("grid") or {}), **dict(parse_axis(text) for text in args.grid or [])}
+    if args.analyze:
+        data["analyze"] = True
+    spec = SweepSpec.from_dict(data)
+    if args.heatmap and len(spec.axes) != 2:
+        raise ValidationError("heatmap", f"a heat map needs a grid of two axes, this one has {len(spec.axes)}")
+    bar = ProgressBar(f"sweep {spec.count} runs", enabled=not args.quiet)
+    started = time.perf_counter()
+    rows = run_sweep(spec, workers=args.workers, scheduler=args.scheduler, progress=bar)
+    bar.close()
+    wall = time.perf_counter() - started
+    write_csv(rows, Path(args.out))
+    if args.heatmap:
+        heat_map(spec, rows, args.metric, Path(args.heatmap))
+    if not args.quiet:
+        settled = sum(1 for r in rows if r.get("settled") is True)
+        refused = sum(1 for r in rows if "refused" in r)
+        print(f"{len(rows)} runs in {wall:.1f} s ({len(rows) / wall:.1f} runs/s): {settled} settled, {refused} refused; wrote {args.out}")
+    return 0
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from server.service import ServiceSettings, serve
 
@@ -254,6 +291,23 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--set", action="append", metavar="NAME=VALUE", help="setting, e.g. mode=indirect")
     analyze.add_argument("--json", action="store_true", help="machine-readable output")
     analyze.set_defaults(func=cmd_analyze)
+
+    sweep = sub.add_parser("sweep", help="a grid (or list, or random samples) of batch runs, one row of metrics each, on every core or a Dask cluster")
+    sweep.add_argument("--spec", help="JSON sweep spec (twin/sweep.py documents it); the flags below add to it")
+    sweep.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")
+    sweep.add_argument("--grid", action="append", metavar="NAME=LO:HI:N", help="a grid axis, e.g. gains.k1=20:150:131 (or NAME=V1,V2,...)")
+    sweep.add_argument("--set", action="append", metavar="NAME=VALUE", help="a setting of every run")
+    sweep.add_argument("--schedule", help="JSON schedule file: the base run's commands")
+    sweep.add_argument("--duration", type=float, default=None, help="simulated seconds per run (default 2)")
+    sweep.add_argument("--seed", type=int, default=None, help="noise seed of every run (default 0)")
+    sweep.add_argument("--analyze", action="store_true", help="also the closed-loop poles and the operating point of each point")
+    sweep.add_argument("--workers", type=int, default=None, help="local processes (default: every core)")
+    sweep.add_argument("--scheduler", help="run on a Dask distributed cluster, e.g. tcp://HOST:8786")
+    sweep.add_argument("--out", required=True, help="CSV file")
+    sweep.add_argument("--heatmap", help="PNG of a metric over a 2-D grid")
+    sweep.add_argument("--metric", default="settled", help="the heat map's metric (a column of the CSV; default settled)")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    sweep.set_defaults(func=cmd_sweep)
 
     add_log_parser(sub)
     return parser

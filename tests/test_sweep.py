@@ -1,0 +1,99 @@
+"""Sweeps: validated before anything runs, deterministic wherever a point runs (this process, a
+local pool, a Dask cluster on loopback), and the CLI's CSV and heat map."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from server.sweeps import run_sweep
+from twin import ValidationError
+from twin.sweep import SweepSpec, run_point
+
+BASE = {"rig": "balls", "duration_s": 0.6, "seed": 3}
+GRID = {**BASE, "grid": {"gains.k1": "60:140:3", "setpoint.z1": [0.0165, 0.0175]}, "points": [{"gains.k1": 30.0, "setpoint.z1": 0.0185}]}
+
+
+@pytest.mark.parametrize("spec,field", [
+    ({**BASE, "grid": {"gains.k9": "1:2:3"}}, "grid.gains.k9"),
+    ({**BASE, "grid": {"gain.k1": "1:2:3"}}, "grid.gain.k1"),
+    ({**BASE, "grid": {}}, "grid"),
+    ({**BASE, "grid": {"gains.k1": []}}, "grid.gains.k1"),
+    ({**BASE, "grid": {"gains.k1": "20:150:0"}}, "grid.gains.k1"),
+    ({**BASE, "grid": {"gains.k1": "20:150:1000", "setpoint.z1": "0.016:0.019:1000"}}, "grid"),
+    ({**BASE, "grid": {"gains.k1": "nan:150:3"}}, "grid.gains.k1"),
+    ({**BASE, "grid": {"gains.k1": [20, float("inf")]}}, "grid.gains.k1[1]"),
+    ({**BASE, "grid": {"gains.k1": "20:500:3"}}, "grid.gains.k1"),  # beyond the gain's range
+    ({**BASE, "settings": {"mode": "indirect"}, "grid": {"setpoint.z1": "0.016:0.017:3"}}, "grid.setpoint.z1"),  # derived there
+    ({**BASE, "points": [{}]}, "points[0]"),
+    ({**BASE, "random": {"n": 10, "ranges": {"params.sensor_noise_std_m": [0, 1]}}}, "random.ranges.params.sensor_noise_std_m"),
+    ({**BASE, "duration_s": -1, "grid": {"gains.k1": "20:150:3"}}, "duration_s"),
+])
+def test_bad_specs_are_refused_naming_the_field_before_anything_runs(spec, field):
+    with pytest.raises(ValidationError) as caught:
+        SweepSpec.from_dict(spec)
+    assert caught.value.field == field
+
+
+def test_a_grid_is_the_product_then_the_list_then_the_random_samples():
+    spec = SweepSpec.from_dict({**GRID, "random": {"n": 4, "seed": 2, "ranges": {"gains.k2": [1.0, 5.0]}}})
+    points = spec.settings_points()
+    assert spec.count == len(points) == 3 * 2 + 1 + 4
+    assert points[:2] == [{"gains.k1": 60.0, "setpoint.z1": 0.0165}, {"gains.k1": 60.0, "setpoint.z1": 0.0175}]
+    assert points[6] == {"gains.k1": 30.0, "setpoint.z1": 0.0185}
+    assert all(1.0 <= p["gains.k2"] <= 5.0 for p in points[7:])
+    assert SweepSpec.from_dict({**GRID, "random": {"n": 4, "seed": 2, "ranges": {"gains.k2": [1.0, 5.0]}}}).settings_points() == points
+
+
+def same_rows(a: list[dict], b: list[dict]) -> bool:
+    def norm(v):
+        return "nan" if isinstance(v, float) and np.isnan(v) else v
+    return [{k: norm(v) for k, v in r.items()} for r in a] == [{k: norm(v) for k, v in r.items()} for r in b]
+
+
+def test_the_same_rows_in_this_process_on_a_local_pool_and_point_by_point():
+    spec = SweepSpec.from_dict(GRID)
+    alone = [run_point(spec.base, p) for p in spec.settings_points()]
+    assert same_rows(run_sweep(spec, workers=1), alone)
+    assert same_rows(run_sweep(spec, workers=2), alone)
+    # The Fig. 7 band: K1 = 30 A/m at 18.5 mm cannot hold the PM; 100 A/m at 17.5 mm does.
+    by_point = {(r["gains.k1"], r["setpoint.z1"]): r for r in alone}
+    assert by_point[(30.0, 0.0185)]["settled"] is False and by_point[(100.0, 0.0175)]["settled"] is True
+    assert by_point[(100.0, 0.0175)]["peak_current_a"] > 0.0
+
+
+def test_the_same_rows_on_a_dask_cluster_on_loopback():
+    from distributed import LocalCluster
+
+    spec = SweepSpec.from_dict(GRID)
+    alone = [run_point(spec.base, p) for p in spec.settings_points()]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        rows = run_sweep(spec, scheduler=cluster.scheduler_address)
+    assert same_rows(rows, alone)
+
+
+def test_analysis_columns_where_asked():
+    spec = SweepSpec.from_dict({**BASE, "grid": {"gains.k1": [100.0, 125.0]}, "analyze": True})
+    rows = run_sweep(spec, workers=1)
+    assert all(r["max_re_pole"] < 0 and "equilibrium/z1" in r for r in rows)
+
+
+def test_the_cli_writes_the_rows_and_a_heat_map(tmp_path):
+    out, png = tmp_path / "sweep.csv", tmp_path / "map.png"
+    done = subprocess.run(
+        [sys.executable, "-m", "server.cli", "sweep", "--rig", "balls", "--duration", "0.5", "--grid", "gains.k1=40:140:3",
+         "--grid", "setpoint.z1=0.0165,0.0185", "--out", str(out), "--heatmap", str(png), "--workers", "2"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = list(csv.DictReader(out.open()))
+    assert len(rows) == 6 and rows[0]["gains.k1"] == "40.0" and "settling_s/z1" in rows[0]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    assert "6 runs" in done.stdout
+    bad = subprocess.run([sys.executable, "-m", "server.cli", "sweep", "--grid", "gains.k9=1:2:3", "--out", str(out)], capture_output=True, text=True)
+    assert bad.returncode == 2 and "grid.gains.k9" in bad.stderr and "Traceback" not in bad.stderr

@@ -1,0 +1,280 @@
+"""Parameter sweeps: a grid (or a list, or seeded random samples) of settings, each point a batch
+twin run from one base schedule, each run summarized as one row of metrics.
+
+The spec (JSON, or ``maglev-twin sweep`` flags)::
+
+    {"rig": "balls", "duration_s": 2.0, "seed": 0, "settings": {"mode": "single"},
+     "commands": [...],                                   # a schedule's, optional
+     "grid": {"gains.k1": "20:150:131", "setpoint.z1": [0.016, 0.017, 0.018]},
+     "points": [{"gains.k1": 100}],                       # or a list of points
+     "random": {"n": 200, "seed": 1, "ranges": {"params.sensor_noise_std_m": [0, 3e-5]}},
+     "analyze": true}
+
+A grid axis is ``"lo:hi:n"`` (n values, ends included) or a list. The points are the grid's
+product, then the list, then the random samples (uniform in each range, from their own seed).
+Everything is validated against the rig's catalog before anything runs (errors name the field,
+``grid.gains.k1``); a point the rig refuses at run time (no equilibrium) gives a row that says so.
+This module is pure (no processes): ``server.sweeps`` runs the points on a pool or a cluster.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from twin.analysis import analyze
+from twin.commands import check_value, short_repr
+from twin.errors import TwinError, ValidationError
+from twin.rigs import make_rig
+from twin.schedule import Schedule, run_schedule
+from twin.simulator import Simulator
+
+MAX_POINTS = 100_000
+"""The largest sweep accepted (a 100 x 100 grid is 10,000 points)."""
+SETTLE_FRACTION = 0.02
+"""The settling band: 2 % of an axis's step (``run_metrics``)."""
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    """A validated sweep.
+
+    Attributes:
+        base: the base schedule as JSON data (rig, duration_s, seed, settings, commands).
+        axes: grid axes, dotted name -> values (their product is swept).
+        points: explicit points (dotted settings), swept after the grid.
+        random: Monte-Carlo samples, swept last.
+        analyze: also run ``analyze`` at each point (poles, operating point).
+    """
+
+    base: Mapping[str, Any]
+    axes: tuple[tuple[str, tuple[float, ...]], ...] = ()
+    points: tuple[Mapping[str, Any], ...] = ()
+    random: tuple[Mapping[str, float], ...] = ()
+    analyze: bool = False
+
+    @property
+    def count(self) -> int:
+        """Number of runs."""
+        grid = math.prod(len(v) for _, v in self.axes) if self.axes else 0
+        return grid + len(self.points) + len(self.random)
+
+    def settings_points(self) -> list[dict[str, Any]]:
+        """Every point's dotted settings, in sweep order."""
+        out: list[dict[str, Any]] = []
+        if self.axes:
+            names = [n for n, _ in self.axes]
+            for values in itertools.product(*(v for _, v in self.axes)):
+                out.append(dict(zip(names, values)))
+        out += [dict(p) for p in self.points]
+        out += [dict(p) for p in self.random]
+        return out
+
+    @staticmethod
+    def from_dict(data: Mapping[str, Any], *, max_points: int = MAX_POINTS) -> SweepSpec:
+        """Parse and validate; errors name the field and nothing runs.
+
+        Raises:
+            ValidationError: a malformed spec, an unknown or unsettable name, an empty or
+                non-finite axis, a value outside a setting's range, or more than ``max_points``.
+        """
+        if not isinstance(data, Mapping):
+            raise ValidationError("sweep", "expected a JSON object")
+        base = {k: data[k] for k in ("rig", "duration_s", "seed", "settings", "commands") if k in data}
+        schedule = Schedule.from_dict(base)  # the base run itself must be valid
+        rig = make_rig(schedule.rig)
+        mode = schedule.settings.get("mode", rig.info.default_mode)
+        axes = []
+        grid = data.get("grid") or {}
+        if not isinstance(grid, Mapping):
+            raise ValidationError("grid", "expected an object of dotted name: values")
+        for name, raw in grid.items():
+            values = _axis_values(f"grid.{name}", raw)
+            for value in (values[0], values[-1]) if values else ():
+                _check(rig, mode, f"grid.{name}", name, value)
+            axes.append((str(name), values))
+        points = data.get("points") or []
+        if not isinstance(points, list):
+            raise ValidationError("points", "expected a list of objects of dotted settings")
+        for i, point in enumerate(points):
+            if not isinstance(point, Mapping) or not point:
+                raise ValidationError(f"points[{i}]", "expected a non-empty object of dotted settings")
+            for name, value in point.items():
+                _check(rig, mode, f"points[{i}].{name}", name, value)
+        samples = _random_points(rig, mode, data.get("random"))
+        spec = SweepSpec(schedule_data(schedule), tuple(axes), tuple(points), tuple(samples), bool(data.get("analyze", False)))
+        if spec.count == 0:
+            raise ValidationError("grid", "the sweep has no points: give a grid, points or random samples")
+        if spec.count > max_points:
+            raise ValidationError("grid", f"{spec.count:,} points is more than the {max_points:,} a sweep may have")
+        return spec
+
+
+def schedule_data(schedule: Schedule) -> dict[str, Any]:
+    """A schedule as the JSON data ``Schedule.from_dict`` reads."""
+    from twin.commands import command_to_dict
+
+    return {
+        "rig": schedule.rig, "duration_s": schedule.duration_s, "seed": schedule.seed, "settings": dict(schedule.settings),
+        "commands": [{"t": t, **command_to_dict(c)} for t, c in schedule.commands],
+    }
+
+
+def parse_axis(text: str) -> tuple[str, Any]:
+    """``"gains.k1=20:150:131"`` or ``"gains.k1=1,2,5"`` -> (name, raw values) for ``grid``."""
+    name, sep, values = text.partition("=")
+    if not sep or not name.strip():
+        raise ValidationError("grid", f"expected NAME=LO:HI:N or NAME=V1,V2,..., got {short_repr(text)}")
+    if ":" in values:
+        return name.strip(), values
+    try:
+        return name.strip(), [float(v) for v in values.split(",") if v.strip()]
+    except ValueError:
+        raise ValidationError(f"grid.{name.strip()}", f"expected numbers, got {short_repr(values)}") from None
+
+
+def _axis_values(field_name: str, raw: Any) -> tuple[float, ...]:
+    if isinstance(raw, str):
+        parts = raw.split(":")
+        if len(parts) != 3:
+            raise ValidationError(field_name, f"expected LO:HI:N, got {short_repr(raw)}")
+        try:
+            lo, hi, n = float(parts[0]), float(parts[1]), float(parts[2])
+        except ValueError:
+            raise ValidationError(field_name, f"expected LO:HI:N numbers, got {short_repr(raw)}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValidationError(field_name, f"bounds must be finite, got {lo:g} and {hi:g}")
+        if n != int(n) or n < 1:
+            raise ValidationError(field_name, f"the number of values must be a whole number >= 1, got {parts[2]}")
+        if n > MAX_POINTS:
+            raise ValidationError(field_name, f"{int(n):,} values is more than the {MAX_POINTS:,} a sweep may have")
+        return tuple(float(v) for v in np.linspace(lo, hi, int(n)))
+    if isinstance(raw, list):
+        if not raw:
+            raise ValidationError(field_name, "the axis has no values")
+        values = []
+        for k, v in enumerate(raw):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValidationError(f"{field_name}[{k}]", f"must be a finite number, got {short_repr(v)}")
+            values.append(float(v))
+        return tuple(values)
+    raise ValidationError(field_name, f"expected LO:HI:N or a list of numbers, got {short_repr(raw)}")
+
+
+def _check(rig: Any, mode: str, field_name: str, name: Any, value: Any) -> None:
+    """``name`` is a setting the sweep may set and ``value`` is in its range."""
+    group, _, short = str(name).partition(".")
+    if name == "mode":
+        if value not in rig.info.mode_names:
+            raise ValidationError(field_name, f"unknown mode {short_repr(value)}; known: {', '.join(rig.info.mode_names)}")
+        return
+    if group == "params":
+        spec = next((p for p in rig.info.params if p.name == short), None)
+    elif group in ("setpoint", "gains"):
+        spec = rig.info.setting_spec(mode, group, short)
+    else:
+        raise ValidationError(field_name, "unknown setting; expected mode, setpoint.<axis>, gains.<name> or params.<name>")
+    if spec is None:
+        raise ValidationError(field_name, f"{rig.info.name} in mode {mode} has no such setting")
+    if spec.derived:
+        raise ValidationError(field_name, f"is derived by the rig, not set: {spec.description}")
+    try:
+        check_value(field_name, value, spec)
+    except ValidationError as error:
+        raise ValidationError(field_name, error.message) from None
+
+
+def _random_points(rig: Any, mode: str, raw: Any) -> list[dict[str, float]]:
+    if not raw:
+        return []
+    if not isinstance(raw, Mapping):
+        raise ValidationError("random", "expected {n, seed, ranges}")
+    n = raw.get("n")
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_POINTS:
+        raise ValidationError("random.n", f"must be a whole number in [1, {MAX_POINTS:,}], got {short_repr(n)}")
+    seed = raw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValidationError("random.seed", f"must be a whole number >= 0, got {short_repr(seed)}")
+    ranges = raw.get("ranges")
+    if not isinstance(ranges, Mapping) or not ranges:
+        raise ValidationError("random.ranges", "expected an object of dotted name: [lo, hi]")
+    bounds = {}
+    for name, pair in ranges.items():
+        where = f"random.ranges.{name}"
+        values = _axis_values(where, pair)
+        if len(values) != 2:
+            raise ValidationError(where, "expected [lo, hi]")
+        for value in values:
+            _check(rig, mode, where, name, value)
+        bounds[str(name)] = values
+    rng = np.random.default_rng(seed)
+    draws = rng.uniform(0.0, 1.0, size=(n, len(bounds)))
+    return [{name: lo + (hi - lo) * float(u) for (name, (lo, hi)), u in zip(bounds.items(), row)} for row in draws]
+
+
+# ------------------------------------------------------------------------------------- one run
+def run_point(base: Mapping[str, Any], point: Mapping[str, Any], with_analysis: bool = False) -> dict[str, Any]:
+    """One point of a sweep: the base schedule with the point's settings, run in batch; a row of
+    its metrics (the point's settings first). Deterministic: the same point gives the same row
+    wherever it runs."""
+    row: dict[str, Any] = dict(point)
+    data = {**base, "settings": {**(base.get("settings") or {}), **point}}
+    try:
+        schedule = Schedule.from_dict(data)
+    except TwinError as error:  # the rig refuses this combination (no equilibrium, a conflict)
+        row["refused"] = f"{error.field}: {error.message}"
+        return row
+    block, events, sim = run_schedule(schedule)
+    row.update(run_metrics(block, events, sim))
+    if with_analysis:
+        try:
+            report = analyze(sim.rig, Simulator(sim.rig, settings=schedule.settings).settings)
+            row["max_re_pole"] = max(re for re, _ in report["closed_loop_poles"])
+            row["max_re_sampled_pole"] = max(re for re, _ in report["sampled_closed_loop_poles"])
+            for name, value in report["operating_point"].items():
+                row[f"equilibrium/{name}"] = value
+        except TwinError as error:
+            row["analysis"] = f"{error.field}: {error.message}"
+    return row
+
+
+def run_metrics(block: Any, events: list, sim: Any) -> dict[str, Any]:
+    """Per run: settled or not, fault (and when), peak current; per axis (the ``error/<axis>``
+    channels): the steady-state error e_ss (mean over the last 10 %), the overshoot beyond it (as a
+    fraction of the step from the first error to e_ss) and the settling time (s): after it the
+    error stays within a band of e_ss (2 % of the step, or 4 noise sigmas of the last 10 %,
+    whichever is larger). Settled: every axis settles before its last 10 %, no fault, and no alarm
+    at the end (a body pinned to a stop is at rest, not settled)."""
+    out: dict[str, Any] = {}
+    t = block.t_s - block.t_s[0]
+    tail = max(2, len(block) // 10)
+    settled = True
+    for i, name in enumerate(block.channels):
+        if not name.startswith("error/"):
+            continue
+        e = block.data[:, i]
+        if not np.all(np.isfinite(e)):
+            continue  # an axis the mode does not have
+        axis = name.split("/", 1)[1]
+        steady = float(np.mean(e[-tail:]))
+        step = float(e[0]) - steady
+        band = max(SETTLE_FRACTION * float(np.max(np.abs(e - steady))), 4.0 * float(np.std(e[-tail:])), 1e-15)
+        outside = np.flatnonzero(np.abs(e - steady) > band)
+        settling = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else (0.0 if not len(outside) else math.nan)
+        out[f"steady_error/{axis}"] = steady
+        out[f"overshoot/{axis}"] = float(max(0.0, np.max(-np.sign(step) * (e - steady))) / abs(step)) if step != 0.0 else 0.0
+        out[f"settling_s/{axis}"] = settling
+        settled = settled and math.isfinite(settling) and settling <= t[-tail]
+    currents = [i for i, name in enumerate(block.channels) if name.startswith("current/")]
+    out["peak_current_a"] = float(np.max(np.abs(block.data[:, currents]))) if currents else math.nan
+    faults = [e for e in events if e.kind == "fault" and e.data.get("raised")]
+    out["fault"] = sim.fault
+    out["fault_t_s"] = float(faults[0].t_s) if faults else math.nan
+    out["alarm"] = ", ".join(sim.alarms)  # at the end: a body on a stop has not settled
+    out["settled"] = bool(settled and not sim.fault and not sim.alarms)
+    return out
