@@ -19,6 +19,7 @@ from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, Stric
 from server.experiments import ExperimentManager
 from server.records import csv_text
 from server.runtime import Runtime
+from server.sweeps import SweepManager
 from twin import (
     ConflictError,
     Reset,
@@ -71,21 +72,25 @@ SCHEDULE_EXAMPLE = {
     "rig": "balls", "duration_s": 2.0, "settings": {"params.sensor_noise": False},
     "commands": [{"t": 0.5, "setpoint": {"z1": 0.0175}}],
 }
+SWEEP_EXAMPLE = {"rig": "balls", "duration_s": 2.0, "grid": {"gains.k1": "20:150:14", "setpoint.z1": "0.016:0.019:7"}}
 
 
 def _error(status: int, field: str, message: str) -> JSONResponse:
     return JSONResponse({"detail": f"{field}: {message}", "field": field, "message": message}, status_code=status)
 
 
-def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str | None = None, lifespan: Any = None) -> FastAPI:
+def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str | None = None, lifespan: Any = None,
+               sweeps: SweepManager | None = None) -> FastAPI:
     """The FastAPI app over a runtime and an experiment manager.
 
     Args:
         runtime: the live twin.
         experiments: where ``POST /experiments`` runs.
+        sweeps: where ``POST /sweeps`` runs (default: a new manager).
         token: if set, every write endpoint requires ``Authorization: Bearer <token>``.
         lifespan: the service's lifespan (owns everything long-lived).
     """
+    sweeps = sweeps or SweepManager()
     app = FastAPI(
         title="maglev-twin",
         description="Digital twin of magnetic-levitation rigs. Units are SI (m, A, N, s, rad).",
@@ -199,6 +204,21 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         if experiment is None:
             return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
         return experiment.summary()
+
+    @api.post("/sweeps", dependencies=write, responses=ERRORS, status_code=202)
+    def post_sweep(body: Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spec (twin/sweep.py format)")]) -> Any:
+        return sweeps.submit(body)
+
+    @api.get("/sweeps")
+    def list_sweeps() -> list[dict[str, Any]]:
+        return sweeps.list()
+
+    @api.get("/sweeps/{sweep_id}", responses={404: {"model": ErrorBody}})
+    def get_sweep(sweep_id: str) -> Any:
+        summary = sweeps.summary(sweep_id)
+        if summary is None:
+            return _error(404, "sweep_id", f"no sweep {sweep_id!r}")
+        return summary
 
     @api.get("/experiments/{experiment_id}/data", response_class=PlainTextResponse, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
     def get_experiment_data(experiment_id: str) -> Any:

@@ -30,6 +30,7 @@ def run_sweep(
     workers: int | None = None,
     scheduler: str | None = None,
     progress: Callable[[float], None] | None = None,
+    mp_context: Any = None,
 ) -> list[dict[str, Any]]:
     """Every point of ``spec``, its rows in sweep order.
 
@@ -37,6 +38,7 @@ def run_sweep(
         workers: local processes (default: every core); 1 runs in this process.
         scheduler: a Dask distributed scheduler's address: the points run on its workers.
         progress: called with the fraction done.
+        mp_context: the pool's multiprocessing context (the service spawns: it has threads).
     """
     points = spec.settings_points()
     base = dict(spec.base)
@@ -54,7 +56,7 @@ def run_sweep(
     size = max(1, min(64, math.ceil(len(points) / (workers * 8))))
     chunks = [points[i:i + size] for i in range(0, len(points), size)]
     rows_by_chunk: dict[int, list[dict[str, Any]]] = {}
-    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=mp_context) as pool:
         futures = {pool.submit(_run_chunk, base, chunk, spec.analyze): k for k, chunk in enumerate(chunks)}
         done = 0
         for future in as_completed(futures):
@@ -122,3 +124,70 @@ def heat_map(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, path:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+MAX_REST_POINTS = 20_000
+"""The largest sweep ``POST /sweeps`` accepts (the CLI takes up to ``twin.sweep.MAX_POINTS``)."""
+
+
+class SweepManager:
+    """``POST /sweeps``: sweeps run one at a time beside the live twin, on all cores but one
+    (spawned workers: the service has threads), and their rows are kept for ``GET /sweeps/{id}``."""
+
+    def __init__(self, max_stored: int = 4, workers: int | None = None) -> None:
+        import threading
+
+        self.max_stored = max_stored
+        self.workers = workers or max(1, (os.cpu_count() or 2) - 1)
+        self._lock = threading.Lock()
+        self._items: dict[str, dict[str, Any]] = {}
+        self._order: list[str] = []
+
+    def submit(self, data: Any) -> dict[str, Any]:
+        """Validate (errors name the field, at once) and start a sweep.
+
+        Raises:
+            ValidationError: the spec is invalid.
+            ConflictError: a sweep is still running.
+        """
+        import multiprocessing
+        import secrets
+        import threading
+
+        from twin.errors import ConflictError
+
+        spec = SweepSpec.from_dict(data, max_points=MAX_REST_POINTS)
+        with self._lock:
+            if any(item["status"] == "running" for item in self._items.values()):
+                raise ConflictError("sweeps", "a sweep is still running; retry when it is done")
+            while len(self._order) >= self.max_stored:
+                del self._items[self._order.pop(0)]
+            item = {"id": secrets.token_hex(6), "status": "running", "total": spec.count, "done": 0.0, "rows": None, "error": None}
+            self._items[item["id"]] = item
+            self._order.append(item["id"])
+
+        def progress(fraction: float) -> None:
+            item["done"] = fraction
+
+        def work() -> None:
+            try:
+                item["rows"] = run_sweep(spec, workers=self.workers, progress=progress, mp_context=multiprocessing.get_context("spawn"))
+                item["status"], item["done"] = "done", 1.0
+            except Exception as error:  # never a silent death: the sweep says why
+                item["status"], item["error"] = "failed", repr(error)
+
+        threading.Thread(target=work, name=f"sweep-{item['id']}", daemon=True).start()
+        return self.summary(item["id"])
+
+    def summary(self, sweep_id: str) -> dict[str, Any] | None:
+        item = self._items.get(sweep_id)
+        if item is None:
+            return None
+        out = {k: item[k] for k in ("id", "status", "total", "error")}
+        out["progress"] = item["done"]
+        if item["rows"] is not None:
+            out["rows"] = [{k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in r.items()} for r in item["rows"]]
+        return out
+
+    def list(self) -> list[dict[str, Any]]:
+        return [{k: self._items[i][k] for k in ("id", "status", "total")} for i in self._order]

@@ -97,3 +97,26 @@ def test_the_cli_writes_the_rows_and_a_heat_map(tmp_path):
     assert "6 runs" in done.stdout
     bad = subprocess.run([sys.executable, "-m", "server.cli", "sweep", "--grid", "gains.k9=1:2:3", "--out", str(out)], capture_output=True, text=True)
     assert bad.returncode == 2 and "grid.gains.k9" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_post_sweeps_over_http_runs_beside_the_live_twin_and_gives_the_same_rows():
+    import time
+
+    from tests.service import ServiceProcess
+
+    spec = {**BASE, "grid": {"gains.k1": [80.0, 120.0]}}
+    alone = [run_point(SweepSpec.from_dict(spec).base, p) for p in SweepSpec.from_dict(spec).settings_points()]
+    with ServiceProcess(twin_id="sweeps") as svc:
+        status, body = svc.request("POST", "/sweeps", {**BASE, "grid": {"gains.k9": [1.0]}})
+        assert (status, body["field"]) == (422, "grid.gains.k9")
+        status, body = svc.request("POST", "/sweeps", spec)
+        assert status == 202 and body["total"] == 2, body
+        deadline = time.monotonic() + 120
+        while (summary := svc.get(f"/sweeps/{body['id']}"))["status"] == "running":
+            assert time.monotonic() < deadline
+            time.sleep(0.2)
+        assert summary["status"] == "done" and summary["progress"] == 1.0
+        expected = [{k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in r.items()} for r in alone]
+        assert summary["rows"] == expected
+        assert svc.request("GET", "/sweeps/nope")[0] == 404
+        assert svc.get("/twin")["alive"]
