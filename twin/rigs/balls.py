@@ -31,6 +31,7 @@ range, the sensor windows, the start positions and the contacts.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -711,6 +712,7 @@ class BallsRig(Rig):
         return problems
 
 
+@functools.lru_cache(maxsize=512)  # every settings change asks again (a sweep: ~11 times per run)
 def indirect_equilibrium(params: BallsParams, z2_m: float) -> tuple[float, float]:
     """The PM position (m) and coil current (A) that hold both bodies at rest with the target at
     ``z2_m`` (eq. 4 with z'' = 0): the sum of the two rows gives the current for a PM position,
