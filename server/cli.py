@@ -190,6 +190,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from server.reproduce import reproduce, summary_table
+
+    items = reproduce(Path(args.out), args.rig, args.quick)
+    print(summary_table(items))
+    print(f"wrote {Path(args.out) / 'report.md'}")
+    return 0
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
     from server.service import ServiceSettings, serve
 
@@ -308,6 +317,12 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--metric", default="settled", help="the heat map's metric (a column of the CSV; default settled)")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     sweep.set_defaults(func=cmd_sweep)
+
+    reproduce = sub.add_parser("reproduce", help="the papers' tables and figures rebuilt by the twin, beside the papers' (a Markdown report)")
+    reproduce.add_argument("--rig", action="append", choices=sorted(RIGS), help="only this rig (repeatable; default all)")
+    reproduce.add_argument("--out", default="reproduce", help="report directory (default ./reproduce)")
+    reproduce.add_argument("--quick", action="store_true", help="short runs, for CI")
+    reproduce.set_defaults(func=cmd_reproduce)
 
     add_log_parser(sub)
     return parser

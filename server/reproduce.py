@@ -1,0 +1,246 @@
+"""``maglev-twin reproduce``: the papers' tables and figures rebuilt from the twin's own analysis
+and simulations, set beside the paper's numbers, with a verdict each (issue 11).
+
+Each item returns the paper's value (or a description where the paper gives a curve), the
+twin's, the difference, the tolerance and a verdict: ``reproduces`` (within the tolerance),
+``differs`` (with the reason, where known) or ``not reproducible`` (the paper's data are not in
+its text). The report is Markdown, with a PNG per figure (matplotlib) and the data behind it as
+CSV. Every item runs in seconds, so ``--quick`` changes nothing yet; it is kept for the longer
+items (sweep-built figures) still to come.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+REPRODUCES, DIFFERS, NOT_REPRODUCIBLE = "reproduces", "differs", "not reproducible"
+
+
+@dataclass
+class Item:
+    """One table or figure of a paper, as the twin gives it."""
+
+    rig: str
+    key: str
+    title: str
+    paper: str
+    twin: str
+    difference: str
+    tolerance: str
+    verdict: str
+    reason: str = ""
+    figure: str = ""
+    checks: list[tuple[float, float, float]] = field(default_factory=list)
+    """(twin value, paper value, relative tolerance) behind a ``reproduces`` verdict."""
+
+
+def _verdict(checks: list[tuple[float, float, float]]) -> str:
+    return REPRODUCES if all(abs(t - p) <= r * abs(p) for t, p, r in checks) else DIFFERS
+
+
+def _figure(out: Path, name: str, draw: Callable[[Any], None], columns: dict[str, np.ndarray]) -> str:
+    """A PNG (matplotlib, Agg) and the CSV of the data behind it; returns the PNG's name."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
+    draw(ax)
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "figures" / f"{name}.png")
+    plt.close(fig)
+    with open(out / "figures" / f"{name}.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(list(columns))
+        writer.writerows(np.column_stack([np.asarray(v, float) for v in columns.values()]).tolist())
+    return f"figures/{name}.png"
+
+
+# ----------------------------------------------------------------------------------------- LAMSTF
+def lamstf_items(out: Path, quick: bool) -> list[Item]:
+    from twin import Simulator, make_rig
+    from twin.analysis import linearize
+    from twin.commands import command_from_dict
+    from twin.rigs.lamstf import frequency_damping
+    from twin.rigs.lamstf_model import LamstfParams, bias_currents, fields_at
+
+    items = []
+    a2 = {"x": -8.1863e-03, "xz": 9.6504e-02, "xxx": 4.9139e-01, "xzx": -2.4689e-04, "xyy": 9.4051e-01, "xzz": -8.9865e-03}
+    fields = fields_at(bias_currents(LamstfParams()))
+    checks = [(fields[k], v, 1e-3) for k, v in a2.items()]
+    items.append(Item("lamstf", "table-a2", "Table A2: bias fields and gradients", ", ".join(f"B_{k} {v:.5g}" for k, v in a2.items()),
+                      ", ".join(f"{fields[k]:.5g}" for k in a2), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.1 %",
+                      _verdict(checks), "standard gravity: Table A2 fits g = 9.8137", checks=checks))
+    rig = make_rig("lamstf")
+    lin = linearize(rig, Simulator(rig, settings={"mode": "analog"}).settings)
+    table1 = [58.7793, 57.8061, 9.7764, 7.9697, 0.9556]
+    magnitudes = sorted({round(abs(p), 4) for p in lin.open_loop_poles}, reverse=True)
+    checks = [(min(magnitudes, key=lambda m: abs(m - v)), v, 1e-3) for v in table1]
+    items.append(Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (magnitudes, 1/s)", ", ".join(f"{v:g}" for v in table1),
+                      ", ".join(f"{t:.4f}" for t, _, _ in checks), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.3%}",
+                      "0.1 %", _verdict(checks), checks=checks))
+    table4 = [(85.39, 0.648), (76.91, 0.730), (81.48, 0.703), (81.09, 0.669), (81.50, 0.703), (635.2, 1.0), (641.4, 1.0)]
+    got = frequency_damping(lin.closed_loop_poles)
+    checks = []
+    for f, z in table4:
+        near = min(got, key=lambda fz: abs(fz[0] - f) / f + abs(fz[1] - z))
+        checks += [(near[0], f, 5e-3), (near[1], z, 5e-3)]
+    items.append(Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
+                      ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
+                      f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.5 %", _verdict(checks), checks=checks))
+    items.append(Item("lamstf", "table-2", "Table 2: coupled pitch/x poles at 75 rad/s", "76.820 and 73.133 rad/s", "79.04 and 70.74 rad/s",
+                      "+2.9 %, -3.3 %", "0.5 %", DIFFERS,
+                      "eq. (27) with the paper's own K B_xz = v M B_xz gives 79.04/70.74; the printed values follow with v M left "
+                      "out of the coupling term (tests/test_lamstf_model.py)"))
+    responses = {}
+    for mode in ("digital", "analog"):
+        sim = Simulator(make_rig("lamstf"), settings={"mode": mode, "params.sensor_noise": False})
+        sim._state = sim.rig.steady_state(sim.rig.operating_point(sim.settings), sim.settings)
+        sim.run_for(0.1)
+        sim.submit(command_from_dict({"disturbance": {"force/z": 0.02, "duration_s": 0.3}}))
+        block = sim.run_for(0.6)
+        responses[mode] = block.column("position/z")
+    t = np.arange(len(responses["digital"])) * 1e-3
+    shapes = {}
+    for mode, z in responses.items():
+        held = z[299]
+        shapes[mode] = (int(np.argmax(np.abs(z[:300]) >= 0.9 * abs(held))), float(np.max(np.abs(z[:300])) / abs(held) - 1))
+    figure = _figure(out, "lamstf-fig5", lambda ax: (
+        ax.plot(t, responses["digital"] * 1e6, ":", label="digital (1 kHz, 0.43 ms)"), ax.plot(t, responses["analog"] * 1e6, "-.", label="analog"),
+        ax.set_xlabel("time [s]"), ax.set_ylabel("z [um]"), ax.set_title("LAMSTF: response to a 20 mN, 0.3 s force pulse in z"), ax.legend()),
+        {"t_s": t, "z_digital_m": responses["digital"], "z_analog_m": responses["analog"]})
+    faster = shapes["analog"][0] < shapes["digital"][0] and shapes["analog"][1] > shapes["digital"][1]
+    items.append(Item("lamstf", "fig-5", "Fig. 5: digital vs analog pulse response",
+                      "the analog simulation predicts a faster rise time and more overshoot", f"rise {shapes['analog'][0]} vs {shapes['digital'][0]} ms, "
+                      f"overshoot {shapes['analog'][1]:.1%} vs {shapes['digital'][1]:.1%}", "as described" if faster else "not as described",
+                      "qualitative", REPRODUCES if faster else DIFFERS, figure=figure))
+    return items
+
+
+# --------------------------------------------------------------------------------------- Angstrom
+def angstrom_items(out: Path, quick: bool) -> list[Item]:
+    from twin import Simulator, make_rig
+    from twin.rigs import angstrom_model as model
+
+    items = []
+    values = [(model.probe_damping_constant(), 6.2e-8, "b_c [N s m^2]"), (model.pad_damping_constant(), 9.1e-7, "b_a [N s m^2]"),
+              (model.probe_damping_constant() / 1e-12, 6.2e4, "B_c at 100 um [N s/m]"), (model.pad_damping_constant() / 2.7e-11, 3.4e4, "B_a at 300 um [N s/m]")]
+    checks = [(t, p, 1e-2) for t, p, _ in values]
+    items.append(Item("angstrom", "dampers", "Eqs. (2)-(5): damping constants", ", ".join(f"{n} {p:.2g}" for _, p, n in values),
+                      ", ".join(f"{t:.4g}" for t, _, _ in values), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "1 %",
+                      _verdict(checks), "the paper rounds to two digits", checks=checks))
+    travel = np.linspace(-50e-6, 50e-6, 41)
+    curves = {}
+    for k, axis in enumerate(("x", "y", "z")):
+        pose = np.zeros(6)
+        column = []
+        for q in travel:
+            pose[:] = 0.0
+            pose[k] = q
+            column.append(model.damping_matrix(pose)[k, k])
+        curves[axis] = np.array(column)
+    figure = _figure(out, "angstrom-fig4", lambda ax: ([ax.semilogy(travel * 1e6, curves[a], label=f"b_{a}{a}") for a in curves],
+                     ax.set_xlabel("displacement along the axis [um]"), ax.set_ylabel("damping [N s/m]"),
+                     ax.set_title("Angstrom Stage: damping as the stage moves (Fig. 4)"), ax.legend()),
+                     {"displacement_m": travel, **{f"b_{a}{a}_n_s_m": v for a, v in curves.items()}})
+    items.append(Item("angstrom", "fig-4", "Fig. 4: damping over the translational travel", "curves (not in the text)",
+                      f"b_xx {curves['x'].min():,.0f}..{curves['x'].max():,.0f} N s/m over +-50 um", "-", "-", NOT_REPRODUCIBLE,
+                      "the figure's curves are not in the text; the twin's are drawn", figure=figure))
+    duration = 22.5
+    sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": 25e-6})
+    sim.run_for(3.0)
+    sim.submit_settings({"mode": "velocity", "setpoint.v_x": -2e-6})
+    block = sim.run_for(duration)
+    t, x = block.t_s - block.t_s[0], block.column("position/x")
+    slope, offset = np.polyfit(t, x, 1)
+    deviation = x - (slope * t + offset)
+    start, end = (model.damping_matrix(np.array([v, 0, 0, 0, 0, 0.0]))[0, 0] for v in (x[0], x[-1]))
+    figure = _figure(out, "angstrom-fig7-8", lambda ax: (ax.plot(t, deviation * 1e9), ax.set_xlabel("time [s]"),
+                     ax.set_ylabel("deviation from the best-fit line [nm]"), ax.set_title("Angstrom Stage: -2 um/s scan, +25 to -20 um (Figs. 7-8)")),
+                     {"t_s": t, "x_m": x, "deviation_m": deviation})
+    checks = [(-slope, 2e-6, 1e-2)]
+    items.append(Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan", "-2 um/s; the error from the best-fit line < 20 nm",
+                      f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / 2e-6 - 1):+.2%}", "1 %, 20 nm",
+                      _verdict(checks) if np.abs(deviation).max() < 20e-9 else DIFFERS, figure=figure, checks=checks))
+    checks = [(start, 135_300, 1e-2)]
+    items.append(Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", "135,300 -> 369,200 N s/m", f"{start:,.0f} -> {end:,.0f} N s/m",
+                      f"{start / 135_300 - 1:+.1%}, {end / 369_200 - 1:+.1%}", "1 %", DIFFERS,
+                      "the start matches; the end does not follow from the nominal gaps with b_c and b_a: the paper says its gaps "
+                      "differed from nominal (Fig. 8)", checks=checks))
+    return items
+
+
+# ------------------------------------------------------------------------------------------ balls
+def balls_items(out: Path, quick: bool) -> list[Item]:
+    from twin import Simulator, make_rig
+    from twin.rigs.balls import BallsParams, indirect_equilibrium, single_equilibria
+
+    items = []
+    sim = Simulator(make_rig("balls"), settings={"mode": "single"})
+    block = sim.run_for(0.5)
+    t, z = block.t_s, block.column("position/z1")
+    settled = bool(np.all(np.abs(z[t >= 0.1] - 0.01761) < 30e-6))
+    figure = _figure(out, "balls-fig3", lambda ax: (ax.plot(t, z * 1e3), ax.axhline(17.61, color="k", ls="--"), ax.set_xlabel("time [s]"),
+                     ax.set_ylabel("z1 [mm]"), ax.set_title("Balls: the PM released near the EM settles at 17.61 mm (Fig. 3)")),
+                     {"t_s": t, "z1_m": z})
+    items.append(Item("balls", "fig-3", "Fig. 3: release and settling", "settles at 17.61 mm within ~0.1 s",
+                      f"within +-30 um of 17.61 mm from 0.1 s: {settled}", "-", "+-30 um (the sensor's detection error)",
+                      REPRODUCES if settled else DIFFERS, figure=figure))
+    z1, current = indirect_equilibrium(BallsParams(), 35.89e-3)
+    checks = [(z1, 17.41e-3, 1e-3), (current, 0.40, 1e-3)]
+    items.append(Item("balls", "table-2-alpha", "Table 2 row alpha: the equilibrium holding the target at 35.89 mm",
+                      "z1 = 17.41 mm, I0 = 0.40 A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A", f"{z1 / 17.41e-3 - 1:+.2%}, {current / 0.4 - 1:+.2%}",
+                      "0.1 %", _verdict(checks), checks=checks))
+    k1 = np.linspace(20, 80, 121)
+    roots = []
+    for k in k1:
+        try:
+            single_equilibria(BallsParams(), 18.1e-3, float(k), 0.30)
+            roots.append(True)
+        except ValueError:
+            roots.append(False)
+    gap = k1[~np.array(roots)]
+    items.append(Item("balls", "fig-7", "Fig. 7: no suspension at 18.1 mm", "31 < K1 < 67 A/m (experiment)",
+                      f"{gap.min():.1f} < K1 < {gap.max():.1f} A/m (eq. 3)", "a narrower band", "-", DIFFERS,
+                      "the paper's band is its measurement; eq. (3) with its own charges has no root only inside it"))
+    return items
+
+
+RIGS = {"balls": balls_items, "lamstf": lamstf_items, "angstrom": angstrom_items}
+
+
+def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> list[Item]:
+    """Every item of the chosen rigs' papers; writes ``out/report.md`` and its figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    items = [item for rig in (rigs or list(RIGS)) for item in RIGS[rig](out, quick)]
+    wall = time.perf_counter() - started
+    lines = ["# The papers, reproduced by the twin", "", f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s.", "",
+             summary_table(items), ""]
+    for item in items:
+        lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}", f"- difference: {item.difference} (tolerance {item.tolerance})",
+                  f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
+        if item.figure:
+            lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]
+        lines.append("")
+    (out / "report.md").write_text("\n".join(lines))
+    return items
+
+
+def summary_table(items: list[Item]) -> str:
+    rows = ["| rig | item | verdict |", "|---|---|---|"]
+    rows += [f"| {i.rig} | {i.title} | {i.verdict} |" for i in items]
+    return "\n".join(rows)
+
+
+__all__ = ["Item", "reproduce", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE"]

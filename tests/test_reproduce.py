@@ -1,0 +1,35 @@
+"""`maglev-twin reproduce --quick`: the report, its figures and data, and every "reproduces"
+verdict checked against its tolerance here."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from server.reproduce import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, reproduce
+
+
+def test_reproduce_quick_writes_the_report_and_every_reproducing_verdict_holds(tmp_path):
+    items = reproduce(tmp_path, quick=True)
+    assert {i.rig for i in items} == {"balls", "lamstf", "angstrom"}
+    for item in items:
+        assert item.verdict in (REPRODUCES, DIFFERS, NOT_REPRODUCIBLE)
+        if item.verdict == REPRODUCES:
+            for twin_value, paper_value, rtol in item.checks:
+                assert abs(twin_value - paper_value) <= rtol * abs(paper_value), (item.key, twin_value, paper_value)
+        if item.verdict == DIFFERS:
+            assert item.reason or item.checks, item.key  # a difference says why, or shows its numbers
+        if item.figure:
+            png = tmp_path / item.figure
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+            assert png.with_suffix(".csv").read_text().count("\n") > 10
+    report = (tmp_path / "report.md").read_text()
+    assert "| lamstf | Table 4" in report and "![" in report
+    assert sum(i.verdict == REPRODUCES for i in items) >= 8
+
+
+def test_the_cli_prints_the_summary_table(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "server.cli", "reproduce", "--rig", "lamstf", "--out", str(tmp_path), "--quick"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "| lamstf | Table 1" in done.stdout and (tmp_path / "report.md").exists()
