@@ -98,10 +98,28 @@ def lamstf_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
                       ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
                       f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.5 %", _verdict(checks), checks=checks))
-    items.append(Item("lamstf", "table-2", "Table 2: coupled pitch/x poles at 75 rad/s", "76.820 and 73.133 rad/s", "79.04 and 70.74 rad/s",
-                      "+2.9 %, -3.3 %", "0.5 %", DIFFERS,
-                      "eq. (27) with the paper's own K B_xz = v M B_xz gives 79.04/70.74; the printed values follow with v M left "
-                      "out of the coupling term (tests/test_lamstf_model.py)"))
+    from twin.rigs.lamstf_model import closed_loop_matrix, design_gains
+
+    table2 = [(10.0, 0.707, 19.402, 22.117), (30.0, 0.707, 34.299, 24.971), (75.0, 0.707, 76.820, 73.133), (100.0, 0.707, 101.372, 98.608),
+              (150.0, 0.707, 150.918, 149.075), (75.0, 0.1, 76.820, 73.133), (75.0, 0.5, 76.820, 73.133), (75.0, 0.9, 76.820, 73.133)]
+    twin_pairs = []
+    for omega, zeta, _, _ in table2:  # the coupled pitch/x pairs: the ones the design does not place exactly
+        fz = frequency_damping(np.linalg.eigvals(closed_loop_matrix(LamstfParams(), *design_gains(LamstfParams(), omega, zeta), roll_off_rad_s=None)))
+        coupled = sorted((f for f, z in fz if abs(f - omega) > 1e-6 * omega or abs(z - zeta) > 1e-6), reverse=True)
+        twin_pairs.append(coupled[:2] if len(coupled) >= 2 else coupled + [omega])
+    with open(out / "lamstf-table2.csv", "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["omega_rad_s", "zeta", "paper_1", "paper_2", "twin_1", "twin_2"])
+        for (omega, zeta, p1, p2), pair in zip(table2, twin_pairs):
+            writer.writerow([omega, zeta, p1, p2, *pair])
+    at75 = twin_pairs[2]
+    items.append(Item("lamstf", "table-2", "Table 2: coupled pitch/x poles (frequencies, rad/s)",
+                      "; ".join(f"{o:g}/{z:g}: {a}, {b}" for o, z, a, b in table2[:5]),
+                      "; ".join(f"{o:g}/{z:g}: {p[0]:.3f}, {p[1]:.3f}" for (o, z, _, _), p in zip(table2[:5], twin_pairs[:5])),
+                      f"at 75 rad/s {at75[0] / 76.82 - 1:+.1%}, {at75[1] / 73.133 - 1:+.1%}", "0.5 %", DIFFERS,
+                      "eq. (27) with the paper's own K B_xz = v M B_xz gives these; the printed values follow with v M left out of "
+                      "the coupling term (tests/test_lamstf_model.py). The trend holds: coupling matters below 75 rad/s. All rows: "
+                      "lamstf-table2.csv"))
     responses = {}
     for mode in ("digital", "analog"):
         sim = Simulator(make_rig("lamstf"), settings={"mode": mode, "params.sensor_noise": False})
@@ -172,12 +190,46 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan", "-2 um/s; the error from the best-fit line < 20 nm",
                       f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / 2e-6 - 1):+.2%}", "1 %, 20 nm",
                       _verdict(checks) if np.abs(deviation).max() < 20e-9 else DIFFERS, figure=figure, checks=checks))
+    items.append(_angstrom_fig9(out))
     checks = [(start, 135_300, 1e-2)]
     items.append(Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", "135,300 -> 369,200 N s/m", f"{start:,.0f} -> {end:,.0f} N s/m",
                       f"{start / 135_300 - 1:+.1%}, {end / 369_200 - 1:+.1%}", "1 %", DIFFERS,
                       "the start matches; the end does not follow from the nominal gaps with b_c and b_a: the paper says its gaps "
                       "differed from nominal (Fig. 8)", checks=checks))
     return items
+
+
+def _angstrom_fig9(out: Path) -> Item:
+    """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter."""
+    from scipy.signal import lfilter
+
+    from twin import Simulator, make_rig
+    from twin.rigs.angstrom import TICK_RATE_HZ
+
+    alpha = 1.0 - np.exp(-2 * np.pi / TICK_RATE_HZ)
+
+    def one_hz(x: np.ndarray) -> np.ndarray:
+        return lfilter([alpha], [1.0, alpha - 1.0], x, zi=[x[0] * (1 - alpha)])[0]
+
+    sim = Simulator(make_rig("angstrom"), seed=3, settings={"mode": "position"})
+    sim.run_for(1.0)
+    quiet = sim.run_for(60.0)
+    sigma = float(one_hz(quiet.column("position/y"))[3 * 743:].std())
+    blocks = []
+    for k in range(1, 5):
+        sim.submit_settings({"setpoint.x": 0.5e-9 * k})
+        blocks.append(sim.run_for(2.0))
+    t = np.concatenate([b.t_s for b in blocks]) - blocks[0].t_s[0]
+    x = one_hz(np.concatenate([b.column("position/x") for b in blocks]))
+    levels = [x[(k + 1) * len(blocks[0]) - 370:(k + 1) * len(blocks[0])].mean() for k in range(4)]
+    steps = np.diff(levels)
+    figure = _figure(out, "angstrom-fig9", lambda ax: (ax.plot(t, x * 1e9), ax.set_xlabel("time [s]"), ax.set_ylabel("x through 1 Hz [nm]"),
+                     ax.set_title("Angstrom Stage: 0.5 nm steps at 5 Hz bandwidth (Fig. 9)")), {"t_s": t, "x_1hz_m": x})
+    checks = [(sigma, 0.05e-9, 0.25)] + [(float(s), 0.5e-9, 0.3) for s in steps]
+    return Item("angstrom", "fig-9", "Fig. 9: 0.5 nm steps and the noise through 1 Hz", "0.5 nm steps; about 0.05 nm",
+                f"steps {', '.join(f'{v * 1e9:.2f}' for v in steps)} nm; {sigma * 1e9:.3f} nm (y, one probe)", "-",
+                "steps 30 %, noise 25 % ('about')", _verdict(checks), "the probe noise (4.2 nm per sample) is derived from the paper's 0.05 nm",
+                figure=figure, checks=checks)
 
 
 # ------------------------------------------------------------------------------------------ balls
@@ -196,6 +248,7 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("balls", "fig-3", "Fig. 3: release and settling", "settles at 17.61 mm within ~0.1 s",
                       f"within +-30 um of 17.61 mm from 0.1 s: {settled}", "-", "+-30 um (the sensor's detection error)",
                       REPRODUCES if settled else DIFFERS, figure=figure))
+    items += _balls_equilibria(out, quick)
     z1, current = indirect_equilibrium(BallsParams(), 35.89e-3)
     checks = [(z1, 17.41e-3, 1e-3), (current, 0.40, 1e-3)]
     items.append(Item("balls", "table-2-alpha", "Table 2 row alpha: the equilibrium holding the target at 35.89 mm",
@@ -213,6 +266,46 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("balls", "fig-7", "Fig. 7: no suspension at 18.1 mm", "31 < K1 < 67 A/m (experiment)",
                       f"{gap.min():.1f} < K1 < {gap.max():.1f} A/m (eq. 3)", "a narrower band", "-", DIFFERS,
                       "the paper's band is its measurement; eq. (3) with its own charges has no root only inside it"))
+    return items
+
+
+def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
+    """Figs. 5-6: the PM's equilibrium against the reference (K1 = 125 A/m) and against K1
+    (reference 17.35 mm), from eq. (3) and from a sweep of simulations started near it."""
+    from server.sweeps import run_sweep
+    from twin.rigs.balls import BallsParams, single_equilibria
+    from twin.sweep import SweepSpec
+
+    p, items = BallsParams(), []
+    # (key, title, swept setting, values, eq. (3)'s root, fixed settings, axis scale and label, start offset from the
+    # root (m), run length (s)): near the band's edge (K1 -> 33 A/m) the PM settles slowly, hence 3 s there.
+    cases = (
+        ("fig-5", "Fig. 5: equilibrium against the reference (K1 = 125 A/m)", "setpoint.z1", np.linspace(16e-3, 19e-3, 7 if quick else 25),
+         lambda v: single_equilibria(p, v, 125.0, 0.30)[0], {"gains.k1": 125.0}, 1e3, "reference Z~10 [mm]", -0.3e-3, 2.0),
+        ("fig-6", "Fig. 6: equilibrium against K1 (reference 17.35 mm)", "gains.k1",
+         np.array([33.0, 40.0, 60.0, 80.0, 100.0, 125.0, 150.0]) if quick else np.linspace(33.0, 150.0, 40),
+         lambda v: single_equilibria(p, 17.35e-3, v, 0.30)[0], {"setpoint.z1": 17.35e-3}, 1.0, "K1 [A/m]", 0.3e-3, 3.0),
+    )
+    for key, title, name, values, eq3, fixed, scale, label, start, duration in cases:
+        roots = np.array([eq3(float(v)) for v in values])
+        points = [{name: float(v), **fixed, "params.initial_z1_m": float(r) + start} for v, r in zip(values, roots)]
+        spec = SweepSpec.from_dict({"rig": "balls", "duration_s": duration, "settings": {"mode": "single", "params.sensor_noise": False}, "points": points})
+        rows = run_sweep(spec, workers=1)
+        simulated = np.array([r["steady_error/z1"] + (r.get("setpoint.z1") or 17.35e-3) for r in rows])
+        worst = float(np.max(np.abs(simulated - roots)))
+        figure = _figure(out, f"balls-{key}", lambda ax, v=values, r=roots, sm=simulated, sc=scale, lb=label: (
+            ax.plot(v * sc, r * 1e3, "-", label="eq. (3), stable root"), ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"),
+            ax.set_xlabel(lb), ax.set_ylabel("equilibrium z1 [mm]"), ax.legend()), {name: values, "eq3_z1_m": roots, "simulated_z1_m": simulated})
+        verdict = REPRODUCES if worst < 0.1e-6 else DIFFERS
+        note = "the paper's measured points are not in the text: the twin's simulation against the paper's own eq. (3)"
+        if key == "fig-6":  # "the change for K1 >= 60 A/m is much smaller than for K1 < 60 A/m"
+            above = roots[values >= 60]
+            below = roots[values <= 60]
+            shape = (above.max() - above.min()) < 0.5 * (below.max() - below.min())
+            verdict = verdict if shape else DIFFERS
+            note += f"; the change above 60 A/m is {'much smaller' if shape else 'not smaller'} than below, as the paper says"
+        items.append(Item("balls", key, title, "curves (not in the text)", f"simulation within {worst * 1e9:.1f} nm of eq. (3)", "-",
+                          "0.1 um", verdict, note, figure=figure))
     return items
 
 
