@@ -10,10 +10,10 @@ from scipy.integrate import solve_ivp
 from scipy.signal import lfilter
 
 from twin import Simulator, ValidationError, make_rig
-from twin.analysis import analyze, linearize
+from twin.analysis import analyze, complex_step_jacobian, linearize
 from twin.commands import command_from_dict
 from twin.rigs import angstrom_model as model
-from twin.rigs.angstrom import AXES, PROBE_RANGE_M, TICK_RATE_HZ, complex_step_jacobian, plant_rhs
+from twin.rigs.angstrom import AXES, PROBE_RANGE_M, TICK_RATE_HZ, plant_rhs
 
 QUIET = {"params.sensor_noise": False}
 ARM_M = 0.085  # a rotation's displacement at the platen's edge, for comparing it with a translation

@@ -49,6 +49,17 @@ def finite_difference_jacobian(f: Callable[[np.ndarray], np.ndarray], x: np.ndar
     return jac
 
 
+def complex_step_jacobian(rhs: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray, u: np.ndarray,
+                          h: float = 1e-30) -> tuple[np.ndarray, np.ndarray]:
+    """(d rhs/dx, d rhs/du) exact to rounding: Im rhs(x + i h e_k, u) / h (Squire & Trapp 1998),
+    for a right-hand side written so that it also runs on complex numbers. No subtraction loses
+    digits, unlike finite differences: a rig's analytic ``plant_jacobian`` by construction."""
+    x, u = np.asarray(x, float), np.asarray(u, float)
+    a = np.column_stack([np.asarray(rhs(x + 1j * h * e, u.astype(complex))).imag / h for e in np.eye(len(x))])
+    b = np.column_stack([np.asarray(rhs(x.astype(complex), u + 1j * h * e)).imag / h for e in np.eye(len(u))])
+    return a, b
+
+
 def _pairs(values: np.ndarray) -> list[list[float]]:
     ordered = sorted(np.asarray(values, dtype=complex), key=lambda v: (v.real, v.imag))
     return [[float(v.real), float(v.imag)] for v in ordered]

@@ -52,6 +52,7 @@ from scipy.integrate import solve_ivp
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from twin import Simulator  # noqa: E402
+from twin.analysis import complex_step_jacobian  # noqa: E402
 from twin.blocks import fir_push  # noqa: E402
 from twin.rigs import angstrom_model as model  # noqa: E402
 from twin.rigs.angstrom import (  # noqa: E402
@@ -64,7 +65,6 @@ from twin.rigs.angstrom import (  # noqa: E402
     AngstromRig,
     _geometry,
     _loads,
-    complex_step_jacobian,
     desired_velocities,
     linearizing_currents,
     plant_rhs,

@@ -41,6 +41,7 @@ import math
 import numpy as np
 from numba import njit
 
+from twin.analysis import complex_step_jacobian
 from twin.blocks import fir_decimator_taps, fir_output, fir_push, quantize, raise_flag
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec
 from twin.commands import Settings
@@ -765,10 +766,3 @@ def plant_rhs(x: np.ndarray, currents: np.ndarray, null_gaps: np.ndarray, mass: 
     force = force - np.array([0, 0, model.net_weight_n(), 0, 0, 0])
     return np.concatenate([velocity, force / mass])
 
-
-def complex_step_jacobian(rhs, x: np.ndarray, u: np.ndarray, h: float = 1e-30) -> tuple[np.ndarray, np.ndarray]:
-    """(d rhs/dx, d rhs/du) exact to rounding: Im rhs(x + i h e_k) / h (complex step)."""
-    x, u = np.asarray(x, float), np.asarray(u, float)
-    a = np.column_stack([rhs(x + 1j * h * e, u.astype(complex)).imag / h for e in np.eye(len(x))])
-    b = np.column_stack([rhs(x.astype(complex), u + 1j * h * e).imag / h for e in np.eye(len(u))])
-    return a, b

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from twin.analysis import continuous_closed_loop
+from twin.analysis import complex_step_jacobian, continuous_closed_loop
 from twin.blocks import lead_network
 from twin.rig import ControllerModel
 
@@ -303,24 +303,11 @@ def plant_rhs(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray, wrench
     return out
 
 
-COMPLEX_STEP = 1e-30
-
-
 def plant_jacobian(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) = d(rhs)/d(state), d(rhs)/d(currents) at (state, currents), exact to rounding: the
-    complex-step derivative Im f(x + i h e_k) / h (Squire & Trapp 1998) of ``plant_derivative``,
-    which has no subtraction to lose digits in (unlike finite differences). At the suspension
-    point it is the paper's eqs. (3)-(7) (tests/test_lamstf_model.py)."""
-    state = np.asarray(state, float)
-    currents = np.asarray(currents_a, float)
-
-    def column(x: np.ndarray, i: np.ndarray) -> np.ndarray:
-        return plant_rhs(p, x, i).imag / COMPLEX_STEP
-
-    step_x, step_i = 1j * COMPLEX_STEP * np.eye(10), 1j * COMPLEX_STEP * np.eye(5)
-    a = np.column_stack([column(state + step_x[k], currents.astype(complex)) for k in range(10)])
-    b = np.column_stack([column(state.astype(complex), currents + step_i[k]) for k in range(5)])
-    return a, b
+    complex-step derivative of ``plant_derivative`` (``twin.analysis.complex_step_jacobian``).
+    At the suspension point it is the paper's eqs. (3)-(7) (tests/test_lamstf_model.py)."""
+    return complex_step_jacobian(lambda x, i: plant_rhs(p, x, i), state, currents_a)
 
 
 def axis_of(theta_y: float, theta_z: float) -> np.ndarray:
