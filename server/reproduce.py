@@ -201,15 +201,8 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
 
 def _angstrom_fig9(out: Path) -> Item:
     """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter."""
-    from scipy.signal import lfilter
-
     from twin import Simulator, make_rig
-    from twin.rigs.angstrom import TICK_RATE_HZ
-
-    alpha = 1.0 - np.exp(-2 * np.pi / TICK_RATE_HZ)
-
-    def one_hz(x: np.ndarray) -> np.ndarray:
-        return lfilter([alpha], [1.0, alpha - 1.0], x, zi=[x[0] * (1 - alpha)])[0]
+    from twin.rigs.angstrom import through_1_hz as one_hz
 
     sim = Simulator(make_rig("angstrom"), seed=3, settings={"mode": "position"})
     sim.run_for(1.0)

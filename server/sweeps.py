@@ -20,6 +20,13 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
 
 
+def _chunks(points: list[dict[str, Any]], workers: int) -> list[list[dict[str, Any]]]:
+    """Points in tasks of up to 64, about 8 tasks per worker: a 2 s balls run takes ~1.5 ms (tests/bench/bench_sweep.py), far
+    below a task's overhead, and small tasks keep the workers evenly busy to the end."""
+    size = max(1, min(64, math.ceil(len(points) / (workers * 8))))
+    return [points[i:i + size] for i in range(0, len(points), size)]
+
+
 def _run_chunk(base: dict[str, Any], points: list[dict[str, Any]], with_analysis: bool) -> list[dict[str, Any]]:
     return [run_point(base, p, with_analysis) for p in points]
 
@@ -52,9 +59,7 @@ def run_sweep(
             if progress:
                 progress((k + 1) / len(points))
         return rows
-    # Chunks of points per task: a 2 s balls run takes ~2 ms, far below a task's overhead.
-    size = max(1, min(64, math.ceil(len(points) / (workers * 8))))
-    chunks = [points[i:i + size] for i in range(0, len(points), size)]
+    chunks = _chunks(points, workers)
     rows_by_chunk: dict[int, list[dict[str, Any]]] = {}
     with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=mp_context) as pool:
         futures = {pool.submit(_run_chunk, base, chunk, spec.analyze): k for k, chunk in enumerate(chunks)}
@@ -73,9 +78,7 @@ def _on_dask(scheduler: str, base: dict[str, Any], points: list[dict[str, Any]],
     from distributed import as_completed as dask_completed
 
     with Client(scheduler, set_as_default=False) as client:
-        workers = max(1, len(client.scheduler_info().get("workers", {})))
-        size = max(1, min(64, math.ceil(len(points) / (workers * 8))))
-        chunks = [points[i:i + size] for i in range(0, len(points), size)]
+        chunks = _chunks(points, max(1, len(client.scheduler_info().get("workers", {}))))
         futures = client.map(_run_chunk, [base] * len(chunks), chunks, [with_analysis] * len(chunks), pure=False)
         index = {f.key: k for k, f in enumerate(futures)}
         rows_by_chunk: dict[int, list[dict[str, Any]]] = {}

@@ -7,13 +7,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
-from scipy.signal import lfilter
 
 from twin import Simulator, ValidationError, make_rig
 from twin.analysis import analyze, complex_step_jacobian, linearize
 from twin.commands import command_from_dict
 from twin.rigs import angstrom_model as model
 from twin.rigs.angstrom import AXES, PROBE_RANGE_M, TICK_RATE_HZ, plant_rhs
+from twin.rigs.angstrom import through_1_hz as one_hz
 
 QUIET = {"params.sensor_noise": False}
 ARM_M = 0.085  # a rotation's displacement at the platen's edge, for comparing it with a translation
@@ -21,12 +21,6 @@ ARM_M = 0.085  # a rotation's displacement at the platen's edge, for comparing i
 
 def twin(mode: str = "position", seed: int = 0, **settings) -> Simulator:
     return Simulator(make_rig("angstrom"), seed=seed, settings={"mode": mode, **settings})
-
-
-def one_hz(x: np.ndarray) -> np.ndarray:
-    """The paper's measurement filter: first-order low-pass at 1 Hz, at the controller rate."""
-    alpha = 1.0 - np.exp(-2 * np.pi * 1.0 / TICK_RATE_HZ)
-    return lfilter([alpha], [1.0, alpha - 1.0], x, zi=[x[0] * (1 - alpha)])[0]
 
 
 # ----------------------------------------------------------------------------------- Fig. 7, 8

@@ -753,6 +753,16 @@ class AngstromRig(Rig):
         return {"damping_matrix": model.damping_matrix(pose, true_null).tolist()}
 
 
+def through_1_hz(x: np.ndarray) -> np.ndarray:
+    """A signal sampled at the controller rate through the paper's measurement filter (Fig. 9: a
+    differential amplifier of 1 Hz bandwidth): a first-order low-pass, exact for a held input,
+    started at rest on the first sample."""
+    from scipy.signal import lfilter
+
+    alpha = 1.0 - math.exp(-2 * math.pi * 1.0 / TICK_RATE_HZ)
+    return lfilter([alpha], [1.0, alpha - 1.0], x, zi=[x[0] * (1 - alpha)])[0]
+
+
 def plant_rhs(x: np.ndarray, currents: np.ndarray, null_gaps: np.ndarray, mass: np.ndarray) -> np.ndarray:
     """d/dt of (pose, velocity): M V' = sum_k C (i_k / g_k)^2 w_k - B V - net weight (eqs. 1, 6).
     Numpy only, so that it also runs on complex numbers (``complex_step_jacobian``)."""
