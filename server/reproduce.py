@@ -12,6 +12,7 @@ items (sweep-built figures) still to come.
 from __future__ import annotations
 
 import csv
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -228,7 +229,7 @@ def _angstrom_fig9(out: Path) -> Item:
 # ------------------------------------------------------------------------------------------ balls
 def balls_items(out: Path, quick: bool) -> list[Item]:
     from twin import Simulator, make_rig
-    from twin.rigs.balls import BallsParams, indirect_equilibrium, single_equilibria
+    from twin.rigs.balls import BallsParams, indirect_equilibrium
 
     items = []
     sim = Simulator(make_rig("balls"), settings={"mode": "single"})
@@ -247,18 +248,231 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("balls", "table-2-alpha", "Table 2 row alpha: the equilibrium holding the target at 35.89 mm",
                       "z1 = 17.41 mm, I0 = 0.40 A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A", f"{z1 / 17.41e-3 - 1:+.2%}, {current / 0.4 - 1:+.2%}",
                       "0.1 %", _verdict(checks), checks=checks))
-    k1 = np.linspace(20, 80, 121)
-    roots = []
-    for k in k1:
+    items += _balls_fig7(out, quick)
+    items += _balls_indirect(out)
+    return items
+
+
+# Table 2 (I0 in A, Z~10 and Z~20 in m) and Table 3 (K1 A/m, K2 1, K3 s, K4 A s/m), per row.
+BALLS_ROWS = {
+    "alpha": (0.40, 17.41e-3, 35.89e-3, 70.0, 6.50, 0.13, -2.5),
+    "beta": (0.40, 17.41e-3, 36.37e-3, 48.2, 4.83, 0.13, -2.2),
+    "gamma": (0.40, 17.44e-3, 35.80e-3, 53.0, 5.30, 0.13, -3.3),
+}
+
+
+def _balls_row_settings(row: str) -> dict[str, Any]:
+    i0, z10, z20, k1, k2, k3, k4 = BALLS_ROWS[row]
+    return {"mode": "indirect", "setpoint.z2": z20, "gains.k1": k1, "gains.k2": k2, "gains.k3": k3, "gains.k4": k4,
+            "params.sensor_noise": False}
+
+
+def _balls_fig7(out: Path, quick: bool) -> list[Item]:
+    """Fig. 7 (reference 18.1 mm): where eq. (3) has no root and where a simulation started next
+    to its stable root fails; and Figs. 5-7 as one map over (K1, reference) from a sweep of
+    releases at 17 mm, against what eq. (3) predicts for such a release."""
+    from server.sweeps import run_sweep
+    from twin.rigs.balls import BallsParams, single_equilibria
+    from twin.sweep import SweepSpec
+
+    p = BallsParams()
+
+    def roots(reference: float, k1: float) -> tuple[float, float]:
         try:
-            single_equilibria(BallsParams(), 18.1e-3, float(k), 0.30)
-            roots.append(True)
+            return single_equilibria(p, reference, k1, 0.30)
         except ValueError:
-            roots.append(False)
-    gap = k1[~np.array(roots)]
-    items.append(Item("balls", "fig-7", "Fig. 7: no suspension at 18.1 mm", "31 < K1 < 67 A/m (experiment)",
-                      f"{gap.min():.1f} < K1 < {gap.max():.1f} A/m (eq. 3)", "a narrower band", "-", DIFFERS,
-                      "the paper's band is its measurement; eq. (3) with its own charges has no root only inside it"))
+            return math.nan, math.nan
+
+    k1 = np.linspace(20.0, 150.0, 27 if quick else 131)
+    stable, unstable = np.array([roots(18.1e-3, float(k)) for k in k1]).T
+    # Each run starts 0.3 mm nearer the EM than the stable root, at the reference where there is
+    # none, and no nearer than the release's 6 mm limit (params.initial_z1_m).
+    points = [{"gains.k1": float(k), "params.initial_z1_m": max(float(s) - 0.3e-3, 6e-3) if math.isfinite(s) else 18.1e-3} for k, s in zip(k1, stable)]
+    spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 3.0, "settings": {"mode": "single", "setpoint.z1": 18.1e-3, "params.sensor_noise": False},
+                                "points": points})
+    rows = run_sweep(spec, workers=1 if quick else None)
+    held = np.array([r["settled"] for r in rows])
+    simulated = np.where(held, [r["steady_error/z1"] + 18.1e-3 for r in rows], math.nan)
+    no_root = k1[~np.isfinite(stable)]
+    failed = k1[(~held) & (k1 > 30)]  # below 30 A/m the stable root lies inside the EM (z1 < r1): pinned
+    step = k1[1] - k1[0]
+
+    def draw(ax: Any) -> None:
+        ax.plot(k1, stable * 1e3, "-", color="C0", label="Z10^s, eq. (3)")
+        ax.plot(k1, unstable * 1e3, ":", color="C0", label="Z10^u, eq. (3)")
+        ax.plot(k1, simulated * 1e3, "x", color="C1", label="simulation (sweep), held")
+        ax.axvspan(31, 67, color="C3", alpha=0.12, label="paper: not suspended (experiment)")
+        ax.set_xlabel("K1 [A/m]")
+        ax.set_ylabel("Z10 [mm]")
+        ax.set_ylim(0, 40)
+        ax.set_title("Balls: equilibria against K1 at the reference 18.1 mm (Fig. 7)")
+        ax.legend(fontsize=8)
+
+    figure = _figure(out, "balls-fig7", draw, {"k1_a_m": k1, "stable_z1_m": stable, "unstable_z1_m": unstable, "simulated_z1_m": simulated,
+                                               "held": held.astype(float)})
+    agree = len(failed) and abs(failed.min() - no_root.min()) <= step and abs(failed.max() - no_root.max()) <= step
+    items = [Item("balls", "fig-7", "Fig. 7: no suspension at 18.1 mm", "31 < K1 < 67 A/m (experiment)",
+                  f"eq. (3): no root for {no_root.min():.1f} <= K1 <= {no_root.max():.1f} A/m; simulation: not held for "
+                  f"{failed.min():.1f} <= K1 <= {failed.max():.1f} A/m (grid {step:.1f} A/m)", "a narrower band", "-", DIFFERS,
+                  "the paper's band is its measurement; eq. (3) with its own charges has no root only inside it, and the twin's "
+                  f"simulation {'agrees with eq. (3) to the grid step' if agree else 'does not agree with eq. (3)'}", figure=figure)]
+    items.append(_balls_map(out, quick, roots))
+    return items
+
+
+def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[float, float]]) -> Item:
+    """Figs. 5-7 as one map over the ranges where the paper says eq. (3) holds (30..150 A/m,
+    16..19 mm): per point a run started between eq. (3)'s two roots, 0.3 mm from the stable one
+    (at the reference where there is no root); held or not, and where held, at what position."""
+    from server.sweeps import run_sweep
+    from twin.sweep import SweepSpec
+
+    n_k1, n_ref = (25, 13) if quick else (121, 61)
+    k1_axis, reference_axis = np.linspace(30.0, 150.0, n_k1), np.linspace(16e-3, 19e-3, n_ref)
+    k1, reference = (v.ravel() for v in np.meshgrid(k1_axis, reference_axis, indexing="ij"))
+    stable, unstable = np.array([roots(float(z), float(k)) for k, z in zip(k1, reference)]).T
+    start = np.where(np.isfinite(stable), stable + np.minimum(0.3e-3, (unstable - stable) / 2), reference)
+    points = [{"gains.k1": float(k), "setpoint.z1": float(z), "params.initial_z1_m": float(z0)} for k, z, z0 in zip(k1, reference, start)]
+    spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 2.0, "settings": {"mode": "single", "params.sensor_noise": False},
+                                "points": points, "analyze": True})
+    rows = run_sweep(spec, workers=None)
+    held = np.array([r["settled"] for r in rows])
+    simulated = np.array([r["steady_error/z1"] for r in rows]) + reference
+    root = np.isfinite(stable)
+    # Z^s is the statically stable root; whether the 1 kHz loop holds it is the analysis's answer:
+    # at a root needing only milliamperes the force per ampere is large and the sampled loop with
+    # its velocity filter goes unstable, though the continuous loop the paper analyses is not.
+    slowest = np.array([r.get("max_re_sampled_pole", math.nan) for r in rows])  # 1/s, continuous equivalent
+    digital = slowest < 0
+    continuous = np.array([r.get("max_re_pole", math.nan) < 0 for r in rows])
+    # Held within 10 um in the run: the linearized loop decays a 0.3 mm start to 10 um in
+    # ln(30)/|Re s| seconds, so next to the fold (Re s -> 0) a 2 s run cannot settle.
+    in_time = -slowest * 2.0 >= math.log(0.3e-3 / 10e-6)
+    predicted = root & digital & in_time
+    close = held & root & (np.abs(simulated - stable) < 10e-6)
+    # Every disagreement must lie on the predicted region's edge: within 2 grid steps of a point
+    # predicted otherwise (the grid resolves the edge no better).
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    shape = (n_k1, n_ref)
+    p_grid = predicted.reshape(shape).astype(int)
+    edge = (maximum_filter(p_grid, size=5, mode="nearest") != minimum_filter(p_grid, size=5, mode="nearest")).ravel()
+    disagree = close != predicted
+    off_edge = int(np.sum(disagree & ~edge))
+    grid = np.where(held, simulated - stable, np.nan).reshape(n_k1, n_ref)
+
+    def draw(ax: Any) -> None:
+        mesh = ax.pcolormesh(reference_axis * 1e3, k1_axis, grid * 1e6, shading="nearest", cmap="coolwarm", vmin=-10, vmax=10)
+        ax.figure.colorbar(mesh, ax=ax, label="held: simulated - eq. (3) [um]; white: not held")
+        ax.contour(reference_axis * 1e3, k1_axis, root.reshape(n_k1, n_ref).astype(float), levels=[0.5], colors="k")
+        ax.contour(reference_axis * 1e3, k1_axis, digital.reshape(n_k1, n_ref).astype(float), levels=[0.5], colors="m", linestyles="--")
+        ax.set_xlabel("reference Z~10 [mm]")
+        ax.set_ylabel("K1 [A/m]")
+        ax.set_title("Balls: Figs. 5-7 as one map; black: eq. (3)'s fold; magenta: 1 kHz loop's edge", fontsize=9)
+
+    figure = _figure(out, "balls-fig5-7-map", draw, {"k1_a_m": k1, "reference_m": reference, "eq3_stable_z1_m": stable,
+                                                      "sampled_loop_stable": digital.astype(float), "held": held.astype(float),
+                                                      "simulated_z1_m": simulated})
+    lost = int(np.sum(root & ~digital))
+    checks = [(float(off_edge), 0.0, 0.0)]
+    return Item("balls", "fig-5-7-map", f"Figs. 5-7 as one map: {n_k1} x {n_ref} runs over K1 30..150 A/m and the reference 16..19 mm",
+                "eq. (3) gives the equilibrium over these ranges (Sec. III-C, III-D)",
+                f"held within 10 um of eq. (3)'s stable root at {int(np.sum(close))} of {len(rows)} points; the analysis predicts "
+                f"{int(np.sum(predicted))}: a root, a stable 1 kHz loop, and a decay fast enough for the 2 s run. They disagree at "
+                f"{int(np.sum(disagree))} points, {off_edge} of them off the predicted region's edge. At {lost} points with a root the "
+                f"sampled loop is unstable ({int(np.sum(root & ~digital & continuous))} of them stable as the continuous loop the paper analyses)",
+                f"{off_edge} points off the edge", "every disagreement within 2 grid steps of the predicted edge", _verdict(checks),
+                "at a root that needs only milliamperes the force per ampere is large, and the sampled loop with its velocity filter "
+                "is unstable there: eq. (3)'s statics do not see it", figure=figure, checks=checks)
+
+
+def _balls_indirect(out: Path) -> list[Item]:
+    """Figs. 8-9 (row alpha, the paper's simulation), Table 2-3 row beta (its experiment) and
+    Figs. 13-14 (row gamma, the simulation it fitted to the experiment)."""
+    import dataclasses
+
+    from twin import Simulator, make_rig
+    from twin.rigs.balls import BallsParams, BallsRig
+
+    items = []
+    sim = Simulator(make_rig("balls"), settings=_balls_row_settings("alpha"))
+    block = sim.run_for(3.0)
+    t, z1, z2, current = block.t_s, block.column("position/z1"), block.column("position/z2"), block.column("current/coil")
+    lift = int(np.flatnonzero(z2 < z2[0] - 1e-6)[0])
+    z10, i0 = sim.settings.setpoint["z1"], sim.settings.gain["i0"]
+    shown = t <= 1.0
+    fig8 = _figure(out, "balls-fig8", lambda ax: (ax.plot(t[shown], z1[shown] * 1e3, label="PM z1"), ax.plot(t[shown], z2[shown] * 1e3, label="target z2"),
+                   ax.axvline(t[lift], color="k", ls=":", label="target leaves its stand"), ax.set_xlabel("time [s]"), ax.set_ylabel("position [mm]"),
+                   ax.set_title("Balls: indirect suspension, row alpha (Fig. 8, the simulation)"), ax.legend(fontsize=8)),
+                   {"t_s": t, "z1_m": z1, "z2_m": z2})
+    fig9 = _figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown]), ax.axhline(i0, color="k", ls="--"), ax.set_xlabel("time [s]"),
+                   ax.set_ylabel("control output I [A]"), ax.set_title("Balls: control output, row alpha (Fig. 9)")), {"t_s": t, "current_a": current})
+    approach = float(np.max(z1[:lift]) - z1[0])
+    checks = [(z1[-1], z10, 1e-4), (z2[-1], 35.89e-3, 1e-4)]
+    items.append(Item("balls", "fig-8", "Fig. 8: the PM approaches the target first, then the target is levitated (row alpha)",
+                      "the PM moves to the target, the target lifts, both end at their references",
+                      f"the PM moves {approach * 1e3:.2f} mm toward the target before it lifts at {t[lift]:.3f} s; at 3 s z1 = {z1[-1] * 1e3:.4f} mm, "
+                      f"z2 = {z2[-1] * 1e3:.4f} mm", f"{(z1[-1] - z10) * 1e6:+.2f} um, {(z2[-1] - 35.89e-3) * 1e6:+.2f} um", "0.01 %",
+                      _verdict(checks) if approach > 0.5e-3 else DIFFERS, figure=fig8, checks=checks))
+    checks = [(current[-1], i0, 1e-4)]
+    items.append(Item("balls", "fig-9", "Fig. 9: the control output returns to I0 (row alpha)", f"I converges to I0 = {i0:.4f} A",
+                      f"I = {current[-1]:.5f} A at 3 s, peak {current.max():.3f} A", f"{current[-1] - i0:+.2e} A", "0.01 %", _verdict(checks),
+                      figure=fig9, checks=checks))
+
+    def rest_point(row: str, params: BallsParams) -> np.ndarray:
+        """(z1 m, z2 m, I A) where eqs. (4)-(6) come to rest with the row's references and gains."""
+        i0, z10 = BALLS_ROWS[row][:2]
+        rig = BallsRig(params, indirect_references=(z10, i0))
+        point = rig.operating_point(Simulator(rig, settings=_balls_row_settings(row)).settings)
+        return np.array([point.state[0], point.state[1], point.inputs[0]])
+
+    def run(row: str) -> tuple[Simulator, Any]:
+        i0, z10 = BALLS_ROWS[row][:2]
+        sim = Simulator(BallsRig(indirect_references=(z10, i0)), settings=_balls_row_settings(row))
+        return sim, sim.run_for(3.0)
+
+    # Row beta: the experiment's references and gains. At t = 0.22 s the PM was at 16.50 mm, the
+    # target at 35.40 mm, I = 0.337 A (Sec. IV-D).
+    beta_sim, beta = run("beta")
+    rest = rest_point("beta", BallsParams())
+    items.append(Item("balls", "table-2-3-beta", "Tables 2-3 row beta: the experiment's references and gains",
+                      "at 0.22 s: z1 = 16.50 mm, z2 = 35.40 mm, I = 0.337 A (experiment)",
+                      f"eqs. (4)-(6) rest at z1 = {rest[0] * 1e3:.2f} mm, z2 = {rest[1] * 1e3:.2f} mm, I = {rest[2]:.3f} A; simulated from the stand: "
+                      f"{', '.join(beta_sim.alarms) or beta_sim.fault or 'held'} at 3 s",
+                      f"{(rest[0] - 16.50e-3) * 1e3:+.2f} mm, {(rest[1] - 35.40e-3) * 1e3:+.2f} mm, {rest[2] - 0.337:+.3f} A", "-", DIFFERS,
+                      "the paper's own reason (Sec. IV-E): beta are the experiment's references, not equilibria of the model with its "
+                      "estimated p0, m4, m5; that is why the paper computes row gamma"))
+    # Row gamma: computed to match the experiment. Sec. IV-E: the PM settles at z1^eps = -1.07 mm and the
+    # target at z2^eps = -1.08 mm. The masses come from values printed to two or three digits (17.61 mm,
+    # 0.30 A, 17.41 mm, 0.40 A): their rounding spans the tolerance.
+    gamma_sim, gamma = run("gamma")
+    i0, z10, z20 = BALLS_ROWS["gamma"][:3]
+    nominal = rest_point("gamma", BallsParams())
+    corners = np.array([rest_point("gamma", dataclasses.replace(BallsParams(), single_i0_a=0.30 + a * 0.005, alpha_i0_a=0.40 + b * 0.005,
+                                                                  single_z10_m=17.61e-3 + c * 5e-6, alpha_z10_m=17.41e-3 + d * 5e-6))
+                        for a in (-1, 1) for b in (-1, 1) for c in (-1, 1) for d in (-1, 1)])
+    spread = np.max(np.abs(corners - nominal), axis=0)
+    t = gamma.t_s
+    e1, e2, current = gamma.column("error/z1"), gamma.column("error/z2"), gamma.column("current/coil")
+    fig13 = _figure(out, "balls-fig13", lambda ax: (ax.plot(t, e1 * 1e3, label="PM z1^eps"), ax.plot(t, e2 * 1e3, label="target z2^eps"),
+                    ax.axhline(-1.07, color="C0", ls=":"), ax.axhline(-1.08, color="C1", ls=":"), ax.set_xlabel("time [s]"),
+                    ax.set_ylabel("deflection from the reference [mm]"), ax.set_title("Balls: row gamma (Fig. 13; dotted: the paper's end values)"),
+                    ax.legend(fontsize=8)), {"t_s": t, "z1_eps_m": e1, "z2_eps_m": e2})
+    fig14 = _figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0), ax.axhline(0.337 - i0, color="k", ls=":"), ax.set_xlabel("time [s]"),
+                    ax.set_ylabel("I - I0 [A]"), ax.set_title("Balls: row gamma's control output (Fig. 14; dotted: the experiment's 0.337 A)")),
+                    {"t_s": t, "current_deflection_a": current - i0})
+    end = np.array([z10 + e1[-1], z20 + e2[-1], current[-1]])
+    checks = [(end[0] - z10, -1.07e-3, spread[0] / 1.07e-3), (end[1] - z20, -1.08e-3, spread[1] / 1.08e-3)]
+    items.append(Item("balls", "fig-13", "Tables 2-3 row gamma, Fig. 13: where the bodies settle off their references",
+                      "z1^eps = -1.07 mm, z2^eps = -1.08 mm", f"z1^eps = {e1[-1] * 1e3:.3f} mm, z2^eps = {e2[-1] * 1e3:.3f} mm (simulated 3 s; "
+                      f"eqs. (4)-(6) at rest: {(nominal[0] - z10) * 1e3:.3f}, {(nominal[1] - z20) * 1e3:.3f} mm)",
+                      f"{(e1[-1] + 1.07e-3) * 1e3:+.3f} mm, {(e2[-1] + 1.08e-3) * 1e3:+.3f} mm",
+                      f"+-{spread[0] * 1e3:.2f} mm, +-{spread[1] * 1e3:.2f} mm: what rounding the printed values the masses come from moves it",
+                      _verdict(checks), figure=fig13, checks=checks))
+    checks = [(end[2], 0.337, spread[2] / 0.337)]
+    items.append(Item("balls", "fig-14", "Tables 2-3 row gamma, Fig. 14: the control output near the experiment's",
+                      "gamma was computed so that I matches the experiment's 0.337 A", f"I = {end[2]:.4f} A at 3 s", f"{end[2] - 0.337:+.4f} A",
+                      f"+-{spread[2]:.3f} A (the masses' rounding)", _verdict(checks), figure=fig14, checks=checks))
     return items
 
 

@@ -83,6 +83,31 @@ def test_analysis_columns_where_asked():
     assert all(r["max_re_pole"] < 0 and "equilibrium/z1" in r for r in rows)
 
 
+QUIET = {"rig": "balls", "duration_s": 2.0, "settings": {"mode": "single", "params.sensor_noise": False}}
+
+
+def test_a_run_that_settles_is_settled_and_its_metrics_are_the_steps():
+    row = run_point(QUIET, {"gains.k1": 125.0, "setpoint.z1": 17.61e-3})
+    assert row["settled"] and row["fault"] == "" and row["alarm"] == ""
+    assert abs(row["steady_error/z1"]) < 1e-7 and 0.0 < row["settling_s/z1"] < 0.5
+
+
+def test_a_slow_drift_past_a_vanished_equilibrium_is_not_settled():
+    # K1 = 55 A/m at 17.8 mm: eq. (3) has no root, and the PM creeps away (dropped after ~4 s);
+    # over a 2 s run it moves ~0.3 mm in the last 10 %, a drift, not noise.
+    row = run_point(QUIET, {"gains.k1": 55.0, "setpoint.z1": 17.8e-3})
+    assert row["fault"] == "" and not row["settled"]
+    assert np.isnan(row["settling_s/z1"])
+
+
+def test_a_body_chattering_on_a_stop_is_not_settled_whatever_tick_the_run_ends_on():
+    # K1 = 30 A/m at 16 mm: the sampled loop is unstable at eq. (3)'s root (10 mA); the PM ends
+    # bouncing at the EM face with the amplifier toggling at 0 A.
+    row = run_point(QUIET, {"gains.k1": 30.0, "setpoint.z1": 16e-3, "params.initial_z1_m": 6.37e-3}, with_analysis=True)
+    assert not row["settled"] and "coil_saturated" in row["alarm"]
+    assert row["max_re_pole"] < 0 < row["max_re_sampled_pole"]
+
+
 def test_the_cli_writes_the_rows_and_a_heat_map(tmp_path):
     out, png = tmp_path / "sweep.csv", tmp_path / "map.png"
     done = subprocess.run(

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from twin.analysis import analyze
+from twin.catalog import RigInfo
 from twin.commands import check_value, short_repr
 from twin.errors import TwinError, ValidationError
 from twin.rigs import make_rig
@@ -248,8 +249,10 @@ def run_metrics(block: Any, events: list, sim: Any) -> dict[str, Any]:
     channels): the steady-state error e_ss (mean over the last 10 %), the overshoot beyond it (as a
     fraction of the step from the first error to e_ss) and the settling time (s): after it the
     error stays within a band of e_ss (2 % of the step, or 4 noise sigmas of the last 10 %,
-    whichever is larger). Settled: every axis settles before its last 10 %, no fault, and no alarm
-    at the end (a body pinned to a stop is at rest, not settled)."""
+    whichever is larger; the noise is taken about the last 10 %'s straight-line fit). An axis still
+    drifting by more than the band over its last 10 % has not settled (settling time NaN).
+    Settled: every axis settles before its last 10 %, no fault, and no alarm over the last 10 % (a
+    body pinned to a stop is at rest, not settled)."""
     out: dict[str, Any] = {}
     t = block.t_s - block.t_s[0]
     tail = max(2, len(block) // 10)
@@ -263,18 +266,30 @@ def run_metrics(block: Any, events: list, sim: Any) -> dict[str, Any]:
         axis = name.split("/", 1)[1]
         steady = float(np.mean(e[-tail:]))
         step = float(e[0]) - steady
-        band = max(SETTLE_FRACTION * float(np.max(np.abs(e - steady))), 4.0 * float(np.std(e[-tail:])), 1e-15)
+        # Noise is what the tail does about its own straight line: a slow drift (a body creeping
+        # past the ghost of a vanished equilibrium) is motion, not noise, and is not settled.
+        slope, offset = np.polyfit(t[-tail:], e[-tail:], 1)
+        noise = float(np.std(e[-tail:] - (slope * t[-tail:] + offset)))
+        band = max(SETTLE_FRACTION * float(np.max(np.abs(e - steady))), 4.0 * noise, 1e-15)
+        drifting = abs(slope) * float(t[-1] - t[-tail]) > band
         outside = np.flatnonzero(np.abs(e - steady) > band)
         settling = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else (0.0 if not len(outside) else math.nan)
         out[f"steady_error/{axis}"] = steady
         out[f"overshoot/{axis}"] = float(max(0.0, np.max(-np.sign(step) * (e - steady))) / abs(step)) if step != 0.0 else 0.0
-        out[f"settling_s/{axis}"] = settling
-        settled = settled and math.isfinite(settling) and settling <= t[-tail]
+        out[f"settling_s/{axis}"] = math.nan if drifting else settling
+        settled = settled and not drifting and math.isfinite(settling) and settling <= t[-tail]
     currents = [i for i, name in enumerate(block.channels) if name.startswith("current/")]
     out["peak_current_a"] = float(np.max(np.abs(block.data[:, currents]))) if currents else math.nan
     faults = [e for e in events if e.kind == "fault" and e.data.get("raised")]
     out["fault"] = sim.fault
     out["fault_t_s"] = float(faults[0].t_s) if faults else math.nan
-    out["alarm"] = ", ".join(sim.alarms)  # at the end: a body on a stop has not settled
-    out["settled"] = bool(settled and not sim.fault and not sim.alarms)
+    # Alarms raised anywhere in the last 10 %: a body on a stop, or chattering against one with
+    # the amplifier toggling at its limit, has not settled, whichever tick the run ends on.
+    tail_alarms = 0
+    if "alarm" in block.channels:
+        for bits in np.unique(block.column("alarm")[-tail:]):
+            tail_alarms |= int(bits) if math.isfinite(bits) else 0
+    alarms = RigInfo.flag_names(sim.info.alarms, tail_alarms) if tail_alarms else list(sim.alarms)
+    out["alarm"] = ", ".join(alarms)
+    out["settled"] = bool(settled and not sim.fault and not alarms)
     return out

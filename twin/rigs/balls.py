@@ -430,7 +430,7 @@ PARAMS = (
         "Choice: unipolar amplifier 0..1 A (the paper's currents stay within 0.02-0.45 A)",
     ),
     SettingSpec(
-        "initial_z1_m", "m", _mm(8.0), _mm(25.0), _mm(17.0),
+        "initial_z1_m", "m", _mm(6.0), _mm(25.0), _mm(17.0),
         "Choice: PM held at rest here and released at t = 0 ('near the magnet', Fig. 3)",
         display="mm",
     ),
@@ -482,8 +482,14 @@ class BallsRig(Rig):
     equilibrium_tolerance = 1e-6
     """m/s^2: 1e-7 of g."""
 
-    def __init__(self, params: BallsParams | None = None) -> None:
+    def __init__(self, params: BallsParams | None = None, indirect_references: tuple[float, float] | None = None) -> None:
+        """``indirect_references``: (Z~10 in m, I0 in A) held fixed in indirect mode instead of the
+        equilibrium derived from the target's setpoint. Table 2's rows beta and gamma are such
+        pairs: the experiment's references (beta) and the ones the paper computed to match it
+        (gamma) are not equilibria of eqs. (4)-(5), so the bodies settle off them (Sec. IV-E).
+        The REST service always derives them; ``maglev-twin reproduce`` uses this."""
         self.params = params or BallsParams()
+        self.indirect_references = indirect_references
         p = self.params
         self._constants = np.array(
             [
@@ -513,6 +519,8 @@ class BallsRig(Rig):
                     field = next((f for f, _ in problems if f in changed), problems[0][0])
                     texts = "; ".join(text for _, text in problems)
                     raise ConflictError(field, f"no physical equilibrium holds the target at {sp['z2'] * 1e3:.3f} mm: {texts}")
+        if self.indirect_references is not None:
+            z1, current = self.indirect_references
         setpoints = {**settings.setpoints, "indirect": {**sp, "z1": z1}}
         gains = {**settings.gains, "indirect": {**settings.gains["indirect"], "i0": current}}
         return Settings(settings.mode, setpoints, gains, settings.params, settings.active_params)
@@ -686,7 +694,7 @@ class BallsRig(Rig):
                 xx = np.array([z[0], z[1], 0.0, 0.0])
                 return self.plant_rhs(xx, [self.current_law(xx, settings)], settings)[2:]
 
-            z = fsolve(residual, [sp["z1"], sp["z2"]], xtol=1e-14)
+            z = fsolve(residual, [sp["z1"], sp["z2"]], xtol=1e-12)  # relative: 2e-14 m, near double precision
             x = np.array([z[0], z[1], 0.0, 0.0])
         return OperatingPoint(state=x, inputs=np.array([self.current_law(x, settings)]))
 
