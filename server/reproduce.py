@@ -5,14 +5,16 @@ Each item returns the paper's value (or a description where the paper gives a cu
 twin's, the difference, the tolerance and a verdict: ``reproduces`` (within the tolerance),
 ``differs`` (with the reason, where known) or ``not reproducible`` (the paper's data are not in
 its text). The report is Markdown, with a PNG per figure (matplotlib) and the data behind it as
-CSV. Every item runs in seconds, so ``--quick`` changes nothing yet; it is kept for the longer
-items (sweep-built figures) still to come.
+CSV. ``--quick`` (for CI, under a minute on two cores) runs the same items on coarser sweeps
+and shorter records: the balls' Figs. 5-7 on fewer points and the Angstrom's noise over 60 s
+instead of 300 s; its verdicts are checked by tests/test_reproduce.py.
 """
 
 from __future__ import annotations
 
 import csv
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -99,8 +101,14 @@ def lamstf_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
                       ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
                       f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.5 %", _verdict(checks), checks=checks))
+    from twin.rigs.lamstf import AXES
     from twin.rigs.lamstf_model import closed_loop_matrix, design_gains
 
+    p_gain, r_gain = design_gains(LamstfParams(), 75.0, 0.707)
+    items.append(Item("lamstf", "table-3", "Table 3: position and rate gains of the example design (75 rad/s, 0.707)",
+                      "the table's values are not in the text",
+                      "; ".join(f"{a}: P {p:.4g}, R {r:.4g}" for a, p, r in zip(AXES, p_gain, r_gain)) + " (N/m and N s/m; N m/rad and N m s/rad for the angles)",
+                      "-", "-", NOT_REPRODUCIBLE, "the twin's gains from eqs. (30)-(34); Table 4's poles, which follow from them, reproduce"))
     table2 = [(10.0, 0.707, 19.402, 22.117), (30.0, 0.707, 34.299, 24.971), (75.0, 0.707, 76.820, 73.133), (100.0, 0.707, 101.372, 98.608),
               (150.0, 0.707, 150.918, 149.075), (75.0, 0.1, 76.820, 73.133), (75.0, 0.5, 76.820, 73.133), (75.0, 0.9, 76.820, 73.133)]
     twin_pairs = []
@@ -158,23 +166,32 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("angstrom", "dampers", "Eqs. (2)-(5): damping constants", ", ".join(f"{n} {p:.2g}" for _, p, n in values),
                       ", ".join(f"{t:.4g}" for t, _, _ in values), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "1 %",
                       _verdict(checks), "the paper rounds to two digits", checks=checks))
-    travel = np.linspace(-50e-6, 50e-6, 41)
-    curves = {}
-    for k, axis in enumerate(("x", "y", "z")):
-        pose = np.zeros(6)
-        column = []
-        for q in travel:
-            pose[:] = 0.0
-            pose[k] = q
-            column.append(model.damping_matrix(pose)[k, k])
-        curves[axis] = np.array(column)
-    figure = _figure(out, "angstrom-fig4", lambda ax: ([ax.semilogy(travel * 1e6, curves[a], label=f"b_{a}{a}") for a in curves],
-                     ax.set_xlabel("displacement along the axis [um]"), ax.set_ylabel("damping [N s/m]"),
-                     ax.set_title("Angstrom Stage: damping as the stage moves (Fig. 4)"), ax.legend()),
-                     {"displacement_m": travel, **{f"b_{a}{a}_n_s_m": v for a, v in curves.items()}})
-    items.append(Item("angstrom", "fig-4", "Fig. 4: damping over the translational travel", "curves (not in the text)",
-                      f"b_xx {curves['x'].min():,.0f}..{curves['x'].max():,.0f} N s/m over +-50 um", "-", "-", NOT_REPRODUCIBLE,
-                      "the figure's curves are not in the text; the twin's are drawn", figure=figure))
+    from twin.rigs.angstrom import TRAVEL_M, TRAVEL_RAD
+
+    # Figs. 4-5: each diagonal entry as the stage moves from plus to minus full scale in its axis.
+    for key, first, travel, scale, unit, label in (("fig-4", 0, TRAVEL_M, 1e6, "um", "translational"),
+                                                   ("fig-5", 3, TRAVEL_RAD, 1e6, "urad", "rotational")):
+        displacement = np.linspace(-travel, travel, 41)
+        curves = {}
+        for k, axis in zip(range(first, first + 3), ("x", "y", "z")):
+            pose = np.zeros(6)
+            column = []
+            for q in displacement:
+                pose[:] = 0.0
+                pose[k] = q
+                column.append(model.damping_matrix(pose)[k, k])
+            curves[axis if first == 0 else f"th{axis}"] = np.array(column)
+        units = "N s/m" if first == 0 else "N m s/rad"
+        figure = _figure(out, f"angstrom-{key.replace('-', '')}", lambda ax, d=displacement, c=curves, sc=scale, un=unit, lb=label, uu=units, fk=key: (
+                         [ax.semilogy(d * sc, c[a], label=f"b_{a}{a}") for a in c], ax.set_xlabel(f"displacement along the axis [{un}]"),
+                         ax.set_ylabel(f"damping [{uu}]"), ax.set_title(f"Angstrom Stage: damping as the stage moves, {lb} (Fig. {fk[-1]})"), ax.legend()),
+                         {f"displacement_{'m' if first == 0 else 'rad'}": displacement, **{f"b_{a}{a}": v for a, v in curves.items()}})
+        ranges = ", ".join(f"b_{a}{a} {v.min():.3g}..{v.max():.3g}" for a, v in curves.items())
+        items.append(Item("angstrom", key, f"Fig. {key[-1]}: damping over the {label} travel", "curves (not in the text)",
+                          f"{ranges} {units} over +-{travel * scale:g} {unit}", "-", "-", NOT_REPRODUCIBLE,
+                          "the figure's curves are not in the text; the twin's are drawn"
+                          + ("; the rotational travel (+-300 urad) is the twin's choice (twin.rigs.angstrom.TRAVEL_RAD)" if first else ""),
+                          figure=figure))
     duration = 22.5
     sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": 25e-6})
     sim.run_for(3.0)
@@ -191,7 +208,7 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan", "-2 um/s; the error from the best-fit line < 20 nm",
                       f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / 2e-6 - 1):+.2%}", "1 %, 20 nm",
                       _verdict(checks) if np.abs(deviation).max() < 20e-9 else DIFFERS, figure=figure, checks=checks))
-    items.append(_angstrom_fig9(out))
+    items.append(_angstrom_fig9(out, 60.0 if quick else 300.0))
     checks = [(start, 135_300, 1e-2)]
     items.append(Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", "135,300 -> 369,200 N s/m", f"{start:,.0f} -> {end:,.0f} N s/m",
                       f"{start / 135_300 - 1:+.1%}, {end / 369_200 - 1:+.1%}", "1 %", DIFFERS,
@@ -200,14 +217,15 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
     return items
 
 
-def _angstrom_fig9(out: Path) -> Item:
-    """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter."""
+def _angstrom_fig9(out: Path, record_s: float) -> Item:
+    """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter over a
+    ``record_s`` record at rest."""
     from twin import Simulator, make_rig
     from twin.rigs.angstrom import through_1_hz as one_hz
 
     sim = Simulator(make_rig("angstrom"), seed=3, settings={"mode": "position"})
     sim.run_for(1.0)
-    quiet = sim.run_for(60.0)
+    quiet = sim.run_for(record_s)
     sigma = float(one_hz(quiet.column("position/y"))[3 * 743:].std())
     blocks = []
     for k in range(1, 5):
@@ -375,9 +393,9 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
                                                       "simulated_z1_m": simulated})
     lost = int(np.sum(root & ~digital))
     checks = [(float(off_edge), 0.0, 0.0)]
-    return Item("balls", "fig-5-7-map", f"Figs. 5-7 as one map: {n_k1} x {n_ref} runs over K1 30..150 A/m and the reference 16..19 mm",
+    return Item("balls", "fig-5-7-map", "Figs. 5-7 as one map over K1 30..150 A/m and the reference 16..19 mm",
                 "eq. (3) gives the equilibrium over these ranges (Sec. III-C, III-D)",
-                f"held within 10 um of eq. (3)'s stable root at {int(np.sum(close))} of {len(rows)} points; the analysis predicts "
+                f"{n_k1} x {n_ref} runs: held within 10 um of eq. (3)'s stable root at {int(np.sum(close))} of {len(rows)} points; the analysis predicts "
                 f"{int(np.sum(predicted))}: a root, a stable 1 kHz loop, and a decay fast enough for the 2 s run. They disagree at "
                 f"{int(np.sum(disagree))} points, {off_edge} of them off the predicted region's edge. At {lost} points with a root the "
                 f"sampled loop is unstable ({int(np.sum(root & ~digital & continuous))} of them stable as the continuous loop the paper analyses)",
@@ -525,7 +543,7 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> 
     started = time.perf_counter()
     items = [item for rig in (rigs or list(RIGS)) for item in RIGS[rig](out, quick)]
     wall = time.perf_counter() - started
-    lines = ["# The papers, reproduced by the twin", "", f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s.", "",
+    lines = ["# The papers, reproduced by the twin", "", f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s on {os.cpu_count()} cores.", "",
              summary_table(items), ""]
     for item in items:
         lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}", f"- difference: {item.difference} (tolerance {item.tolerance})",

@@ -6,7 +6,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
-from server.reproduce import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, reproduce
+from pathlib import Path
+
+from server.reproduce import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, reproduce, summary_table
+
+README = Path(__file__).resolve().parents[1] / "README.md"
 
 
 def test_reproduce_quick_writes_the_report_and_every_reproducing_verdict_holds(tmp_path):
@@ -25,7 +29,10 @@ def test_reproduce_quick_writes_the_report_and_every_reproducing_verdict_holds(t
             assert png.with_suffix(".csv").read_text().count("\n") >= 7  # the data behind the figure
     report = (tmp_path / "report.md").read_text()
     assert "| lamstf | Table 4" in report and "![" in report
+    assert "Built by `maglev-twin reproduce --quick` in " in report and " cores." in report  # says how long it took
     assert sum(i.verdict == REPRODUCES for i in items) >= 8
+    # The README's summary is this command's output, not typed: rebuild it when an item changes.
+    assert summary_table(items) in README.read_text(), "README's summary table differs from `maglev-twin reproduce --quick`"
 
 
 def test_the_cli_prints_the_summary_table(tmp_path):
