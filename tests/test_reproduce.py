@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-
 from pathlib import Path
 
 from server.reproduce import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, reproduce, summary_table
