@@ -446,8 +446,12 @@ def live_text(w: dict) -> str:
             f"({w['cpu_per_sim_s'] * 1e3:.1f} ms per simulated s)")
 
 
-def live_part() -> list[tuple]:
+def live_part(out: dict | None = None) -> list[tuple]:
+    """The live service's rows; ``out`` (if given) gets ``{"1x": window, "fast": [windows],
+    "max_speed", "held_speed"}`` (``live_window``'s dicts)."""
     from twin.rigs import RIGS
+
+    out = {} if out is None else out
 
     if "angstrom" not in RIGS:
         print("live service: SKIPPED (angstrom is not registered in twin.rigs.RIGS; serve --rig angstrom refuses it)")
@@ -466,6 +470,7 @@ def live_part() -> list[tuple]:
         one = live_window(svc, 1.0, LIVE_1X_S)
         print(f"live 1x over {LIVE_1X_S:g} s: {live_text(one)}")
         rows.append(("live service 1x", one["rtf"], None, None))
+        out.update({"1x": one, "fast": [], "max_speed": max_speed, "held_speed": None})
         held = None
         for speed in (max_speed, max_speed / 2, max_speed / 4):
             status, body = svc.request("PUT", "/twin/run", {"speed": speed})
@@ -476,8 +481,10 @@ def live_part() -> list[tuple]:
             print(f"live {speed:g}x{' (max_speed)' if speed == max_speed else ''} over {LIVE_FAST_S:g} s: "
                   f"{'HOLDS' if ok else 'does NOT hold'}: {live_text(fast)}")
             rows.append((f"live service {speed:g}x" + ("" if ok else " (does not hold)"), fast["rtf"], None, None))
+            out["fast"].append({**fast, "holds": ok})
             if ok:
                 held = fast
+                out["held_speed"] = speed
                 break
         if held is not None:  # CPU per frame ~ a + b * speed: where it would reach the frame budget
             b = (held["cpu_per_frame_s"] - one["cpu_per_frame_s"]) / (held["speed"] - 1.0)
@@ -492,7 +499,10 @@ def live_part() -> list[tuple]:
     return rows
 
 
-def main() -> None:
+def measure() -> dict:
+    """Prints what the benchmark measures and returns it: ``{"compile_s", "cached_s", "twin_rtf":
+    {"position", "velocity"}, "ivp": [{"label", "rtf"}] (each as accurate as the twin), "ivp_rtf"
+    (the fastest of them), "speedup" (position over it), "live": live_part's windows}``."""
     first, cached = compile_time_s(RIG_TARGET)
     print(f"numba first run (compile) {first:.2f} s; with the on-disk cache {cached:.2f} s")
     twin_rate("position", 0.1, 1)  # warm up
@@ -500,7 +510,8 @@ def main() -> None:
     print(f"twin batch, full 22.3 kHz chain (noise, 16-bit ADC, FIR, 12-bit DAC), best of 3 x 20 s: position (step) "
           f"{rates['position']:,.0f}x real time, velocity (scan) {rates['velocity']:,.0f}x")
     rows = solve_ivp_part(rates)
-    rows += live_part()
+    live: dict = {}
+    rows += live_part(live)
 
     ivp = [r for r in rows if r[0].startswith("solve_ivp") and r[2] is not None]
     ivp_rate = max((r[1] for r in ivp), default=None)
@@ -514,6 +525,14 @@ def main() -> None:
     print(f"goal >= 100x real time: {'met' if min(rates.values()) >= 100 else 'NOT met'} "
           f"(position {rates['position']:,.0f}x, velocity {rates['velocity']:,.0f}x); goal >= 10x solve_ivp at equal accuracy "
           f"(its fastest): {'met' if ratio and ratio >= 10 else 'NOT met'}" + (f" ({ratio:,.0f}x)" if ratio else ""))
+    return {
+        "compile_s": first, "cached_s": cached, "twin_rtf": rates, "ivp": [{"label": r[0], "rtf": r[1]} for r in ivp],
+        "ivp_rtf": ivp_rate, "speedup": ratio, "live": live,
+    }
+
+
+def main() -> None:
+    measure()
 
 
 if __name__ == "__main__":

@@ -66,9 +66,13 @@ def ivp_trace(mode: str, seconds: float, method: str, rtol: float) -> np.ndarray
     return out
 
 
-def main() -> None:
+def measure() -> dict:
+    """Prints what the benchmark measures and returns it: ``{"compile_s", "cached_s", "modes":
+    {mode: {"twin_rtf", "twin_error_m", "ivp_rtol", "ivp_rtf", "ivp_error_m", "speedup"}}}``
+    (the ``ivp_*`` and ``speedup`` are None when solve_ivp never reached the twin's accuracy)."""
     first, cached = compile_time_s('balls')
     print(f"numba first run (compile) {first:.2f} s; with the on-disk cache {cached:.2f} s")
+    result: dict = {"compile_s": first, "cached_s": cached, "modes": {}}
     twin_trace("single", 0.01)  # warm up
     for mode in ("single", "indirect"):
         seconds = 60.0
@@ -99,6 +103,16 @@ def main() -> None:
         )
         print(f"[{mode}] goal >= 1000x real time: {'met' if twin_rate >= 1000 else 'NOT met'}; "
               f"goal >= 10x solve_ivp: {'met' if chosen and twin_rate / chosen[2] >= 10 else 'NOT met'}")
+        result["modes"][mode] = {
+            "twin_rtf": twin_rate, "twin_error_m": float(twin_error),
+            "ivp_rtol": chosen[0] if chosen else None, "ivp_rtf": chosen[2] if chosen else None,
+            "ivp_error_m": float(chosen[1]) if chosen else None, "speedup": twin_rate / chosen[2] if chosen else None,
+        }
+    return result
+
+
+def main() -> None:
+    measure()
 
 
 if __name__ == "__main__":

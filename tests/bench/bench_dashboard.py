@@ -62,7 +62,14 @@ def refresh_hz(pages: list, seconds: float = 3.0) -> list[float]:
     return [page.evaluate(REFRESH_JS, seconds) for page in pages]
 
 
-def measure(svc: ServiceProcess, label: str, pages: list | None = None) -> None:
+READY_LABEL = {"balls": "z1 [mm]", "lamstf": "theta_y [mrad]", "angstrom": "x [nm]"}
+"""A control each rig's dashboard shows once its panel is built (tests/test_dashboard.py)."""
+
+
+def measure_window(svc: ServiceProcess, label: str, pages: list | None = None, compare: bool = True) -> dict:
+    """One window of WINDOW_S with ``pages`` connected: prints it and returns its CPU shares
+    (of one core), real-time factor and each page's plot refresh rate. ``compare``: print the
+    ratio to the issue-4 dashboard (measured on balls)."""
     pid = svc.process.pid
     before, status0, t0 = thread_cpu(pid), svc.get("/twin"), time.time()
     time.sleep(WINDOW_S)
@@ -76,30 +83,47 @@ def measure(svc: ServiceProcess, label: str, pages: list | None = None) -> None:
     print(f"[{label}] service process CPU {total:.1%} of one core; dashboard updater {dashboard:.1%}, "
           f"twin runtime {runtime:.1%}, other threads (viser websockets, uvicorn, zenoh) {total - dashboard - runtime:.1%}; "
           f"real-time factor {rtf:.4f} (goal >= 0.98: {'met' if rtf >= 0.98 else 'NOT met'})")
-    if label in BEFORE:
+    if compare and label in BEFORE:
         ratio = total / BEFORE[label]
         print(f"[{label}] vs the issue-4 dashboard ({BEFORE[label]:.1%}): {ratio:.2f}x (goal <= 1.5x: {'met' if ratio <= 1.5 else 'NOT met'})")
+    rates = []
     if pages:
         rates = refresh_hz(pages)
         print(f"[{label}] plot refresh seen by each browser: {', '.join(f'{r:.1f} Hz' for r in rates)} "
               f"(the service sends {PLOT_HZ:g} Hz; headless chromium draws the 3D view in software on the same cores)")
+    return {"wall_s": wall, "service_cpu": total, "dashboard_cpu": dashboard, "runtime_cpu": runtime, "rtf": rtf, "refresh_hz": rates}
 
 
-def main() -> None:
+def measure(rig: str = "balls") -> dict:
+    """Prints what the benchmark measures and returns it: ``{"rig", "windows": {"0 browsers",
+    "1 browser", "3 browsers": measure_window's dict}, "first_client_cpu" (1 browser minus 0, share
+    of one core), "per_client_cpu" (3 browsers minus 0, over 3)}``, service process CPU."""
     from playwright.sync_api import sync_playwright
 
     assert os.path.exists(CHROMIUM)
-    with ServiceProcess(twin_id="dashbench", dashboard=True) as svc, sync_playwright() as p:
+    args = () if rig == "balls" else ("--rig", rig)
+    windows = {}
+    with ServiceProcess(*args, twin_id="dashbench", dashboard=True) as svc, sync_playwright() as p:
         time.sleep(2.0)
-        measure(svc, "0 browsers")
+        compare = rig == "balls"
+        windows["0 browsers"] = measure_window(svc, "0 browsers", compare=compare)
         browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
-        pages = [open_dashboard(browser, svc.viser_url)]
-        measure(svc, "1 browser", pages)
-        pages += [open_dashboard(browser, svc.viser_url) for _ in range(2)]
-        measure(svc, "3 browsers", pages)
+        pages = [open_dashboard(browser, svc.viser_url, ready_label=READY_LABEL[rig])]
+        windows["1 browser"] = measure_window(svc, "1 browser", pages, compare)
+        pages += [open_dashboard(browser, svc.viser_url, ready_label=READY_LABEL[rig]) for _ in range(2)]
+        windows["3 browsers"] = measure_window(svc, "3 browsers", pages, compare)
         for page in pages:
             page.close()
         browser.close()
+    idle = windows["0 browsers"]["service_cpu"]
+    return {
+        "rig": rig, "windows": windows, "first_client_cpu": windows["1 browser"]["service_cpu"] - idle,
+        "per_client_cpu": (windows["3 browsers"]["service_cpu"] - idle) / 3,
+    }
+
+
+def main() -> None:
+    measure(sys.argv[1] if len(sys.argv) > 1 else "balls")
 
 
 if __name__ == "__main__":

@@ -258,7 +258,10 @@ def best_rate(fn, seconds: float, repeats: int = 3) -> float:
     return max(seconds / timed(fn, seconds)[1] for _ in range(repeats))
 
 
-def main() -> None:
+def measure() -> dict:
+    """Prints what the benchmark measures and returns it: ``{"compile_s", "cached_s", "twin_rtf",
+    "linear_rtf", "python_loop_rtf", "ivp_rtol", "ivp": {variant: {"rtf", "as_accurate"}}, "ivp_rtf"
+    (the fastest as accurate as the twin on both pulses), "speedup", "twin_error": {pulse: [m, rad]}}``."""
     first, cached = compile_time_s('lamstf')
     print(f"numba first run (compile) {first:.2f} s; with the on-disk cache {cached:.2f} s")
 
@@ -335,6 +338,16 @@ def main() -> None:
         print("* less accurate than the twin on a pulse: not counted in the ratio")
     print(f"goal >= 300x real time: {'met' if twin_rate >= 300 else 'NOT met'}; goal >= 10x solve_ivp "
           f"(its fastest as accurate): {'met' if ivp_rate and twin_rate / ivp_rate >= 10 else 'NOT met'}")
+    return {
+        "compile_s": first, "cached_s": cached, "twin_rtf": twin_rate, "linear_rtf": linear_rate, "python_loop_rtf": python_loop,
+        "ivp_rtol": chosen, "ivp": {label: {"rtf": v[0], "as_accurate": v[3]} for label, v in ivp.items()},
+        "ivp_rtf": ivp_rate, "speedup": twin_rate / ivp_rate if ivp_rate else None,
+        "twin_error": {name: list(r["twin"]) for name, r in results.items()},
+    }
+
+
+def main() -> None:
+    measure()
 
 
 if __name__ == "__main__":

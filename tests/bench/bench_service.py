@@ -70,12 +70,17 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def main() -> None:
+def measure() -> dict:
+    """Prints what the benchmark measures and returns it: ``{"answered_s", "rtf", "runtime_rtf",
+    "overruns", "slips", "lag_p50_s", "lag_p99_s", "frame_s", "cpu_per_sim_s", "cpu_per_frame_s",
+    "command_to_effect": {"n", "p50_s", "p99_s"}, "subscribers": [each subscriber's result],
+    "step": {"n", "step_s", "p50_s", "p99_s"}}``."""
     root = os.path.join(os.path.dirname(__file__), "..", "..")
     spawned = time.perf_counter()
     with ServiceProcess(twin_id="bench") as svc:
         health = svc.get("/health")
-        print(f"serve answered in {time.perf_counter() - spawned:.2f} s, ready {health['ready']}, sim time then {health['sim_time_s']:.3f} s")
+        answered_s = time.perf_counter() - spawned
+        print(f"serve answered in {answered_s:.2f} s, ready {health['ready']}, sim time then {health['sim_time_s']:.3f} s")
         subs = [
             subprocess.Popen([sys.executable, "-c", SUBSCRIBER, svc.zenoh_endpoint, str(WINDOW_S), root], stdout=subprocess.PIPE, text=True)
             for _ in range(3)
@@ -137,11 +142,22 @@ def main() -> None:
         print(f"zenoh subscriber {k + 1}: {r['samples']} samples in {r['messages']} messages, lost {r['lost']}, "
               f"latency of the oldest sample p50 {r['p50'] * 1e3:.1f} ms, p99 {r['p99'] * 1e3:.1f} ms (goal p99 < 25 ms: ratio {r['p99'] / 0.025:.2f}); "
               f"of the newest p50 {r['newest_p50'] * 1e3:.1f} ms, p99 {r['newest_p99'] * 1e3:.1f} ms; samples per message p99 {r['size_p99']}, max {r['size_max']}")
-
-
     p99 = np.percentile(step_latency, 99)
     print(f"REST GET /twin during a 100000-tick step ({step_s:.2f} s): {len(step_latency)} requests, p50 "
           f"{np.percentile(step_latency, 50) * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms (goal p99 < 50 ms: ratio {p99 / 0.050:.2f})")
+    return {
+        "answered_s": answered_s, "rtf": rtf, "runtime_rtf": end_status["realtime_factor"],
+        "overruns": end_status["overruns"] - start_status["overruns"], "slips": end_status["slips"] - start_status["slips"],
+        "lag_p50_s": end_status["lag_p50_s"], "lag_p99_s": end_status["lag_p99_s"], "frame_s": frame,
+        "cpu_per_sim_s": (end_cpu - start_cpu) / sim_s, "cpu_per_frame_s": end_status["cpu_per_frame_s"],
+        "command_to_effect": {"n": len(lat), "p50_s": float(np.percentile(lat, 50)), "p99_s": float(np.percentile(lat, 99))},
+        "subscribers": results,
+        "step": {"n": len(step_latency), "step_s": step_s, "p50_s": float(np.percentile(step_latency, 50)), "p99_s": float(p99)},
+    }
+
+
+def main() -> None:
+    measure()
 
 
 def rest_during_step(svc: ServiceProcess) -> tuple[np.ndarray, float]:

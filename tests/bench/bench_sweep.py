@@ -20,7 +20,9 @@ from twin.sweep import SweepSpec, run_point
 GRID = ["--grid", "gains.k1=20:150:100", "--grid", "setpoint.z1=0.016:0.019:100"]
 
 
-def main() -> None:
+def measure() -> dict:
+    """Prints what the benchmark measures and returns it: ``{"cores", "runs", "wall_s" (end to end),
+    "runs_per_s", "serial_runs_per_s" (one process), "speedup" (the pool over one process)}``."""
     cores = os.cpu_count() or 1
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "fig7.csv"
@@ -38,6 +40,11 @@ def main() -> None:
     serial = len(points) / (time.perf_counter() - started)
     print(f"one process, one run after another: {serial:.0f} runs/s; the 10,000 would take {10_000 / serial:.1f} s")
     print(f"goal: the map end to end under 20 s: {'met' if wall < 20 else 'NOT met'} ({wall:.1f} s); pool speed-up {rows / wall / serial:.2f}x on {cores} cores")
+    return {"cores": cores, "runs": rows, "wall_s": wall, "runs_per_s": rows / wall, "serial_runs_per_s": serial, "speedup": rows / wall / serial}
+
+
+def main() -> None:
+    measure()
 
 
 if __name__ == "__main__":
