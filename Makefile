@@ -31,8 +31,10 @@ $(CHROMIUM):
 test: $(VENV)/.installed-test $(CHROMIUM)
 	$(BIN)/python -m pytest
 
-bench: $(VENV)/.installed-test
-	@for script in tests/bench/bench_*.py; do echo "== $$script"; $(BIN)/python $$script || exit 1; done
+# Every benchmark once (each also runs alone: python tests/bench/bench_X.py), then one table in the
+# terminal and in tests/bench/REPORT.md. About 8-10 minutes on 2 cores; bench_dashboard drives chromium.
+bench: $(VENV)/.installed-test $(CHROMIUM)
+	$(BIN)/python tests/bench/report.py
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .
