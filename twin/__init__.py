@@ -6,6 +6,7 @@ from twin.commands import (
     Disturb,
     Reset,
     SetGains,
+    SetInjections,
     SetMode,
     SetParams,
     SetSetpoint,
@@ -20,7 +21,7 @@ from twin.rigs import DEFAULT_RIG, RIGS, make_rig
 from twin.simulator import Event, SampleBlock, Simulator
 
 __all__ = [
-    "ChannelSpec", "ModeSpec", "RigInfo", "SettingSpec", "Command", "Disturb", "Reset", "SetGains",
+    "ChannelSpec", "ModeSpec", "RigInfo", "SettingSpec", "Command", "Disturb", "Reset", "SetGains", "SetInjections",
     "SetMode", "SetParams", "SetSetpoint", "Settings", "command_from_dict", "command_to_dict",
     "commands_from_settings", "ConflictError", "TwinError", "ValidationError", "OperatingPoint",
     "Rig", "DEFAULT_RIG", "RIGS", "make_rig", "Event", "SampleBlock", "Simulator",

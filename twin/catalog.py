@@ -2,7 +2,8 @@
 
 This catalog is the single source for ``GET /rigs``, the CLI's ``--set`` vocabulary and the
 dashboard's plots and controls. Dotted setting names (DESIGN.md "Settings"):
-``mode``, ``setpoint.<axis>``, ``gains.<name>``, ``params.<name>``, ``disturbance.<input>``.
+``mode``, ``setpoint.<axis>``, ``gains.<name>``, ``params.<name>``, ``inject.<name>``,
+``disturbance.<input>``.
 """
 
 from __future__ import annotations
@@ -118,6 +119,13 @@ class SettingSpec(_Displayed):
         }
 
 
+def injection(name: str, description: str) -> SettingSpec:
+    """A fault injection: the switch ``inject.<name>`` (false by default) that makes a part of
+    the rig fail (a coil open, a sensor dropped out) from the next tick until it is switched off
+    or the twin is reset."""
+    return SettingSpec(name, "1", 0.0, 1.0, 0.0, description, kind="bool", resolution=1.0)
+
+
 @dataclass(frozen=True)
 class FlagSpec:
     """One named fault or alarm: a bit of the ``fault`` or ``alarm`` channel.
@@ -187,6 +195,9 @@ class RigInfo:
         params: model settings, applied at the next reset.
         disturbances: inputs a disturbance command may set (forces, N), for a duration.
         max_disturbance_s: longest accepted disturbance, s.
+        injections: physical faults a command may inject (``inject.<name>``, booleans,
+            ``twin.catalog.injection``): each makes a part fail from the next tick until it
+            is switched off or the twin is reset, and ends in one of ``faults`` or ``alarms``.
         faults: latching faults, bit k of the ``fault`` channel is ``faults[k]``.
         alarms: non-latching alarms, bit k of the ``alarm`` channel is ``alarms[k]``.
         max_speed: largest real-time speed factor the live twin accepts for this rig.
@@ -202,6 +213,7 @@ class RigInfo:
     params: tuple[SettingSpec, ...]
     disturbances: tuple[SettingSpec, ...] = ()
     max_disturbance_s: float = 1.0
+    injections: tuple[SettingSpec, ...] = ()
     faults: tuple[FlagSpec, ...] = ()
     alarms: tuple[FlagSpec, ...] = ()
     max_speed: float = 100.0
@@ -277,6 +289,7 @@ class RigInfo:
             "params": [p.as_dict() for p in self.params],
             "disturbances": [d.as_dict() for d in self.disturbances],
             "max_disturbance_s": self.max_disturbance_s,
+            "injections": [i.as_dict() for i in self.injections],
             "faults": [{"name": f.name, "text": f.text} for f in self.faults],
             "alarms": [{"name": f.name, "text": f.text} for f in self.alarms],
             "max_speed": self.max_speed,

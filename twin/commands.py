@@ -80,6 +80,14 @@ class SetParams:
 
 
 @dataclass(frozen=True)
+class SetInjections:
+    """Switch fault injections on or off (``RigInfo.injections``, booleans); they take effect at
+    the next tick and a reset switches them all off."""
+
+    values: Mapping[str, bool]
+
+
+@dataclass(frozen=True)
 class Disturb:
     """Apply disturbance inputs (forces, N) for ``duration_s`` seconds from the next tick."""
 
@@ -89,10 +97,11 @@ class Disturb:
 
 @dataclass(frozen=True)
 class Reset:
-    """Return the plant and controller to their initial state; pending params take effect."""
+    """Return the plant and controller to their initial state; pending params take effect and
+    every fault injection is switched off."""
 
 
-Command = SetSetpoint | SetMode | SetGains | SetParams | Disturb | Reset
+Command = SetSetpoint | SetMode | SetGains | SetParams | SetInjections | Disturb | Reset
 
 
 @dataclass(frozen=True)
@@ -107,6 +116,8 @@ class Settings:
         gains: per mode, gain name -> value in the gain unit.
         params: param name -> value as it will be after the next reset.
         active_params: param name -> value in effect since the last reset.
+        inject: injection name -> on (True) or off, in effect now (``RigInfo.injections``; a
+            name missing is off).
     """
 
     mode: str
@@ -114,9 +125,10 @@ class Settings:
     gains: Mapping[str, Mapping[str, float]]
     params: Mapping[str, float]
     active_params: Mapping[str, float] = field(default_factory=FrozenMap)
+    inject: Mapping[str, bool] = field(default_factory=FrozenMap)
 
     def __post_init__(self) -> None:
-        for name in ("setpoints", "gains", "params", "active_params"):
+        for name in ("setpoints", "gains", "params", "active_params", "inject"):
             object.__setattr__(self, name, freeze(getattr(self, name)))
 
     @property
@@ -135,7 +147,12 @@ class Settings:
         out.update({f"setpoint.{k}": v for k, v in self.setpoint.items()})
         out.update({f"gains.{k}": v for k, v in self.gain.items()})
         out.update({f"params.{k}": v for k, v in self.active_params.items()})
+        out.update({f"inject.{k}": v for k, v in self.inject.items()})
         return out
+
+    def injected(self, name: str) -> bool:
+        """Whether the fault injection ``name`` is on."""
+        return bool(self.inject.get(name, False))
 
 
 class SettingsRig(Protocol):
@@ -150,6 +167,11 @@ ALL_CHANGED = frozenset({"*"})
 """``changed`` for a rig's ``complete_settings`` when every setting is new (defaults, reset)."""
 
 
+def no_injections(info: RigInfo) -> dict[str, bool]:
+    """Every fault injection of the rig, off (the defaults, and what a reset leaves)."""
+    return {i.name: False for i in info.injections}
+
+
 def default_settings(rig: SettingsRig) -> Settings:
     """Settings of a freshly built twin: the paper's values from the catalog, with the
     rig's derived settings computed from them."""
@@ -161,6 +183,7 @@ def default_settings(rig: SettingsRig) -> Settings:
         gains={m.name: {g.name: g.default for g in m.gains} for m in info.modes},
         params=params,
         active_params=dict(params),
+        inject=no_injections(info),
     )
     for mode in info.modes:  # each mode's derived settings, whichever mode starts
         settings = rig.complete_settings(replace(settings, mode=mode.name), ALL_CHANGED)
@@ -278,6 +301,10 @@ def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, che
         values = _check_values("params", command.values, info.params)
         new = replace(settings, params={**settings.params, **values})
         return rig.complete_settings(new, frozenset(f"params.{k}" for k in values), check)
+    if isinstance(command, SetInjections):
+        values = {k: bool(v) for k, v in _check_values("inject", command.values, info.injections).items()}
+        new = replace(settings, inject={**settings.inject, **values})
+        return rig.complete_settings(new, frozenset(f"inject.{k}" for k in values), check)
     if isinstance(command, Disturb):
         _check_values("disturbance", command.values, info.disturbances)
         duration = SettingSpec("duration_s", "s", 0.0, info.max_disturbance_s, 0.0, "")
@@ -285,7 +312,8 @@ def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, che
             raise ValidationError("disturbance.duration_s", "must be positive")
         return settings
     if isinstance(command, Reset):  # derived settings may follow the params made active
-        return rig.complete_settings(replace(settings, active_params=settings.params), frozenset({"reset"}))
+        new = replace(settings, active_params=settings.params, inject=no_injections(info))
+        return rig.complete_settings(new, frozenset({"reset"}))
     raise ValidationError("command", f"unknown command {command!r}")
 
 
@@ -311,24 +339,24 @@ def command_fields(command: Command) -> list[tuple[str, str]]:
     """(group, name) of the settings a command sets (``("mode", "")`` for a mode switch)."""
     if isinstance(command, SetMode):
         return [("mode", "")]
-    groups = {SetSetpoint: "setpoint", SetGains: "gains", SetParams: "params"}
+    groups = {SetSetpoint: "setpoint", SetGains: "gains", SetParams: "params", SetInjections: "inject"}
     group = groups.get(type(command))
     return [(group, k) for k in command.values] if group and isinstance(command.values, Mapping) else []
 
 
-SETTING_GROUPS = ("mode", "setpoint", "gains", "params")
+SETTING_GROUPS = ("mode", "setpoint", "gains", "params", "inject")
 
 
 def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
     """Turn dotted settings (``{"gains.k1": 125, "mode": "indirect"}``) into commands.
 
-    The order is params, mode, setpoints, gains, so that ``mode`` applies before the setpoints
-    and gains that belong to it.
+    The order is params, mode, setpoints, gains, injections, so that ``mode`` applies before the
+    setpoints and gains that belong to it.
 
     Raises:
         ValidationError: a name outside the vocabulary.
     """
-    groups: dict[str, dict[str, Any]] = {"params": {}, "setpoint": {}, "gains": {}}
+    groups: dict[str, dict[str, Any]] = {"params": {}, "setpoint": {}, "gains": {}, "inject": {}}
     mode: Any = None
     for name, value in settings.items():
         group, _, short = str(name).partition(".")
@@ -338,7 +366,7 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
             groups[group][short] = value
         else:
             raise ValidationError(
-                str(name), "unknown setting; expected mode, setpoint.<axis>, gains.<name> or params.<name>"
+                str(name), "unknown setting; expected mode, setpoint.<axis>, gains.<name>, params.<name> or inject.<name>"
             )
     commands: list[Command] = []
     if groups["params"]:
@@ -349,20 +377,22 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
         commands.append(SetSetpoint(groups["setpoint"]))
     if groups["gains"]:
         commands.append(SetGains(groups["gains"]))
+    if groups["inject"]:
+        commands.append(SetInjections(groups["inject"]))
     return commands
 
 
 def command_from_dict(data: Mapping[str, Any]) -> Command:
     """Parse one command of a schedule / API body: ``{"setpoint": {...}}``, ``{"mode": "x"}``,
-    ``{"gains": {...}}``, ``{"params": {...}}``, ``{"disturbance": {..., "duration_s": s}}``,
-    ``{"reset": true}``.
+    ``{"gains": {...}}``, ``{"params": {...}}``, ``{"inject": {"coil_open": true}}``,
+    ``{"disturbance": {..., "duration_s": s}}``, ``{"reset": true}``.
 
     Raises:
         ValidationError: not exactly one known command key.
     """
     keys = [k for k in data if k != "t"]
     if len(keys) != 1:
-        raise ValidationError("command", f"expected exactly one of setpoint, mode, gains, params, disturbance, reset; got {keys}")
+        raise ValidationError("command", f"expected exactly one of setpoint, mode, gains, params, inject, disturbance, reset; got {keys}")
     kind = keys[0]
     value = data[kind]
     if kind == "setpoint":
@@ -373,6 +403,8 @@ def command_from_dict(data: Mapping[str, Any]) -> Command:
         return SetGains(value)
     if kind == "params":
         return SetParams(value)
+    if kind == "inject":
+        return SetInjections(value)
     if kind == "disturbance":
         if not isinstance(value, Mapping):
             raise ValidationError("disturbance", "expected an object of input: value and duration_s")
@@ -380,7 +412,7 @@ def command_from_dict(data: Mapping[str, Any]) -> Command:
         return Disturb(forces, value.get("duration_s", 0.0))
     if kind == "reset":
         return Reset()
-    raise ValidationError(kind, "unknown command; expected setpoint, mode, gains, params, disturbance or reset")
+    raise ValidationError(kind, "unknown command; expected setpoint, mode, gains, params, inject, disturbance or reset")
 
 
 def command_to_dict(command: Command) -> dict[str, Any]:
@@ -393,6 +425,8 @@ def command_to_dict(command: Command) -> dict[str, Any]:
         return {"gains": dict(command.values)}
     if isinstance(command, SetParams):
         return {"params": dict(command.values)}
+    if isinstance(command, SetInjections):
+        return {"inject": dict(command.values)}
     if isinstance(command, Disturb):
         return {"disturbance": {**command.values, "duration_s": command.duration_s}}
     return {"reset": True}

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -265,7 +265,7 @@ class Rig(ABC):
         any twin's state or random stream."""
         settings = default_settings(self)
         for mode in self.info.mode_names:
-            s = Settings(mode, settings.setpoints, settings.gains, settings.params, settings.active_params)
+            s = replace(settings, mode=mode)
             self.advance(self.initial_state(s), s, np.zeros(len(self.info.disturbances)), 1, np.random.default_rng(0))
 
     def fault_bits(self, state: np.ndarray) -> int:

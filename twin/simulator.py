@@ -41,8 +41,8 @@ class Event:
     Attributes:
         tick: tick index at which it took effect.
         t_s: simulated time at which it took effect, s.
-        kind: ``setpoint``, ``mode``, ``gains``, ``params``, ``disturbance``, ``reset`` (applied
-            commands), ``fault`` (flags raised, latching), ``alarm`` (flags raised or cleared),
+        kind: ``setpoint``, ``mode``, ``gains``, ``params``, ``inject``, ``disturbance``, ``reset``
+            (applied commands), ``fault`` (flags raised, latching), ``alarm`` (flags raised or cleared),
             ``level`` (an enumerated channel changed: a sub-mode switch per axis).
         data: details (the command's values; the flags raised/cleared and their text).
     """
@@ -111,7 +111,8 @@ class Simulator:
         configured = default_settings(rig)
         steps = apply_commands(rig, configured, commands_from_settings(settings or {}))
         configured = steps[-1] if steps else configured
-        configured = apply_command(rig, configured, Reset())
+        # The initial reset makes the params active; injections given here stay on from t = 0.
+        configured = replace(apply_command(rig, configured, Reset()), inject=configured.inject)
         self._settings = configured
         self._next_settings = configured
         self._pending: list[tuple[Command, Settings]] = []  # with the settings each leads to

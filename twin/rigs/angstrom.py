@@ -37,6 +37,7 @@ sub-mode is a channel).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from numba import njit
@@ -598,7 +599,7 @@ class AngstromRig(Rig):
         for spec, value in zip(POSITION.setpoints, pose):
             target[spec.name] = float(min(max(value, spec.minimum), spec.maximum))
         table = {**settings.setpoints, "position": target, "auto": target}
-        return state, Settings(settings.mode, table, settings.gains, settings.params, settings.active_params)
+        return state, replace(settings, setpoints=table)
 
     def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False):
         scalars, table, true_null = self.prepared(settings)

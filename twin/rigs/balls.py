@@ -34,14 +34,14 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numba import njit
 from scipy.optimize import brentq, fsolve
 
 from twin.blocks import has_flag, lowpass_alpha, lowpass_step, raise_flag, saturate
-from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec
+from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.commands import Settings
 from twin.errors import ConflictError
 from twin.integrators import rk4_finish, rk4_position
@@ -186,6 +186,12 @@ def _resolve_contacts(x, v, with_target, k):
             x[1] += r1 - x[0]
             x[0] = r1
             pm_held = True
+        elif x[1] > stand:  # the target's share would push it through its stand: the PM takes the rest
+            x[0] -= x[1] - stand
+            x[1] = stand
+            target_held = True
+            if v[1] > 0.0:
+                v[1] = 0.0
         if v[0] > v[1]:  # closing: the two move on together (momentum kept unless a stop holds)
             together = 0.0 if pm_held or target_held else (m1 * v[0] + m2 * v[1]) / (m1 + m2)
             v[0] = together
@@ -235,8 +241,13 @@ def controller_tick(c, zm1, zm2, memory):
     return pd_current(with_target, c[K_GAINS:K_GAINS + 5], zm1 - c[K_SP1], zm2 - c[K_SP2], memory[2], memory[3])
 
 
-# Controller vector layout (BallsRig.prepare).
+# Controller vector layout (BallsRig.prepare): the 5 gains from K_GAINS on, then the injections.
 K_MODE, K_DT, K_ALPHA, K_SP1, K_SP2, K_NOISE, K_IMAX, K_GAINS = range(8)
+K_COIL, K_SENSOR1, K_SENSOR2 = K_GAINS + 5, K_GAINS + 6, K_GAINS + 7
+N_CONTROLLER = K_GAINS + 8
+# Injected states (codes in the controller vector): coil, then each laser sensor.
+COIL_OK, COIL_OPEN, COIL_AT_LIMIT = 0.0, 1.0, 2.0
+SENSOR_OK, SENSOR_DROPOUT, SENSOR_SATURATED = 0.0, 1.0, 2.0
 
 # State and channel layouts.
 S = Layout(("z1", "z2", "v1", "v2", "zm1_prev", "zm2_prev", "v1_est", "v2_est", "fault"))
@@ -258,9 +269,21 @@ ALARMS = (
     FlagSpec("pm_on_target", "PM resting on the target (the balls touch)"),
     FlagSpec("target_on_stand", "target resting on its stand"),
     FlagSpec("coil_saturated", "coil current demand outside the amplifier's 0..limit range"),
+    FlagSpec("coil_failed", "the coil current does not follow the amplifier's demand: coil open or stuck at the limit"),
+    FlagSpec("sensor_dropout", "a laser sensor lost its beam: its last reading is held"),
+    FlagSpec("sensor_at_range", "a laser sensor reading at the far edge of its window (saturated)"),
 )
 FAULT_PM_DROPPED, FAULT_TARGET_DROPPED = 1, 2
 ALARM_PM_AT_FACE, ALARM_PM_ON_TARGET, ALARM_TARGET_ON_STAND, ALARM_COIL_SATURATED = 1, 2, 4, 8
+ALARM_COIL_FAILED, ALARM_SENSOR_DROPOUT, ALARM_SENSOR_AT_RANGE = 16, 32, 64
+INJECTIONS = (
+    injection("coil_open", "the EM coil open: its current stays at 0 A whatever the demand (alarm coil_failed)"),
+    injection("coil_stuck_at_limit", "the amplifier stuck at its limit: the coil current stays at params.current_limit_a (alarm coil_failed)"),
+    injection("sensor_z1_dropout", "the PM's laser sensor loses its beam: the controller gets its last reading, held (alarm sensor_dropout)"),
+    injection("sensor_z2_dropout", "the target's laser sensor loses its beam: its last reading is held (alarm sensor_dropout)"),
+    injection("sensor_z1_saturated", "the PM's laser sensor reads the far edge of its window, 30 mm (alarm sensor_at_range)"),
+    injection("sensor_z2_saturated", "the target's laser sensor reads the far edge of its window, 45 mm (alarm sensor_at_range)"),
+)
 CONTACT_M = 1e-9
 """A stop is 'touched' within this distance, m (contacts are resolved exactly to the stop)."""
 
@@ -277,19 +300,34 @@ def _advance(state, n_ticks, substeps, k, c, dist, noise, out):
     x = state[0:2].copy()
     v = state[2:4].copy()
     memory = state[S_MEMORY:S_MEMORY + 4]
+    coil, sensor1, sensor2 = c[K_COIL], c[K_SENSOR1], c[K_SENSOR2]
     for i in range(n_ticks):
         fault = state[S_FAULT]
-        # Laser sensors (eq. 2, 6 inputs), with seeded detection error.
+        # Laser sensors (eq. 2, 6 inputs), with seeded detection error (drawn even when a sensor
+        # has failed: the random stream does not depend on the injections).
         zm1 = x[0] + noise_std * noise[i, 0]
         zm2 = x[1] + noise_std * noise[i, 1]
+        if sensor1 != SENSOR_OK:  # held at the controller's last reading, or at the window's edge
+            zm1 = memory[0] if sensor1 == SENSOR_DROPOUT else pm_max
+        if sensor2 != SENSOR_OK:
+            zm2 = memory[1] if sensor2 == SENSOR_DROPOUT else target_max
         demand = controller_tick(c, zm1, zm2, memory)
         current = saturate(demand, 0.0, i_max)
+        clamped = current != demand
+        if coil != COIL_OK:
+            current = 0.0 if coil == COIL_OPEN else i_max
         alarm = 0.0
         if fault != 0.0:
             current = 0.0  # a dropped ball trips the amplifier
         else:
-            if current != demand:
+            if clamped:
                 alarm = raise_flag(alarm, ALARM_COIL_SATURATED)
+            if coil != COIL_OK:
+                alarm = raise_flag(alarm, ALARM_COIL_FAILED)
+            if sensor1 == SENSOR_DROPOUT or sensor2 == SENSOR_DROPOUT:
+                alarm = raise_flag(alarm, ALARM_SENSOR_DROPOUT)
+            if zm1 >= pm_max or (with_target and zm2 >= target_max) or sensor1 == SENSOR_SATURATED or sensor2 == SENSOR_SATURATED:
+                alarm = raise_flag(alarm, ALARM_SENSOR_AT_RANGE)
             if x[0] <= r1 + CONTACT_M:
                 alarm = raise_flag(alarm, ALARM_PM_AT_FACE)
             if with_target and x[1] - x[0] <= r1 + r2 + CONTACT_M:
@@ -397,8 +435,8 @@ CHANNELS = (
     ChannelSpec("position/z2", "m", "target centre below the EM face charge (NaN in single)", display="mm"),
     ChannelSpec("velocity/z1", "m/s", "PM velocity, downward", display="mm/s"),
     ChannelSpec("velocity/z2", "m/s", "target velocity, downward", display="mm/s"),
-    ChannelSpec("measured/z1", "m", "PM laser sensor reading, with detection error", display="mm"),
-    ChannelSpec("measured/z2", "m", "target laser sensor reading, with detection error", display="mm"),
+    ChannelSpec("measured/z1", "m", "PM laser sensor reading, with detection error (held while dropped out)", display="mm"),
+    ChannelSpec("measured/z2", "m", "target laser sensor reading, with detection error (held while dropped out)", display="mm"),
     ChannelSpec("setpoint/z1", "m", "PM reference Z~10", display="mm"),
     ChannelSpec("setpoint/z2", "m", "target reference Z~20", display="mm"),
     ChannelSpec("error/z1", "m", "PM position minus its reference (z1^eps)", display="µm"),
@@ -408,7 +446,8 @@ CHANNELS = (
     ChannelSpec("current/coil", "A", "EM coil current I, after the amplifier's limits", display="mA"),
     ChannelSpec("mode", "1", "controller mode index: 0 single, 1 indirect"),
     ChannelSpec("fault", "1", "latched fault bits: 1 PM dropped, 2 target dropped (RigInfo.faults)"),
-    ChannelSpec("alarm", "1", "alarm bits: 1 PM at the face, 2 PM on the target, 4 target on its stand, 8 coil saturated"),
+    ChannelSpec("alarm", "1", "alarm bits: 1 PM at the face, 2 PM on the target, 4 target on its stand, 8 coil saturated, "
+                "16 coil failed, 32 sensor dropout, 64 sensor at range (RigInfo.alarms)"),
 )
 assert len(CHANNELS) == N_CHANNELS
 
@@ -464,6 +503,7 @@ INFO = RigInfo(
     modes=(SINGLE, INDIRECT),
     params=PARAMS,
     disturbances=DISTURBANCES,
+    injections=INJECTIONS,
     faults=FAULTS,
     alarms=ALARMS,
     max_speed=100.0,
@@ -523,7 +563,7 @@ class BallsRig(Rig):
             z1, current = self.indirect_references
         setpoints = {**settings.setpoints, "indirect": {**sp, "z1": z1}}
         gains = {**settings.gains, "indirect": {**settings.gains["indirect"], "i0": current}}
-        return Settings(settings.mode, setpoints, gains, settings.params, settings.active_params)
+        return replace(settings, setpoints=setpoints, gains=gains)
 
     def _indirect_limits(self, z1: float, z2: float, current: float, params: Mapping[str, float]) -> list[tuple[str, str]]:
         """(field responsible, problem) for each limit the indirect equilibrium breaks."""
@@ -547,11 +587,16 @@ class BallsRig(Rig):
         mode = self.info.mode_names.index(settings.mode)
         gains, sp, par = settings.gain, settings.setpoint, settings.active_params
         dt = self.info.dt_s
-        c = np.zeros(K_GAINS + 5)
+        c = np.zeros(N_CONTROLLER)
         c[K_MODE], c[K_DT], c[K_ALPHA] = mode, dt, lowpass_alpha(par["velocity_filter_hz"], dt)
         c[K_SP1], c[K_SP2] = sp["z1"], sp.get("z2", 0.0)
         c[K_NOISE], c[K_IMAX] = par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"]
-        c[K_GAINS:] = [gains["i0"], gains["k1"], gains["k2"], gains.get("k3", 0.0), gains.get("k4", 0.0)]
+        c[K_GAINS:K_GAINS + 5] = [gains["i0"], gains["k1"], gains["k2"], gains.get("k3", 0.0), gains.get("k4", 0.0)]
+        inject = settings.injected  # an open coil carries no current even if also stuck; a lost beam outranks saturation
+        c[K_COIL] = COIL_OPEN if inject("coil_open") else COIL_AT_LIMIT if inject("coil_stuck_at_limit") else COIL_OK
+        for slot, body in ((K_SENSOR1, "z1"), (K_SENSOR2, "z2")):
+            dropout, saturated = inject(f"sensor_{body}_dropout"), inject(f"sensor_{body}_saturated")
+            c[slot] = SENSOR_DROPOUT if dropout else SENSOR_SATURATED if saturated else SENSOR_OK
         return k, c
 
     # ------------------------------------------------------------------------------- running
@@ -606,7 +651,7 @@ class BallsRig(Rig):
         """The PD law with exact velocities (the continuous controller the paper analyses), A."""
         _, c = self.prepared(settings)
         e1, e2 = x[0] - c[K_SP1], x[1] - c[K_SP2]
-        return pd_current(c[K_MODE] == 1.0, c[K_GAINS:], e1, e2, x[2], x[3])
+        return pd_current(c[K_MODE] == 1.0, c[K_GAINS:K_GAINS + 5], e1, e2, x[2], x[3])
 
     def plant_rhs(self, x, u, settings):
         k, _ = self.prepared(settings)

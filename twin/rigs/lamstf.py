@@ -38,6 +38,7 @@ agreement, and the roll-off omega_r of eq. (35).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from numba import njit
@@ -505,7 +506,7 @@ class LamstfRig(Rig):
             else:
                 gains[names["p"]], gains[names["r"]] = p_design, r_design
         table = {**settings.gains, **{m.name: gains for m in self.info.modes if m.settings_key == key}}
-        return Settings(settings.mode, settings.setpoints, table, settings.params, settings.active_params)
+        return replace(settings, gains=table)
 
     def _design_range_problem(self, axis: str, omega: float, zeta: float) -> tuple[str, str] | None:
         """(which gain to blame, why) when P and R give no design inside the ranges; None if fine."""
