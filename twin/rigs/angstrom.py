@@ -44,7 +44,7 @@ from numba import njit
 
 from twin.analysis import complex_step_jacobian
 from twin.blocks import fir_decimator_taps, fir_output, fir_push, quantize, raise_flag
-from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec
+from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.commands import Settings
 from twin.errors import ConflictError
 from twin.layout import Layout
@@ -102,9 +102,15 @@ C_MODE, C_FAULT, C_ALARM = C.mode, C.fault, C.alarm
 MODE_POSITION, MODE_VELOCITY, MODE_AUTO = 0.0, 1.0, 2.0
 SUB_VELOCITY, SUB_POSITION = 0.0, 1.0
 FAULT_TOUCHDOWN = 1
-ALARM_CURRENT_LIMITED, ALARM_PROBE_AT_RANGE = 1, 2
-# Scalars (AngstromRig.prepare).
+ALARM_CURRENT_LIMITED, ALARM_PROBE_AT_RANGE, ALARM_ACTUATOR_FAILED, ALARM_SENSOR_DROPOUT = 1, 2, 4, 8
+# Scalars (AngstromRig.prepare), then the injections: whether any actuator and any probe failed,
+# each actuator's state (12), each probe's (6).
 K_MODE, K_H, K_DT, K_NOISE, K_ADC_LSB, K_DAC_LSB, K_IMAX, K_PRELOAD, K_C_HAT, K_WEIGHT, K_WEIGHT_TRUE, K_ADC_ON = range(12)
+K_ANY_ACTUATOR, K_ANY_PROBE, K_ACTUATOR = 12, 13, 14
+K_PROBE = K_ACTUATOR + 12
+N_SCALARS = K_PROBE + 6
+ACTUATOR_OK, ACTUATOR_OPEN, ACTUATOR_AT_LIMIT = 0.0, 1.0, 2.0
+PROBE_OK, PROBE_DROPOUT, PROBE_SATURATED = 0.0, 1.0, 2.0
 # Per-axis table rows.
 R_SP, R_SPV, R_KP, R_KI, R_ENTER, R_LEAVE, R_SCAN, R_VMAX = range(8)
 PROBE_GAP = model.PROBE_GAP_M
@@ -296,6 +302,7 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
     v_inf, dv, q0, q_mid = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     mid_gaps, mid_w = np.empty(18), np.empty((18, 6))
     fresh = np.empty((6, DECIMATION))
+    any_actuator, any_probe, i_max = scalars[K_ANY_ACTUATOR] != 0.0, scalars[K_ANY_PROBE] != 0.0, scalars[K_IMAX]
     q = state[S_POSE:S_POSE + 6]
     v = state[S_VEL:S_VEL + 6]
     nan = np.nan
@@ -317,6 +324,14 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
             if linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, constants, pair_map, pair_elements,
                                     ideal, currents, rot, m_gaps, m_w, m_b):
                 alarm = raise_flag(alarm, ALARM_CURRENT_LIMITED)
+            if any_actuator:  # an open coil carries no current, a stuck amplifier gives its limit
+                alarm = raise_flag(alarm, ALARM_ACTUATOR_FAILED)
+                for k in range(12):
+                    failure = scalars[K_ACTUATOR + k]
+                    if failure == ACTUATOR_OPEN:
+                        currents[k] = 0.0
+                    elif failure == ACTUATOR_AT_LIMIT:
+                        currents[k] = i_max
         row = out[i]
         row[C_POSE:C_POSE + 6] = q
         row[C_VEL:C_VEL + 6] = v
@@ -353,6 +368,12 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
                 for a in range(6):
                     g -= w[12 + c, a] * (q[a] - q0[a])
                 value = g - PROBE_GAP + noise_std * noise[i, j * 6 + c]
+                if any_probe and scalars[K_PROBE + c] != PROBE_OK:
+                    if scalars[K_PROBE + c] == PROBE_DROPOUT:  # the ADC keeps its last sample
+                        alarm = raise_flag(alarm, ALARM_SENSOR_DROPOUT)
+                        fresh[c, j] = fresh[c, j - 1] if j else state[S_FIR + c * n_taps]
+                        continue
+                    value = PROBE_RANGE_M  # saturated: the far end of the ADC's range
                 if abs(value) >= PROBE_RANGE_M:
                     alarm = raise_flag(alarm, ALARM_PROBE_AT_RANGE)
                 fresh[c, j] = quantize(value, adc_lsb, -PROBE_RANGE_M, PROBE_RANGE_M)
@@ -456,7 +477,8 @@ CHANNELS = (
     *(ChannelSpec(f"submode/{a}", "1", f"{a}: 0 constant velocity, 1 position control", levels=("velocity", "position")) for a in AXES),
     ChannelSpec("mode", "1", "controller mode index: 0 position, 1 velocity, 2 auto"),
     ChannelSpec("fault", "1", "latched fault bits: 1 touchdown (RigInfo.faults)"),
-    ChannelSpec("alarm", "1", "alarm bits: 1 a current clipped at the amplifier's limit, 2 a probe at the end of its ADC range"),
+    ChannelSpec("alarm", "1", "alarm bits: 1 a current clipped at the amplifier's limit, 2 a probe at the end of its ADC range, "
+                "4 an actuator failed, 8 a probe dropped out (RigInfo.alarms)"),
 )
 assert len(CHANNELS) == len(C)
 
@@ -476,8 +498,17 @@ PARAMS = (
 )
 
 DISTURBANCES = (
-    *(SettingSpec(f"force/{a}", "N", -1.0, 1.0, 0.01, f"external force along {a}", display="mN", resolution=1e-5) for a in AXES[:3]),
-    *(SettingSpec(f"torque/{a}", "N m", -0.05, 0.05, 1e-3, f"external torque about {a[-1]}", display="mN m", resolution=1e-6) for a in AXES[3:]),
+    # Up to 50 N and 2.5 N m: beyond what the loop holds (its V_d cap limits the controller's force
+    # to B_hat V_d, ~13 N along x at the nominal pose; an actuator gives ~28 N at 1 A), so that a
+    # disturbance can push the platen off its probes' range (alarm probe_at_range) or down.
+    *(SettingSpec(f"force/{a}", "N", -50.0, 50.0, 0.01, f"external force along {a}", display="mN", resolution=1e-5) for a in AXES[:3]),
+    *(SettingSpec(f"torque/{a}", "N m", -2.5, 2.5, 1e-3, f"external torque about {a[-1]}", display="mN m", resolution=1e-6) for a in AXES[3:]),
+)
+INJECTIONS = (
+    *(injection(f"actuator_{k}_open", f"actuator a{k}'s coil open: its current stays at 0 A whatever the demand (alarm actuator_failed)") for k in range(1, 13)),
+    *(injection(f"actuator_{k}_stuck_at_limit", f"actuator a{k}'s amplifier stuck at params.current_limit_a (alarm actuator_failed)") for k in range(1, 13)),
+    *(injection(f"probe_{k}_dropout", f"probe c{k} loses its signal: the ADC keeps its last sample (alarm sensor_dropout)") for k in range(1, 7)),
+    *(injection(f"probe_{k}_saturated", f"probe c{k} reads the far end of its +-50 um ADC range (alarm probe_at_range)") for k in range(1, 7)),
 )
 
 INFO = RigInfo(
@@ -494,10 +525,13 @@ INFO = RigInfo(
     modes=(POSITION, VELOCITY, AUTO),
     params=PARAMS,
     disturbances=DISTURBANCES,
+    injections=INJECTIONS,
     faults=(FlagSpec("touchdown", "touchdown: a film closed below 5 um, the platen rests on the frame; amplifiers off"),),
     alarms=(
         FlagSpec("current_limited", "a demanded force needs a current beyond the amplifier's limit (clipped)"),
         FlagSpec("probe_at_range", "a probe reading at the end of its +-50 um ADC range"),
+        FlagSpec("actuator_failed", "an actuator's current does not follow its demand: the coil open or its amplifier stuck at the limit"),
+        FlagSpec("sensor_dropout", "a probe lost its signal: the ADC keeps its last sample"),
     ),
     max_speed=20.0,
 )
@@ -536,7 +570,7 @@ class AngstromRig(Rig):
         par = settings.active_params
         mode = float(self.info.mode_names.index(settings.mode))
         i_max = par["current_limit_a"]
-        scalars = np.zeros(12)
+        scalars = np.zeros(N_SCALARS)
         scalars[K_MODE], scalars[K_H], scalars[K_DT] = mode, 1.0 / SENSOR_RATE_HZ, 1.0 / TICK_RATE_HZ
         scalars[K_NOISE] = par["probe_noise_std_m"] * par["sensor_noise"]
         scalars[K_ADC_LSB] = 2 * PROBE_RANGE_M / 2**ADC_BITS
@@ -545,6 +579,15 @@ class AngstromRig(Rig):
         scalars[K_C_HAT] = model.FORCE_CONSTANT_N_M2_A2
         scalars[K_WEIGHT] = scalars[K_WEIGHT_TRUE] = model.net_weight_n()
         scalars[K_ADC_ON] = 1.0
+        inject = settings.injected  # an open coil carries no current even if also stuck; a lost signal outranks saturation
+        for k in range(12):
+            open_, stuck = inject(f"actuator_{k + 1}_open"), inject(f"actuator_{k + 1}_stuck_at_limit")
+            scalars[K_ACTUATOR + k] = ACTUATOR_OPEN if open_ else ACTUATOR_AT_LIMIT if stuck else ACTUATOR_OK
+        for c in range(6):
+            dropout, saturated = inject(f"probe_{c + 1}_dropout"), inject(f"probe_{c + 1}_saturated")
+            scalars[K_PROBE + c] = PROBE_DROPOUT if dropout else PROBE_SATURATED if saturated else PROBE_OK
+        scalars[K_ANY_ACTUATOR] = float(np.any(scalars[K_ACTUATOR:K_ACTUATOR + 12] != ACTUATOR_OK))
+        scalars[K_ANY_PROBE] = float(np.any(scalars[K_PROBE:K_PROBE + 6] != PROBE_OK))
         table = np.zeros((8, 6))
         position, gains = settings.setpoints["position"], settings.gains["position"]
         velocity = settings.setpoints["velocity"]

@@ -45,7 +45,7 @@ from numba import njit
 
 from twin.analysis import continuous_closed_loop, sampled_closed_loop, sampled_poles
 from twin.blocks import has_flag, raise_flag, saturate
-from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec
+from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.commands import Settings
 from twin.errors import ConflictError
 from twin.layout import Layout
@@ -103,20 +103,34 @@ C_MODE, C_FAULT, C_ALARM = C.mode, C.fault, C.alarm
 MODE_DIGITAL, MODE_ANALOG, MODE_OFF = 0.0, 1.0, 2.0
 # Controller table rows (LamstfRig.prepare): per axis.
 R_SETPOINT, R_A, R_B, R_C, R_D = range(5)
-# Scalars (LamstfRig.prepare).
-K_MODE, K_DT, K_DELAY, K_NOISE, K_IMAX = range(5)
+# Scalars (LamstfRig.prepare), then the injections: the fault bits of the sensors failed, whether
+# any coil failed, and each coil's state.
+K_MODE, K_DT, K_DELAY, K_NOISE, K_IMAX, K_SENSORS_FAILED, K_ANY_COIL = range(7)
+K_COIL = 7
+N_SCALARS = K_COIL + 5
+COIL_OK, COIL_OPEN, COIL_AT_LIMIT = 0.0, 1.0, 2.0
 
+SENSOR_PLACES = ("vertical, front", "vertical, rear", "horizontal, front", "horizontal, rear", "axial")
 FAULTS = (
-    *(FlagSpec(f"sensor_{k}_lost", f"shadow sensor {k} ({where}) beyond its +-1 mm linear range: its last valid reading is held")
-      for k, where in enumerate(("vertical, front", "vertical, rear", "horizontal, front", "horizontal, rear", "axial"), start=1)),
+    *(FlagSpec(f"sensor_{k}_lost", f"shadow sensor {k} ({where}) lost: beyond its +-1 mm linear range, saturated or dropped out; its last valid reading is held")
+      for k, where in enumerate(SENSOR_PLACES, start=1)),
     FlagSpec("element_lost", "element lost: beyond the field model's reach (5 mm, 0.1 rad); amplifiers off, it fell onto its support"),
 )
 FAULT_ELEMENT_LOST = 1 << 5
 ALARMS = (
     FlagSpec("coil_saturated", "a coil current demand outside the amplifiers' +-limit"),
     FlagSpec("on_support", "the element rests on its support (not levitated)"),
+    FlagSpec("coil_failed", "a coil current does not follow its demand: the coil open or its amplifier stuck at the limit"),
 )
-ALARM_COIL_SATURATED, ALARM_ON_SUPPORT = 1, 2
+ALARM_COIL_SATURATED, ALARM_ON_SUPPORT, ALARM_COIL_FAILED = 1, 2, 4
+INJECTIONS = (
+    *(injection(f"coil_{k}_open", f"coil {k} open: its current stays at 0 A whatever the demand (alarm coil_failed)") for k in range(1, 6)),
+    *(injection(f"coil_{k}_stuck_at_limit", f"coil {k}'s amplifier stuck at +params.current_limit_a (alarm coil_failed)") for k in range(1, 6)),
+    *(injection(f"sensor_{k}_dropout", f"shadow sensor {k} ({where}) loses its beam: fault sensor_{k}_lost at once, its last valid reading held")
+      for k, where in enumerate(SENSOR_PLACES, start=1)),
+    *(injection(f"sensor_{k}_saturated", f"shadow sensor {k} ({where}) reads the end of its +-1 mm range: out of range, fault sensor_{k}_lost, its last valid reading held")
+      for k, where in enumerate(SENSOR_PLACES, start=1)),
+)
 
 
 # ------------------------------------------------------------------------------------- sensors
@@ -178,6 +192,17 @@ def _currents(wrench, disturbance, to_currents, bias, i_max, out):
 
 
 @njit(cache=True, nogil=True)
+def _fail_coils(coil_state, i_max, currents):
+    """The injected coil failures over the amplifiers' output: an open coil carries 0 A, a stuck
+    amplifier gives +i_max (``coil_state`` per coil: COIL_OK, COIL_OPEN, COIL_AT_LIMIT)."""
+    for k in range(5):
+        if coil_state[k] == COIL_OPEN:
+            currents[k] = 0.0
+        elif coil_state[k] == COIL_AT_LIMIT:
+            currents[k] = i_max
+
+
+@njit(cache=True, nogil=True)
 def _lead_output(table, lead, pose, wrench):
     """The commanded torques and forces -(C x + D e) of the five lead networks (eqs. 17-21, 35)."""
     for j in range(5):
@@ -203,15 +228,18 @@ def _rk4(x, h, currents, coils, constants, disturbance_wrench, k1, k2, k3, k4, s
 
 @njit(cache=True, nogil=True)
 def _analog_rates(xa, table, reading_tick, noise_row, noise_std, fault, to_currents, bias, i_max, coils, constants,
-                  disturbance, no_wrench, scratch, pose, wrench, currents, out):
+                  disturbance, no_wrench, scratch, pose, wrench, currents, out, coil_state, any_coil):
     """d/dt of plant (10) and continuous lead networks (5): the sensors read continuously (their
-    noise held over the tick), a lost sensor its held value; returns whether a coil clamped."""
+    noise held over the tick), a lost sensor its held value, failed coils as injected; returns
+    whether a coil clamped."""
     sensor_readings(xa, scratch)
     for k in range(5):
         scratch[k] = reading_tick[k] if has_flag(fault, 1 << k) else scratch[k] + noise_std * noise_row[k]
     pose_from_readings(scratch, pose)
     _lead_output(table, xa[10:15], pose, wrench)
     clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
+    if any_coil:
+        _fail_coils(coil_state, i_max, currents)
     plant_derivative(xa[0:10], currents, coils, constants, no_wrench, out[0:10])
     for j in range(5):
         out[10 + j] = table[R_A, j] * xa[10 + j] + table[R_B, j] * (pose[j] - table[R_SETPOINT, j])
@@ -237,6 +265,7 @@ def _contact_and_loss(x, fault):
 def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants, disturbance, noise, out):
     """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick."""
     mode, dt, delay, noise_std, i_max = scalars[K_MODE], scalars[K_DT], scalars[K_DELAY], scalars[K_NOISE], scalars[K_IMAX]
+    sensors_failed, any_coil, coil_state = int(scalars[K_SENSORS_FAILED]), scalars[K_ANY_COIL] != 0.0, scalars[K_COIL:K_COIL + 5]
     x = state[0:10].copy()
     lead = state[S_LEAD:S_LEAD + 5]
     held_i = state[S_HELD_I:S_HELD_I + 5]
@@ -247,7 +276,9 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
     xa = np.empty(15)
     h = dt / ANALOG_SUBSTEPS
     for i in range(n_ticks):
-        fault = _read(x[0:5], noise[i], noise_std, held_s, state[S_FAULT], scratch, reading)
+        # A dropped-out or saturated sensor is lost from this tick on: _read holds its last valid reading.
+        fault = state[S_FAULT] if sensors_failed == 0 else raise_flag(state[S_FAULT], sensors_failed)
+        fault = _read(x[0:5], noise[i], noise_std, held_s, fault, scratch, reading)
         pose_from_readings(reading, pose)
         tripped = has_flag(fault, FAULT_ELEMENT_LOST) or mode == MODE_OFF
         clamped = False
@@ -262,6 +293,8 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
         else:  # analog: the output at the sample, for the record (integrated continuously below)
             _lead_output(table, lead, pose, wrench)
             clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
+        if any_coil and not tripped:
+            _fail_coils(coil_state, i_max, currents)
         on_support = x[4] <= SUPPORT_Z_M + CONTACT_M
         row = out[i]
         row[C_Q:C_Q + 10] = x
@@ -279,6 +312,8 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
                 alarm = raise_flag(alarm, ALARM_COIL_SATURATED)
             if on_support:
                 alarm = raise_flag(alarm, ALARM_ON_SUPPORT)
+            if any_coil:
+                alarm = raise_flag(alarm, ALARM_COIL_FAILED)
         row[C_ALARM] = alarm
         # The plant over the period.
         if tripped:
@@ -293,16 +328,16 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
             xa[0:10] = x
             xa[10:15] = lead
             for _ in range(ANALOG_SUBSTEPS):
-                _analog_rates(xa, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k1)
+                _analog_rates(xa, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k1, coil_state, any_coil)
                 for m in range(15):
                     stage[m] = xa[m] + 0.5 * h * k1[m]
-                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k2)
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k2, coil_state, any_coil)
                 for m in range(15):
                     stage[m] = xa[m] + 0.5 * h * k2[m]
-                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k3)
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k3, coil_state, any_coil)
                 for m in range(15):
                     stage[m] = xa[m] + h * k3[m]
-                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k4)
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k4, coil_state, any_coil)
                 for m in range(15):
                     xa[m] += h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
             x[:] = xa[0:10]
@@ -398,7 +433,7 @@ CHANNELS = (
     *(ChannelSpec(f"current/coil{k}", "A", f"coil {k} current, Table A3's sign, after the amplifier's limit") for k in range(1, 6)),
     ChannelSpec("mode", "1", "controller mode index: 0 digital, 1 analog, 2 off"),
     ChannelSpec("fault", "1", "latched fault bits: 1-16 shadow sensors 1-5 lost, 32 element lost (RigInfo.faults)"),
-    ChannelSpec("alarm", "1", "alarm bits: 1 coil saturated, 2 element on its support"),
+    ChannelSpec("alarm", "1", "alarm bits: 1 coil saturated, 2 element on its support, 4 coil failed (RigInfo.alarms)"),
 )
 assert len(CHANNELS) == len(C)
 
@@ -445,6 +480,7 @@ INFO = RigInfo(
     modes=(DIGITAL, ANALOG, OFF),
     params=PARAMS,
     disturbances=DISTURBANCES,
+    injections=INJECTIONS,
     faults=FAULTS,
     alarms=ALARMS,
     max_speed=100.0,
@@ -532,7 +568,13 @@ class LamstfRig(Rig):
         par = settings.active_params
         mode = float(self.info.mode_names.index(settings.mode))
         dt = self.info.dt_s
-        scalars = np.array([mode, dt, par["computational_delay_s"], par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"]])
+        scalars = np.zeros(N_SCALARS)
+        scalars[K_MODE:K_IMAX + 1] = [mode, dt, par["computational_delay_s"], par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"]]
+        inject = settings.injected  # an open coil carries no current even if its amplifier is also stuck
+        scalars[K_SENSORS_FAILED] = sum(1 << (k - 1) for k in range(1, 6) if inject(f"sensor_{k}_dropout") or inject(f"sensor_{k}_saturated"))
+        for k in range(1, 6):
+            scalars[K_COIL + k - 1] = COIL_OPEN if inject(f"coil_{k}_open") else COIL_AT_LIMIT if inject(f"coil_{k}_stuck_at_limit") else COIL_OK
+        scalars[K_ANY_COIL] = float(np.any(scalars[K_COIL:K_COIL + 5] != COIL_OK))
         position, rate, roll_off = self._gains(settings)
         table = np.zeros((5, 5))
         table[R_SETPOINT] = self._setpoint(settings)
