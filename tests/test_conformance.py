@@ -69,6 +69,25 @@ def test_catalog_is_complete_and_its_defaults_are_in_range(rig_name):
     assert rig.state_names.count("fault") == 1
 
 
+@pytest.mark.parametrize("rig_name", sorted(RIGS))
+def test_every_rig_lists_its_fault_injections_each_an_off_switch_reported_by_a_catalog_flag(rig_name):
+    rig = make_rig(rig_name)
+    info = rig.info
+    names = [spec.name for spec in info.injections]
+    assert len(set(names)) == len(names)
+    for kind in ("_open", "_stuck_at_limit", "_dropout", "_saturated"):  # every kind of failure, on every rig
+        assert any(n.endswith(kind) for n in names), kind
+    flags = {f.name for f in (*info.faults, *info.alarms)}
+    served = info.as_dict()["injections"]  # GET /rigs
+    assert [s["name"] for s in served] == names
+    for spec, entry in zip(info.injections, served):
+        assert spec.kind == "bool" and spec.default == 0.0 and entry["default"] is False and spec.description
+        assert spec.reports and set(spec.reports) <= flags and entry["reports"] == list(spec.reports)
+    settings = Simulator(rig).settings
+    assert dict(settings.inject) == dict.fromkeys(names, False)
+    assert {k for k in settings.as_dict() if k.startswith("inject.")} == {f"inject.{n}" for n in names}
+
+
 @pytest.mark.parametrize("rig_name,mode", RIG_MODES, ids=IDS)
 def test_settings_are_hashable_derived_ones_in_range_and_refused_as_input(rig_name, mode):
     sim = in_mode(rig_name, mode)

@@ -119,11 +119,27 @@ class SettingSpec(_Displayed):
         }
 
 
-def injection(name: str, description: str) -> SettingSpec:
-    """A fault injection: the switch ``inject.<name>`` (false by default) that makes a part of
-    the rig fail (a coil open, a sensor dropped out) from the next tick until it is switched off
-    or the twin is reset."""
-    return SettingSpec(name, "1", 0.0, 1.0, 0.0, description, kind="bool", resolution=1.0)
+@dataclass(frozen=True)
+class InjectionSpec(SettingSpec):
+    """A fault injection: the switch ``inject.<name>`` (off by default) that makes a part of the
+    rig fail (a coil open, a sensor dropped out) from the next tick until it is switched off or
+    the twin is reset (``injection`` builds one).
+
+    Attributes:
+        reports: the fault or alarm names (``RigInfo.faults``, ``RigInfo.alarms``) of which the
+            rig raises one at least, at the tick the injection takes effect (while its controller
+            runs: a rig already tripped by a fault, or with its amplifiers off, reports that).
+    """
+
+    reports: tuple[str, ...] = ()
+
+    def as_dict(self) -> dict[str, Any]:
+        return {**super().as_dict(), "default": bool(self.default), "reports": list(self.reports)}
+
+
+def injection(name: str, description: str, *reports: str) -> InjectionSpec:
+    """The switch ``inject.<name>``: a boolean, off by default, raising ``reports``."""
+    return InjectionSpec(name, "1", 0.0, 1.0, 0.0, description, kind="bool", resolution=1.0, reports=reports)
 
 
 @dataclass(frozen=True)
@@ -196,8 +212,8 @@ class RigInfo:
         disturbances: inputs a disturbance command may set (forces, N), for a duration.
         max_disturbance_s: longest accepted disturbance, s.
         injections: physical faults a command may inject (``inject.<name>``, booleans,
-            ``twin.catalog.injection``): each makes a part fail from the next tick until it
-            is switched off or the twin is reset, and ends in one of ``faults`` or ``alarms``.
+            ``InjectionSpec``): each makes a part fail from the next tick until it is switched
+            off or the twin is reset, and is reported by one of ``faults`` or ``alarms``.
         faults: latching faults, bit k of the ``fault`` channel is ``faults[k]``.
         alarms: non-latching alarms, bit k of the ``alarm`` channel is ``alarms[k]``.
         max_speed: largest real-time speed factor the live twin accepts for this rig.
@@ -213,7 +229,7 @@ class RigInfo:
     params: tuple[SettingSpec, ...]
     disturbances: tuple[SettingSpec, ...] = ()
     max_disturbance_s: float = 1.0
-    injections: tuple[SettingSpec, ...] = ()
+    injections: tuple[InjectionSpec, ...] = ()
     faults: tuple[FlagSpec, ...] = ()
     alarms: tuple[FlagSpec, ...] = ()
     max_speed: float = 100.0
