@@ -8,15 +8,17 @@ required. A rejected command changes nothing.
 
 from __future__ import annotations
 
-import secrets
+from collections.abc import Sequence
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Body, Depends, FastAPI, Request
+from fastapi import APIRouter, Body, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
 from server.experiments import ExperimentManager
+from server.http_guard import RestGuard
+from server.origins import OriginPolicy
 from server.records import csv_text
 from server.runtime import Runtime
 from server.sweeps import SweepManager
@@ -65,6 +67,14 @@ class ErrorBody(BaseModel):
 
 
 ERRORS = {422: {"model": ErrorBody}, 409: {"model": ErrorBody}}
+WRITE_ERRORS = {
+    **ERRORS,
+    400: {"model": ErrorBody, "description": "a Host header that is not this service's (DNS rebinding)"},
+    401: {"model": ErrorBody, "description": "the bearer token is missing or wrong (when the service has one)"},
+    403: {"model": ErrorBody, "description": "a browser page of a foreign origin (CSRF)"},
+    413: {"model": ErrorBody, "description": "a body over 1 MiB"},
+    415: {"model": ErrorBody, "description": "a body or content type that is not application/json"},
+}
 SETPOINT_EXAMPLE = {"z1": 0.0175}
 GAINS_EXAMPLE = {"k1": 125.0}
 DISTURBANCE_EXAMPLE = {"force/pm": 0.005, "duration_s": 0.02}
@@ -80,7 +90,7 @@ def _error(status: int, field: str, message: str) -> JSONResponse:
 
 
 def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str | None = None, lifespan: Any = None,
-               sweeps: SweepManager | None = None) -> FastAPI:
+               sweeps: SweepManager | None = None, host: str = "127.0.0.1", allowed_origins: Sequence[str] = ()) -> FastAPI:
     """The FastAPI app over a runtime and an experiment manager.
 
     Args:
@@ -89,6 +99,8 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         sweeps: where ``POST /sweeps`` runs (default: a new manager).
         token: if set, every write endpoint requires ``Authorization: Bearer <token>``.
         lifespan: the service's lifespan (owns everything long-lived).
+        host: the address the API is bound to (the Host headers it answers, ``server.origins``).
+        allowed_origins: web origins besides its own allowed to write (``--dashboard-origin``).
     """
     sweeps = sweeps or SweepManager()
     app = FastAPI(
@@ -96,6 +108,8 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         description="Digital twin of magnetic-levitation rigs. Units are SI (m, A, N, s, rad).",
         lifespan=lifespan,
     )
+    # Host, Origin, token, content type, size and duplicate keys: before any route (server.http_guard).
+    app.add_middleware(RestGuard, policy=OriginPolicy(host, allowed_origins), token=token)
 
     @app.exception_handler(TwinError)
     async def twin_error(_request: Request, error: TwinError) -> JSONResponse:
@@ -107,23 +121,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         loc = [str(p) for p in first.get("loc", ()) if p != "body"] or ["body"]
         return _error(422, ".".join(loc), str(first.get("msg", "invalid")))
 
-    def authorize(request: Request) -> None:
-        if token is None:
-            return
-        supplied = request.headers.get("authorization", "")
-        if not secrets.compare_digest(supplied.encode(), f"Bearer {token}".encode()):
-            raise _Unauthorized()
-
-    @app.exception_handler(_Unauthorized)
-    async def unauthorized(_request: Request, _error: Exception) -> JSONResponse:
-        return JSONResponse(
-            {"detail": "authorization: a bearer token is required for write endpoints", "field": "authorization",
-             "message": "missing or wrong bearer token"},
-            status_code=401, headers={"WWW-Authenticate": "Bearer"},
-        )
-
     api = APIRouter(prefix="/api")
-    write = [Depends(authorize)]
 
     @api.get("/health")
     def health() -> dict[str, Any]:
@@ -143,7 +141,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     def twin() -> dict[str, Any]:
         return runtime.status()
 
-    @api.put("/twin/rig", dependencies=write, responses=ERRORS)
+    @api.put("/twin/rig", responses=WRITE_ERRORS)
     def put_rig(body: RigBody) -> dict[str, Any]:
         return runtime.switch_rig(body.rig)
 
@@ -151,45 +149,45 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     def state() -> dict[str, Any]:
         return runtime.latest()
 
-    @api.put("/twin/setpoint", dependencies=write, responses=ERRORS, response_model=Receipt)
+    @api.put("/twin/setpoint", responses=WRITE_ERRORS, response_model=Receipt)
     def put_setpoint(body: Annotated[Any, Body(examples=[SETPOINT_EXAMPLE], description="axis: setpoint (axis unit)")]) -> dict[str, Any]:
         return runtime.submit(SetSetpoint(body))
 
-    @api.put("/twin/mode", dependencies=write, responses=ERRORS, response_model=Receipt)
+    @api.put("/twin/mode", responses=WRITE_ERRORS, response_model=Receipt)
     def put_mode(body: ModeBody) -> dict[str, Any]:
         return runtime.submit(SetMode(body.mode))
 
-    @api.patch("/twin/gains", dependencies=write, responses=ERRORS, response_model=Receipt)
+    @api.patch("/twin/gains", responses=WRITE_ERRORS, response_model=Receipt)
     def patch_gains(body: Annotated[Any, Body(examples=[GAINS_EXAMPLE], description="gain: value (gain unit)")]) -> dict[str, Any]:
         return runtime.submit(SetGains(body))
 
-    @api.patch("/twin/params", dependencies=write, responses=ERRORS, response_model=Receipt)
+    @api.patch("/twin/params", responses=WRITE_ERRORS, response_model=Receipt)
     def patch_params(body: Annotated[Any, Body(examples=[{"sensor_noise": False}], description="param: value; applies at the next reset")]) -> dict[str, Any]:
         return runtime.submit(SetParams(body))
 
-    @api.patch("/twin/settings", dependencies=write, responses=ERRORS, response_model=Receipt)
+    @api.patch("/twin/settings", responses=WRITE_ERRORS, response_model=Receipt)
     def patch_settings(body: Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]) -> dict[str, Any]:
         if not isinstance(body, dict):
             raise ValidationError("settings", "expected an object of dotted settings")
         return runtime.submit_settings(body)
 
-    @api.post("/twin/disturbance", dependencies=write, responses=ERRORS, response_model=Receipt)
+    @api.post("/twin/disturbance", responses=WRITE_ERRORS, response_model=Receipt)
     def post_disturbance(body: Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]) -> dict[str, Any]:
         return runtime.submit(command_from_dict({"disturbance": body}))
 
-    @api.post("/twin/reset", dependencies=write, response_model=Receipt)
+    @api.post("/twin/reset", responses=WRITE_ERRORS, response_model=Receipt)
     def post_reset() -> dict[str, Any]:
         return runtime.submit(Reset())
 
-    @api.put("/twin/run", dependencies=write, responses=ERRORS)
+    @api.put("/twin/run", responses=WRITE_ERRORS)
     def put_run(body: RunBody) -> dict[str, Any]:
         return runtime.set_run(body.running, body.speed)
 
-    @api.post("/twin/step", dependencies=write, responses=ERRORS)
+    @api.post("/twin/step", responses=WRITE_ERRORS)
     def post_step(body: StepBody | None = None) -> dict[str, Any]:
         return runtime.step((body or StepBody()).ticks)
 
-    @api.post("/experiments", dependencies=write, responses=ERRORS, status_code=202)
+    @api.post("/experiments", responses=WRITE_ERRORS, status_code=202)
     def post_experiment(body: Annotated[Any, Body(examples=[SCHEDULE_EXAMPLE], description="schedule (twin/schedule.py format)")]) -> dict[str, Any]:
         experiment = experiments.submit(body)
         return {"id": experiment.id, "status": experiment.status}
@@ -205,7 +203,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
             return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
         return experiment.summary()
 
-    @api.post("/sweeps", dependencies=write, responses=ERRORS, status_code=202)
+    @api.post("/sweeps", responses=WRITE_ERRORS, status_code=202)
     def post_sweep(body: Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spec (twin/sweep.py format)")]) -> Any:
         return sweeps.submit(body)
 
@@ -232,6 +230,3 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     app.include_router(api)
     return app
 
-
-class _Unauthorized(Exception):
-    pass

@@ -245,7 +245,7 @@ DASHBOARD_ORIGIN_HELP = "another browser origin allowed to open the dashboard's 
 
 
 def origin_arg(text: str) -> str:
-    from web.guard import normalize_origin  # does not import viser
+    from server.origins import normalize_origin
 
     try:
         return normalize_origin(text)

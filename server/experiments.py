@@ -175,19 +175,21 @@ class ExperimentManager:
         return experiment
 
     def stop(self) -> None:
-        """Stop the worker within about half a second: an idle worker exits on the pool's
-        sentinel, a busy one is terminated (experiments live only in memory anyway)."""
+        """Stop the worker at once: it is terminated, not asked (experiments live only in
+        memory; an idle worker took 0.2-0.5 s to see the pool's sentinel, of a Ctrl-C that must
+        end within a second). ``server.threads.exit_now`` then unlinks the pool's semaphores."""
         if self._pool is None:
             return
         pool, self._pool = self._pool, None
         processes = list(getattr(pool, "_processes", {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
-        deadline = time.monotonic() + 0.5
         for process in processes:
-            process.join(max(0.0, deadline - time.monotonic()))
+            process.terminate()
+        for process in processes:
+            process.join(0.3)
             if process.is_alive():
-                process.terminate()
-                process.join(0.5)
+                process.kill()
+                process.join(0.2)
         manager = getattr(pool, "_executor_manager_thread", None)
         if manager is not None:
             manager.join(0.5)

@@ -1,15 +1,18 @@
-"""``maglev-twin serve``: one runtime, the REST API, the zenoh publisher (and the dashboard),
-owned by the FastAPI lifespan: nothing starts at import, everything stops at shutdown."""
+"""``maglev-twin serve``: one runtime, the REST API, the zenoh publisher (and the dashboard).
+Nothing starts at import; ``serve`` checks the settings, binds the API port, starts everything
+(so a bad flag, a port in use or a zenoh endpoint that cannot open is one line and exit code 2,
+before anything runs), then hands the bound socket to uvicorn, and stops everything at
+shutdown."""
 
 from __future__ import annotations
 
 import ipaddress
 import logging
 import os
+import re
 import secrets
+import socket
 import sys
-from collections.abc import AsyncIterator
-from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,10 +24,13 @@ from server.experiments import ExperimentManager
 from server.runtime import Runtime
 from server.telemetry import ZenohTelemetry, zenoh_config
 from server.threads import exit_now
+from twin.errors import ValidationError
 
 log = logging.getLogger(__name__)
 TOKEN_ENV = "MAGLEV_TWIN_TOKEN"
 DEFAULT_ZENOH_LISTEN = "tcp/127.0.0.1:7447"
+TWIN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+"""A twin id is one zenoh key segment, the same in every key: ``maglev/<twin-id>/...``."""
 
 
 @dataclass
@@ -47,6 +53,21 @@ class ServiceSettings:
     token: str | None = None
     dashboard_host: str | None = None
     dashboard_origins: list[str] = field(default_factory=list)
+
+    def validate(self) -> None:
+        """Refuse, naming the flag, what would fail later or do harm: a port outside 1..65535, a
+        twin id that is not one zenoh key segment (``/`` would publish under another twin's
+        keys, ``*``/``**`` on a wildcard key every subscriber of ``maglev/**`` matches).
+
+        Raises:
+            ValidationError: the field is the command-line flag.
+        """
+        for flag, port in (("--api-port", self.api_port), ("--viser-port", self.viser_port)):
+            if not 1 <= port <= 65535:
+                raise ValidationError(flag, f"{port} is not a TCP port (1..65535)")
+        if not TWIN_ID.fullmatch(self.twin_id):
+            raise ValidationError("--twin-id", f"{self.twin_id!r} is not one key segment: use letters, digits, '_', '-' or '.' "
+                                               "(no '/', '*', '$', '?', '#'), at most 64 characters, starting with a letter or digit")
 
     @property
     def effective_dashboard_host(self) -> str:
@@ -91,7 +112,8 @@ class Service:
         self.experiments = ExperimentManager()
         self.telemetry: ZenohTelemetry | None = None
         self.dashboard: Any = None
-        self.app: FastAPI = create_app(self.runtime, self.experiments, token=self.token, lifespan=self.lifespan)
+        self.app: FastAPI = create_app(self.runtime, self.experiments, token=self.token, host=settings.host,
+                                       allowed_origins=settings.dashboard_origins)
 
     @property
     def zenoh_listen(self) -> list[str]:
@@ -101,10 +123,14 @@ class Service:
         return s.zenoh_listen or ([] if s.zenoh_connect or s.zenoh_config_file else [DEFAULT_ZENOH_LISTEN])
 
     def start(self) -> None:
+        """Start zenoh, the dashboard, the experiment worker and the live loop.
+
+        Raises:
+            ValidationError: zenoh cannot open as configured (the field names the flag).
+        """
         s = self.settings
         if s.zenoh:
-            config = zenoh_config(listen=self.zenoh_listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
-            self.telemetry = ZenohTelemetry(self.runtime, config)
+            self.telemetry = self.open_telemetry(self._zenoh_config())
         if s.dashboard:
             from web.dashboard import Dashboard
 
@@ -113,6 +139,34 @@ class Service:
             )
         self.experiments.start()
         self.runtime.start()  # last: the first samples already reach the publisher
+
+    def _zenoh_config(self) -> Any:
+        """The zenoh config, each endpoint and the file checked alone first, so that a bad one is
+        named (zenoh's own errors name neither the flag nor, for a file, the path)."""
+        import zenoh
+
+        s = self.settings
+        if s.zenoh_config_file:
+            try:
+                zenoh_config(config_file=s.zenoh_config_file)
+            except zenoh.ZError as error:
+                raise ValidationError("--zenoh-config", f"{s.zenoh_config_file}: {zenoh_message(error)}") from None
+        for flag, endpoints in (("--zenoh-listen", self.zenoh_listen), ("--zenoh-connect", s.zenoh_connect)):
+            for endpoint in endpoints:
+                try:
+                    zenoh_config(**{"listen" if flag == "--zenoh-listen" else "connect": [endpoint]})
+                except zenoh.ZError as error:
+                    raise ValidationError(flag, f"{endpoint}: {zenoh_message(error)}") from None
+        return zenoh_config(listen=self.zenoh_listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
+
+    def open_telemetry(self, config: Any) -> ZenohTelemetry:
+        import zenoh
+
+        try:
+            return ZenohTelemetry(self.runtime, config)
+        except zenoh.ZError as error:
+            field = "--zenoh-listen" if self.zenoh_listen else ("--zenoh-connect" if self.settings.zenoh_connect else "--zenoh-config")
+            raise ValidationError(field, f"zenoh could not open: {zenoh_message(error)}") from None
 
     def stop(self) -> None:
         if self.dashboard is not None:
@@ -149,26 +203,65 @@ class Service:
         lines.append("  Ctrl-C stops")
         return "\n".join(lines)
 
-    @asynccontextmanager
-    async def lifespan(self, _app: FastAPI) -> AsyncIterator[None]:
-        self.start()
-        print(self.banner(), file=sys.stderr, flush=True)
-        try:
-            yield
-        finally:
-            self.stop()
+
+
+def zenoh_message(error: Exception) -> str:
+    """zenoh's error text without its Rust source locations and JSON5 wrapping."""
+    text = str(error)
+    wrapped = re.search(r'msg: "(.*?)"', text)
+    text = wrapped.group(1) if wrapped else text
+    return re.sub(r" at /\S+?\.rs:\d+\.?", "", text).strip()
+
+
+def bind_api_socket(host: str, port: int) -> socket.socket:
+    """The API's listening socket, bound before anything starts (uvicorn is handed it).
+
+    Raises:
+        ValidationError: the address cannot be bound (``--api-port`` in use, ``--host`` unknown).
+    """
+    try:
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+    except OSError as error:
+        raise ValidationError("--host", f"{host}: {error.strerror or error}") from None
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind((host, port))
+        sock.listen(2048)
+    except OSError as error:
+        sock.close()
+        if error.errno == 98:  # EADDRINUSE
+            raise ValidationError("--api-port", f"{host}:{port} is in use (another maglev-twin? pick another --api-port)") from None
+        raise ValidationError("--host", f"cannot listen on {host}:{port}: {error.strerror or error}") from None
+    sock.set_inheritable(True)
+    return sock
 
 
 def serve(settings: ServiceSettings) -> int:
-    """Run the service until Ctrl-C (uvicorn handles the signal; the lifespan cleans up)."""
+    """Run the service until Ctrl-C (uvicorn handles the signal; ``finally`` cleans up).
+
+    Raises:
+        ValidationError: a setting, the API port or zenoh's config is refused (names the flag),
+            before anything keeps running.
+    """
+    settings.validate()
+    sock = bind_api_socket(settings.host, settings.api_port)
     service = Service(settings)
-    config = uvicorn.Config(
-        service.app, host=settings.host, port=settings.api_port, log_level="warning",
-        timeout_graceful_shutdown=1, lifespan="on", workers=1,
-    )
+    try:
+        service.start()
+    except BaseException as error:  # a refused zenoh endpoint, or Ctrl-C while the kernels compile
+        service.stop()
+        sock.close()
+        if isinstance(error, KeyboardInterrupt):
+            exit_now(0)
+        raise
+    print(service.banner(), file=sys.stderr, flush=True)
+    config = uvicorn.Config(service.app, log_level="warning", timeout_graceful_shutdown=1, lifespan="off", workers=1)
     server = uvicorn.Server(config)
     try:
-        server.run()
+        server.run(sockets=[sock])
     except KeyboardInterrupt:  # uvicorn re-raises the signal once it has shut down cleanly
         pass
-    exit_now(0)  # everything we own was closed by the lifespan
+    finally:
+        service.stop()
+    exit_now(0)  # everything we own is closed

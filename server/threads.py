@@ -51,6 +51,12 @@ def exit_now(code: int) -> NoReturn:
     The interpreter's own teardown of the native runtimes (zenoh's tokio pools, numba's LLVM)
     can add 0.5-2 s to a Ctrl-C; skipping it keeps shutdown within a second.
     """
+    # The one part of that teardown that must run: multiprocessing's finalizers (priority >= 0)
+    # unlink the named semaphores of the process pools' queues; skipped, the resource tracker
+    # warns of "leaked semaphore objects" after we are gone.
+    from multiprocessing import util
+
+    util._run_finalizers(0)
     sys.stdout.flush()
     sys.stderr.flush()
     os._exit(code)

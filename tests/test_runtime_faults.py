@@ -223,7 +223,7 @@ def test_ready_once_warmed_up_and_running(runtimes):
 def test_rest_answers_through_a_rig_failure(runtimes):
     runtime = runtimes()
     runtime.start()
-    with TestClient(create_app(runtime, ExperimentManager())) as client:
+    with TestClient(create_app(runtime, ExperimentManager()), base_url="http://127.0.0.1") as client:
         health = client.get("/api/health").json()
         assert health["status"] == "ok" and health["ready"] is True and health["fault"] == ""
         BREAK.set()

@@ -15,7 +15,7 @@ import pytest
 import zenoh
 
 from server.telemetry import zenoh_config
-from tests.service import ServiceProcess, port_is_free
+from tests.service import ServiceProcess, free_port, port_is_free
 
 
 @pytest.fixture(scope="module")
@@ -262,7 +262,10 @@ def test_non_loopback_host_requires_a_token():
     from server.service import ServiceSettings
 
     assert ServiceSettings(host="127.0.0.1").resolved_token() is None
+    # Loopback is 127.0.0.0/8, ::1 and localhost, as the README says: reachable from this machine only.
+    assert all(ServiceSettings(host=h).resolved_token() is None for h in ("127.0.0.2", "::1", "localhost"))
     assert len(ServiceSettings(host="0.0.0.0").resolved_token()) > 16
+    assert len(ServiceSettings(host="192.168.1.20").resolved_token()) > 16
     assert ServiceSettings(host="0.0.0.0", token="abc").resolved_token() == "abc"
     # Off loopback the dashboard stays on loopback unless asked (and then needs the token too).
     assert ServiceSettings(host="0.0.0.0").effective_dashboard_host == "127.0.0.1"
@@ -300,16 +303,25 @@ def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(
             tokens: list[str] = []
             observer.liveliness().declare_subscriber("maglev/bye", lambda s: tokens.append(str(s.kind)), history=True)
             wait_for(lambda: service.get("/twin")["tick"] > 100)
+            # An experiment has run: its worker and the pool's resource tracker are there to stop.
+            experiment = service.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.5})[1]["id"]
+            wait_for(lambda: service.get(f"/experiments/{experiment}")["status"] == "done", timeout=30)
             children = _children(service.process.pid)
+            assert children
+            started = time.perf_counter()
             elapsed = service.stop()
             assert service.process.returncode == 0, service.stderr
             assert elapsed < 1.0
             assert "Traceback" not in service.stderr
             for port in (service.api_port, service.zenoh_port):
                 assert port_is_free(port)
-            # Its child processes (the experiment pool's workers and resource tracker) notice the
-            # parent is gone through their pipes: on a loaded machine that takes a moment.
+            # Everything, its child processes too, within the second (issue 12: the pool's
+            # resource tracker used to outlive it by 1-1.5 s), and without the tracker's warnings
+            # about semaphores the fast exit left behind.
             wait_for(lambda: all(_gone(c) for c in children), timeout=2.0)
+            assert time.perf_counter() - started < 1.0
+            time.sleep(0.2)
+            assert "leaked" not in service.stderr and "resource_tracker" not in service.stderr, service.stderr
             wait_for(lambda: any("DELETE" in t for t in tokens), timeout=3)
         finally:
             observer.close()
@@ -346,3 +358,34 @@ def test_a_stalled_subscriber_never_stalls_the_twin_nor_the_others(svc, recorder
     finally:
         stalled.kill()
         stalled.wait()
+
+
+@pytest.mark.parametrize("args, flag", [
+    (["--api-port", "70000"], "--api-port"),
+    (["--viser-port", "0"], "--viser-port"),
+    (["--api-port", "{busy}"], "--api-port"),
+    (["--zenoh-listen", "nonsense"], "--zenoh-listen"),
+    (["--zenoh-listen", "tcp/127.0.0.1:{busy}"], "--zenoh-listen"),
+    (["--zenoh-connect", "udp"], "--zenoh-connect"),
+    (["--zenoh-config", "/nonexistent/zenoh.json5"], "--zenoh-config"),
+    (["--twin-id", "lab/rig1"], "--twin-id"),
+    (["--twin-id", "*"], "--twin-id"),
+    (["--twin-id", "**"], "--twin-id"),
+    (["--twin-id", ""], "--twin-id"),
+    (["--host", "10.255.255.254"], "--host"),
+])
+def test_a_start_up_error_is_one_line_naming_the_flag_and_exit_code_2(args, flag):
+    import socket
+
+    with socket.socket() as busy:  # a port somebody else listens on
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        args = [a.replace("{busy}", str(port)) for a in args]
+        if "--api-port" not in args:
+            args += ["--api-port", str(free_port())]
+        done = subprocess.run([sys.executable, "-m", "server", "serve", "--no-dashboard", *args], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"maglev-twin: error: {flag}: "), done.stderr
+    assert " at /" not in lines[0]  # zenoh's Rust source locations are not the user's business

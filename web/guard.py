@@ -46,42 +46,22 @@ import contextlib
 import hmac
 import http
 import io
-import ipaddress
 import logging
-import socket
 import threading
 from collections.abc import Callable, Sequence
 from hashlib import sha256
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qsl, quote, urlencode, urlsplit
 
+from server.origins import WILDCARDS, OriginPolicy
+
 if TYPE_CHECKING:  # viser is imported when a server starts: the CLI parses --dashboard-origin without it
     import viser
 
 log = logging.getLogger(__name__)
-WILDCARDS = ("0.0.0.0", "::", "")
 VISER_PROCESS_REQUEST = "viser_http_server"
 """The name of the ``process_request`` viser passes to ``websockets.asyncio.server.serve``."""
 _PATCH_LOCK = threading.Lock()
-
-
-def normalize_origin(text: str) -> str:
-    """``"HTTP://Host.Example:80/"`` -> ``"http://host.example"``: an origin as browsers send it.
-
-    Raises:
-        ValueError: not ``http(s)://host[:port]``.
-    """
-    try:
-        parts = urlsplit(text.strip())
-        port = parts.port
-    except ValueError as error:
-        raise ValueError(f"not an origin: {text!r} ({error})") from None
-    if parts.scheme.lower() not in ("http", "https") or not parts.hostname or parts.path not in ("", "/") or parts.query or parts.fragment or parts.username:
-        raise ValueError(f"not an origin: {text!r} (expected http://host[:port] or https://host[:port])")
-    scheme, name = parts.scheme.lower(), parts.hostname.lower()
-    name = f"[{name}]" if ":" in name else name
-    default = {"http": 80, "https": 443}[scheme]
-    return f"{scheme}://{name}" if port in (None, default) else f"{scheme}://{name}:{port}"
 
 
 def dashboard_url(host: str, port: int, token: str | None = None) -> str:
@@ -89,14 +69,6 @@ def dashboard_url(host: str, port: int, token: str | None = None) -> str:
     host = "127.0.0.1" if host in WILDCARDS else host
     host = f"[{host}]" if ":" in host else host
     return f"http://{host}:{port}/" + (f"?token={quote(token, safe='')}" if token else "")
-
-
-def _is_ip(name: str) -> bool:
-    try:
-        ipaddress.ip_address(name)
-        return True
-    except ValueError:
-        return False
 
 
 class Guard:
@@ -109,13 +81,7 @@ class Guard:
     """
 
     def __init__(self, host: str, allowed_origins: Sequence[str] = (), token: str | None = None) -> None:
-        self.allowed = frozenset(normalize_origin(o) for o in allowed_origins)
-        names = {"localhost"}
-        if host not in WILDCARDS:
-            names.add(host.lower().strip("[]"))
-        else:
-            names.add(socket.gethostname().lower())
-        self.names = frozenset(names)
+        self.policy = OriginPolicy(host, allowed_origins)
         self.token = token or None
         secret = (token or "").encode()
         self.cookie_name = "maglev_twin_dashboard_" + hmac.new(secret, b"maglev-twin dashboard cookie name", sha256).hexdigest()[:12]
@@ -125,19 +91,7 @@ class Guard:
 
     # ---------------------------------------------------------------------------- decisions
     def origin_allowed(self, origin: str, host_header: str | None) -> bool:
-        origin = origin.strip().lower()
-        if origin in self.allowed:
-            return True
-        if not host_header:
-            return False
-        host_header = host_header.strip().lower()
-        if origin not in (f"http://{host_header}", f"https://{host_header}"):
-            return False
-        try:
-            name = urlsplit("//" + host_header).hostname or ""
-        except ValueError:
-            return False
-        return name in self.names or _is_ip(name)
+        return self.policy.origin_allowed(origin, host_header)
 
     def _token_matches(self, presented: str) -> bool:
         assert self.token is not None
