@@ -32,6 +32,10 @@ records for each message its receipt time (``time.time()``), ``seq``, the number
   the phase's start and end) that never reached the subscriber (``seq`` numbers samples
   without gaps), as a count and a share.
 
+Before the quiet phase (during the settle): ``GET /api/health`` ten times back to back on one
+keep-alive connection, and ten times 0.15 s apart (medians): a server socket without TCP_NODELAY
+shows as ~40 ms back to back (Nagle's algorithm waiting for the client's delayed ACK).
+
 The load generator shares the machine's cores with the service: on 2 cores the REST numbers
 include this process's own Python, as a client on the same machine would.
 """
@@ -159,6 +163,25 @@ def zenoh_stats(rows: list, window: dict) -> dict:
     }
 
 
+def keep_alive_latency(svc: ServiceProcess, n: int = 10, pause_s: float = 0.15) -> dict:
+    """Median latency of ``GET /api/health`` on one keep-alive connection, the requests back to
+    back and ``pause_s`` apart. Far apart, they differ by nothing; a server socket without
+    TCP_NODELAY makes each back-to-back one wait for the client's delayed ACK (~40 ms on Linux)."""
+    out = {}
+    for label, pause in (("back_to_back_s", 0.0), ("paused_s", pause_s)):
+        conn = http.client.HTTPConnection("127.0.0.1", svc.api_port, timeout=TIMEOUT_S)
+        latency = []
+        for _ in range(n + 1):
+            sent = time.perf_counter()
+            conn.request("GET", "/api/health")
+            conn.getresponse().read()
+            latency.append(time.perf_counter() - sent)
+            time.sleep(pause)
+        conn.close()
+        out[label] = percentile(latency[1:], 50)  # the first one opens the connection
+    return out
+
+
 def writable_gain(svc: ServiceProcess, rig: str) -> tuple[str, float, float, float]:
     """(name, value now, min, max) of the first non-derived gain of the rig's current mode."""
     catalog = next(r for r in svc.get("/rigs") if r["name"] == rig)
@@ -266,7 +289,9 @@ def measure_rig(rig: str, quiet_s: float = QUIET_S, load_s: float = LOAD_S, clie
         try:
             if sub.stdout.readline().strip() != "ready":
                 raise RuntimeError("zenoh subscriber did not start")
-            time.sleep(SETTLE_S)
+            settle_end = time.time() + SETTLE_S
+            keep_alive = keep_alive_latency(svc)
+            time.sleep(max(0.0, settle_end - time.time()))
             quiet = Window(svc)
             time.sleep(quiet_s)
             quiet_w = quiet.close()
@@ -281,7 +306,7 @@ def measure_rig(rig: str, quiet_s: float = QUIET_S, load_s: float = LOAD_S, clie
                 sub.wait()
         rows = json.loads(out.strip().splitlines()[-1])
     return {
-        "rig": rig, "ready_s": ready_s,
+        "rig": rig, "ready_s": ready_s, "keep_alive": keep_alive,
         "quiet": {**quiet_w, "zenoh": zenoh_stats(rows, quiet_w)},
         "load": {**load_w, "zenoh": zenoh_stats(rows, load_w), "rest": rest},
     }
@@ -294,7 +319,9 @@ def ms(x: float) -> str:
 def print_rig(r: dict) -> None:
     rig, q, lo = r["rig"], r["quiet"], r["load"]
     rest = lo["rest"]
-    print(f"[{rig}] serve ready in {r['ready_s']:.1f} s")
+    ka = r["keep_alive"]
+    print(f"[{rig}] serve ready in {r['ready_s']:.1f} s; GET /api/health on one keep-alive connection: median "
+          f"{ms(ka['back_to_back_s'])} back to back, {ms(ka['paused_s'])} 0.15 s apart")
     for name, w in (("quiet", q), ("load", lo)):
         z = w["zenoh"]
         print(f"[{rig}] {name} {w['wall_s']:.1f} s: RTF {w['rtf']:.4f}; loop lag p50 {ms(w['lag_p50_s'])}, p99 {ms(w['lag_p99_s'])} "

@@ -170,7 +170,8 @@ def table_rows(results: dict) -> list[tuple[str, ...]]:
     return rows
 
 
-LOAD_HEADERS = ("rig", "RTF", "loop lag p99 ms", "loop CPU", "service CPU", "REST answered/s", "zenoh p50 / p99 ms", "zenoh loss")
+LOAD_HEADERS = ("rig", "RTF", "loop lag p99 ms", "loop CPU", "service CPU", "REST answered/s", "zenoh p50 / p99 ms",
+                "zenoh newest p50 / p99 ms", "zenoh loss")
 
 
 def load_rows(results: dict) -> list[tuple[str, ...]]:
@@ -181,7 +182,8 @@ def load_rows(results: dict) -> list[tuple[str, ...]]:
             z = w["zenoh"]
             rate = f"{w['rest']['rate_per_s']:.0f}" if phase == "load" else "-"
             rows.append((f"{rig}, {phase}", f"{w['rtf']:.4f}", fmt_ms(w["lag_p99_s"]), fmt_pct(w["loop_cpu_share"]),
-                         fmt_pct(w["process_cpu_share"]), rate, f"{fmt_ms(z['p50_s'])} / {fmt_ms(z['p99_s'])}", f"{z['lost']} of {z['published']:,}"))
+                         fmt_pct(w["process_cpu_share"]), rate, f"{fmt_ms(z['p50_s'])} / {fmt_ms(z['p99_s'])}",
+                         f"{fmt_ms(z['newest_p50_s'])} / {fmt_ms(z['newest_p99_s'])}", f"{z['lost']} of {z['published']:,}"))
     return rows
 
 
@@ -201,7 +203,7 @@ def text_table(headers, rows) -> str:
 def header_lines(info: dict) -> list[str]:
     m = info["machine"]
     return [
-        f"Date: {info['date']}; `make bench` took {info['wall_s'] / 60:.1f} min.",
+        f"Date: {info['date']}; the run took {info['wall_s'] / 60:.1f} min" + (f" ({', '.join(info['only'])} only)." if info.get("only") else "."),
         f"Machine: {m['cpu']}, {m['cores']} cores, {m['ram_gib']:.0f} GiB RAM; Python {m['python']}; {m['os']}.",
         f"Code: {info['git']}.",
         f"Other processes on the machine used {info['others_cores']:.2f} cores on average meanwhile "
@@ -221,6 +223,14 @@ def notes(results: dict) -> list[str]:
                    f"({rest['rate_per_s']:.0f}/s) in {lv['load']['wall_s']:.0f} s, 4xx {rest['4xx']}; "
                    + ", ".join(f"{k} p50 {fmt_ms(v['p50_s'])} / p99 {fmt_ms(v['p99_s'])} ms (n {v['n']:,})" for k, v in rest["by_kind"].items())
                    + f"; writes: PATCH gains.{rest['gain']}.")
+    if live:
+        ka = {rig: lv.get("keep_alive") for rig, lv in live.items() if lv.get("keep_alive")}
+        slow = [rig for rig, k in ka.items() if k["back_to_back_s"] > 0.03 and k["back_to_back_s"] > 5 * k["paused_s"]]
+        out.append("- REST keep-alive check, `GET /api/health` on one connection, median back to back / 0.15 s apart: "
+                   + ", ".join(f"{rig} {fmt_ms(k['back_to_back_s'])} / {fmt_ms(k['paused_s'])} ms" for rig, k in ka.items())
+                   + (". Back to back ~40 ms is Nagle's algorithm waiting for the client's delayed ACK: the API's listening socket "
+                      "lacks TCP_NODELAY, and every request that follows the previous answer within ~0.1 s on a connection pays it; "
+                      "the REST p99 above carries it." if slow else "."))
     dash = results.get("bench_dashboard")
     if dash:
         w = dash["windows"]
@@ -249,7 +259,8 @@ DEFINITIONS = """\
   that over the same closed loop with the plant under `scipy.integrate.solve_ivp` at equal accuracy against a
   tight reference (bench_balls, bench_lamstf, bench_angstrom).
 - **loop lag p99**: the runtime's own measure (`GET /api/twin` `lag_p99_s`): how late each frame's last tick was
-  done against its due wall time, over its last 5000 frames; **loop CPU**: the runtime thread's CPU time
+  done against its due wall time, over its last 5000 frames (here the service's whole life up to the end of the
+  phase, start-up included: the runtime offers no window of its own); **loop CPU**: the runtime thread's CPU time
   (`/proc/<pid>/task/*`, thread `maglev-runtime-*`) over wall time, share of one core. Both from bench_live's quiet
   phase (the service, one zenoh subscriber, no REST traffic).
 - **REST**: bench_live's load phase: 50 clients at once on their own keep-alive connections, each a closed loop
@@ -257,9 +268,10 @@ DEFINITIONS = """\
   `PATCH /api/twin/gains`; request sent to answer read. Unanswered: no answer within 5 s or a broken connection.
 - **zenoh**: a subscriber process (client mode, loopback endpoint, multicast scouting off) on
   `maglev/<id>/state`: receipt minus the due time of each message's oldest sample (`wall_t0`; includes the
-  20 ms framing); loss: samples published during the phase (by `seq`) that never arrived. Quiet phase.
+  20 ms framing); **newest**: the same for its newest sample (the loop's lag plus encoding and transport); loss:
+  samples published during the phase (by `seq`) that never arrived. The main table: the quiet phase.
 - **dashboard CPU per client**: the service process's CPU with 3 headless chromium browsers on the dashboard
-  minus with none, divided by 3 (bench_dashboard, balls).
+  minus with none, divided by 3 (bench_dashboard, balls only: one rig keeps `make bench` within ~10 minutes).
 - The load generator, the browsers and the subscriber share the machine's cores with the service."""
 
 
@@ -307,7 +319,7 @@ def main() -> int:
     wall = time.time() - started
     info = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), "wall_s": wall, "machine": machine(), "git": git_state(),
-        "others_cores": max(0.0, (busy_cpu_s() - busy0) - (children_cpu_s() - own0)) / wall, "load": (load0, os.getloadavg()[0]),
+        "only": args.only, "others_cores": max(0.0, (busy_cpu_s() - busy0) - (children_cpu_s() - own0)) / wall, "load": (load0, os.getloadavg()[0]),
     }
     text, md = render(results, info)
     print("\n" + text)
