@@ -14,14 +14,16 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
-from pydantic import BaseModel, Field, StrictBool, StrictFloat, StrictInt, StrictStr
+from fastapi_offline import FastAPIOffline
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
-from server.experiments import ExperimentManager
+from server import schemas
+from server.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S, ExperimentManager
 from server.http_guard import RestGuard
 from server.origins import OriginPolicy
 from server.records import csv_text
 from server.runtime import Runtime
-from server.sweeps import SweepManager
+from server.sweeps import MAX_REST_POINTS, SweepManager
 from twin import (
     ConflictError,
     Reset,
@@ -58,6 +60,106 @@ class Receipt(BaseModel):
     t: float = Field(description="simulated time at which it takes effect, s")
     settings: dict[str, Any] = Field(description="settings once applied (dotted names)")
     pending_params: dict[str, Any] = Field(default_factory=dict, description="params that take effect at the next reset")
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="allow")  # later versions may add fields: clients ignore what they do not know
+
+
+class Health(_Open):
+    status: str = Field(description="ok: the loop runs; stopped: it does not")
+    ready: bool = Field(description="kernels compiled and the loop running")
+    rig: str
+    sim_time_s: float = Field(description="simulated time, s")
+    fault: str = Field(description="the rig's failure or latched fault, '' when none")
+
+
+class TwinStatus(_Open):
+    twin_id: str
+    run: str = Field(description="random id of this service's life; a new one means it restarted")
+    rig: str
+    mode: str
+    sim_time_s: float = Field(description="simulated time, s")
+    tick: int
+    seq: int = Field(description="sequence number of the next sample published")
+    running: bool
+    speed: float = Field(description="simulated s per wall-clock s")
+    max_speed: float
+    realtime_factor: float
+    fault: str
+    faults: list[str]
+    alarms: list[str]
+    lag_p99_s: float = Field(description="99th percentile of the loop's lag behind the wall clock, s")
+
+
+class TwinState(_Open):
+    twin: str
+    rig: str
+    run: str
+    seq: int = Field(description="sequence number of this sample; -1 before the first tick")
+    t: float = Field(description="its simulated time, s")
+    channels: dict[str, float | None] = Field(description="channel: value in its SI unit; null where the mode has no such body")
+    units: dict[str, str]
+    settings: dict[str, Any] = Field(description="dotted settings in force")
+    pending_params: dict[str, Any] = Field(description="params that take effect at the next reset")
+    fault: str
+    faults: list[str]
+    alarms: list[str]
+
+
+class RigCatalog(_Open):
+    name: str
+    title: str
+    description: str
+    source: str = Field(description="the paper it reproduces")
+    tick_rate_hz: float
+    channels: list[dict[str, Any]]
+    modes: list[dict[str, Any]]
+    params: list[dict[str, Any]]
+    disturbances: list[dict[str, Any]]
+
+
+class RunState(_Open):
+    running: bool
+    speed: float
+
+
+class RigSwitched(_Open):
+    rig: str
+    speed: float
+
+
+class Stepped(_Open):
+    tick: int
+    t: float = Field(description="simulated time after the steps, s")
+    ticks: int = Field(description="ticks advanced")
+    fault: str
+
+
+class Submitted(_Open):
+    id: str
+    status: str = Field(description="queued, running, done or failed")
+
+
+class ExperimentItem(Submitted):
+    submitted_at: float = Field(description="Unix time, s")
+
+
+class ExperimentSummary(ExperimentItem):
+    schedule: dict[str, Any]
+    error: str | None = None
+    metrics: dict[str, Any] | None = Field(None, description="once done: final values, RMS and peak errors per axis, speed")
+    events: list[dict[str, Any]] | None = Field(None, description="once done: the events the run recorded")
+
+
+class SweepItem(Submitted):
+    total: int = Field(description="points in the sweep")
+
+
+class SweepSummary(SweepItem):
+    error: str | None = None
+    progress: float = Field(description="fraction done, 0..1")
+    rows: list[dict[str, float | int | str | bool | None]] | None = Field(None, description="once done: one row of metrics per point, in sweep order")
 
 
 class ErrorBody(BaseModel):
@@ -103,7 +205,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         allowed_origins: web origins besides its own allowed to write (``--dashboard-origin``).
     """
     sweeps = sweeps or SweepManager()
-    app = FastAPI(
+    app = FastAPIOffline(
         title="maglev-twin",
         description="Digital twin of magnetic-levitation rigs. Units are SI (m, A, N, s, rad).",
         lifespan=lifespan,
@@ -123,7 +225,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
 
     api = APIRouter(prefix="/api")
 
-    @api.get("/health")
+    @api.get("/health", response_model=Health)
     def health() -> dict[str, Any]:
         """``status`` ok/stopped (the loop), ``ready`` (kernels compiled, loop running), ``fault``
         (the rig's failure or latched fault, '' when none): the service answers through a fault."""
@@ -133,23 +235,23 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
             "sim_time_s": status["sim_time_s"], "fault": status["fault"],
         }
 
-    @api.get("/rigs")
+    @api.get("/rigs", response_model=list[RigCatalog])
     def rigs() -> list[dict[str, Any]]:
         return [make_rig(name).info.as_dict() for name in RIGS]
 
-    @api.get("/twin")
+    @api.get("/twin", response_model=TwinStatus)
     def twin() -> dict[str, Any]:
         return runtime.status()
 
-    @api.put("/twin/rig", responses=WRITE_ERRORS)
+    @api.put("/twin/rig", responses=WRITE_ERRORS, response_model=RigSwitched)
     def put_rig(body: RigBody) -> dict[str, Any]:
         return runtime.switch_rig(body.rig)
 
-    @api.get("/twin/state")
+    @api.get("/twin/state", response_model=TwinState)
     def state() -> dict[str, Any]:
         return runtime.latest()
 
-    @api.put("/twin/setpoint", responses=WRITE_ERRORS, response_model=Receipt)
+    @api.put("/twin/setpoint", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.setpoint_schema()))
     def put_setpoint(body: Annotated[Any, Body(examples=[SETPOINT_EXAMPLE], description="axis: setpoint (axis unit)")]) -> dict[str, Any]:
         return runtime.submit(SetSetpoint(body))
 
@@ -157,21 +259,21 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     def put_mode(body: ModeBody) -> dict[str, Any]:
         return runtime.submit(SetMode(body.mode))
 
-    @api.patch("/twin/gains", responses=WRITE_ERRORS, response_model=Receipt)
+    @api.patch("/twin/gains", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.gains_schema()))
     def patch_gains(body: Annotated[Any, Body(examples=[GAINS_EXAMPLE], description="gain: value (gain unit)")]) -> dict[str, Any]:
         return runtime.submit(SetGains(body))
 
-    @api.patch("/twin/params", responses=WRITE_ERRORS, response_model=Receipt)
+    @api.patch("/twin/params", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.params_schema()))
     def patch_params(body: Annotated[Any, Body(examples=[{"sensor_noise": False}], description="param: value; applies at the next reset")]) -> dict[str, Any]:
         return runtime.submit(SetParams(body))
 
-    @api.patch("/twin/settings", responses=WRITE_ERRORS, response_model=Receipt)
+    @api.patch("/twin/settings", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.dotted_settings_schema()))
     def patch_settings(body: Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]) -> dict[str, Any]:
         if not isinstance(body, dict):
             raise ValidationError("settings", "expected an object of dotted settings")
         return runtime.submit_settings(body)
 
-    @api.post("/twin/disturbance", responses=WRITE_ERRORS, response_model=Receipt)
+    @api.post("/twin/disturbance", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.disturbance_schema()))
     def post_disturbance(body: Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]) -> dict[str, Any]:
         return runtime.submit(command_from_dict({"disturbance": body}))
 
@@ -179,39 +281,39 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     def post_reset() -> dict[str, Any]:
         return runtime.submit(Reset())
 
-    @api.put("/twin/run", responses=WRITE_ERRORS)
+    @api.put("/twin/run", responses=WRITE_ERRORS, response_model=RunState)
     def put_run(body: RunBody) -> dict[str, Any]:
         return runtime.set_run(body.running, body.speed)
 
-    @api.post("/twin/step", responses=WRITE_ERRORS)
+    @api.post("/twin/step", responses=WRITE_ERRORS, response_model=Stepped)
     def post_step(body: StepBody | None = None) -> dict[str, Any]:
         return runtime.step((body or StepBody()).ticks)
 
-    @api.post("/experiments", responses=WRITE_ERRORS, status_code=202)
+    @api.post("/experiments", responses=WRITE_ERRORS, status_code=202, response_model=Submitted, openapi_extra=schemas.body(schemas.schedule_schema(MAX_EXPERIMENT_S, MAX_COMMANDS)))
     def post_experiment(body: Annotated[Any, Body(examples=[SCHEDULE_EXAMPLE], description="schedule (twin/schedule.py format)")]) -> dict[str, Any]:
         experiment = experiments.submit(body)
         return {"id": experiment.id, "status": experiment.status}
 
-    @api.get("/experiments")
+    @api.get("/experiments", response_model=list[ExperimentItem])
     def list_experiments() -> list[dict[str, Any]]:
         return experiments.list()
 
-    @api.get("/experiments/{experiment_id}", responses={404: {"model": ErrorBody}})
+    @api.get("/experiments/{experiment_id}", responses={404: {"model": ErrorBody}}, response_model=ExperimentSummary)
     def get_experiment(experiment_id: str) -> Any:
         experiment = experiments.get(experiment_id)
         if experiment is None:
             return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
         return experiment.summary()
 
-    @api.post("/sweeps", responses=WRITE_ERRORS, status_code=202)
+    @api.post("/sweeps", responses=WRITE_ERRORS, status_code=202, response_model=SweepSummary, openapi_extra=schemas.body(schemas.sweep_schema(MAX_REST_POINTS)))
     def post_sweep(body: Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spec (twin/sweep.py format)")]) -> Any:
         return sweeps.submit(body)
 
-    @api.get("/sweeps")
+    @api.get("/sweeps", response_model=list[SweepItem])
     def list_sweeps() -> list[dict[str, Any]]:
         return sweeps.list()
 
-    @api.get("/sweeps/{sweep_id}", responses={404: {"model": ErrorBody}})
+    @api.get("/sweeps/{sweep_id}", responses={404: {"model": ErrorBody}}, response_model=SweepSummary)
     def get_sweep(sweep_id: str) -> Any:
         summary = sweeps.summary(sweep_id)
         if summary is None:

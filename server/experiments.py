@@ -20,11 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from twin import ConflictError, SampleBlock, TwinError
+from twin import ConflictError, SampleBlock, TwinError, ValidationError
 from twin.schedule import Schedule, run_schedule
 
 MAX_EXPERIMENT_S = 120.0
 """Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB)."""
+MAX_COMMANDS = 10_000
+"""Most commands in one experiment's schedule: validating them takes ~0.1 s on the request's
+thread (250k took 7 s and slowed the live loop); a longer study is a sweep or several runs."""
 
 
 def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
@@ -127,6 +130,11 @@ class ExperimentManager:
             ValidationError, ConflictError: the schedule is invalid (names the field).
             ConflictError: all stored slots hold unfinished experiments.
         """
+        if not isinstance(schedule_data, dict):
+            raise ValidationError("schedule", "expected a JSON object (twin/schedule.py)")
+        commands = schedule_data.get("commands")
+        if isinstance(commands, list) and len(commands) > MAX_COMMANDS:
+            raise ValidationError("commands", f"{len(commands):,} commands; at most {MAX_COMMANDS:,} in one experiment")
         Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
         with self._lock:
             self._evict()
@@ -199,4 +207,4 @@ class ExperimentManager:
         gc.collect()
 
 
-__all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S"]
+__all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S", "MAX_COMMANDS"]
