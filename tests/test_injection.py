@@ -270,3 +270,30 @@ def test_balls_an_upward_pull_beyond_the_loop_pins_the_pm_with_an_alarm():
     assert_published_finite(sim, block.data)
     assert_clamped("balls", sim, block.data)
     recovers("balls", sim)
+
+
+# ---------------------------------------------------------------------- every mode, the extremes
+RIG_MODES = [(rig, mode.name) for rig in sorted(RIGS) for mode in make_rig(rig).info.modes]
+
+
+@pytest.mark.parametrize("rig_name,mode", RIG_MODES, ids=[f"{r}-{m}" for r, m in RIG_MODES])
+def test_in_every_mode_every_injection_and_the_largest_disturbances_stay_finite_and_reported(rig_name, mode):
+    rig = make_rig(rig_name)
+    amplifiers_on = not (rig_name == "lamstf" and mode == "off")
+    for spec in rig.info.injections:
+        sim = Simulator(rig, settings={**QUIET, "mode": mode})
+        sim.run_for(SETTLE_S[rig_name])
+        sim.pop_events()
+        sim.submit_settings({f"inject.{spec.name}": True})
+        block = sim.run_for(0.3)
+        assert_published_finite(sim, block.data)
+        if amplifiers_on or not spec.name.startswith("coil"):  # amplifiers off: no current to fail
+            assert set(spec.reports) & flags_raised(sim).keys(), (spec.name, flags_raised(sim))
+    for disturbance in rig.info.disturbances:
+        for value in (disturbance.minimum, disturbance.maximum):
+            sim = Simulator(rig, settings={**QUIET, "mode": mode})
+            sim.run_for(SETTLE_S[rig_name])
+            sim.submit(command_from_dict({"disturbance": {disturbance.name: value, "duration_s": rig.info.max_disturbance_s}}))
+            block = sim.run_for(rig.info.max_disturbance_s + 0.2)
+            assert_published_finite(sim, block.data)
+            assert_clamped(rig_name, sim, block.data)

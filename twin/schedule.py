@@ -7,7 +7,8 @@ JSON::
      "settings": {"mode": "indirect", "params.sensor_noise": 0},
      "commands": [{"t": 0.5, "setpoint": {"z2": 0.0345}},
                   {"t": 1.0, "disturbance": {"force/pm": 0.005, "duration_s": 0.01}},
-                  {"t": 1.5, "gains": {"k1": 80}}, {"t": 1.8, "reset": true}]}
+                  {"t": 1.5, "gains": {"k1": 80}}, {"t": 1.6, "inject": {"coil_open": true}},
+                  {"t": 1.8, "reset": true}]}
 
 ``settings`` use the dotted vocabulary and apply before t = 0; each command applies at the
 first tick at or after its ``t`` (s).
