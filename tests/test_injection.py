@@ -41,13 +41,19 @@ def assert_published_finite(sim: Simulator, data: np.ndarray) -> None:
 
 
 def assert_clamped(rig_name: str, sim: Simulator, data: np.ndarray) -> None:
-    """The bodies stay within their stops and the field model's reach."""
+    """The bodies stay within their stops and the field model's reach, and no row with a body
+    pinned on a stop or an amplifier at its limit says 'no fault, no alarm'."""
     named = {name: data[:, i] for i, name in enumerate(sim.info.channel_names)}
+    silent = (named["fault"] == 0) & (named["alarm"] == 0)
+    limit = sim.settings.active_params["current_limit_a"]
+    currents = np.column_stack([named[n] for n in sim.info.channel_names if n.startswith("current/")])
+    assert not np.any(silent & np.any(np.abs(currents) >= limit, axis=1)), "an amplifier at its limit, unreported"
     if rig_name == "balls":
         from twin.rigs.balls import BallsParams
 
         p = BallsParams()
         assert np.all(named["position/z1"] >= p.r1_m) and np.all(named["position/z1"] <= p.tray_z_m)
+        assert not np.any(silent & (named["position/z1"] <= p.r1_m + 1e-9)), "the PM pinned to the face, unreported"
         if sim.settings.mode == "indirect":
             assert np.all(named["position/z2"] <= p.tray_z_m)
             assert np.all(named["gap/pm_target"] >= -1e-12)
@@ -57,6 +63,8 @@ def assert_clamped(rig_name: str, sim: Simulator, data: np.ndarray) -> None:
         for axis in ("x", "y", "z"):
             assert np.all(np.abs(named[f"position/{axis}"]) <= LOST_DISTANCE_M)
         assert np.all(named["position/z"] >= SUPPORT_Z_M)
+        controlled = named["mode"] != sim.info.mode_names.index("off")
+        assert not np.any(silent & controlled & (named["position/z"] <= SUPPORT_Z_M + 1e-9)), "on the support, unreported"
         for axis in ("theta_y", "theta_z"):
             assert np.all(np.abs(named[f"angle/{axis}"]) <= LOST_ANGLE_RAD)
     else:

@@ -252,7 +252,8 @@ def linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, con
     u = P^-1 F_d, each pair preloaded (F+ = p + u/2, F- = p - u/2, clipped at 0), then
     i = g_hat sqrt(F / C_hat) with the model's gaps at q_hat, and the DAC (``ideal``: not
     quantized). A pair asked for more than twice its preload lets its other side go to zero (the
-    force is still exact). Returns whether a current demand was beyond the amplifier's limit."""
+    force is still exact). Returns whether a current is at the amplifier's limit (its demand
+    beyond it, or the DAC's code at it)."""
     _geometry(pose_hat, points, normals, model_null, rot, gaps, w)
     _damping(gaps, w, constants, b)
     force = np.zeros(6)
@@ -274,8 +275,8 @@ def linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, con
             plus, minus = 0.0, -u
         for k, f in ((pair_elements[p, 0], plus), (pair_elements[p, 1], minus)):
             demand = gaps[k] * math.sqrt(f / c_hat)
-            clipped = clipped or demand > i_max
             out[k] = quantize(demand, lsb, 0.0, i_max)
+            clipped = clipped or out[k] >= i_max  # beyond the limit, or rounded up to it by the DAC
     return clipped
 
 
@@ -528,7 +529,7 @@ INFO = RigInfo(
     injections=INJECTIONS,
     faults=(FlagSpec("touchdown", "touchdown: a film closed below 5 um, the platen rests on the frame; amplifiers off"),),
     alarms=(
-        FlagSpec("current_limited", "a demanded force needs a current beyond the amplifier's limit (clipped)"),
+        FlagSpec("current_limited", "a current at the amplifier's limit: the demanded force needs more (clipped)"),
         FlagSpec("probe_at_range", "a probe reading at the end of its +-50 um ADC range"),
         FlagSpec("actuator_failed", "an actuator's current does not follow its demand: the coil open or its amplifier stuck at the limit"),
         FlagSpec("sensor_dropout", "a probe lost its signal: the ADC keeps its last sample"),
