@@ -57,6 +57,10 @@ def assert_clamped(rig_name: str, sim: Simulator, data: np.ndarray) -> None:
         if sim.settings.mode == "indirect":
             assert np.all(named["position/z2"] <= p.tray_z_m)
             assert np.all(named["gap/pm_target"] >= -1e-12)
+            stand = sim.settings.active_params["target_stand_z_m"]
+            assert np.all(named["position/z2"][named["fault"] == 0] <= stand)  # through its stand only when dropped
+            resting = (named["position/z2"] >= stand - 1e-9) | (named["gap/pm_target"] <= 1e-9)
+            assert not np.any(silent & resting), "the target on its stand or on the PM, unreported"
     elif rig_name == "lamstf":
         from twin.rigs.lamstf import LOST_ANGLE_RAD, LOST_DISTANCE_M, SUPPORT_Z_M
 
