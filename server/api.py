@@ -16,6 +16,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, PlainTextResponse
 from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from server import schemas
 from server.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S, ExperimentManager
@@ -187,6 +188,10 @@ SCHEDULE_EXAMPLE = {
 SWEEP_EXAMPLE = {"rig": "balls", "duration_s": 2.0, "grid": {"gains.k1": "20:150:14", "setpoint.z1": "0.016:0.019:7"}}
 
 
+class CsvResponse(PlainTextResponse):
+    media_type = "text/csv"
+
+
 def _error(status: int, field: str, message: str) -> JSONResponse:
     return JSONResponse({"detail": f"{field}: {message}", "field": field, "message": message}, status_code=status)
 
@@ -216,6 +221,16 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     @app.exception_handler(TwinError)
     async def twin_error(_request: Request, error: TwinError) -> JSONResponse:
         return _error(409 if isinstance(error, ConflictError) else 422, error.field, error.message)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_request: Request, error: StarletteHTTPException) -> JSONResponse:
+        # Starlette's own refusals (a body that is not JSON, an unknown route or method) in the
+        # API's one error shape.
+        field = {400: "body", 404: "path", 405: "method"}.get(error.status_code, "request")
+        response = _error(error.status_code, field, str(error.detail))
+        for name, value in (error.headers or {}).items():
+            response.headers[name] = value
+        return response
 
     @app.exception_handler(RequestValidationError)
     async def body_error(_request: Request, error: RequestValidationError) -> JSONResponse:
@@ -320,14 +335,18 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
             return _error(404, "sweep_id", f"no sweep {sweep_id!r}")
         return summary
 
-    @api.get("/experiments/{experiment_id}/data", response_class=PlainTextResponse, responses={404: {"model": ErrorBody}, 409: {"model": ErrorBody}})
+    json_error = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}}
+
+    @api.get("/experiments/{experiment_id}/data", response_class=CsvResponse,
+             responses={200: {"description": "one column per channel, SI units in the header"},
+                        404: {**json_error, "description": "no such experiment"}, 409: {**json_error, "description": "not done yet"}})
     def get_experiment_data(experiment_id: str) -> Any:
         experiment = experiments.get(experiment_id)
         if experiment is None:
             return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
         if experiment.result is None:
             return _error(409, "status", f"experiment is {experiment.status}; data once done")
-        return PlainTextResponse(csv_text(experiment.block(), experiment.result["units"]), media_type="text/csv")
+        return CsvResponse(csv_text(experiment.block(), experiment.result["units"]))
 
     app.include_router(api)
     return app

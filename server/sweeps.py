@@ -13,6 +13,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from twin.errors import ValidationError
 from twin.sweep import SweepSpec, run_point
 
 
@@ -131,6 +132,10 @@ def heat_map(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, path:
 
 MAX_REST_POINTS = 20_000
 """The largest sweep ``POST /sweeps`` accepts (the CLI takes up to ``twin.sweep.MAX_POINTS``)."""
+MAX_REST_SIMULATED_S = 40_000.0
+"""The most simulated time one ``POST /sweeps`` may ask for, s (points x duration): twice the
+balls' Fig. 7 map (10,000 runs of 2 s), about a minute on this project's 2-core machine; a
+bigger study runs from the CLI, where it owns the machine, or on a cluster."""
 
 
 class SweepManager:
@@ -160,6 +165,10 @@ class SweepManager:
         from twin.errors import ConflictError
 
         spec = SweepSpec.from_dict(data, max_points=MAX_REST_POINTS)
+        simulated = spec.count * float(spec.base.get("duration_s", 0.0))
+        if simulated > MAX_REST_SIMULATED_S:
+            raise ValidationError("duration_s", f"{spec.count:,} runs of {spec.base['duration_s']:g} s is {simulated:,.0f} s of simulation; "
+                                                f"POST /sweeps takes at most {MAX_REST_SIMULATED_S:,.0f} s (the CLI takes more)")
         with self._lock:
             if any(item["status"] == "running" for item in self._items.values()):
                 raise ConflictError("sweeps", "a sweep is still running; retry when it is done")
