@@ -45,7 +45,9 @@ def service():
         while not svc.get("/health")["ready"] and time.time() < deadline:
             time.sleep(0.1)
         assert svc.request("PUT", "/twin/run", {"running": False})[0] == 200
-        assert svc.request("POST", "/twin/step", {"ticks": 600})[0] == 200  # the PM settles at 17.61 mm
+        assert svc.request("PATCH", "/twin/params", {"sensor_noise": False})[0] == 200  # so that the PM sits still
+        assert svc.request("POST", "/twin/reset")[0] == 200
+        assert svc.request("POST", "/twin/step", {"ticks": 1500})[0] == 200  # the PM settles at 17.61 mm
         yield svc
 
 
@@ -56,7 +58,7 @@ def unchanged(service: ServiceProcess, action: Any) -> Any:
     result = action()
     assert service.request("POST", "/twin/step", {"ticks": 1})[0] == 200
     after = service.get("/twin/state")
-    assert abs(after["channels"]["position/z1"] - before["channels"]["position/z1"]) < 1e-6  # a reset would put it at 17.0 mm
+    assert abs(after["channels"]["position/z1"] - before["channels"]["position/z1"]) < 1e-7  # a reset would put it at 17.0 mm
     assert after["settings"] == before["settings"] and after["pending_params"] == before["pending_params"]
     return result
 
