@@ -29,6 +29,7 @@ from twin import (
     ConflictError,
     Reset,
     SetGains,
+    SetInjections,
     SetMode,
     SetParams,
     SetSetpoint,
@@ -281,6 +282,11 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     @api.patch("/twin/params", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.params_schema()))
     def patch_params(body: Annotated[Any, Body(examples=[{"sensor_noise": False}], description="param: value; applies at the next reset")]) -> dict[str, Any]:
         return runtime.submit(SetParams(body))
+
+    @api.patch("/twin/inject", responses=WRITE_ERRORS, response_model=Receipt,
+               openapi_extra=schemas.body(schemas.injections_schema()))
+    def patch_inject(body: Annotated[Any, Body(examples=[{"coil_open": True}], description="injection: on/off, from the next tick; a reset clears them")]) -> dict[str, Any]:
+        return runtime.submit(SetInjections(body))
 
     @api.patch("/twin/settings", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.dotted_settings_schema()))
     def patch_settings(body: Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]) -> dict[str, Any]:

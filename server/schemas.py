@@ -69,6 +69,10 @@ def params_schema() -> dict[str, Any]:
     return _object(_collect(group_items("params")), "param: value; applies at the next reset")
 
 
+def injections_schema() -> dict[str, Any]:
+    return _object(_collect(group_items("inject")), "injection: true (the part fails from the next tick) or false (repaired)")
+
+
 def disturbance_schema() -> dict[str, Any]:
     longest = max(info.max_disturbance_s for info in catalogs())
     duration = {"duration_s": {"type": "number", "exclusiveMinimum": 0, "maximum": longest, "description": "how long the forces act, s"}}
@@ -96,7 +100,7 @@ def command_schema() -> dict[str, Any]:
         {"properties": {"mode": {"type": "string", "enum": sorted({m.name for i in catalogs() for m in i.modes})}}, "required": ["mode"]},
         {"properties": {"gains": gains_schema()}, "required": ["gains"]},
         {"properties": {"params": params_schema()}, "required": ["params"]},
-        {"properties": {"inject": _object(_collect(group_items("inject")), "injection: on/off")}, "required": ["inject"]},
+        {"properties": {"inject": injections_schema()}, "required": ["inject"]},
         {"properties": {"disturbance": disturbance_schema()}, "required": ["disturbance"]},
         {"properties": {"reset": {"type": "boolean", "enum": [True]}}, "required": ["reset"]},
     ]
@@ -148,4 +152,4 @@ def body(schema: dict[str, Any]) -> dict[str, Any]:
     return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
 
 
-__all__ = ["body", "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "gains_schema", "params_schema", "disturbance_schema", "dotted_settings_schema", "catalogs"]
+__all__ = ["body", "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "injections_schema", "gains_schema", "params_schema", "disturbance_schema", "dotted_settings_schema", "catalogs"]

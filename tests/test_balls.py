@@ -304,3 +304,14 @@ def test_a_saturated_coil_and_a_pinned_or_resting_pm_are_alarms():
     touching = np.flatnonzero(block.column("gap/pm_target") <= 1e-9)
     raised = [e for e in sim.events if e.kind == "alarm" and "pm_on_target" in e.data["raised"]]
     assert len(touching) and raised and raised[0].tick == block.seq + touching[0]
+
+
+def test_a_force_on_the_target_in_single_mode_is_refused_as_setpoints_of_another_mode_are():
+    from twin import ConflictError, Disturb
+
+    sim = Simulator(make_rig("balls"), settings={"params.sensor_noise": False})
+    with pytest.raises(ConflictError) as caught:
+        sim.submit(Disturb({"force/target": 0.001}, 0.01))
+    assert caught.value.field == "disturbance.force/target" and "single" in caught.value.message
+    sim.submit(Disturb({"force/pm": 0.001}, 0.01))  # the PM is there
+    assert make_rig("balls").info.mode("single").as_dict()["absent_inputs"] == ["force/target"]

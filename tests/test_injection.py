@@ -302,6 +302,8 @@ def test_in_every_mode_every_injection_and_the_largest_disturbances_stay_finite_
         if amplifiers_on or not spec.name.startswith("coil"):  # amplifiers off: no current to fail
             assert set(spec.reports) & flags_raised(sim).keys(), (spec.name, flags_raised(sim))
     for disturbance in rig.info.disturbances:
+        if disturbance.name in rig.info.mode(mode).absent_inputs:
+            continue  # a force on a body the mode does not have is refused (test_balls)
         for value in (disturbance.minimum, disturbance.maximum):
             sim = Simulator(rig, settings={**QUIET, "mode": mode})
             sim.run_for(SETTLE_S[rig_name])

@@ -171,6 +171,8 @@ class ModeSpec:
         shares: name of another mode whose setpoints and gains this mode uses (LAMSTF's
             ``digital`` designs from the same omega/zeta as ``analog``); empty: its own.
         absent: channels that have no value in this mode (a body not on the rig): NaN.
+        absent_inputs: disturbance inputs that act on a body this mode does not have: a
+            disturbance naming one is refused (409), as a setpoint of another mode is.
     """
 
     name: str
@@ -179,6 +181,7 @@ class ModeSpec:
     gains: tuple[SettingSpec, ...]
     shares: str = ""
     absent: tuple[str, ...] = ()
+    absent_inputs: tuple[str, ...] = ()
 
     @property
     def settings_key(self) -> str:
@@ -193,6 +196,7 @@ class ModeSpec:
             "gains": [g.as_dict() for g in self.gains],
             "shares": self.shares,
             "absent": list(self.absent),
+            "absent_inputs": list(self.absent_inputs),
         }
 
 

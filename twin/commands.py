@@ -226,10 +226,8 @@ def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
         raise ValidationError(field_name, f"must be true/false (or 1/0), got {short_repr(value)}")
     number = finite_number(field_name, value)
     if not spec.minimum <= number <= spec.maximum:
-        raise ValidationError(
-            field_name,
-            f"{number:g} {spec.unit} is outside [{spec.minimum:g}, {spec.maximum:g}] {spec.unit}",
-        )
+        unit = "" if spec.unit == "1" else f" {spec.unit}"  # a dimensionless factor: no unit shown
+        raise ValidationError(field_name, f"{number:g}{unit} is outside [{spec.minimum:g}, {spec.maximum:g}]{unit}")
     return number
 
 
@@ -307,6 +305,9 @@ def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, che
         return rig.complete_settings(new, frozenset(f"inject.{k}" for k in values), check)
     if isinstance(command, Disturb):
         _check_values("disturbance", command.values, info.disturbances)
+        for name in command.values:
+            if name in mode.absent_inputs:
+                raise ConflictError(f"disturbance.{name}", f"acts on a body mode {mode.name!r} does not have")
         duration = SettingSpec("duration_s", "s", 0.0, info.max_disturbance_s, 0.0, "")
         if check_value("disturbance.duration_s", command.duration_s, duration) <= 0.0:
             raise ValidationError("disturbance.duration_s", "must be positive")

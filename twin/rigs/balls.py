@@ -389,6 +389,7 @@ SINGLE = ModeSpec(
         SettingSpec("z1", "m", _mm(12.0), _mm(22.0), _mm(17.61), "PM reference Z~10 (Sec. III-B: 17.61 mm)", display="mm"),
     ),
     absent=("position/z2", "velocity/z2", "measured/z2", "setpoint/z2", "error/z2", "gap/pm_target"),
+    absent_inputs=("force/target",),
     gains=(
         SettingSpec("i0", "A", 0.0, 1.0, 0.30, "equilibrium current I0 (Sec. III-B)"),
         SettingSpec("k1", "A/m", 0.0, 400.0, 125.0, "position gain K1 (Sec. III-B)"),
