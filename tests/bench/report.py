@@ -15,13 +15,14 @@ touch the next one's timing. Then the table, per rig:
   left unanswered or answered 5xx;
 - zenoh (bench_live, quiet phase): due time of a message's oldest sample to its receipt by a
   subscriber process, p50/p99, and the samples that never arrived;
-- dashboard (bench_dashboard): the service process's CPU with 3 headless browsers minus with
-  none, per browser, as a share of one core.
+- dashboard (bench_dashboard): the service process's CPU with 1 headless browser minus with
+  none, and each further browser's (3 minus 1, over 2), as a share of one core.
 
 The machine (CPU, cores, RAM, Python, OS), the date, the commit and the machine's load from
 other processes meanwhile head the report: the numbers are ratios and times measured in this
 one run on this machine, not assertions. ``python tests/bench/report.py [--only bench_live ...]
-[--out FILE]``.
+[--out FILE]``; the numbers themselves go to FILE with the suffix .json (``--from-json`` renders
+them again).
 """
 
 from __future__ import annotations
@@ -155,7 +156,7 @@ def table_rows(results: dict) -> list[tuple[str, ...]]:
     for rig in RIGS:
         rtf, speedup, _ = batch_row(rig, results)
         lv = live.get(rig)
-        if lv:
+        if lv and "quiet" in lv:
             q, lo = lv["quiet"], lv["load"]
             rest, z = lo["rest"], q["zenoh"]
             lag, cpu = fmt_ms(q["lag_p99_s"]), fmt_pct(q["loop_cpu_share"])
@@ -165,7 +166,10 @@ def table_rows(results: dict) -> list[tuple[str, ...]]:
             loss = f"{z['lost']} of {z['published']:,}"
         else:
             lag = cpu = rest_lat = rest_bad = zen = loss = "-"
-        dash_cpu = fmt_pct(dash["per_client_cpu"]) if dash and dash.get("rig") == rig else "-"
+        dash_cpu = "-"
+        if dash and dash.get("rig") == rig:
+            w = dash["windows"]
+            dash_cpu = f"{fmt_pct(dash['first_client_cpu'])} first, {fmt_pct((w['3 browsers']['service_cpu'] - w['1 browser']['service_cpu']) / 2)} each more"
         rows.append((rig, fmt_x(rtf), fmt_x(speedup), lag, cpu, rest_lat, rest_bad, zen, loss, dash_cpu))
     return rows
 
@@ -194,7 +198,7 @@ def markdown_table(headers, rows) -> str:
 
 
 def text_table(headers, rows) -> str:
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(headers)]
+    widths = [max([len(h), *(len(r[i]) for r in rows)]) for i, h in enumerate(headers)]
     out = ["  ".join(h.ljust(w) for h, w in zip(headers, widths)), "  ".join("-" * w for w in widths)]
     out += ["  ".join(c.ljust(w) for c, w in zip(row, widths)) for row in rows]
     return "\n".join(out)
@@ -205,7 +209,8 @@ def header_lines(info: dict) -> list[str]:
     return [
         f"Date: {info['date']}; the run took {info['wall_s'] / 60:.1f} min" + (f" ({', '.join(info['only'])} only)." if info.get("only") else "."),
         f"Machine: {m['cpu']}, {m['cores']} cores, {m['ram_gib']:.0f} GiB RAM; Python {m['python']}; {m['os']}.",
-        f"Code: {info['git']}.",
+        f"Code: {info['git']}." if info["git"] == info.get("git_start", info["git"])
+        else f"Code: {info['git_start']} at the start, {info['git']} at the end (others committed meanwhile).",
         f"Other processes on the machine used {info['others_cores']:.2f} cores on average meanwhile "
         f"(load average {info['load'][0]:.1f} at the start, {info['load'][1]:.1f} at the end).",
     ]
@@ -270,8 +275,9 @@ DEFINITIONS = """\
   `maglev/<id>/state`: receipt minus the due time of each message's oldest sample (`wall_t0`; includes the
   20 ms framing); **newest**: the same for its newest sample (the loop's lag plus encoding and transport); loss:
   samples published during the phase (by `seq`) that never arrived. The main table: the quiet phase.
-- **dashboard CPU per client**: the service process's CPU with 3 headless chromium browsers on the dashboard
-  minus with none, divided by 3 (bench_dashboard, balls only: one rig keeps `make bench` within ~10 minutes).
+- **dashboard CPU per client**: the service process's CPU (share of one core) with 1 headless chromium browser on
+  the dashboard minus with none (first), and with 3 minus with 1, over 2 (each more) (bench_dashboard, balls only:
+  one rig keeps `make bench` within ~10 minutes).
 - The load generator, the browsers and the subscriber share the machine's cores with the service."""
 
 
@@ -294,13 +300,21 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--one", nargs=2, metavar=("MODULE", "OUT"), help=argparse.SUPPRESS)
     parser.add_argument("--only", nargs="+", choices=BENCHES, help="run only these benchmarks")
+    parser.add_argument("--from-json", type=Path, metavar="FILE", help="only render the report of a run's saved numbers (REPORT.json)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help=f"the Markdown report (default {DEFAULT_OUT.relative_to(ROOT)})")
     args = parser.parse_args()
     if args.one:
         run_one(*args.one)
         return 0
 
-    started, load0 = time.time(), os.getloadavg()[0]
+    if args.from_json:
+        saved = json.loads(args.from_json.read_text())
+        text, md = render(saved["results"], saved["info"])
+        print(text)
+        args.out.write_text(md)
+        print(f"\nwritten to {args.out}")
+        return 0
+    started, load0, git_start = time.time(), os.getloadavg()[0], git_state()
     busy0, own0 = busy_cpu_s(), children_cpu_s()
     results: dict[str, dict | None] = {}
     out_dir = Path(os.environ.get("TMPDIR", "/tmp"))
@@ -319,12 +333,13 @@ def main() -> int:
     wall = time.time() - started
     info = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), "wall_s": wall, "machine": machine(), "git": git_state(),
-        "only": args.only, "others_cores": max(0.0, (busy_cpu_s() - busy0) - (children_cpu_s() - own0)) / wall, "load": (load0, os.getloadavg()[0]),
+        "git_start": git_start, "only": args.only, "others_cores": max(0.0, (busy_cpu_s() - busy0) - (children_cpu_s() - own0)) / wall, "load": (load0, os.getloadavg()[0]),
     }
+    args.out.with_suffix(".json").write_text(json.dumps({"info": info, "results": results}, indent=1, allow_nan=True))
     text, md = render(results, info)
     print("\n" + text)
     args.out.write_text(md)
-    print(f"\nwritten to {args.out}")
+    print(f"\nwritten to {args.out} (and the numbers to {args.out.with_suffix('.json').name})")
     return 0 if all(r is not None for r in results.values()) else 1
 
 
