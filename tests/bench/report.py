@@ -210,7 +210,7 @@ def header_lines(info: dict) -> list[str]:
         f"Date: {info['date']}; the run took {info['wall_s'] / 60:.1f} min" + (f" ({', '.join(info['only'])} only)." if info.get("only") else "."),
         f"Machine: {m['cpu']}, {m['cores']} cores, {m['ram_gib']:.0f} GiB RAM; Python {m['python']}; {m['os']}.",
         f"Code: {info['git']}." if info["git"] == info.get("git_start", info["git"])
-        else f"Code: {info['git_start']} at the start, {info['git']} at the end (others committed meanwhile).",
+        else f"Code: {info['git_start']} at the start, {info['git']} at the end (the tree changed meanwhile).",
         f"Other processes on the machine used {info['others_cores']:.2f} cores on average meanwhile "
         f"(load average {info['load'][0]:.1f} at the start, {info['load'][1]:.1f} at the end).",
     ]
