@@ -1,5 +1,5 @@
 """The dashboard's parts without a browser: plot layout, display units, the no-clamping number
-fields, the status line and the event list."""
+fields, the fault-injection checkboxes, the status line and the event list."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from twin import ValidationError, make_rig
-from web.controls import SETTLE_S, Controls, NumberEntry, decimals_for, display_text, range_error
+from web.controls import HOLD_S, SETTLE_S, Controls, NumberEntry, decimals_for, display_text, range_error
 from web.plots import decimate, format_value, plot_specs, shown
 from web.status import describe_event, status_html
 
@@ -114,8 +114,15 @@ class FakeHandle:
 class FakeGui:
     def __getattr__(self, name):
         if name.startswith("add_"):
-            return lambda *args, **kwargs: FakeHandle(kwargs.get("initial_value", 0.0))
+            return self._add
         raise AttributeError(name)
+
+    @staticmethod
+    def _add(*args, **kwargs):
+        handle = FakeHandle(kwargs.get("initial_value", 0.0))
+        handle.label = args[0] if args and isinstance(args[0], str) else ""
+        handle.hint = kwargs.get("hint") or ""
+        return handle
 
 
 def test_a_number_field_applies_only_when_settled_and_refuses_out_of_travel_visibly():
@@ -192,6 +199,9 @@ def test_events_read_in_display_units():
     assert describe_event(fault, BALLS) == "FAULT pm_dropped: PM fell"
     pulse = {"kind": "disturbance", "data": {"force/pm": 0.005, "duration_s": 0.02}}
     assert describe_event(pulse, BALLS) == "disturbance force/pm = 5.0000 mN, for 20 ms"
+    assert describe_event({"kind": "inject", "data": {"coil_open": True}}, BALLS) == "injected coil_open"
+    both = {"kind": "inject", "data": {"sensor_z1_dropout": False, "coil_open": True, "sensor_z2_dropout": False}}
+    assert describe_event(both, BALLS) == "injected coil_open; repaired sensor_z1_dropout, sensor_z2_dropout"
 
 
 def test_the_speed_field_follows_the_rigs_largest_speed():
@@ -241,3 +251,63 @@ def test_a_chattering_alarm_is_notified_once_and_a_fault_until_reset():
     assert notes[-1] == ("Fault: pm_dropped", "red") and len(panel.notifications) == 1
     panel.add_events([{"kind": "reset", "t": 1.1, "tick": 1100, "data": {"value": True}}])
     assert panel.notifications == []
+
+
+def test_fault_injections_are_checkboxes_per_rig_that_follow_the_twin_and_show_a_refusal():
+    """One checkbox per injection of the rig, created once per rig and hidden with it; a click
+    sends ``inject`` and the box keeps the click until the twin has run the tick it applies at
+    (paused: the next Step); after a reset the twin's settings untick it; a refusal is shown and
+    the box goes back to the twin's value."""
+    from types import SimpleNamespace
+
+    sent = []
+
+    def command(kind, payload):
+        if kind == "inject" and "coil_stuck_at_limit" in payload:
+            raise ValidationError("inject.coil_stuck_at_limit", "the twin says no")
+        sent.append((kind, payload))
+        return {"tick": 100, "t": 0.1, "settings": {}}
+
+    def click(entry, value):
+        entry.handle.value = value
+        entry.handle.callback(SimpleNamespace(client_id=1, target=entry.handle))
+
+    off = {f"inject.{i['name']}": False for i in BALLS["injections"]}
+    controls = Controls(FakeGui(), command, ("balls", "lamstf"), "balls")
+    controls.build(BALLS)
+    boxes = controls.injection_entries
+    assert list(boxes) == [i["name"] for i in BALLS["injections"]] and len(boxes) == 6
+    coil = boxes["coil_open"]
+    assert coil.handle.value is False and coil.handle.label == "coil_open" and "Raises coil_failed" in coil.handle.hint
+    click(coil, True)
+    assert sent == [("inject", {"coil_open": True})] and controls.message.content == ""
+    # Paused at tick 100: the twin's settings in force still say off; the box stays ticked.
+    controls.sync({"mode": "single", **off}, "single", 1.0, now=coil.applied_at + 10 * HOLD_S, tick=100)
+    assert coil.handle.value is True and "injected: none" in controls.injected.content
+    controls.sync({"mode": "single", **off, "inject.coil_open": True}, "single", 1.0, now=coil.applied_at + 10 * HOLD_S, tick=101)
+    assert coil.handle.value is True and "coil_open" in controls.injected.content
+    # Changed elsewhere (REST, a schedule): the box follows.
+    controls.sync({"mode": "single", **off, "inject.coil_open": True, "inject.sensor_z1_dropout": True}, "single", 1.0, tick=200)
+    assert boxes["sensor_z1_dropout"].handle.value is True
+    assert "coil_open, sensor_z1_dropout" in controls.injected.content
+    # Repair all switches off what the twin has on, and nothing else.
+    assert controls.repair_all()
+    assert sent[-1] == ("inject", {"coil_open": False, "sensor_z1_dropout": False})
+    assert coil.handle.value is False
+    # A reset: the twin's settings say off, every box is unticked.
+    controls.sync({"mode": "single", **off}, "single", 1.0, now=coil.applied_at + 10 * HOLD_S, tick=300)
+    assert not any(e.handle.value for e in boxes.values()) and "injected: none" in controls.injected.content
+    # A refusal shows the message and the box returns to the twin's value at the next sync.
+    stuck = boxes["coil_stuck_at_limit"]
+    count = len(sent)
+    click(stuck, True)
+    assert len(sent) == count and "Refused" in controls.message.content and "inject.coil_stuck_at_limit" in controls.message.content
+    controls.sync({"mode": "single", **off}, "single", 1.0, tick=300)
+    assert stuck.handle.value is False
+    # Another rig: its own boxes, the balls' hidden (never removed), and the same ones back.
+    balls_box = controls._injections.box
+    controls.build(make_rig("lamstf").info.as_dict())
+    assert len(controls.injection_entries) == 20 and balls_box.visible is False
+    lamstf_box = controls._injections.box
+    controls.build(BALLS)
+    assert controls.injection_entries is boxes and balls_box.visible is True and lamstf_box.visible is False

@@ -1,4 +1,5 @@
-"""The dashboard's controls: rig, mode, run, setpoints, gains, disturbances, in display units.
+"""The dashboard's controls: rig, mode, run, setpoints, gains, disturbances (in display units)
+and fault injections.
 
 Every control goes through the twin's command path (``TwinLink.command``) and its validation.
 Number fields are shown and typed in the catalog's display unit (mm, µm, mA, mN) and sent in SI.
@@ -9,6 +10,14 @@ shows its error and the field returns to the twin's value. Nothing else changes.
 
 Inputs are created once per rig for the settings of every mode and shown or hidden on a mode
 switch (creating and removing components while a browser replays them raced; see web.plots).
+
+Fault injections (``inject.<name>``, the catalog's ``injections``) are one checkbox each in the
+folder *Faults*: a checkbox shows at a glance whether that part has failed, which a dropdown of
+names with Inject/Repair buttons would hide, and one click switches it. The folder is collapsed
+by default (the Angstrom has 36) and starts with the list of what is injected now and a
+*Repair all* button. A checkbox follows the settings in force; one just clicked keeps the value
+clicked until the twin has run the tick the command applies at (a paused twin applies it at the
+next Step), so it does not flick back while the command waits.
 """
 
 from __future__ import annotations
@@ -71,6 +80,41 @@ class NumberEntry:
         return round(value_si * self.scale, decimals_for(float(self.spec.get("step", 0.0)) * self.scale))
 
 
+@dataclass
+class InjectionEntry:
+    """The checkbox of one fault injection (``inject.<name>``)."""
+
+    spec: dict[str, Any]
+    handle: Any
+    applied_at: float = -math.inf  # when it was last clicked (monotonic s)
+    applies_at_tick: int | None = None  # the tick the twin applies that click at (its receipt)
+
+    @property
+    def dotted(self) -> str:
+        return f"inject.{self.spec['name']}"
+
+
+@dataclass
+class _RigInjections:
+    """A rig's fault-injection checkboxes, in a container of their own (hidden with the rig)."""
+
+    box: Any
+    entries: dict[str, InjectionEntry]
+
+
+def injection_hint(spec: dict[str, Any]) -> str:
+    """``the EM coil open: .... Raises coil_failed.``: what a checkbox does, for its tooltip."""
+    reports = ", ".join(spec.get("reports", ()))
+    return f"{spec['description']}." + (f" Raises {reports}." if reports else "") + " Untick to repair; a reset repairs every part."
+
+
+def injected_html(names: list[str]) -> str:
+    """The line above the checkboxes: which parts are failed now."""
+    if not names:
+        return "<div style='font-size:0.85em'>injected: none</div>"
+    return f"<div style='font-size:0.85em;color:#c92a2a'><b>injected</b>: {html.escape(', '.join(names))}</div>"
+
+
 class Controls:
     """The control folders of the main panel, for one rig at a time."""
 
@@ -101,20 +145,32 @@ class Controls:
             self.disturb_input.on_update(lambda _e: self._show_disturbance_unit())
         self._disturbances: dict[str, dict[str, Any]] = {}
         self._max_disturbance_s = 1.0
+        self.fault_folder = gui.add_folder("Faults", expand_by_default=False)
+        with self.fault_folder:
+            self.injected = gui.add_html(injected_html([]))
+            self.repair_button = gui.add_button("Repair all", hint="switch every fault injection of this rig off (the bodies are not reset)")
+            self.repair_button.on_click(lambda _e: self.repair_all())
+        self._injections_by_rig: dict[str, _RigInjections] = {}
+        self._injections: _RigInjections | None = None
+        self._injected_now: list[str] = []
 
     # ---------------------------------------------------------------------------- commands
     def send(self, kind: str, payload: Any = None) -> bool:
         """Send a command; show the twin's refusal (naming the field) if it refuses."""
+        return self._send(kind, payload)[0]
+
+    def _send(self, kind: str, payload: Any = None) -> tuple[bool, Any]:
+        """``send``, and the twin's receipt (None when refused)."""
         try:
-            self._command(kind, payload)
+            receipt = self._command(kind, payload)
         except TwinError as error:
             self.refuse(error.field, error.message)
-            return False
+            return False, None
         except Exception as error:  # e.g. the remote twin is unreachable
             self.message.content = f"<div style='color:#c92a2a;font-size:0.85em'><b>Error</b>: {html.escape(str(error))}</div>"
-            return False
+            return False, None
         self.message.content = ""
-        return True
+        return True, receipt
 
     def refuse(self, field_name: str, message: str) -> None:
         self.message.content = (
@@ -183,6 +239,7 @@ class Controls:
         self._max_disturbance_s = float(info.get("max_disturbance_s", 1.0))
         self.disturb_input.options = tuple(self._disturbances) or ("-",)
         self._show_disturbance_unit()
+        self._build_injections(info)
 
     def _add_entries(self, info: dict[str, Any]) -> dict[str, NumberEntry]:
         """One hidden field per setting; modes that share a design share its fields."""
@@ -219,12 +276,16 @@ class Controls:
             if entry.handle.visible != visible:
                 entry.handle.visible = visible
 
-    def sync(self, settings: dict[str, Any], mode: str, speed: float, now: float | None = None, max_speed: float | None = None) -> None:
+    def sync(
+        self, settings: dict[str, Any], mode: str, speed: float, now: float | None = None, max_speed: float | None = None, tick: int | None = None,
+    ) -> None:
         """Bring the fields back to the twin's values, except those being typed or just applied;
-        ``max_speed``: the largest speed factor the twin's rig accepts."""
+        ``max_speed``: the largest speed factor the twin's rig accepts; ``tick``: the twin's next
+        tick (``status()["tick"]``), which tells when a clicked injection has been applied."""
         now = time.monotonic() if now is None else now
         if max_speed is not None:
             self._speed_entry.spec["max"] = float(max_speed)
+        self._sync_injections(settings, now, tick)
         for entry in (*self.entries.values(), self._speed_entry):
             if entry is not self._speed_entry and mode not in entry.modes:
                 continue
@@ -240,6 +301,85 @@ class Controls:
     def entry(self, dotted: str, mode: str) -> NumberEntry | None:
         """The field of ``dotted`` (``setpoint.z1``) shown in ``mode``."""
         return next((e for e in self.entries.values() if e.dotted == dotted and mode in e.modes), None)
+
+    # ---------------------------------------------------------------------- fault injection
+    def _build_injections(self, info: dict[str, Any]) -> None:
+        """Show the rig's checkboxes (created on its first build) and hide the previous rig's."""
+        previous = self._injections
+        current = self._injections_by_rig.get(info["name"])
+        if current is None:
+            current = self._injections_by_rig[info["name"]] = self._add_injections(info)
+        elif current is not previous and not current.box.visible:
+            current.box.visible = True
+        if previous is not None and previous is not current and previous.box.visible:
+            previous.box.visible = False
+        for entry in current.entries.values():  # a new twin's ticks start again: no click is waiting
+            entry.applied_at, entry.applies_at_tick = -math.inf, None
+        self._injections = current
+        self._injected_now = []
+        self.injected.content = injected_html([])
+
+    def _add_injections(self, info: dict[str, Any]) -> _RigInjections:
+        entries: dict[str, InjectionEntry] = {}
+        with self.fault_folder:
+            box = self.gui.add_folder(None)  # no header: a container to hide with the rig
+            with box:
+                if not info.get("injections"):
+                    self.gui.add_markdown("*This rig has no fault injections.*")
+                for spec in info.get("injections", ()):
+                    handle = self.gui.add_checkbox(spec["name"], initial_value=bool(spec.get("default", False)), hint=injection_hint(spec))
+                    entry = entries[spec["name"]] = InjectionEntry(spec, handle)
+                    self._on_user(handle, lambda v, entry=entry: self.set_injection(entry, bool(v)))
+        return _RigInjections(box, entries)
+
+    @property
+    def injection_entries(self) -> dict[str, InjectionEntry]:
+        """The checkboxes of the rig shown, by injection name."""
+        return self._injections.entries if self._injections is not None else {}
+
+    def set_injection(self, entry: InjectionEntry, on: bool) -> bool:
+        """A checkbox clicked: switch that injection on or off through the twin's command path."""
+        return self._inject({entry.spec["name"]: on})
+
+    def repair_all(self) -> bool:
+        """Switch off every injection the twin has on (nothing is sent when none is)."""
+        return self._inject(dict.fromkeys(self._injected_now, False)) if self._injected_now else True
+
+    def _inject(self, values: dict[str, bool]) -> bool:
+        """Send ``SetInjections(values)``; the checkboxes show ``values`` until the twin applies
+        them, or the twin's values again at the next sync if it refuses."""
+        entries = [self.injection_entries[name] for name in values if name in self.injection_entries]
+        for entry in entries:
+            entry.applied_at, entry.applies_at_tick = time.monotonic(), None
+        ok, receipt = self._send("inject", values)
+        tick = receipt.get("tick") if isinstance(receipt, dict) else None
+        for entry in entries:
+            if not ok:
+                entry.applied_at = -math.inf  # the next sync puts the twin's value back
+            else:
+                entry.applies_at_tick = int(tick) if isinstance(tick, int) else None
+                if bool(entry.handle.value) != values[entry.spec["name"]]:
+                    entry.handle.value = values[entry.spec["name"]]
+        return ok
+
+    def _sync_injections(self, settings: dict[str, Any], now: float, tick: int | None) -> None:
+        entries = self.injection_entries
+        injected = [name for name in entries if settings.get(f"inject.{name}") is True]
+        if injected != self._injected_now:
+            self._injected_now = injected
+            self.injected.content = injected_html(injected)
+        for entry in entries.values():
+            value = settings.get(entry.dotted)
+            if value is None:
+                continue
+            if now - entry.applied_at < HOLD_S:
+                continue
+            if entry.applies_at_tick is not None:
+                if tick is not None and tick <= entry.applies_at_tick:
+                    continue  # the twin has not run the tick it applies the click at (paused)
+                entry.applies_at_tick = None
+            if bool(entry.handle.value) != bool(value):
+                entry.handle.value = bool(value)
 
     # ------------------------------------------------------------------------ disturbance
     def _show_disturbance_unit(self) -> None:

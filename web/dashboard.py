@@ -2,7 +2,7 @@
 
 Its parts, one module each: ``web.scenes`` (each rig's 3D scene, a registry), ``web.plots``
 (plot specs from the channel catalog and the dockable plot panel), ``web.controls`` (rig,
-mode, run, setpoints, gains, disturbances in display units), ``web.status`` (status line,
+mode, run, setpoints, gains, disturbances in display units, fault injections), ``web.status`` (status line,
 faults and alarms as notifications, the event list), ``web.link`` (how it reaches a twin) and
 ``web.guard`` (who may connect). This module lays them out and runs one thread that drives
 them: number fields settle and apply, the status and controls follow the twin at ``sync_hz``,
@@ -175,7 +175,7 @@ class Dashboard:
             with self.server.atomic():
                 if mode != self._mode:
                     self._show_mode(mode)
-                self.controls.sync(settings, mode, float(status["speed"]), max_speed=status.get("max_speed"))
+                self.controls.sync(settings, mode, float(status["speed"]), max_speed=status.get("max_speed"), tick=status.get("tick"))
                 self._params = {k.split(".", 1)[1]: v for k, v in settings.items() if k.startswith("params.")}
                 self._events_seen, events = self.link.events_since(self._events_seen)
                 self.status.add_events(events)

@@ -21,7 +21,7 @@ from twin import ConflictError, SampleBlock, TwinError, ValidationError, command
 from twin.rigs import make_rig
 
 log = logging.getLogger(__name__)
-TWIN_COMMANDS = ("setpoint", "gains", "params", "mode", "disturbance", "reset")
+TWIN_COMMANDS = ("setpoint", "gains", "params", "mode", "inject", "disturbance", "reset")
 """Commands the twin itself validates (``twin.commands.command_from_dict``); the rest
 (run, step, rig) belong to the runtime."""
 
@@ -131,7 +131,7 @@ class RemoteLink:
 
     ROUTES = {
         "setpoint": ("PUT", "/twin/setpoint"), "gains": ("PATCH", "/twin/gains"), "params": ("PATCH", "/twin/params"),
-        "mode": ("PUT", "/twin/mode"), "disturbance": ("POST", "/twin/disturbance"), "reset": ("POST", "/twin/reset"),
+        "inject": ("PATCH", "/twin/inject"), "mode": ("PUT", "/twin/mode"), "disturbance": ("POST", "/twin/disturbance"), "reset": ("POST", "/twin/reset"),
         "run": ("PUT", "/twin/run"), "step": ("POST", "/twin/step"), "rig": ("PUT", "/twin/rig"),
     }
 

@@ -3,7 +3,7 @@
 A fault (latched: a body dropped) or an alarm (a body on a stop, an amplifier at its limit)
 shows in the status line in colour and as a notification in every browser, with its text and
 tick; the Reset button sits right under the status line. Events (commands applied, mode
-switches, resets, faults) are listed newest first with their simulated time and tick, values in
+switches, fault injections, resets, faults) are listed newest first with their simulated time and tick, values in
 the catalog's display units.
 """
 
@@ -64,6 +64,10 @@ def describe_event(event: Mapping[str, Any], info: Mapping[str, Any], specs: Map
         if derived:
             parts.append("(derived: " + ", ".join(f"{k} = {_value(specs.get(k), v)}" for k, v in derived.items()) + ")")
         return f"{kind} " + ", ".join(parts)
+    if kind == "inject":
+        on = [name for name, value in data.items() if name != "derived" and value]
+        off = [name for name, value in data.items() if name != "derived" and not value]
+        return "; ".join(([f"injected {', '.join(on)}"] if on else []) + ([f"repaired {', '.join(off)}"] if off else [])) or "inject"
     if kind == "mode":
         return f"mode switched to {data.get('value', '?')}"
     if kind == "reset":
