@@ -1,0 +1,131 @@
+"""A class hammering one twin (issue 12), bounded: per rig, a real ``maglev-twin serve`` with its
+dashboard, 50 concurrent REST clients on keep-alive connections (reads and gain writes) for
+``LOAD_S`` while three zenoh subscribers and two dashboard websockets are connected. The twin
+keeps real time, every request is answered (no 5xx, no refusal of a valid request), and no
+subscriber misses a sample (``seq`` contiguous). ``make bench`` measures the same for longer and
+reports the latencies (tests/bench/bench_live.py)."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import threading
+import time
+
+import orjson
+import pytest
+import zenoh
+
+from server.telemetry import zenoh_config
+from tests.service import ServiceProcess
+
+LOAD_S = 10.0
+CLIENTS = 50
+
+
+def writable_gain(svc: ServiceProcess) -> tuple[str, float, float]:
+    """A gain of the current mode that may be written, its value and the top of its range."""
+    twin = svc.get("/twin")
+    catalog = next(r for r in svc.get("/rigs") if r["name"] == twin["rig"])
+    mode = next(m for m in catalog["modes"] if m["name"] == twin["mode"])
+    gain = next(g for g in mode["gains"] if not g.get("derived"))
+    return gain["name"], float(svc.get("/twin/state")["settings"][f"gains.{gain['name']}"]), float(gain["max"])
+
+
+def dashboard_client(url: str, stop: threading.Event, received: list[int]) -> None:
+    """A browser-less dashboard: viser's websocket, read as fast as it comes (the server pushes
+    the scene, the GUI and the plots to every connected client)."""
+    import viser
+    from websockets.sync.client import connect
+
+    with connect(url.replace("http://", "ws://"), open_timeout=20, max_size=None, subprotocols=[f"viser-v{viser.__version__}"]) as socket:
+        while not stop.is_set():
+            try:
+                message = socket.recv(timeout=0.5)
+            except TimeoutError:
+                continue
+            received[0] += len(message)
+
+
+@pytest.mark.parametrize("rig", ["balls", "lamstf", "angstrom"])
+def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time_and_loses_nothing(rig):
+    with ServiceProcess("--rig", rig, twin_id=f"load-{rig}", dashboard=True) as svc:
+        deadline = time.time() + 60
+        while not svc.get("/health")["ready"] and time.time() < deadline:
+            time.sleep(0.1)
+        gain, value, top = writable_gain(svc)
+        values = [value, min(value * 1.001, top)]
+        sessions = [zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint])) for _ in range(3)]
+        spans: list[list[tuple[int, int]]] = [[] for _ in sessions]
+        stop = threading.Event()
+        dashboards = [([0], None) for _ in range(2)]
+        threads = [threading.Thread(target=dashboard_client, args=(svc.viser_url, stop, d[0]), daemon=True) for d in dashboards]
+        try:
+            for k, session in enumerate(sessions):
+                def record(sample: zenoh.Sample, out: list = spans[k]) -> None:
+                    message = orjson.loads(sample.payload.to_bytes())
+                    out.append((message["seq"], message["seq"] + len(message["t"])))
+
+                session.declare_subscriber(f"maglev/load-{rig}/state", record)
+            for thread in threads:
+                thread.start()
+            time.sleep(2.0)  # the dashboards have their first scene
+            before, wall_before = svc.get("/twin"), time.time()
+            answers: list[tuple[int, float]] = []
+            errors: list[str] = []
+            lock = threading.Lock()
+
+            def client(k: int) -> None:
+                connection = http.client.HTTPConnection("127.0.0.1", svc.api_port, timeout=10)
+                end = time.time() + LOAD_S
+                i = 0
+                while time.time() < end:
+                    i += 1
+                    if i % 5 == 0:  # a fifth of the requests write a gain (a real change each time)
+                        body = json.dumps({gain: values[(i // 5 + k) % 2]}).encode()
+                        method, path, headers = "PATCH", "/api/twin/gains", {"Content-Type": "application/json"}
+                    else:
+                        body, method, path, headers = None, "GET", "/api/twin/state", {}
+                    started = time.perf_counter()
+                    try:
+                        connection.request(method, path, body=body, headers=headers)
+                        response = connection.getresponse()
+                        response.read()
+                        with lock:
+                            answers.append((response.status, time.perf_counter() - started))
+                    except Exception as error:  # an unanswered request
+                        with lock:
+                            errors.append(repr(error))
+                        connection.close()
+                        connection = http.client.HTTPConnection("127.0.0.1", svc.api_port, timeout=10)
+                    time.sleep(0.05)
+                connection.close()
+
+            clients = [threading.Thread(target=client, args=(k,)) for k in range(CLIENTS)]
+            for thread in clients:
+                thread.start()
+            for thread in clients:
+                thread.join()
+            after, wall_after = svc.get("/twin"), time.time()
+            time.sleep(0.5)  # the last frames reach the subscribers
+        finally:
+            stop.set()
+            for session in sessions:
+                session.close()
+        # Every request answered, none refused.
+        assert not errors, errors[:5]
+        statuses = {s for s, _ in answers}
+        assert statuses == {200}, statuses
+        assert len(answers) > CLIENTS * LOAD_S * 5  # each client did several a second
+        # Real time through the load: simulated time kept pace with the wall clock.
+        assert (after["sim_time_s"] - before["sim_time_s"]) / (wall_after - wall_before) == pytest.approx(1.0, abs=0.05)
+        assert after["running"] and after["fault"] == ""
+        # No sample lost by any subscriber over the load (seq contiguous from before to after).
+        for received in spans:
+            covered = sorted(s for s in received if s[0] >= before["seq"] and s[1] <= after["seq"])
+            assert covered, "a subscriber received nothing"
+            assert all(covered[i][1] == covered[i + 1][0] for i in range(len(covered) - 1)), "a gap in seq"
+            assert covered[-1][1] - covered[0][0] >= 0.95 * (after["seq"] - before["seq"])
+        assert all(d[0][0] > 10_000 for d in dashboards)  # both dashboards kept receiving
+        for thread in threads:
+            thread.join(2.0)
