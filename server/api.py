@@ -22,7 +22,6 @@ from server import schemas
 from server.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S, ExperimentManager
 from server.http_guard import RestGuard
 from server.origins import OriginPolicy
-from server.records import csv_text
 from server.runtime import Runtime
 from server.sweeps import MAX_REST_POINTS, SweepManager
 from twin import (
@@ -352,7 +351,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
             return _error(404, "experiment_id", f"no experiment {experiment_id!r}")
         if experiment.result is None:
             return _error(409, "status", f"experiment is {experiment.status}; data once done")
-        return CsvResponse(csv_text(experiment.block(), experiment.result["units"]))
+        return CsvResponse(experiment.csv())
 
     app.include_router(api)
     return app

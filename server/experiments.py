@@ -1,8 +1,9 @@
 """Scripted experiments: a timed command schedule run faster than real time on its own twin.
 
-Each experiment runs in a worker process, so the live twin's thread keeps real time however
-long the experiment is. At most ``max_stored`` results are kept (the oldest finished ones
-are dropped first) and each is capped in duration, so memory stays bounded.
+Each experiment runs in a worker process, which also writes its CSV and metrics, so the live
+twin's thread keeps real time however long the experiment is and whatever is fetched. At most
+``max_stored`` results and ``max_stored_bytes`` of data are kept (the oldest finished ones are
+dropped first), each capped in duration and in commands, so memory stays bounded.
 """
 
 from __future__ import annotations
@@ -25,20 +26,29 @@ from twin.schedule import Schedule, run_schedule
 
 MAX_EXPERIMENT_S = 120.0
 """Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB)."""
+MAX_STORED_BYTES = 256 << 20
+"""Results kept, as CSV bytes: the oldest finished ones go first beyond it (three 120 s Angstrom
+runs, or dozens of typical ones)."""
 MAX_COMMANDS = 10_000
 """Most commands in one experiment's schedule: validating them takes ~0.1 s on the request's
 thread (250k took 7 s and slowed the live loop); a longer study is a sweep or several runs."""
 
 
 def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
-    """Worker-process body: run the schedule and return plain arrays and metrics."""
+    """Worker-process body: run the schedule; return its CSV (bytes), metrics and events.
+
+    Everything that costs CPU happens here, not on the service's threads: the CSV of a 120 s
+    Angstrom run is 73 MB and took 2.5 s of the live loop's GIL when it was made per request.
+    """
+    from server.records import csv_text
+
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
     started = time.perf_counter()
     block, events, sim = run_schedule(schedule)
     wall = time.perf_counter() - started
     return {
-        "t": block.t_s, "data": block.data, "channels": block.channels, "units": sim.info.units,
-        "events": [e.as_dict() for e in events], "wall_s": wall, "fault": sim.fault,
+        "csv": csv_text(block, sim.info.units).encode(), "metrics": metrics(block, sim.info.units, wall, sim.fault),
+        "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
     }
 
 
@@ -71,10 +81,6 @@ def metrics(block: SampleBlock, units: dict[str, str], wall_s: float, fault: str
     }
 
 
-def _block(result: dict[str, Any]) -> SampleBlock:
-    return SampleBlock(0, result["t"], result["data"], tuple(result["channels"]))
-
-
 @dataclass
 class Experiment:
     """One submitted experiment and, once done, its result."""
@@ -97,16 +103,22 @@ class Experiment:
             out["events"] = self.result["events"]
         return out
 
-    def block(self) -> SampleBlock:
+    @property
+    def stored_bytes(self) -> int:
+        return len(self.result["csv"]) if self.result is not None else 0
+
+    def csv(self) -> bytes:
+        """The run's samples as CSV (one column per channel, SI units in the header)."""
         assert self.result is not None
-        return _block(self.result)
+        return self.result["csv"]
 
 
 class ExperimentManager:
     """Accepts, runs (in one worker process) and stores experiments."""
 
-    def __init__(self, max_stored: int = 8, workers: int = 1) -> None:
+    def __init__(self, max_stored: int = 8, workers: int = 1, max_stored_bytes: int = MAX_STORED_BYTES) -> None:
         self.max_stored = max_stored
+        self.max_stored_bytes = max_stored_bytes
         self._workers = workers
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
@@ -150,17 +162,25 @@ class ExperimentManager:
     def _finish(self, experiment: Experiment, future: Future) -> None:
         try:
             result = future.result()
-            experiment.metrics = metrics(_block(result), result["units"], result["wall_s"], result["fault"])
+            experiment.metrics = result["metrics"]
             experiment.result = result
             experiment.status = "done"
+            with self._lock:
+                self._evict()
         except TwinError as error:  # cannot happen after validation, but never a 500
             experiment.status, experiment.error = "failed", f"{error.field}: {error.message}"
         except Exception as error:
             experiment.status, experiment.error = "failed", repr(error)
 
     def _evict(self) -> None:
+        """Drop the oldest finished experiments while the slots are full or the stored data
+        exceed ``max_stored_bytes`` (the newest result is kept whatever its size)."""
         finished = [k for k, e in self._items.items() if e.status in ("done", "failed")]
-        while len(self._items) >= self.max_stored and finished:
+
+        def stored() -> int:
+            return sum(e.stored_bytes for e in self._items.values())
+
+        while finished and (len(self._items) >= self.max_stored or (stored() > self.max_stored_bytes and len(finished) > 1)):
             del self._items[finished.pop(0)]
 
     def get(self, experiment_id: str) -> Experiment | None:

@@ -177,3 +177,20 @@ def test_a_slow_listener_never_blocks_commands_or_reads(runtime):
     runtime.submit(SetSetpoint({"z1": 0.0175}))
     assert time.perf_counter() - started < 0.1  # not waiting for the listener
     stepper.join()
+
+
+def test_stored_experiment_results_are_bounded_by_bytes_oldest_first():
+    from server.experiments import ExperimentManager
+
+    manager = ExperimentManager(max_stored_bytes=1)  # every result is bigger: only the newest stays
+    try:
+        ids = []
+        for _ in range(3):
+            experiment = manager.submit({"rig": "balls", "duration_s": 0.2})
+            manager.wait(experiment.id, timeout=60)
+            assert experiment.status == "done" and experiment.csv().startswith(b"seq,t [s],")
+            ids.append(experiment.id)
+        assert [e["id"] for e in manager.list()] == ids[-1:]
+        assert manager.get(ids[-1]).metrics["samples"] == 200
+    finally:
+        manager.stop()
