@@ -389,3 +389,41 @@ def test_a_start_up_error_is_one_line_naming_the_flag_and_exit_code_2(args, flag
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"maglev-twin: error: {flag}: "), done.stderr
     assert " at /" not in lines[0]  # zenoh's Rust source locations are not the user's business
+
+
+def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_twin_kept_time(svc, tmp_path):
+    """A remote logger that stops reading (SIGSTOP) never slows the twin; thawed, it records what
+    zenoh kept for it and reports anything it missed as seq gaps (a restarted one: test_logger)."""
+    import re
+    import signal
+
+    out = tmp_path / "run.csv"
+    logger = subprocess.Popen([sys.executable, "-m", "server", "log", "--connect", svc.zenoh_endpoint, "--key", "maglev/svc/**", "--out", str(out)],
+                              stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=30)
+        time.sleep(1.0)
+        logger.send_signal(signal.SIGSTOP)
+        start, t0 = svc.get("/twin"), time.time()
+        time.sleep(6.0)
+        end = svc.get("/twin")
+        assert (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0) >= 0.95  # the twin kept time
+        logger.send_signal(signal.SIGCONT)
+        time.sleep(2.0)
+        logger.send_signal(signal.SIGINT)
+        _, stderr = logger.communicate(timeout=20)
+    finally:
+        if logger.poll() is None:
+            logger.send_signal(signal.SIGCONT)
+            logger.kill()
+            logger.wait()
+    # Whatever zenoh could not buffer for it (6 s fit in its queues here: nothing is lost) is
+    # reported: the samples recorded and those reported missing add up to the seq span.
+    summary = re.search(r"(\d+) samples in \d+ messages, \d+ events, (\d+) gap\(s\), (\d+) sample\(s\) missing", stderr)
+    span = re.search(r"seq (\d+)-(\d+), \d+ samples", stderr)
+    assert summary and span, stderr
+    samples, gaps, missing = (int(g) for g in summary.groups())
+    first, last = int(span.group(1)), int(span.group(2))
+    assert samples + missing == last - first + 1, stderr
+    assert samples >= 8_000, stderr  # the frozen 6 s and the 3 s around them (at 1 kHz)
+    assert (gaps == 0) == (missing == 0) and stderr.count("gap: ") == gaps
