@@ -24,6 +24,22 @@ reported at once on stderr and in the summary. A new ``run`` id is a restart, no
 first message of a run that starts above seq 0 (the logger joined late, or reconnected after
 the restart) is noted as such, not counted as a gap.
 
+Resume. An ``--out`` that already holds a recording (the logger was killed, or stopped) is
+refused unless ``--resume`` (continue it) or ``--overwrite`` (delete its files, start again) is
+given; ``--resume`` without an earlier recording just starts one, so a supervisor can always
+pass it. On resume the logger reads where each (twin, run) of the recording stopped, from the
+last complete row or message: CSV files are cut after their last complete line (a killed logger
+may leave half a row) and appended to, their (twin, run) taken from ``<stem>.streams.jsonl``
+(one line per stream, written when the stream opens); an MCAP is read with the streaming reader
+(no summary or footer needed, a torn last chunk is ignored) and left as it is, the new samples
+going to the next free ``<stem>.<k>.mcap`` (``run.1.mcap``, ``run.2.mcap``). When a run of the
+recording shows up again, the samples between its last recorded seq and the first new one are
+a gap, reported like a loss while running; a new run id is a restart, as above.
+
+Files are flushed every frame (``FLUSH_S``; MCAP by closing its chunk), so a killed logger
+loses at most the samples of about one frame besides those it never received; both count in
+the gap reported on resume.
+
 Stops on Ctrl-C, SIGTERM or ``--duration`` (counted from when the subscription is up): closes
 the zenoh session, writes what is queued, closes the files (MCAP with its summary) and prints a
 summary. Exit code 0.
@@ -49,8 +65,8 @@ import orjson
 from server.telemetry import Frame, parse_frame
 from server.threads import exit_now, stop_on_signals
 
-FLUSH_S = 0.2  # files are flushed at least this often while samples arrive
-MCAP_CHUNK_BYTES = 256 * 1024  # a killed logger loses at most the open MCAP chunk (~0.5 s at 1 kHz)
+FLUSH_S = 0.02  # files are flushed (an MCAP chunk closed) this often while samples arrive: one frame
+MCAP_CHUNK_BYTES = 256 * 1024  # upper bound of a chunk between flushes
 RETRY_S = 0.5  # reconnect period while a --connect endpoint is not up (client mode)
 
 
@@ -88,6 +104,7 @@ class RunTrack:
     next_seq: int
     samples: int = 0
     duplicates: int = 0
+    resumed_after: int | None = None  # the last seq of this run in the recording resumed
 
 
 @dataclass
@@ -97,6 +114,7 @@ class Observation:
     new_twin: bool = False
     restart_from: str | None = None  # the previous run id of this twin, if this is a new run
     new_run: bool = False
+    resumed: tuple[int, int] | None = None  # (first, last) seq of this run in the recording resumed
     gap: Gap | None = None
     duplicates: int = 0  # samples at or below a seq already seen
 
@@ -109,11 +127,16 @@ class GapTracker:
     is a gap, a lower one a duplicate (or out-of-order) delivery. Runs are tracked separately,
     so a restart (new run) never counts as a gap, and two runs interleaving (two twins with the
     same id) do not produce false gaps either.
+
+    ``earlier``: (first, last) seq per (twin, run) of a recording being resumed, and
+    ``earlier_run`` the run each twin was at there: such a run seen again continues after its
+    last recorded seq (what lies between is a gap); another run of that twin is a restart.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, earlier: dict[tuple[str, str], tuple[int, int]] | None = None, earlier_run: dict[str, str] | None = None) -> None:
         self.runs: dict[tuple[str, str], RunTrack] = {}
-        self.current_run: dict[str, str] = {}  # twin -> run of its latest message
+        self.current_run: dict[str, str] = dict(earlier_run or {})  # twin -> run of its latest message
+        self.earlier = dict(earlier or {})
         self.gaps: list[Gap] = []
 
     def observe(self, twin: str, run: str, seq: int, n: int) -> Observation:
@@ -121,10 +144,14 @@ class GapTracker:
         track = self.runs.get((twin, run))
         if track is None:
             previous = self.current_run.get(twin)
+            obs.resumed = self.earlier.get((twin, run))
             obs.new_twin = previous is None
             obs.new_run = True
-            obs.restart_from = previous
+            obs.restart_from = previous if previous != run else None
             track = self.runs[(twin, run)] = RunTrack(twin, run, first_seq=seq, next_seq=seq)
+            if obs.resumed is not None:
+                track.resumed_after = obs.resumed[1]
+                track.next_seq = obs.resumed[1] + 1
         self.current_run[twin] = run
         if seq > track.next_seq:
             obs.gap = Gap(twin, run, track.next_seq, seq - 1)
@@ -181,36 +208,281 @@ def _safe(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]", "_", name) or "_"
 
 
+# ---------------------------------------------------------------------------------- resume
+class ResumeError(OSError):
+    """The recording at ``--out`` cannot be continued (one line, naming ``--out``)."""
+
+
+@dataclass
+class Earlier:
+    """What a recording being resumed holds: where each (twin, run) stopped, and its files."""
+
+    runs: dict[tuple[str, str], tuple[int, int]] = field(default_factory=dict)  # (twin, run) -> (first, last) seq
+    last_run: dict[str, str] = field(default_factory=dict)  # twin -> the run it was at, last
+    streams: list[Stream] = field(default_factory=list)  # CSV: the streams to append to, no handle yet
+    streams_per_twin: dict[str, int] = field(default_factory=dict)  # CSV: for the names of new files
+    files: list[Path] = field(default_factory=list)  # what was read
+    notes: list[str] = field(default_factory=list)  # repairs and damage, said on stderr
+
+    def add(self, twin: str, run: str, first: int, last: int) -> None:
+        known = self.runs.get((twin, run))
+        self.runs[(twin, run)] = (first, last) if known is None else (min(known[0], first), max(known[1], last))
+        self.last_run[twin] = run
+
+    def describe(self) -> str:
+        return "; ".join(f"twin {twin} run {run} seq {first}-{last}" for (twin, run), (first, last) in self.runs.items()) or "no samples"
+
+
+def streams_index(out: Path) -> Path:
+    """CSV: one JSON line per stream (file, twin, run, rig, columns) beside ``out``."""
+    return out.with_name(out.stem + ".streams.jsonl")
+
+
+def events_path(out: Path) -> Path:
+    return out.with_name(out.stem + ".events.jsonl")
+
+
+def mcap_parts(out: Path) -> list[Path]:
+    """``run.mcap``, ``run.1.mcap``, ``run.2.mcap`` ...: the files of an MCAP recording, as far
+    as they exist without a hole."""
+    parts = [out] if out.exists() else []
+    k = 1
+    while parts and (part := out.with_name(f"{out.stem}.{k}{out.suffix}")).exists():
+        parts.append(part)
+        k += 1
+    return parts
+
+
+def recording_files(out: Path, fmt: str) -> list[Path]:
+    """The existing files of the recording at ``out``."""
+    if fmt == "mcap":
+        return mcap_parts(out)
+    files = [path for path in (out, streams_index(out), events_path(out)) if path.exists()]
+    for entry in _read_index(streams_index(out), repair=False):
+        name = entry.get("file")
+        path = out.with_name(name) if isinstance(name, str) and name and "/" not in name else None
+        if path is not None and path.is_file() and path not in files:
+            files.append(path)
+    return files
+
+
+def _cut_torn_line(path: Path, repair: bool) -> int:
+    """Cut the bytes after the last newline (a line a killed writer left half written); return
+    how many were (or, without ``repair``, would be) cut."""
+    size = path.stat().st_size
+    with open(path, "r+b" if repair else "rb") as handle:
+        block = 4096
+        while True:
+            start = max(0, size - block)
+            handle.seek(start)
+            tail = handle.read(size - start)
+            newline = tail.rfind(b"\n")
+            if newline >= 0 or start == 0:
+                keep = start + newline + 1  # 0 when there is no newline at all
+                break
+            block *= 4
+        if repair and keep < size:
+            handle.truncate(keep)
+    return size - keep
+
+
+def _last_line(path: Path) -> bytes:
+    """The last line of a file that ends with a newline (after ``_cut_torn_line``)."""
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        block = 4096
+        while True:
+            start = max(0, size - block)
+            handle.seek(start)
+            tail = handle.read(size - start)
+            body = tail[:-1] if tail.endswith(b"\n") else tail
+            newline = body.rfind(b"\n")
+            if newline >= 0:
+                return body[newline + 1:]
+            if start == 0:
+                return body
+            block *= 4
+
+
+def _read_index(index: Path, repair: bool) -> list[dict[str, Any]]:
+    if not index.exists():
+        return []
+    if repair:
+        _cut_torn_line(index, repair=True)
+    entries = []
+    for line in index.read_bytes().splitlines():
+        try:
+            entry = orjson.loads(line)
+        except orjson.JSONDecodeError:
+            continue  # a torn last line (without repair)
+        if isinstance(entry, dict):
+            entries.append(entry)
+    return entries
+
+
+def scan_csv(out: Path) -> Earlier:
+    """Read (and repair) a CSV recording for ``--resume``: each stream file is cut after its last
+    complete row; its first and last seq come from its first and last row."""
+    from server.records import csv_header
+
+    earlier = Earlier()
+    index = streams_index(out)
+    if not index.exists():
+        raise ResumeError(f"--out: {out} has no {index.name} beside it (not written by this logger?): cannot --resume it; give --overwrite or another --out")
+    for entry in _read_index(index, repair=True):
+        try:
+            path = out.with_name(str(entry["file"]))
+            twin, run, rig = str(entry["twin"]), str(entry["run"]), str(entry.get("rig", ""))
+            column_set = tuple((str(name), str(unit)) for name, unit in entry["columns"])
+        except (KeyError, TypeError, ValueError):
+            earlier.notes.append(f"{index.name}: ignored a line that is not a stream: {entry!r:.80}")
+            continue
+        earlier.streams_per_twin[twin] = earlier.streams_per_twin.get(twin, 0) + 1
+        if not path.is_file():
+            earlier.notes.append(f"{path.name} (twin {twin} run {run}) is missing")
+            continue
+        cut = _cut_torn_line(path, repair=True)
+        if cut:
+            earlier.notes.append(f"{path.name}: cut a torn last row ({cut} bytes)")
+        header = csv_header(tuple(name for name, _ in column_set), dict(column_set)).encode()
+        with open(path, "rb") as handle:
+            first_line, second_line = handle.readline().rstrip(b"\n"), handle.readline().rstrip(b"\n")
+        if first_line and first_line != header:
+            raise ResumeError(f"--out: {path} does not start with the header {index.name} gives it: cannot --resume it")
+        earlier.files.append(path)
+        stream = Stream(twin, run, rig, column_set, target=str(path), first_seq=-1)
+        if second_line:
+            width = len(column_set) + 2
+            last_line = _last_line(path)
+            try:
+                fields_first, fields_last = second_line.split(b","), last_line.split(b",")
+                if len(fields_first) != width or len(fields_last) != width:
+                    raise ValueError("wrong number of fields")
+                stream.first_seq, stream.last_seq = int(fields_first[0]), int(fields_last[0])
+            except ValueError as error:
+                raise ResumeError(f"--out: {path}: a row this logger did not write ({error}): cannot --resume it") from None
+            earlier.add(twin, run, stream.first_seq, stream.last_seq)
+        else:
+            earlier.last_run[twin] = run
+        # the last stream of a (twin, run) is the one its next samples continue
+        earlier.streams = [s for s in earlier.streams if (s.twin, s.run) != (twin, run)] + [stream]
+    events = events_path(out)
+    if events.exists() and (cut := _cut_torn_line(events, repair=True)):
+        earlier.notes.append(f"{events.name}: cut a torn last line ({cut} bytes)")
+    return earlier
+
+
+def scan_mcap(parts: Sequence[Path]) -> Earlier:
+    """Read an MCAP recording (its parts in order) for ``--resume`` with the streaming reader:
+    a file without summary or footer (killed) is read up to its last complete chunk."""
+    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.records import Channel, Footer, Message
+    from mcap.stream_reader import StreamReader
+
+    earlier = Earlier()
+    for path in parts:
+        state_channels: dict[int, str] = {}  # channel id -> twin
+        runs: dict[tuple[str, str], list[int]] = {}
+        finished = False
+        with open(path, "rb") as handle:
+            try:
+                for record in StreamReader(handle).records:
+                    if isinstance(record, Message):
+                        twin = state_channels.get(record.channel_id)
+                        if twin is None:
+                            continue
+                        message = orjson.loads(record.data)
+                        seq, run = int(message["seq"]), str(message.get("run", ""))
+                        span = runs.get((twin, run))
+                        if span is None:
+                            runs[(twin, run)] = [seq, seq]
+                        else:
+                            span[0], span[1] = min(span[0], seq), max(span[1], seq)
+                        earlier.last_run[twin] = run
+                    elif isinstance(record, Channel) and record.topic.endswith("/state"):
+                        from server.telemetry import twin_from_key
+
+                        state_channels[record.id] = record.metadata.get("twin") or twin_from_key(record.topic.lstrip("/"))
+                    elif isinstance(record, Footer):
+                        finished = True
+            except InvalidMagic:
+                raise ResumeError(f"--out: {path} is not an MCAP file: cannot --resume it") from None
+            except (McapError, EOFError, ValueError, KeyError, TypeError, orjson.JSONDecodeError) as error:
+                if not finished:  # a torn tail: what was read before it stands
+                    earlier.notes.append(f"{path.name}: read up to byte {handle.tell()}, the rest is torn ({type(error).__name__})")
+        if not finished and not any(path.name in note for note in earlier.notes):
+            earlier.notes.append(f"{path.name}: no summary (the logger was killed): read with the streaming reader")
+        for (twin, run), (first, last) in runs.items():
+            known = earlier.runs.get((twin, run))
+            earlier.runs[(twin, run)] = (first, last) if known is None else (min(known[0], first), max(known[1], last))
+        earlier.files.append(path)
+    return earlier
+
+
 # ----------------------------------------------------------------------------------- sinks
 class CsvSink:
-    """One CSV file per stream (see the module docstring for the names), events as JSON lines."""
+    """One CSV file per stream (see the module docstring for the names), events as JSON lines,
+    and ``<stem>.streams.jsonl``: a line per stream (file, twin, run, rig, columns), written
+    when it opens, so that ``--resume`` knows what each file holds.
 
-    def __init__(self, out: Path) -> None:
+    Args:
+        out: ``--out``.
+        earlier: the recording being resumed (``scan_csv``): its files are appended to, new
+            streams get names it has not used.
+    """
+
+    def __init__(self, out: Path, earlier: Earlier | None = None) -> None:
         self.out = out
-        self.files: list[Path] = []
-        self._streams_per_twin: dict[str, int] = {}
+        self.files: list[Path] = []  # written in this session
+        self._streams_per_twin: dict[str, int] = dict(earlier.streams_per_twin) if earlier else {}
+        self._taken: set[Path] = set(earlier.files) if earlier else set()
         self._open: list[IO[str]] = []
         self._events: IO[bytes] | None = None
-        self.events_path = out.with_name(out.stem + ".events.jsonl")
+        self.events_path = events_path(out)
+        self._index_path = streams_index(out)
+        self._index: IO[bytes] | None = None
 
     def path_for(self, twin: str) -> Path:
         n = self._streams_per_twin.get(twin, 0) + 1
+        path = self.out
+        if self._taken:
+            while True:
+                suffix = f".{_safe(twin)}" + (f".{n}" if n > 1 else "")
+                path = self.out.with_name(self.out.stem + suffix + self.out.suffix)
+                if path not in self._taken:
+                    break
+                n += 1
         self._streams_per_twin[twin] = n
-        if not self.files:
-            return self.out
-        suffix = f".{_safe(twin)}" + (f".{n}" if n > 1 else "")
-        return self.out.with_name(self.out.stem + suffix + self.out.suffix)
+        self._taken.add(path)
+        return path
 
     def open_stream(self, stream: Stream) -> None:
         from server.records import csv_header
 
         path = self.path_for(stream.twin)
+        if self._index is None:
+            self._index = open(self._index_path, "ab")
+        entry = {"file": path.name, "twin": stream.twin, "run": stream.run, "rig": stream.rig, "columns": stream.column_set}
+        self._index.write(orjson.dumps(entry) + b"\n")
+        self._index.flush()  # before any row: a file's rows never exist without its line here
         handle = open(path, "w", newline="")
         handle.write(csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set)) + "\n")
         self.files.append(path)
         self._open.append(handle)
         stream.handle = handle
         stream.target = str(path)
+
+    def reopen_stream(self, stream: Stream) -> None:
+        """Append to a stream of the recording resumed (its torn last row already cut)."""
+        from server.records import csv_header
+
+        path = Path(stream.target)
+        handle = open(path, "a", newline="")
+        if handle.tell() == 0:  # killed before even the header reached the file
+            handle.write(csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set)) + "\n")
+        self.files.append(path)
+        self._open.append(handle)
+        stream.handle = handle
 
     def close_stream(self, stream: Stream) -> None:
         if stream.handle is not None and not stream.handle.closed:
@@ -224,7 +496,7 @@ class CsvSink:
 
     def event(self, twin: str, event: dict[str, Any], received_ns: int) -> None:
         if self._events is None:
-            self._events = open(self.events_path, "wb")
+            self._events = open(self.events_path, "ab")  # a file left by the recording resumed goes on
             self.files.append(self.events_path)
         self._events.write(orjson.dumps({**event, "received_ns": received_ns}) + b"\n")
 
@@ -238,12 +510,14 @@ class CsvSink:
     def close(self) -> None:
         for handle in self._open:
             handle.close()
-        if self._events is not None:
-            self._events.close()
+        for extra in (self._events, self._index):
+            if extra is not None:
+                extra.close()
 
 
 class McapSink:
-    """One MCAP file: a JSON channel per (twin, rig, column set), events per twin."""
+    """One MCAP file: a JSON channel per (twin, rig, column set), events per twin. ``out`` is
+    ``--out`` or, on resume, the next part beside it (``run.1.mcap``)."""
 
     def __init__(self, out: Path) -> None:
         from mcap.writer import Writer
@@ -336,7 +610,11 @@ class McapSink:
         self._writer.add_metadata(name, data)
 
     def flush(self) -> None:
-        self._file.flush()  # completed chunks only: the writer holds the open one
+        flush = getattr(self._writer, "flush", None)  # mcap >= 1.2: closes the open chunk
+        if flush is not None:
+            flush()
+        else:
+            self._file.flush()  # completed chunks only: the writer holds the open one
 
     def close(self) -> None:
         try:
@@ -360,6 +638,8 @@ class Logger:
     Args:
         sink: a ``CsvSink`` or ``McapSink``.
         say: where notices go (stderr by default).
+        earlier: the recording being resumed: its runs continue (a gap up to their first new
+            sample), its CSV streams are appended to.
     """
 
     sink: CsvSink | McapSink
@@ -370,7 +650,14 @@ class Logger:
     counts: dict[str, TwinCounts] = field(default_factory=dict)
     bad_messages: int = 0
     started: float = field(default_factory=time.monotonic)
+    earlier: Earlier | None = None
     _last_flush: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.earlier is not None:
+            self.tracker = GapTracker(self.earlier.runs, self.earlier.last_run)
+            if isinstance(self.sink, CsvSink):
+                self.current.update({(s.twin, s.run): s for s in self.earlier.streams})
 
     def _counts(self, twin: str) -> TwinCounts:
         return self.counts.setdefault(twin, TwinCounts())
@@ -379,7 +666,11 @@ class Logger:
         if not len(frame):
             return
         obs = self.tracker.observe(frame.twin, frame.run, frame.seq, len(frame))
-        if obs.new_run:
+        if obs.resumed is not None:
+            first, last = obs.resumed
+            self.say(f"twin {frame.twin}: run {frame.run} resumed, rig {frame.rig}, first seq {frame.seq} "
+                     f"(seq {first}-{last} recorded before the logger restarted)")
+        elif obs.new_run:
             joined = f" (joined at seq {frame.seq}: seq 0-{frame.seq - 1} not received, not counted as a gap)" if frame.seq > 0 else ""
             if obs.new_twin:
                 self.say(f"twin {frame.twin}: run {frame.run}, rig {frame.rig}, first seq {frame.seq}{joined}")
@@ -400,6 +691,10 @@ class Logger:
         key = (frame.twin, frame.run)
         stream = self.current.get(key)
         if stream is not None and stream.column_set == frame.column_set and stream.rig == frame.rig:
+            if stream.handle is None and isinstance(self.sink, CsvSink):  # of the recording resumed
+                self.sink.reopen_stream(stream)
+                self.streams.append(stream)
+                self.say(f"twin {frame.twin} run {frame.run} rig {frame.rig} ({len(frame.names)} channels) -> {stream.target} (appending)")
             return stream
         if stream is not None:
             self.sink.close_stream(stream)
@@ -441,6 +736,8 @@ class Logger:
             )
             for track in self.tracker.runs_of(twin):
                 extra = f", {track.duplicates} duplicate(s)" if track.duplicates else ""
+                if track.resumed_after is not None:
+                    extra += f", resumed after seq {track.resumed_after}"
                 lines.append(
                     f"    run {track.run}: seq {track.first_seq}-{track.next_seq - 1}, {track.samples} samples{extra}"
                 )
@@ -512,6 +809,9 @@ def record(args: argparse.Namespace) -> int:
     fmt = args.format or ("mcap" if out.suffix.lower() == ".mcap" else "csv")
     if not out.parent.is_dir():
         raise OSError(f"--out: no directory {str(out.parent)!r}")
+    existing = recording_files(out, fmt)
+    if existing and not (args.resume or args.overwrite):
+        raise OSError(f"--out: {out} exists (an earlier recording): give --resume to continue it or --overwrite to replace it")
     try:
         mode, config = _mode_and_config(args)
     except zenoh.ZError as error:
@@ -535,10 +835,37 @@ def record(args: argparse.Namespace) -> int:
     def on_liveliness(sample: zenoh.Sample) -> None:
         inbox.put(("alive", str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT, time.time_ns()))
 
-    sink: CsvSink | McapSink = McapSink(out) if fmt == "mcap" else CsvSink(out)
-    logger = Logger(sink)
+    sink: CsvSink | McapSink | None = None
+    logger: Logger | None = None
+
+    def prepare() -> tuple[CsvSink | McapSink, Logger]:
+        """The sink and logger, after reading the recording to resume (nothing is lost meanwhile:
+        the subscription is up and queues)."""
+        if existing and args.overwrite:
+            for path in existing:
+                path.unlink(missing_ok=True)
+            _say(f"--overwrite: removed {', '.join(path.name for path in existing)}")
+        if not (existing and args.resume):
+            if args.resume:
+                _say(f"--resume: no recording at {out} yet, starting one")
+            new_sink = McapSink(out) if fmt == "mcap" else CsvSink(out)
+            return new_sink, Logger(new_sink)
+        started = time.monotonic()
+        earlier = scan_mcap(existing) if fmt == "mcap" else scan_csv(out)
+        for note in earlier.notes:
+            _say(f"--resume: {note}")
+        if fmt == "mcap":
+            part = out.with_name(f"{out.stem}.{len(existing)}{out.suffix}")
+            new_sink: CsvSink | McapSink = McapSink(part)
+            where = f"; new samples go to {part.name}"
+        else:
+            new_sink, where = CsvSink(out, earlier), ""
+        _say(f"--resume: {', '.join(path.name for path in earlier.files) or out.name} hold {earlier.describe()} "
+             f"(read in {time.monotonic() - started:.2f} s){where}")
+        return new_sink, Logger(new_sink, earlier=earlier)
 
     def handle(item: tuple[str, str, Any, int]) -> None:
+        assert logger is not None  # prepared before anything is handled
         kind, key, data, received_ns = item
         if kind == "state":
             try:
@@ -567,6 +894,7 @@ def record(args: argparse.Namespace) -> int:
             except zenoh.ZError as error:
                 print(f"maglev-twin: error: zenoh: {error}", file=sys.stderr)
                 return 2
+            sink, logger = prepare()
             if session is not None:
                 # Keep references: the subscribers live as long as the session.
                 subscribers = [
@@ -596,17 +924,18 @@ def record(args: argparse.Namespace) -> int:
     finally:
         if session is not None:
             session.close()  # no more callbacks after this; must happen, or exit hangs
-        try:
-            while True:
-                handle(inbox.get_nowait())
-        except queue.Empty:
-            pass
-        try:
-            if isinstance(sink, McapSink):
-                sink.add_metadata("maglev-twin log", _metadata(logger, args))
-        finally:
-            sink.close()
-        print(logger.summary(), file=sys.stderr, flush=True)
+        if sink is not None and logger is not None:
+            try:
+                while True:
+                    handle(inbox.get_nowait())
+            except queue.Empty:
+                pass
+            try:
+                if isinstance(sink, McapSink):
+                    sink.add_metadata("maglev-twin log", _metadata(logger, args))
+            finally:
+                sink.close()
+            print(logger.summary(), file=sys.stderr, flush=True)
     return 0
 
 
@@ -617,6 +946,7 @@ def _metadata(logger: Logger, args: argparse.Namespace) -> dict[str, str]:
         "twins": json.dumps(tracker.twins()),
         "samples": json.dumps({twin: logger._counts(twin).samples for twin in tracker.twins()}),
         "gaps": json.dumps([[g.twin, g.run, g.first, g.last] for g in tracker.gaps]),
+        "resumes": json.dumps([path.name for path in logger.earlier.files] if logger.earlier else []),
     }
 
 
@@ -629,6 +959,11 @@ def add_log_parser(subparsers: Any) -> argparse.ArgumentParser:
     log.add_argument("--key", default="maglev/**", help="key expression to record (default maglev/**)")
     log.add_argument("--out", required=True, metavar="FILE", help="output file (.mcap -> MCAP, else CSV)")
     log.add_argument("--format", choices=("csv", "mcap"), help="default from the extension of --out")
+    existing = log.add_mutually_exclusive_group()
+    existing.add_argument("--resume", action="store_true",
+                          help="continue the recording at --out (CSV: append; MCAP: the next run.<k>.mcap); "
+                               "what was missed meanwhile is a gap. Without a recording there: start one")
+    existing.add_argument("--overwrite", action="store_true", help="delete the recording at --out and start again")
     log.add_argument("--duration", type=_positive, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     log.add_argument("--zenoh-config", metavar="FILE", help="full zenoh JSON5 config (auth, TLS)")
     log.set_defaults(func=run_log)

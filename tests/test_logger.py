@@ -15,7 +15,10 @@ import numpy as np
 import orjson
 import pytest
 import zenoh
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from mcap.records import Channel, Message
+from mcap.stream_reader import StreamReader
 
 from server.logger import CsvSink, Frame, GapTracker, Logger
 from server.records import csv_header
@@ -90,6 +93,23 @@ def read_mcap(path: Path) -> tuple[Any, list[tuple[str, dict[str, Any], Any, Any
             for _schema, channel, message in reader.iter_messages(log_time_order=False)
         ]
     return summary, messages
+
+
+def stream_mcap(path: Path, topic: str = "/maglev/test/state") -> list[dict[str, Any]]:
+    """The messages on ``topic`` of an MCAP that may have no summary and a torn end (a killed
+    logger's), read with the streaming reader up to where it breaks."""
+    channels: dict[int, str] = {}
+    out: list[dict[str, Any]] = []
+    with open(path, "rb") as handle:
+        try:
+            for record in StreamReader(handle).records:
+                if isinstance(record, Channel):
+                    channels[record.id] = record.topic
+                elif isinstance(record, Message) and channels.get(record.channel_id) == topic:
+                    out.append(orjson.loads(record.data))
+        except McapError:
+            pass
+    return out
 
 
 def gap_lines(stderr: str) -> list[str]:
@@ -293,7 +313,12 @@ def test_reports_a_real_gap_and_splits_streams(tmp_path: Path) -> None:
         assert "2 malformed message(s) ignored" in err
 
     names = sorted(p.name for p in tmp_path.glob("run*"))
-    assert names == ["run.a.2.csv", "run.a.3.csv", "run.b.csv", "run.csv", "run.events.jsonl", "run.mcap"]
+    assert names == ["run.a.2.csv", "run.a.3.csv", "run.b.csv", "run.csv", "run.events.jsonl", "run.mcap", "run.streams.jsonl"]
+    index = [orjson.loads(line) for line in (tmp_path / "run.streams.jsonl").read_bytes().splitlines()]
+    assert [(e["file"], e["twin"], e["run"], e["rig"]) for e in index] == [
+        ("run.csv", "a", "r1", "balls"), ("run.a.2.csv", "a", "r1", "x"), ("run.a.3.csv", "a", "r2", "balls"), ("run.b.csv", "b", "q1", "balls"),
+    ]
+    assert index[1]["columns"][-1] == ["extra/x", "N"]
     header, rows = read_csv(csv_path)
     assert header == "seq,t [s],position/z1 [m],current/coil [A]"
     np.testing.assert_array_equal(rows[:, 0], [*range(100), *range(120, 200)])
@@ -338,6 +363,130 @@ def test_duration_and_ctrl_c_while_waiting(tmp_path: Path) -> None:
     assert "no samples received" in idle.stderr and "idle.mcap" in idle.stderr
     assert read_mcap(tmp_path / "idle.mcap")[1] == []
     assert "summary:" in waiting.stderr and not (tmp_path / "never.csv").exists()
+
+
+# ------------------------------------------------------------------------------ kill and resume
+RESUME_RECORD_S, RESUME_DOWN_S = 2.0, 1.0
+FRAME = 20  # samples per zenoh message (20 ms at 1 kHz)
+SUBSCRIBE_SLACK = 500  # samples: a new subscription reaches the twin within 0.5 s even on a loaded machine
+
+
+def _split_at_gap(seq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The recorded seqs on each side of the one break; each side must be contiguous."""
+    breaks = np.flatnonzero(np.diff(seq) != 1)
+    assert len(breaks) == 1, f"expected one break in seq, got {[(int(seq[i]), int(seq[i + 1])) for i in breaks]}"
+    before, after = seq[: breaks[0] + 1], seq[breaks[0] + 1:]
+    for side in (before, after):
+        np.testing.assert_array_equal(side, np.arange(side[0], side[-1] + 1))
+    return before, after
+
+
+def _last_csv_seq(path: Path) -> int:
+    """The seq of the last complete row of a CSV being written."""
+    with open(path, "rb") as handle:
+        handle.seek(max(0, path.stat().st_size - 8192))
+        lines = handle.read().split(b"\n")
+    return int(lines[-2].split(b",")[0])
+
+
+def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: Path) -> None:
+    """A CSV and an MCAP logger record ~2 s, are SIGKILLed, and ~1 s later started again with
+    --resume on the same outputs. The twin keeps real time throughout; each restarted logger
+    reports one gap, from the last sample on disk to the first new one, as large as what the
+    twin published while no logger ran (within about one zenoh message); every other sample is
+    recorded exactly once, contiguous on each side of the gap."""
+    csv_path, mcap_path = tmp_path / "run.csv", tmp_path / "run.mcap"
+    with ServiceProcess() as svc:
+        polls: list[dict[str, Any]] = []
+
+        def status() -> dict[str, Any]:
+            polls.append({**svc.get("/twin"), "wall": time.monotonic()})
+            return polls[-1]
+
+        def loggers(name: str, *flags: str) -> tuple[LoggerProcess, LoggerProcess]:
+            return tuple(  # type: ignore[return-value]
+                LoggerProcess(tmp_path, "--connect", svc.zenoh_endpoint, "--out", str(path), *flags, name=f"{kind}-{name}")
+                for kind, path in (("csv", csv_path), ("mcap", mcap_path))
+            )
+
+        status()
+        first = loggers("first", "--resume")  # --resume without a recording yet: starts one
+        with first[0], first[1]:
+            for logger in first:
+                logger.wait_for("twin test: run ")
+            time.sleep(RESUME_RECORD_S)
+            # on disk just before the kill: what a logger had received but not written yet is
+            # lost with it (about a frame; more on a loaded machine) and counts in the gap
+            on_disk = {"csv": _last_csv_seq(csv_path), "mcap": stream_mcap(mcap_path)[-1]["seq"]}
+            killed_lo = status()["seq"]
+            for logger in first:
+                assert logger.process is not None
+                logger.process.kill()  # SIGKILL: no summary, the MCAP without its footer
+            for logger in first:
+                assert logger.process is not None and logger.process.wait(10) == -signal.SIGKILL
+            killed_hi = status()["seq"]
+        assert "starting one" in first[1].stderr and "summary:" not in first[0].stderr
+        time.sleep(RESUME_DOWN_S)
+        second = loggers("second", "--resume")
+        subscribed: dict[str, tuple[int, int]] = {}  # the twin's seq before and after each logger subscribed again
+        with second[0], second[1]:
+            deadline, polled, seen = time.monotonic() + 60, [status()["seq"]], {}
+            while len(subscribed) < 2:  # poll, look, poll: the line was written between two polls
+                polled.append(status()["seq"])
+                for logger, kind in zip(second, ("csv", "mcap")):
+                    if kind in seen and kind not in subscribed:
+                        subscribed[kind] = (seen[kind], polled[-1])
+                    if kind not in seen and "recording maglev/**" in logger.stderr:
+                        seen[kind] = polled[-2]
+                assert time.monotonic() < deadline, [logger.stderr for logger in second]
+            for logger in second:
+                logger.wait_for("resumed")
+            time.sleep(RESUME_RECORD_S)
+            status()
+            results = [logger.stop() for logger in second]
+        status()
+    run = polls[-1]["run"]
+    assert {p["run"] for p in polls} == {run}
+    assert all(p["fault"] == "" and not p["faults"] and p["running"] for p in polls), polls
+    rate = (polls[-1]["sim_time_s"] - polls[0]["sim_time_s"]) / (polls[-1]["wall"] - polls[0]["wall"])
+    assert 0.95 < rate < 1.05, f"the twin ran at {rate:.3f} x real time"
+    sides = {"csv": read_csv(csv_path)[1][:, 0].astype(int)}
+    torn = stream_mcap(mcap_path)  # the killed logger's file: no summary, maybe a torn end
+    _summary, messages = read_mcap(tmp_path / "run.1.mcap")  # the restarted one's: finished properly
+    states = [*torn, *(m for topic, m, _, _ in messages if topic == "/maglev/test/state")]
+    assert {m["run"] for m in states} == {run}
+    sides["mcap"] = np.array([m["seq"] for m in states])
+    report = []
+    for (code, elapsed), logger, kind in zip(results, second, ("csv", "mcap")):
+        err = logger.stderr
+        assert code == 0 and elapsed < 2.0, (code, elapsed, err)
+        before, after = _split_at_gap(sides[kind])
+        last, new = int(before[-1]), int(after[0])
+        gap = new - last - 1
+        assert f"seq {int(before[0])}-{last} (read in" in err, err
+        assert f"twin test: run {run} resumed, rig balls, first seq {new} (seq {int(before[0])}-{last} recorded before" in err, err
+        assert gap_lines(err) == [f"log: gap: twin test missing seq {last + 1}-{new - 1} ({gap} samples)"], (err, os.getloadavg())
+        assert f"1 gap(s), {gap} sample(s) missing" in err and f"resumed after seq {last}" in err
+        assert "joined at" not in err
+        # The gap is what the twin published while no logger ran: from the last sample on disk
+        # (at least what was there just before the kill, at most what the twin had computed)
+        # to the first after the new subscription (the twin polled before and after the logger
+        # said it was subscribed; a frame of FRAME samples of slack for where the frames fall,
+        # and the subscription takes a moment to reach the twin: a frame on an idle machine,
+        # SUBSCRIBE_SLACK on a loaded one).
+        lo, hi = subscribed[kind]
+        where = f"{kind}: last on disk {last} (before the kill {on_disk[kind]}, twin at {killed_lo}-{killed_hi}), first new {new} (twin at {lo}-{hi})"
+        assert on_disk[kind] <= last <= killed_hi, where
+        assert lo - FRAME <= new <= hi + FRAME + SUBSCRIBE_SLACK, where
+        down = (lo - killed_hi, hi - killed_lo)
+        assert len(after) > RESUME_RECORD_S * 1000 * 0.8
+        report.append(f"{kind} gap {last + 1}-{new - 1} ({gap}; the twin published {down[0]}-{down[1]} while no logger ran, "
+                      f"{killed_lo - on_disk[kind]} were not on disk at the kill, the first new one came {new - hi} after the subscription), "
+                      f"{len(before)} + {len(after)} samples")
+    assert sorted(p.name for p in tmp_path.glob("run*")) == ["run.1.mcap", "run.csv", "run.mcap", "run.streams.jsonl"]
+    meta = next(iter(_mcap_metadata(tmp_path / "run.1.mcap")))
+    assert orjson.loads(meta["resumes"]) == ["run.mcap"] and len(orjson.loads(meta["gaps"])) == 1
+    print(f"\nresume: {'; '.join(report)}; twin at {rate:.3f} x real time")
 
 
 # ------------------------------------------------------------------------------- unit level
