@@ -375,7 +375,7 @@ def scan_csv(out: Path) -> Earlier:
 def scan_mcap(parts: Sequence[Path]) -> Earlier:
     """Read an MCAP recording (its parts in order) for ``--resume`` with the streaming reader:
     a file without summary or footer (killed) is read up to its last complete chunk."""
-    from mcap.exceptions import InvalidMagic, McapError
+    from mcap.exceptions import InvalidMagic
     from mcap.records import Channel, Footer, Message
     from mcap.stream_reader import StreamReader
 
@@ -407,8 +407,8 @@ def scan_mcap(parts: Sequence[Path]) -> Earlier:
                         finished = True
             except InvalidMagic:
                 raise ResumeError(f"--out: {path} is not an MCAP file: cannot --resume it") from None
-            except (McapError, EOFError, ValueError, KeyError, TypeError, orjson.JSONDecodeError) as error:
-                if not finished:  # a torn tail: what was read before it stands
+            except Exception as error:  # a torn tail fails anywhere in the reader (struct, zstd, JSON)
+                if not finished:  # what was read before it stands
                     earlier.notes.append(f"{path.name}: read up to byte {handle.tell()}, the rest is torn ({type(error).__name__})")
         if not finished and not any(path.name in note for note in earlier.notes):
             earlier.notes.append(f"{path.name}: no summary (the logger was killed): read with the streaming reader")

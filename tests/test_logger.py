@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import os
 import signal
+import struct
 import subprocess
 import sys
 import time
@@ -20,9 +21,9 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from server.logger import CsvSink, Frame, GapTracker, Logger
+from server.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, scan_csv, scan_mcap
 from server.records import csv_header
-from server.telemetry import zenoh_config
+from server.telemetry import parse_frame, zenoh_config
 from tests.service import ServiceProcess, free_port
 from twin import Simulator, make_rig
 
@@ -107,7 +108,7 @@ def stream_mcap(path: Path, topic: str = "/maglev/test/state") -> list[dict[str,
                     channels[record.id] = record.topic
                 elif isinstance(record, Message) and channels.get(record.channel_id) == topic:
                     out.append(orjson.loads(record.data))
-        except McapError:
+        except (McapError, struct.error, ValueError):  # torn: EndOfFile, a short record, a short chunk
             pass
     return out
 
@@ -487,6 +488,87 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
     meta = next(iter(_mcap_metadata(tmp_path / "run.1.mcap")))
     assert orjson.loads(meta["resumes"]) == ["run.mcap"] and len(orjson.loads(meta["gaps"])) == 1
     print(f"\nresume: {'; '.join(report)}; twin at {rate:.3f} x real time")
+
+
+def test_an_existing_out_is_refused_without_resume_or_overwrite(tmp_path: Path) -> None:
+    """An --out holding a recording: refused with one line naming --out, the files untouched;
+    --resume and --overwrite together are a usage error; --overwrite starts again."""
+    csv_path, mcap_path = tmp_path / "old.csv", tmp_path / "old.mcap"
+    _scripted_csv(csv_path, seqs=range(0, 40, 20))
+    mcap_path.write_bytes(b"not checked before the flags")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    runs = {
+        name: subprocess.Popen([sys.executable, "-m", "server", "log", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for name, args in {
+            "csv": ["--out", str(csv_path)],
+            "mcap": ["--out", str(mcap_path), "--duration", "5"],
+            "both": ["--out", str(csv_path), "--resume", "--overwrite"],
+        }.items()
+    }
+    errors = {name: (process.wait(30), process.stderr.read()) for name, process in runs.items() if process.stderr}
+    for name, path in (("csv", csv_path), ("mcap", mcap_path)):
+        code, err = errors[name]
+        assert code == 2 and err == f"maglev-twin: error: --out: {path} exists (an earlier recording): give --resume to continue it or --overwrite to replace it\n", err
+    code, err = errors["both"]
+    assert code == 2 and "--overwrite: not allowed with argument --resume" in err, err
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+    with LoggerProcess(tmp_path, "--out", str(csv_path), "--overwrite", "--duration", "0.3", name="overwrite") as again:
+        assert again.process is not None and again.process.wait(30) == 0, again.stderr
+    assert "--overwrite: removed old.csv, old.streams.jsonl" in again.stderr
+    assert sorted(p.name for p in tmp_path.glob("old*")) == ["old.mcap"]  # nothing recorded: no new CSV yet
+
+
+def _scripted_csv(out: Path, seqs: Any, run: str = "r1", earlier: Any = None) -> list[str]:
+    """Record scripted frames of twin ``a`` in-process; return what the logger said."""
+    said: list[str] = []
+    sink = CsvSink(out, earlier)
+    logger = Logger(sink, say=said.append, earlier=earlier)
+    for seq in seqs:
+        logger.on_state(parse_frame(orjson.loads(_state("a", run, seq, 20)), "maglev/a/state", 0))
+    sink.close()
+    said.append(logger.summary())
+    return said
+
+
+def test_resume_cuts_a_torn_csv_row_and_counts_the_gap(tmp_path: Path) -> None:
+    out = tmp_path / "run.csv"
+    _scripted_csv(out, seqs=range(0, 60, 20))
+    with open(out, "ab") as handle:
+        handle.write(b"60,0.06,nan,6")  # the killed logger's half row
+    earlier = scan_csv(out)
+    assert earlier.runs == {("a", "r1"): (0, 59)} and earlier.last_run == {"a": "r1"}
+    assert earlier.notes == ["run.csv: cut a torn last row (13 bytes)"]
+    said = _scripted_csv(out, seqs=[100, 120], earlier=earlier)
+    assert said[0] == "twin a: run r1 resumed, rig balls, first seq 100 (seq 0-59 recorded before the logger restarted)"
+    assert "gap: twin a missing seq 60-99 (40 samples)" in said
+    assert "1 gap(s), 40 sample(s) missing" in said[-1] and "run r1: seq 100-139, 40 samples, resumed after seq 59" in said[-1]
+    _header, rows = read_csv(out)
+    np.testing.assert_array_equal(rows[:, 0], [*range(60), *range(100, 140)])
+
+    said = _scripted_csv(out, seqs=[0], run="r2", earlier=scan_csv(out))  # the twin restarted meanwhile
+    assert any(line.startswith("twin a restarted: run r1 -> r2") for line in said) and not any("gap:" in line for line in said)
+    assert read_csv(tmp_path / "run.a.2.csv")[1][0, 0] == 0
+    assert [orjson.loads(line)["file"] for line in (tmp_path / "run.streams.jsonl").read_bytes().splitlines()] == ["run.csv", "run.a.2.csv"]
+
+
+def test_resume_reads_a_killed_mcap_to_its_last_complete_chunk(tmp_path: Path) -> None:
+    out = tmp_path / "run.mcap"
+    sink = McapSink(out)
+    logger = Logger(sink, say=lambda _line: None)
+    sizes = []
+    for seq in range(0, 100, 20):
+        logger.on_state(parse_frame(orjson.loads(_state("a", "r1", seq, 20)), "maglev/a/state", time.time_ns()))
+        logger.maybe_flush(force=True)  # a chunk per frame, as FLUSH_S does
+        sizes.append(out.stat().st_size)
+    data = out.read_bytes()  # what a SIGKILL leaves: no summary, no footer
+    sink.close()
+    out.write_bytes(data[: sizes[-2] + 40])  # and the last chunk torn
+    earlier = scan_mcap(mcap_parts(out))
+    assert earlier.runs == {("a", "r1"): (0, 79)} and earlier.last_run == {"a": "r1"}
+    assert len(earlier.notes) == 1 and "the rest is torn" in earlier.notes[0]
+    out.write_bytes(data)  # ends after a complete chunk
+    assert scan_mcap([out]).runs == {("a", "r1"): (0, 99)}
 
 
 # ------------------------------------------------------------------------------- unit level
