@@ -372,3 +372,40 @@ def test_angstrom_in_the_browser_plots_fill_and_a_target_typed_in_nm_reaches_the
         expect(page.get_by_text("angstrom", exact=True).first).to_be_visible()
         page.close()
         assert dashboard.updates > 0 and not errors, errors
+
+
+def test_a_fault_injected_from_the_dashboard_raises_its_alarm_and_a_reset_repairs_it(browser):
+    """Balls, paused: tick ``coil_open`` in Faults and Step; the twin has ``inject.coil_open``
+    on and raises ``coil_failed`` (status line, event list); Reset twin switches it off and the
+    box unticks."""
+    from playwright.sync_api import expect
+
+    from web.controls import HOLD_S
+
+    errors: list[str] = []
+    with live_dashboard("balls", "inject-dash") as (runtime, dashboard):
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors)
+        page.get_by_role("button", name="Pause").click()
+        assert wait_until(lambda: not runtime.status()["running"], 10)
+        page.get_by_text("Faults", exact=True).click()  # the folder is collapsed by default
+        box = page.get_by_label("coil_open", exact=True)
+        box.check()
+        time.sleep(2 * HOLD_S)  # paused: the click waits for the next tick, and the box keeps it
+        expect(box).to_be_checked(timeout=10_000)
+        assert runtime.latest()["settings"]["inject.coil_open"] is False
+        page.get_by_role("button", name="Step").click()
+        assert wait_until(lambda: runtime.latest()["settings"]["inject.coil_open"] is True, 10), runtime.latest()["settings"]
+        assert "coil_failed" in runtime.latest()["alarms"]
+        expect(page.get_by_text(re.compile(r"^ALARM: coil_failed"))).to_be_visible(timeout=10_000)
+        expect(page.get_by_text("injected coil_open", exact=True)).to_be_visible(timeout=10_000)  # the event list
+        expect(page.get_by_text(re.compile(r"^injected: coil_open$"))).to_be_visible(timeout=10_000)  # the Faults folder
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "dashboard-inject.png"))
+        page.get_by_role("button", name="Reset twin").click()
+        page.get_by_role("button", name="Resume").click()
+        assert wait_until(lambda: runtime.latest()["settings"]["inject.coil_open"] is False, 10), runtime.latest()["settings"]
+        expect(box).not_to_be_checked(timeout=10_000)
+        expect(page.get_by_text("injected: none", exact=True)).to_be_visible(timeout=10_000)
+        assert wait_until(lambda: not runtime.latest()["alarms"] and not runtime.latest()["faults"], 10), runtime.latest()
+        page.close()
+        assert not errors, errors

@@ -7,7 +7,16 @@ import numpy as np
 import pytest
 
 from twin import ValidationError, make_rig
-from web.controls import HOLD_S, SETTLE_S, Controls, NumberEntry, decimals_for, display_text, range_error
+from web.controls import (
+    HOLD_S,
+    SETTLE_S,
+    Controls,
+    NumberEntry,
+    decimals_for,
+    display_text,
+    injection_groups,
+    range_error,
+)
 from web.plots import decimate, format_value, plot_specs, shown
 from web.status import describe_event, status_html
 
@@ -311,3 +320,7 @@ def test_fault_injections_are_checkboxes_per_rig_that_follow_the_twin_and_show_a
     lamstf_box = controls._injections.box
     controls.build(BALLS)
     assert controls.injection_entries is boxes and balls_box.visible is True and lamstf_box.visible is False
+    # Six in one list; the Angstrom's 36 in a folder per kind of part.
+    assert [(kind, len(specs)) for kind, specs in injection_groups(BALLS["injections"])] == [("", 6)]
+    angstrom = make_rig("angstrom").info.as_dict()["injections"]
+    assert [(kind, len(specs)) for kind, specs in injection_groups(angstrom)] == [("actuator", 24), ("probe", 12)]

@@ -14,18 +14,21 @@ switch (creating and removing components while a browser replays them raced; see
 Fault injections (``inject.<name>``, the catalog's ``injections``) are one checkbox each in the
 folder *Faults*: a checkbox shows at a glance whether that part has failed, which a dropdown of
 names with Inject/Repair buttons would hide, and one click switches it. The folder is collapsed
-by default (the Angstrom has 36) and starts with the list of what is injected now and a
-*Repair all* button. A checkbox follows the settings in force; one just clicked keeps the value
-clicked until the twin has run the tick the command applies at (a paused twin applies it at the
-next Step), so it does not flick back while the command waits.
+by default and starts with the list of what is injected now and a *Repair all* button; a rig
+with many (the Angstrom has 36) has its checkboxes in a folder per kind of part (actuator,
+probe). A checkbox follows the settings in force; one just clicked keeps the value clicked until
+the twin has run the tick the command applies at (a paused twin applies it at the next Step), so
+it does not flick back while the command waits.
 """
 
 from __future__ import annotations
 
+import contextlib
 import html
 import math
+import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -37,6 +40,8 @@ HOLD_S = 0.6
 """After a value is applied, the sync leaves the field alone this long (the twin applies it at
 its next tick; the state read back may still be the old one)."""
 WINDOWS_S = ("2", "5", "10", "30", "60")
+FLAT_INJECTIONS = 8
+"""A rig with more fault injections than this gets them in a folder per kind of part."""
 
 
 def decimals_for(step_display: float) -> int:
@@ -102,6 +107,17 @@ class _RigInjections:
     entries: dict[str, InjectionEntry]
 
 
+def injection_groups(specs: Sequence[dict[str, Any]]) -> list[tuple[str, list[dict[str, Any]]]]:
+    """The checkboxes as they are laid out: in one list (group ``""``) up to ``FLAT_INJECTIONS``,
+    beyond that in a folder per kind of part, the name's first word (``actuator``, ``probe``)."""
+    kinds: dict[str, list[dict[str, Any]]] = {}
+    for spec in specs:
+        kinds.setdefault(spec["name"].split("_", 1)[0], []).append(spec)
+    if len(specs) <= FLAT_INJECTIONS or len(kinds) < 2:
+        return [("", list(specs))] if specs else []
+    return list(kinds.items())
+
+
 def injection_hint(spec: dict[str, Any]) -> str:
     """``the EM coil open: .... Raises coil_failed.``: what a checkbox does, for its tooltip."""
     reports = ", ".join(spec.get("reports", ()))
@@ -153,6 +169,7 @@ class Controls:
         self._injections_by_rig: dict[str, _RigInjections] = {}
         self._injections: _RigInjections | None = None
         self._injected_now: list[str] = []
+        self._injection_lock = threading.Lock()
 
     # ---------------------------------------------------------------------------- commands
     def send(self, kind: str, payload: Any = None) -> bool:
@@ -326,10 +343,12 @@ class Controls:
             with box:
                 if not info.get("injections"):
                     self.gui.add_markdown("*This rig has no fault injections.*")
-                for spec in info.get("injections", ()):
-                    handle = self.gui.add_checkbox(spec["name"], initial_value=bool(spec.get("default", False)), hint=injection_hint(spec))
-                    entry = entries[spec["name"]] = InjectionEntry(spec, handle)
-                    self._on_user(handle, lambda v, entry=entry: self.set_injection(entry, bool(v)))
+                for kind, specs in injection_groups(info.get("injections", ())):
+                    with self.gui.add_folder(f"{kind} ({len(specs)})", expand_by_default=False) if kind else contextlib.nullcontext():
+                        for spec in specs:
+                            handle = self.gui.add_checkbox(spec["name"], initial_value=bool(spec.get("default", False)), hint=injection_hint(spec))
+                            entry = entries[spec["name"]] = InjectionEntry(spec, handle)
+                            self._on_user(handle, lambda v, entry=entry: self.set_injection(entry, bool(v)))
         return _RigInjections(box, entries)
 
     @property
@@ -348,21 +367,27 @@ class Controls:
     def _inject(self, values: dict[str, bool]) -> bool:
         """Send ``SetInjections(values)``; the checkboxes show ``values`` until the twin applies
         them, or the twin's values again at the next sync if it refuses."""
-        entries = [self.injection_entries[name] for name in values if name in self.injection_entries]
-        for entry in entries:
-            entry.applied_at, entry.applies_at_tick = time.monotonic(), None
+        with self._injection_lock:  # (the click arrives on viser's thread, the sync on the dashboard's)
+            entries = [self.injection_entries[name] for name in values if name in self.injection_entries]
+            for entry in entries:
+                entry.applied_at, entry.applies_at_tick = time.monotonic(), None
         ok, receipt = self._send("inject", values)
         tick = receipt.get("tick") if isinstance(receipt, dict) else None
-        for entry in entries:
-            if not ok:
-                entry.applied_at = -math.inf  # the next sync puts the twin's value back
-            else:
+        with self._injection_lock:
+            for entry in entries:
+                if not ok:
+                    entry.applied_at = -math.inf  # the next sync puts the twin's value back
+                    continue
                 entry.applies_at_tick = int(tick) if isinstance(tick, int) else None
-                if bool(entry.handle.value) != values[entry.spec["name"]]:
+                if bool(entry.handle.value) != values[entry.spec["name"]]:  # a sync that ran before the click was seen
                     entry.handle.value = values[entry.spec["name"]]
         return ok
 
     def _sync_injections(self, settings: dict[str, Any], now: float, tick: int | None) -> None:
+        with self._injection_lock:
+            self._sync_injections_locked(settings, now, tick)
+
+    def _sync_injections_locked(self, settings: dict[str, Any], now: float, tick: int | None) -> None:
         entries = self.injection_entries
         injected = [name for name in entries if settings.get(f"inject.{name}") is True]
         if injected != self._injected_now:
