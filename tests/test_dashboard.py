@@ -295,6 +295,10 @@ def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
         with pytest.raises(ConflictError) as caught:
             link.command("setpoint", {"z2": 0.035})
         assert caught.value.field == "setpoint.z2"
+        link.command("inject", {"coil_open": False})  # PATCH /api/twin/inject
+        with pytest.raises(ValidationError) as caught:
+            link.command("inject", {"coil_9_open": True})
+        assert caught.value.field == "inject.coil_9_open"
         link.command("setpoint", {"z1": 0.01761})
     finally:
         link.close()
