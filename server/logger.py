@@ -266,11 +266,11 @@ def recording_files(out: Path, fmt: str) -> list[Path]:
     return files
 
 
-def _cut_torn_line(path: Path, repair: bool) -> int:
+def _cut_torn_line(path: Path) -> int:
     """Cut the bytes after the last newline (a line a killed writer left half written); return
-    how many were (or, without ``repair``, would be) cut."""
+    how many were cut."""
     size = path.stat().st_size
-    with open(path, "r+b" if repair else "rb") as handle:
+    with open(path, "r+b") as handle:
         block = 4096
         while True:
             start = max(0, size - block)
@@ -281,7 +281,7 @@ def _cut_torn_line(path: Path, repair: bool) -> int:
                 keep = start + newline + 1  # 0 when there is no newline at all
                 break
             block *= 4
-        if repair and keep < size:
+        if keep < size:
             handle.truncate(keep)
     return size - keep
 
@@ -308,7 +308,7 @@ def _read_index(index: Path, repair: bool) -> list[dict[str, Any]]:
     if not index.exists():
         return []
     if repair:
-        _cut_torn_line(index, repair=True)
+        _cut_torn_line(index)
     entries = []
     for line in index.read_bytes().splitlines():
         try:
@@ -341,7 +341,7 @@ def scan_csv(out: Path) -> Earlier:
         if not path.is_file():
             earlier.notes.append(f"{path.name} (twin {twin} run {run}) is missing")
             continue
-        cut = _cut_torn_line(path, repair=True)
+        cut = _cut_torn_line(path)
         if cut:
             earlier.notes.append(f"{path.name}: cut a torn last row ({cut} bytes)")
         header = csv_header(tuple(name for name, _ in column_set), dict(column_set)).encode()
@@ -367,7 +367,7 @@ def scan_csv(out: Path) -> Earlier:
         # the last stream of a (twin, run) is the one its next samples continue
         earlier.streams = [s for s in earlier.streams if (s.twin, s.run) != (twin, run)] + [stream]
     events = events_path(out)
-    if events.exists() and (cut := _cut_torn_line(events, repair=True)):
+    if events.exists() and (cut := _cut_torn_line(events)):
         earlier.notes.append(f"{events.name}: cut a torn last line ({cut} bytes)")
     return earlier
 
@@ -379,11 +379,13 @@ def scan_mcap(parts: Sequence[Path]) -> Earlier:
     from mcap.records import Channel, Footer, Message
     from mcap.stream_reader import StreamReader
 
+    from server.telemetry import twin_from_key
+
     earlier = Earlier()
     for path in parts:
         state_channels: dict[int, str] = {}  # channel id -> twin
         runs: dict[tuple[str, str], list[int]] = {}
-        finished = False
+        finished, messages = False, 0
         with open(path, "rb") as handle:
             try:
                 for record in StreamReader(handle).records:
@@ -392,6 +394,7 @@ def scan_mcap(parts: Sequence[Path]) -> Earlier:
                         if twin is None:
                             continue
                         message = orjson.loads(record.data)
+                        messages += 1
                         seq, run = int(message["seq"]), str(message.get("run", ""))
                         span = runs.get((twin, run))
                         if span is None:
@@ -400,18 +403,15 @@ def scan_mcap(parts: Sequence[Path]) -> Earlier:
                             span[0], span[1] = min(span[0], seq), max(span[1], seq)
                         earlier.last_run[twin] = run
                     elif isinstance(record, Channel) and record.topic.endswith("/state"):
-                        from server.telemetry import twin_from_key
-
                         state_channels[record.id] = record.metadata.get("twin") or twin_from_key(record.topic.lstrip("/"))
                     elif isinstance(record, Footer):
                         finished = True
             except InvalidMagic:
                 raise ResumeError(f"--out: {path} is not an MCAP file: cannot --resume it") from None
-            except Exception as error:  # a torn tail fails anywhere in the reader (struct, zstd, JSON)
+            except Exception as error:  # the end of a file without footer, or a torn tail: anywhere in the reader
                 if not finished:  # what was read before it stands
-                    earlier.notes.append(f"{path.name}: read up to byte {handle.tell()}, the rest is torn ({type(error).__name__})")
-        if not finished and not any(path.name in note for note in earlier.notes):
-            earlier.notes.append(f"{path.name}: no summary (the logger was killed): read with the streaming reader")
+                    earlier.notes.append(f"{path.name}: no footer (the logger was killed): {messages} samples read, "
+                                         f"up to byte {handle.tell()} ({type(error).__name__} there)")
         for (twin, run), (first, last) in runs.items():
             known = earlier.runs.get((twin, run))
             earlier.runs[(twin, run)] = (first, last) if known is None else (min(known[0], first), max(known[1], last))
@@ -860,8 +860,8 @@ def record(args: argparse.Namespace) -> int:
             where = f"; new samples go to {part.name}"
         else:
             new_sink, where = CsvSink(out, earlier), ""
-        _say(f"--resume: {', '.join(path.name for path in earlier.files) or out.name} hold {earlier.describe()} "
-             f"(read in {time.monotonic() - started:.2f} s){where}")
+        _say(f"--resume: read {', '.join(path.name for path in earlier.files) or out.name} in {time.monotonic() - started:.2f} s: "
+             f"{earlier.describe()}{where}")
         return new_sink, Logger(new_sink, earlier=earlier)
 
     def handle(item: tuple[str, str, Any, int]) -> None:

@@ -21,7 +21,8 @@ from mcap.reader import make_reader
 from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
-from server.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, scan_csv, scan_mcap
+from server.cli import build_parser
+from server.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, record, scan_csv, scan_mcap
 from server.records import csv_header
 from server.telemetry import parse_frame, zenoh_config
 from tests.service import ServiceProcess, free_port
@@ -103,11 +104,11 @@ def stream_mcap(path: Path, topic: str = "/maglev/test/state") -> list[dict[str,
     out: list[dict[str, Any]] = []
     with open(path, "rb") as handle:
         try:
-            for record in StreamReader(handle).records:
-                if isinstance(record, Channel):
-                    channels[record.id] = record.topic
-                elif isinstance(record, Message) and channels.get(record.channel_id) == topic:
-                    out.append(orjson.loads(record.data))
+            for item in StreamReader(handle).records:
+                if isinstance(item, Channel):
+                    channels[item.id] = item.topic
+                elif isinstance(item, Message) and channels.get(item.channel_id) == topic:
+                    out.append(orjson.loads(item.data))
         except (McapError, struct.error, ValueError):  # torn: EndOfFile, a short record, a short chunk
             pass
     return out
@@ -464,7 +465,7 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
         before, after = _split_at_gap(sides[kind])
         last, new = int(before[-1]), int(after[0])
         gap = new - last - 1
-        assert f"seq {int(before[0])}-{last} (read in" in err, err
+        assert f"--resume: read run.{'csv' if kind == 'csv' else 'mcap'} in " in err and f"twin test run {run} seq {int(before[0])}-{last}" in err, err
         assert f"twin test: run {run} resumed, rig balls, first seq {new} (seq {int(before[0])}-{last} recorded before" in err, err
         assert gap_lines(err) == [f"log: gap: twin test missing seq {last + 1}-{new - 1} ({gap} samples)"], (err, os.getloadavg())
         assert f"1 gap(s), {gap} sample(s) missing" in err and f"resumed after seq {last}" in err
@@ -490,32 +491,26 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
     print(f"\nresume: {'; '.join(report)}; twin at {rate:.3f} x real time")
 
 
-def test_an_existing_out_is_refused_without_resume_or_overwrite(tmp_path: Path) -> None:
-    """An --out holding a recording: refused with one line naming --out, the files untouched;
-    --resume and --overwrite together are a usage error; --overwrite starts again."""
+def test_an_existing_out_is_refused_without_resume_or_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """An --out holding a recording: refused with one line naming --out (exit 2, as the CLI
+    prints an OSError), the files untouched; --resume with --overwrite is a usage error;
+    --overwrite deletes the recording and starts again."""
     csv_path, mcap_path = tmp_path / "old.csv", tmp_path / "old.mcap"
     _scripted_csv(csv_path, seqs=range(0, 40, 20))
-    mcap_path.write_bytes(b"not checked before the flags")
+    mcap_path.write_bytes(b"not read before the flags are checked")
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
-    runs = {
-        name: subprocess.Popen([sys.executable, "-m", "server", "log", *args], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-        for name, args in {
-            "csv": ["--out", str(csv_path)],
-            "mcap": ["--out", str(mcap_path), "--duration", "5"],
-            "both": ["--out", str(csv_path), "--resume", "--overwrite"],
-        }.items()
-    }
-    errors = {name: (process.wait(30), process.stderr.read()) for name, process in runs.items() if process.stderr}
-    for name, path in (("csv", csv_path), ("mcap", mcap_path)):
-        code, err = errors[name]
-        assert code == 2 and err == f"maglev-twin: error: --out: {path} exists (an earlier recording): give --resume to continue it or --overwrite to replace it\n", err
-    code, err = errors["both"]
-    assert code == 2 and "--overwrite: not allowed with argument --resume" in err, err
+    parser = build_parser()
+    for path in (csv_path, mcap_path):
+        with pytest.raises(OSError) as refused:
+            record(parser.parse_args(["log", "--out", str(path)]))
+        assert str(refused.value) == f"--out: {path} exists (an earlier recording): give --resume to continue it or --overwrite to replace it"
+    with pytest.raises(SystemExit) as usage:
+        parser.parse_args(["log", "--out", str(csv_path), "--resume", "--overwrite"])
+    assert usage.value.code == 2 and "--overwrite: not allowed with argument --resume" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
-    with LoggerProcess(tmp_path, "--out", str(csv_path), "--overwrite", "--duration", "0.3", name="overwrite") as again:
-        assert again.process is not None and again.process.wait(30) == 0, again.stderr
-    assert "--overwrite: removed old.csv, old.streams.jsonl" in again.stderr
+    assert record(parser.parse_args(["log", "--out", str(csv_path), "--overwrite", "--duration", "0.2"])) == 0
+    assert "log: --overwrite: removed old.csv, old.streams.jsonl" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.glob("old*")) == ["old.mcap"]  # nothing recorded: no new CSV yet
 
 
@@ -566,7 +561,7 @@ def test_resume_reads_a_killed_mcap_to_its_last_complete_chunk(tmp_path: Path) -
     out.write_bytes(data[: sizes[-2] + 40])  # and the last chunk torn
     earlier = scan_mcap(mcap_parts(out))
     assert earlier.runs == {("a", "r1"): (0, 79)} and earlier.last_run == {"a": "r1"}
-    assert len(earlier.notes) == 1 and "the rest is torn" in earlier.notes[0]
+    assert len(earlier.notes) == 1 and earlier.notes[0].startswith("run.mcap: no footer (the logger was killed): 80 samples read"), earlier.notes
     out.write_bytes(data)  # ends after a complete chunk
     assert scan_mcap([out]).runs == {("a", "r1"): (0, 99)}
 
