@@ -32,7 +32,7 @@ test: $(VENV)/.installed-test $(CHROMIUM)
 	$(BIN)/python -m pytest
 
 # Every benchmark once (each also runs alone: python tests/bench/bench_X.py), then one table in the
-# terminal and in tests/bench/REPORT.md. About 8-10 minutes on 2 cores; bench_dashboard drives chromium.
+# terminal and in tests/bench/REPORT.md. About 7 minutes on 2 cores (9 on a busy machine); bench_dashboard drives chromium.
 bench: $(VENV)/.installed-test $(CHROMIUM)
 	$(BIN)/python tests/bench/report.py
 
