@@ -36,9 +36,9 @@ going to the next free ``<stem>.<k>.mcap`` (``run.1.mcap``, ``run.2.mcap``). Whe
 recording shows up again, the samples between its last recorded seq and the first new one are
 a gap, reported like a loss while running; a new run id is a restart, as above.
 
-Files are flushed every frame (``FLUSH_S``; MCAP by closing its chunk), so a killed logger
-loses at most the samples of about one frame besides those it never received; both count in
-the gap reported on resume.
+CSV files are flushed every frame (``FLUSH_S``), an MCAP every 0.1 s (``MCAP_FLUSH_S``, by
+closing its chunk), so a killed logger loses at most that much besides what it never received;
+both count in the gap reported on resume.
 
 Stops on Ctrl-C, SIGTERM or ``--duration`` (counted from when the subscription is up): closes
 the zenoh session, writes what is queued, closes the files (MCAP with its summary) and prints a
@@ -65,7 +65,10 @@ import orjson
 from server.telemetry import Frame, parse_frame
 from server.threads import exit_now, stop_on_signals
 
-FLUSH_S = 0.02  # files are flushed (an MCAP chunk closed) this often while samples arrive: one frame
+FLUSH_S = 0.02  # CSV files are flushed this often while samples arrive: every frame
+# An MCAP is flushed by closing its chunk: every frame would cost ~400 bytes of chunk index a
+# chunk in the writer's memory (75 MB an hour); every 0.1 s is 15 MB an hour.
+MCAP_FLUSH_S = 0.1
 MCAP_CHUNK_BYTES = 256 * 1024  # upper bound of a chunk between flushes
 RETRY_S = 0.5  # reconnect period while a --connect endpoint is not up (client mode)
 
@@ -719,7 +722,7 @@ class Logger:
 
     def maybe_flush(self, force: bool = False) -> None:
         now = time.monotonic()
-        if force or now - self._last_flush >= FLUSH_S:
+        if force or now - self._last_flush >= (MCAP_FLUSH_S if isinstance(self.sink, McapSink) else FLUSH_S):
             self.sink.flush()
             self._last_flush = now
 
