@@ -13,9 +13,10 @@ same stream: ``seq`` goes on without a break while ``t`` (the new twin's sim tim
   ``.<n>`` from a twin's second stream on) before the extension: ``run.csv``, ``run.b.csv``,
   ``run.a.2.csv``. Header ``seq,t [s],<channel> [<unit>],...`` as ``server.records``; floats
   written ``%.17g`` (exact), ``nan`` where a value was null. Events go to
-  ``<stem>.events.jsonl``, one JSON object a line, once the first event arrives.
-- MCAP: one file; a channel per (twin, rig, column set) on topic ``/maglev/<twin>/state`` with
-  a jsonschema schema, one JSON message per sample ``{"seq", "t", "run", <channel>: value}``;
+  ``<stem>.events.jsonl``, one JSON object a line, once the first event arrives;
+  ``<stem>.streams.jsonl`` names each file's twin, run, rig and columns (for ``--resume``).
+- MCAP: one file (one more per ``--resume``, see below); a channel per (twin, rig, column
+  set) on topic ``/maglev/<twin>/state`` with a jsonschema schema, one JSON message per sample ``{"seq", "t", "run", <channel>: value}``;
   ``log_time`` is the receive time, ``publish_time`` the sample's due wall time (``wall_t0``
   plus its sim-time offset in the frame). Events on ``/maglev/<twin>/events``.
 

@@ -565,6 +565,14 @@ def test_resume_reads_a_killed_mcap_to_its_last_complete_chunk(tmp_path: Path) -
     out.write_bytes(data)  # ends after a complete chunk
     assert scan_mcap([out]).runs == {("a", "r1"): (0, 99)}
 
+    part = McapSink(tmp_path / "run.1.mcap")  # a resumed logger's part, stopped properly
+    resumed = Logger(part, say=lambda _line: None, earlier=earlier)
+    resumed.on_state(parse_frame(orjson.loads(_state("a", "r1", 200, 20)), "maglev/a/state", time.time_ns()))
+    part.close()
+    assert [p.name for p in mcap_parts(out)] == ["run.mcap", "run.1.mcap"]
+    both = scan_mcap(mcap_parts(out))  # the next resume reads both parts, the finished one without a note
+    assert both.runs == {("a", "r1"): (0, 219)} and len(both.notes) == 1
+
 
 # ------------------------------------------------------------------------------- unit level
 def test_gap_tracker() -> None:
