@@ -898,17 +898,19 @@ def record(args: argparse.Namespace) -> int:
             except zenoh.ZError as error:
                 print(f"maglev-twin: error: zenoh: {error}", file=sys.stderr)
                 return 2
-            sink, logger = prepare()
+            # Keep references: the subscribers live as long as the session. Declared before the
+            # recording to resume is read: what arrives meanwhile waits in the inbox.
+            subscribers = [] if session is None else [
+                session.declare_subscriber(args.key, on_sample),
+                session.liveliness().declare_subscriber(args.key, on_liveliness, history=True),
+            ]
             if session is not None:
-                # Keep references: the subscribers live as long as the session.
-                subscribers = [
-                    session.declare_subscriber(args.key, on_sample),
-                    session.liveliness().declare_subscriber(args.key, on_liveliness, history=True),
-                ]
                 where = ", ".join(args.connect or ([args.listen] if args.listen else []))
                 if not where:
                     where = f"as in {args.zenoh_config}" if args.zenoh_config else "connected nowhere (give --connect EP or --listen EP)"
                 _say(f"{mode} {where}: recording {args.key} to {out} ({fmt}); Ctrl-C stops")
+            sink, logger = prepare()
+            if session is not None:
                 deadline = time.monotonic() + args.duration if args.duration is not None else None
                 logger.started = time.monotonic()
                 while not stop.is_set():
