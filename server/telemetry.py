@@ -13,13 +13,14 @@ import json
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
 import zenoh
 
-from server.runtime import Batch, Runtime
+if TYPE_CHECKING:  # annotations only: `log` and `dashboard` start without the twin's numerics
+    from server.runtime import Batch, Runtime
 
 log = logging.getLogger(__name__)
 

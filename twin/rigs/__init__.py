@@ -7,10 +7,13 @@ Rigs are imported when first made, so that commands which only need the names (`
 from __future__ import annotations
 
 import importlib
+from typing import TYPE_CHECKING
 
 from twin.commands import short_repr
 from twin.errors import ValidationError
-from twin.rig import Rig
+
+if TYPE_CHECKING:
+    from twin.rig import Rig
 
 RIGS: dict[str, str] = {"balls": "twin.rigs.balls:BallsRig", "lamstf": "twin.rigs.lamstf:LamstfRig", "angstrom": "twin.rigs.angstrom:AngstromRig"}
 DEFAULT_RIG = "balls"
