@@ -97,6 +97,15 @@ class ServiceProcess:
         except urllib.error.HTTPError as error:
             return error.code, _parse(error.read(), error.headers.get("content-type", ""))
 
+    def wait_ready(self, timeout: float = 60.0) -> ServiceProcess:
+        """Wait until the twin's kernels are compiled and its loop runs (``/health`` ``ready``)."""
+        deadline = time.time() + timeout
+        while not self.get("/health")["ready"]:
+            if time.time() > deadline:
+                raise RuntimeError(f"the twin was not ready within {timeout:g} s")
+            time.sleep(0.1)
+        return self
+
     def get(self, path: str) -> Any:
         status, body = self.request("GET", path)
         assert status == 200, (status, body)

@@ -6,7 +6,6 @@ leaves the twin as it was (its rig, mode, settings, pending params, run state)."
 from __future__ import annotations
 
 import re
-import time
 
 import pytest
 
@@ -31,9 +30,7 @@ CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance,
 @pytest.fixture(scope="module")
 def service():
     with ServiceProcess("--no-zenoh", twin_id="fuzz") as svc:
-        deadline = time.time() + 60
-        while not svc.get("/health")["ready"] and time.time() < deadline:
-            time.sleep(0.1)
+        svc.wait_ready()
         yield svc
 
 

@@ -4,7 +4,6 @@ request schema, and "Try it out" reaches the twin."""
 
 from __future__ import annotations
 
-import time
 from urllib.parse import urlsplit
 
 from tests.service import ServiceProcess
@@ -12,9 +11,7 @@ from tests.service import ServiceProcess
 
 def test_swagger_ui_works_offline_and_shows_the_catalog_driven_schemas(browser):
     with ServiceProcess("--no-zenoh", twin_id="docs") as svc:
-        deadline = time.time() + 60
-        while not svc.get("/health")["ready"] and time.time() < deadline:
-            time.sleep(0.1)
+        svc.wait_ready()
         page = browser.new_page()
         outside: list[str] = []
 

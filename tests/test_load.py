@@ -50,9 +50,7 @@ def dashboard_client(url: str, stop: threading.Event, received: list[int]) -> No
 @pytest.mark.parametrize("rig", ["balls", "lamstf", "angstrom"])
 def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time_and_loses_nothing(rig):
     with ServiceProcess("--rig", rig, twin_id=f"load-{rig}", dashboard=True) as svc:
-        deadline = time.time() + 60
-        while not svc.get("/health")["ready"] and time.time() < deadline:
-            time.sleep(0.1)
+        svc.wait_ready()
         gain, value, top = writable_gain(svc)
         values = [value, min(value * 1.001, top)]
         sessions = [zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint])) for _ in range(3)]

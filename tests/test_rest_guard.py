@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import http.client
 import json
-import time
 from typing import Any
 
 import pytest
@@ -41,9 +40,7 @@ JSON = {"Content-Type": "application/json"}
 @pytest.fixture(scope="module")
 def service():
     with ServiceProcess("--no-zenoh", twin_id="guard") as svc:
-        deadline = time.time() + 30
-        while not svc.get("/health")["ready"] and time.time() < deadline:
-            time.sleep(0.1)
+        svc.wait_ready()
         assert svc.request("PUT", "/twin/run", {"running": False})[0] == 200
         assert svc.request("PATCH", "/twin/params", {"sensor_noise": False})[0] == 200  # so that the PM sits still
         assert svc.request("POST", "/twin/reset")[0] == 200
