@@ -221,7 +221,7 @@ def bind_api_socket(host: str, port: int) -> socket.socket:
     """
     try:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
-        sock = socket.socket(family, socket.SOCK_STREAM)
+        sock = socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP)  # proto set: asyncio then sets TCP_NODELAY on each connection
     except OSError as error:
         raise ValidationError("--host", f"{host}: {error.strerror or error}") from None
     try:

@@ -427,3 +427,17 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     assert samples + missing == last - first + 1, stderr
     assert samples >= 8_000, stderr  # the frozen 6 s and the 3 s around them (at 1 kHz)
     assert (gaps == 0) == (missing == 0) and stderr.count("gap: ") == gaps
+
+
+def test_the_api_socket_is_tcp_so_that_each_connection_gets_tcp_nodelay():
+    # asyncio sets TCP_NODELAY only on sockets whose proto is IPPROTO_TCP; without it a keep-alive
+    # client waited ~40 ms per request (Nagle's algorithm against the delayed ACK; make bench).
+    import socket
+
+    from server.service import bind_api_socket
+
+    sock = bind_api_socket("127.0.0.1", free_port())
+    try:
+        assert sock.proto == socket.IPPROTO_TCP and sock.type == socket.SOCK_STREAM
+    finally:
+        sock.close()
