@@ -94,7 +94,7 @@ def git_state() -> str:
     try:
         head = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, text=True).strip()
         dirty = subprocess.check_output(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, text=True).split("\n")
-        changed = sorted(line[3:] for line in dirty if line.strip())
+        changed = sorted(line[3:] for line in dirty if line.strip() and not line[3:].startswith("tests/bench/REPORT."))  # not our own output
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + (f" with uncommitted changes in {', '.join(changed)}" if changed else "")
