@@ -26,6 +26,9 @@ from twin.schedule import Schedule, run_schedule
 
 MAX_EXPERIMENT_S = 120.0
 """Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB)."""
+VALIDATE_TIMEOUT_S = 60.0
+"""How long a submit waits for the validator process (it answers in ~0.3 s for 10,000 commands;
+the first call after start-up may wait for its imports)."""
 MAX_STORED_BYTES = 256 << 20
 """Results kept, as CSV bytes: the oldest finished ones go first beyond it (three 120 s Angstrom
 runs, or dozens of typical ones)."""
@@ -50,6 +53,16 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
         "csv": csv_text(block, sim.info.units).encode(), "metrics": metrics(block, sim.info.units, wall, sim.fault),
         "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
     }
+
+
+def _validate(schedule_data: dict[str, Any]) -> tuple[str, str, bool] | None:
+    """Validator-process body: None if the schedule is valid, else (field, message, is a
+    conflict). Validating 10,000 commands takes ~0.3 s of CPU: not on the service's threads."""
+    try:
+        Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+    except TwinError as error:
+        return error.field, error.message, isinstance(error, ConflictError)
+    return None
 
 
 def _worker_init() -> None:
@@ -121,19 +134,25 @@ class ExperimentManager:
         self.max_stored_bytes = max_stored_bytes
         self._workers = workers
         self._pool: ProcessPoolExecutor | None = None
+        self._validator: ProcessPoolExecutor | None = None  # its own process: never queued behind a run
         self._lock = threading.Lock()
         self._items: OrderedDict[str, Experiment] = OrderedDict()
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._pool is None:
-            self._pool = ProcessPoolExecutor(
-                self._workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
-            )
+            self._pool = _spawn_pool(self._workers)
         return self._pool
 
+    def _validator_pool(self) -> ProcessPoolExecutor:
+        if self._validator is None:
+            self._validator = _spawn_pool(1)
+        return self._validator
+
     def start(self) -> None:
-        """Start the worker process and load the rigs there now, without waiting for it."""
+        """Start the worker and validator processes and load the rigs there now, without
+        waiting for them."""
         self._executor().submit(_warm_up)
+        self._validator_pool().submit(_warm_up)
 
     def submit(self, schedule_data: dict[str, Any]) -> Experiment:
         """Validate (here, so errors come back at once) and queue an experiment.
@@ -147,7 +166,10 @@ class ExperimentManager:
         commands = schedule_data.get("commands")
         if isinstance(commands, list) and len(commands) > MAX_COMMANDS:
             raise ValidationError("commands", f"{len(commands):,} commands; at most {MAX_COMMANDS:,} in one experiment")
-        Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+        refusal = self._validator_pool().submit(_validate, schedule_data).result(timeout=VALIDATE_TIMEOUT_S)
+        if refusal is not None:
+            field, message, conflict = refusal
+            raise (ConflictError if conflict else ValidationError)(field, message)
         with self._lock:
             self._evict()
             if len(self._items) >= self.max_stored:
@@ -203,28 +225,38 @@ class ExperimentManager:
         return experiment
 
     def stop(self) -> None:
-        """Stop the worker at once: it is terminated, not asked (experiments live only in
-        memory; an idle worker took 0.2-0.5 s to see the pool's sentinel, of a Ctrl-C that must
-        end within a second). ``server.threads.exit_now`` then unlinks the pool's semaphores."""
-        if self._pool is None:
-            return
-        pool, self._pool = self._pool, None
-        processes = list(getattr(pool, "_processes", {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for process in processes:
-            process.terminate()
-        for process in processes:
-            process.join(0.3)
-            if process.is_alive():
-                process.kill()
-                process.join(0.2)
-        manager = getattr(pool, "_executor_manager_thread", None)
-        if manager is not None:
-            manager.join(0.5)
-        # Collect the pool now: its queues' semaphores are unlinked by their finalizers, which a
-        # fast exit (os._exit) would skip, leaving multiprocessing to warn about leaked ones.
-        del pool, processes, manager
-        gc.collect()
+        """Stop the worker and the validator at once: they are terminated, not asked
+        (experiments live only in memory; an idle worker took 0.2-0.5 s to see the pool's
+        sentinel, of a Ctrl-C that must end within a second). ``server.threads.exit_now`` then
+        unlinks the pools' semaphores."""
+        pools = [p for p in (self._pool, self._validator) if p is not None]
+        self._pool = self._validator = None
+        for pool in pools:
+            _stop_pool(pool)
+
+
+def _spawn_pool(workers: int) -> ProcessPoolExecutor:
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+
+
+def _stop_pool(pool: ProcessPoolExecutor) -> None:
+    """Terminate ``pool``'s processes and collect it (see ``ExperimentManager.stop``)."""
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(0.3)
+        if process.is_alive():
+            process.kill()
+            process.join(0.2)
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(0.5)
+    # Collect the pool now: its queues' semaphores are unlinked by their finalizers, which a
+    # fast exit (os._exit) would skip, leaving multiprocessing to warn about leaked ones.
+    del pool, processes, manager
+    gc.collect()
 
 
 __all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S", "MAX_COMMANDS"]
