@@ -19,7 +19,7 @@ import zenoh
 from server.telemetry import zenoh_config
 from tests.service import ServiceProcess
 
-LOAD_S = 10.0
+LOAD_S = 30.0
 CLIENTS = 50
 
 
