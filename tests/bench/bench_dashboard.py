@@ -14,30 +14,14 @@ import inspect
 import os
 import sys
 import time
-from collections import defaultdict
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from tests.conftest import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
-from tests.service import ServiceProcess  # noqa: E402
+from tests.service import ServiceProcess, thread_cpu  # noqa: E402
 from tests.test_dashboard import open_dashboard  # noqa: E402
 from web.dashboard import Dashboard  # noqa: E402
 
 WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 20.0))
-TICK = os.sysconf("SC_CLK_TCK")
-
-
-def thread_cpu(pid: int) -> dict[str, float]:
-    """CPU seconds per thread name."""
-    out: dict[str, float] = defaultdict(float)
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/comm") as comm, open(f"/proc/{pid}/task/{tid}/stat") as stat:
-                name = comm.read().strip()
-                fields = stat.read().rsplit(")", 1)[1].split()
-            out[name] += (int(fields[11]) + int(fields[12])) / TICK
-        except OSError:
-            pass
-    return out
 
 
 PLOT_HZ = inspect.signature(Dashboard).parameters["plot_hz"].default

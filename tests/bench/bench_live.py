@@ -55,7 +55,7 @@ from collections import defaultdict
 import numpy as np
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
-from tests.service import ServiceProcess  # noqa: E402
+from tests.service import ServiceProcess, thread_cpu  # noqa: E402
 
 RIGS = ("balls", "lamstf", "angstrom")
 SETTLE_S = 2.0
@@ -86,20 +86,6 @@ finally:
     session.close()
 print(json.dumps(rows))
 """
-
-
-def thread_cpu(pid: int) -> dict[str, float]:
-    """CPU seconds per thread name of process ``pid``."""
-    out: dict[str, float] = defaultdict(float)
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        try:
-            with open(f"/proc/{pid}/task/{tid}/comm") as comm, open(f"/proc/{pid}/task/{tid}/stat") as stat:
-                name = comm.read().strip()
-                fields = stat.read().rsplit(")", 1)[1].split()
-            out[name] += (int(fields[11]) + int(fields[12])) / TICK
-        except OSError:
-            pass
-    return out
 
 
 def process_cpu(pid: int) -> float:
