@@ -56,7 +56,7 @@ import re
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, NoReturn
@@ -270,21 +270,30 @@ def recording_files(out: Path, fmt: str) -> list[Path]:
     return files
 
 
+def _tails(handle: Any, size: int) -> Iterator[tuple[int, bytes]]:
+    """Ever longer tails of a file of ``size`` bytes: (offset, bytes) from 4 kB on, by 4x, until
+    the whole file (a last line is found without reading a long recording)."""
+    block = 4096
+    while True:
+        start = max(0, size - block)
+        handle.seek(start)
+        yield start, handle.read(size - start)
+        if start == 0:
+            return
+        block *= 4
+
+
 def _cut_torn_line(path: Path) -> int:
     """Cut the bytes after the last newline (a line a killed writer left half written); return
     how many were cut."""
     size = path.stat().st_size
     with open(path, "r+b") as handle:
-        block = 4096
-        while True:
-            start = max(0, size - block)
-            handle.seek(start)
-            tail = handle.read(size - start)
+        keep = 0  # no newline at all
+        for start, tail in _tails(handle, size):
             newline = tail.rfind(b"\n")
-            if newline >= 0 or start == 0:
-                keep = start + newline + 1  # 0 when there is no newline at all
+            if newline >= 0:
+                keep = start + newline + 1
                 break
-            block *= 4
         if keep < size:
             handle.truncate(keep)
     return size - keep
@@ -293,19 +302,14 @@ def _cut_torn_line(path: Path) -> int:
 def _last_line(path: Path) -> bytes:
     """The last line of a file that ends with a newline (after ``_cut_torn_line``)."""
     size = path.stat().st_size
+    body = b""
     with open(path, "rb") as handle:
-        block = 4096
-        while True:
-            start = max(0, size - block)
-            handle.seek(start)
-            tail = handle.read(size - start)
+        for _, tail in _tails(handle, size):
             body = tail[:-1] if tail.endswith(b"\n") else tail
             newline = body.rfind(b"\n")
             if newline >= 0:
                 return body[newline + 1:]
-            if start == 0:
-                return body
-            block *= 4
+    return body
 
 
 def _read_index(index: Path, repair: bool) -> list[dict[str, Any]]:
