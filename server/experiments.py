@@ -33,8 +33,8 @@ MAX_STORED_BYTES = 256 << 20
 """Results kept, as CSV bytes: the oldest finished ones go first beyond it (three 120 s Angstrom
 runs, or dozens of typical ones)."""
 MAX_COMMANDS = 10_000
-"""Most commands in one experiment's schedule: validating them takes ~0.1 s on the request's
-thread (250k took 7 s and slowed the live loop); a longer study is a sweep or several runs."""
+"""Most commands in one experiment's schedule: validating them takes ~0.3 s in the validator
+process (250k took 7 s); a longer study is a sweep or several runs."""
 
 
 def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
