@@ -8,7 +8,7 @@ required. A rejected command changes nothing.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, FastAPI, Request
@@ -91,6 +91,27 @@ class TwinStatus(_Open):
     faults: list[str]
     alarms: list[str]
     lag_p99_s: float = Field(description="99th percentile of the loop's lag behind the wall clock, s")
+
+
+class NetworkTwin(_Open):
+    twin_id: str
+    answered: bool = Field(description="false: its liveliness token is seen but its announcement did not come in time")
+    rig: str | None = None
+    mode: str | None = None
+    sim_time_s: float | None = Field(None, description="simulated time, s")
+    realtime_factor: float | None = None
+    running: bool | None = None
+    fault: str | None = None
+    api_url: str | None = Field(None, description="base URL of its REST API (…/api)")
+    dashboard_url: str | None = Field(None, description="its dashboard; null without one")
+    token_required: bool | None = Field(None, description="its writes and dashboard need its bearer token (never announced)")
+    duplicate: bool | None = Field(None, description="true: another twin runs under the same id")
+
+
+class Network(_Open):
+    twin_id: str = Field(description="this twin's id")
+    zenoh: str = Field(description="connected, connecting (a client whose router is not up yet) or off (--no-zenoh)")
+    twins: list[NetworkTwin] = Field(description="every twin reachable over zenoh, this one included, by twin id")
 
 
 class TwinState(_Open):
@@ -197,7 +218,8 @@ def _error(status: int, field: str, message: str) -> JSONResponse:
 
 
 def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str | None = None, lifespan: Any = None,
-               sweeps: SweepManager | None = None, host: str = "127.0.0.1", allowed_origins: Sequence[str] = ()) -> FastAPI:
+               sweeps: SweepManager | None = None, host: str = "127.0.0.1", allowed_origins: Sequence[str] = (),
+               network: Callable[[], dict[str, Any]] | None = None) -> FastAPI:
     """The FastAPI app over a runtime and an experiment manager.
 
     Args:
@@ -208,6 +230,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         lifespan: the service's lifespan (owns everything long-lived).
         host: the address the API is bound to (the Host headers it answers, ``server.origins``).
         allowed_origins: web origins besides its own allowed to write (``--dashboard-origin``).
+        network: answers ``GET /network`` (``Service.network``); none: 409.
     """
     sweeps = sweeps or SweepManager()
     app = FastAPIOffline(
@@ -253,6 +276,15 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     @api.get("/rigs", response_model=list[RigCatalog])
     def rigs() -> list[dict[str, Any]]:
         return [make_rig(name).info.as_dict() for name in RIGS]
+
+    @api.get("/network", response_model=Network, responses={409: {"model": ErrorBody, "description": "no zenoh network here"}})
+    def get_network() -> Any:
+        """The twins reachable on this twin's zenoh network, with their rig, sim time, real-time
+        factor and URLs (``server.network``; about a millisecond, at most 1 s when a twin does
+        not answer)."""
+        if network is None:
+            return _error(409, "network", "this twin has no zenoh network (an embedded app)")
+        return network()
 
     @api.get("/twin", response_model=TwinStatus)
     def twin() -> dict[str, Any]:

@@ -1,4 +1,5 @@
-"""The ``maglev-twin`` command line: simulate, analyze (serve, log and dashboard join later)."""
+"""The ``maglev-twin`` command line. The long-running commands (serve, dashboard, log, router,
+ls) also read each flag from an environment variable, ``MAGLEV_TWIN_<FLAG>`` (``server.envflags``)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from server.envflags import apply_environment, mirror_flags
 from server.logger import add_log_parser
 from twin.errors import TwinError, ValidationError
 from twin.rigs import DEFAULT_RIG, RIGS
@@ -206,9 +208,9 @@ def cmd_serve(args: argparse.Namespace) -> int:
         ServiceSettings(
             rig=args.rig, host=args.host, api_port=args.api_port, viser_port=args.viser_port,
             twin_id=args.twin_id, zenoh_listen=args.zenoh_listen or [], zenoh_connect=args.zenoh_connect or [],
-            zenoh_config_file=args.zenoh_config, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
+            zenoh_config_file=args.zenoh_config, zenoh_mode=args.zenoh_mode, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
             speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
-            dashboard_origins=args.dashboard_origin or [],
+            dashboard_origins=args.dashboard_origin or [], api_url=args.api_url, dashboard_url=args.dashboard_url,
         )
     )
 
@@ -241,6 +243,18 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     exit_now(0)  # all closed: skip the native runtimes' slow teardown, as serve does
 
 
+def cmd_router(args: argparse.Namespace) -> int:
+    from server.network import cmd_router
+
+    return cmd_router(args)
+
+
+def cmd_ls(args: argparse.Namespace) -> int:
+    from server.network import cmd_ls
+
+    return cmd_ls(args)
+
+
 DASHBOARD_ORIGIN_HELP = "another browser origin allowed to open the dashboard's websocket, e.g. https://proxy.example (repeatable)"
 
 
@@ -265,6 +279,7 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--twin-id", default="twin", help="zenoh key segment: maglev/<twin-id>/...")
     serve.add_argument("--zenoh-listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/127.0.0.1:7447)")
     serve.add_argument("--zenoh-connect", action="append", metavar="EP", help="router/peer endpoint to join")
+    serve.add_argument("--zenoh-mode", choices=("peer", "client"), help="zenoh session mode (default: client when it only connects, else peer)")
     serve.add_argument("--zenoh-config", metavar="FILE", help="full zenoh JSON5 config (auth, TLS)")
     serve.add_argument("--no-zenoh", action="store_true", help="do not publish over zenoh")
     serve.add_argument("--no-dashboard", action="store_true", help="do not start the viser dashboard")
@@ -272,8 +287,12 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
     serve.add_argument("--speed", type=float, default=1.0, help="speed factor 0.1..100")
     serve.add_argument("--seed", type=int, default=0)
-    serve.add_argument("--token", help="bearer token for write endpoints (or $MAGLEV_TWIN_TOKEN)")
+    serve.add_argument("--token", help="bearer token for write endpoints")
+    serve.add_argument("--api-url", metavar="URL", help="the API's URL announced on the network (default http://<host>:<api-port>/api; "
+                                                        "set it behind NAT, a container or a proxy)")
+    serve.add_argument("--dashboard-url", metavar="URL", help="the dashboard's URL announced on the network (likewise)")
     serve.set_defaults(func=cmd_serve)
+    mirror_flags(serve)
 
     dashboard = sub.add_parser("dashboard", help="the browser dashboard for a twin running elsewhere")
     dashboard.add_argument("--connect", action="append", required=True, metavar="EP", help="the twin's zenoh endpoint (or a router)")
@@ -283,6 +302,7 @@ def build_parser() -> argparse.ArgumentParser:
     dashboard.add_argument("--token", help="bearer token for the twin's write endpoints (or $MAGLEV_TWIN_TOKEN); the dashboard then needs it too")
     dashboard.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
     dashboard.set_defaults(func=cmd_dashboard)
+    mirror_flags(dashboard)
 
     simulate = sub.add_parser("simulate", help="batch run, faster than real time, to CSV")
     simulate.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")
@@ -324,13 +344,28 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--quick", action="store_true", help="short runs, for CI")
     reproduce.set_defaults(func=cmd_reproduce)
 
-    add_log_parser(sub)
+    mirror_flags(add_log_parser(sub))
+
+    router = sub.add_parser("router", help="a zenoh router in this process, joining twins, loggers and dashboards across machines")
+    router.add_argument("--listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
+    router.add_argument("--config", metavar="FILE", help="zenoh JSON5 router config: user/password, access control, TLS (docker/zenoh/)")
+    router.set_defaults(func=cmd_router)
+    mirror_flags(router)
+
+    ls = sub.add_parser("ls", help="the twins on the zenoh network: rig, sim time, real-time factor, URLs")
+    ls.add_argument("--connect", action="append", metavar="EP", help="a router or twin of the network (default tcp/127.0.0.1:7447; repeatable)")
+    ls.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 client config (user/password, TLS)")
+    ls.add_argument("--timeout", type=float, default=1.0, metavar="S", help="wait at most S seconds for answers (default 1)")
+    ls.add_argument("--json", action="store_true", help="machine-readable output")
+    ls.set_defaults(func=cmd_ls)
+    mirror_flags(ls)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    apply_environment(args, sys.argv[1:] if argv is None else argv, os.environ)
     try:
         return int(args.func(args) or 0)
     except TwinError as error:

@@ -71,7 +71,6 @@ FLUSH_S = 0.02  # CSV files are flushed this often while samples arrive: every f
 # chunk in the writer's memory (75 MB an hour); every 0.1 s is 15 MB an hour.
 MCAP_FLUSH_S = 0.1
 MCAP_CHUNK_BYTES = 256 * 1024  # upper bound of a chunk between flushes
-RETRY_S = 0.5  # reconnect period while a --connect endpoint is not up (client mode)
 
 
 def _say(message: str) -> None:
@@ -766,37 +765,13 @@ class Logger:
 
 # ------------------------------------------------------------------------------------ zenoh
 def _mode_and_config(args: argparse.Namespace) -> Any:
-    from server.telemetry import zenoh_config
+    from server.telemetry import config_mode, zenoh_config
 
     connect = list(args.connect or [])
     listen = [args.listen] if args.listen else []
-    mode = args.mode
-    if mode is None and connect:
-        mode = "client"
-    if mode is None and args.zenoh_config:
-        import zenoh
-
-        mode = json.loads(zenoh.Config.from_file(args.zenoh_config).get_json("mode") or '"peer"')
-    mode = mode or "peer"
-    return mode, zenoh_config(mode=mode, listen=listen, connect=connect, config_file=args.zenoh_config)
-
-
-def _open_session(config: Any, mode: str, stop: threading.Event, endpoints: Sequence[str]) -> Any:
-    """``zenoh.open``; a client whose endpoint is not up yet retries until it is or ``stop``."""
-    import zenoh
-
-    waiting = False
-    while True:
-        try:
-            return zenoh.open(config)
-        except zenoh.ZError as error:
-            if mode != "client" or "Unable to connect" not in str(error):
-                raise
-            if not waiting:
-                _say(f"waiting for {', '.join(endpoints) or 'a router'} ...")
-                waiting = True
-            if stop.wait(RETRY_S):
-                return None
+    # client with --connect; else the config file's mode, else peer
+    config = zenoh_config(mode=args.mode or ("client" if connect else None), listen=listen, connect=connect, config_file=args.zenoh_config)
+    return config_mode(config), config
 
 
 def run_log(args: argparse.Namespace) -> NoReturn:
@@ -812,6 +787,8 @@ def run_log(args: argparse.Namespace) -> NoReturn:
 def record(args: argparse.Namespace) -> int:
     """Log until Ctrl-C, SIGTERM or ``args.duration``; return the exit code (see the module docstring)."""
     import zenoh
+
+    from server.telemetry import open_session
 
     out = Path(args.out)
     fmt = args.format or ("mcap" if out.suffix.lower() == ".mcap" else "csv")
@@ -898,7 +875,7 @@ def record(args: argparse.Namespace) -> int:
     try:
         with stop_on_signals(stop):
             try:
-                session = _open_session(config, mode, stop, list(args.connect or []))
+                session = open_session(config, stop, lambda _error: _say(f"waiting for {', '.join(args.connect or []) or 'a router'} ..."))
             except zenoh.ZError as error:
                 print(f"maglev-twin: error: zenoh: {error}", file=sys.stderr)
                 return 2

@@ -13,6 +13,7 @@ import re
 import secrets
 import socket
 import sys
+import threading
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -21,8 +22,9 @@ from fastapi import FastAPI
 
 from server.api import create_app
 from server.experiments import ExperimentManager
+from server.network import announcement, discover
 from server.runtime import Runtime
-from server.telemetry import ZenohTelemetry, zenoh_config
+from server.telemetry import ZenohTelemetry, config_mode, open_session, unreachable, zenoh_config
 from server.threads import exit_now
 from twin.errors import ValidationError
 
@@ -45,6 +47,7 @@ class ServiceSettings:
     zenoh_listen: list[str] = field(default_factory=list)
     zenoh_connect: list[str] = field(default_factory=list)
     zenoh_config_file: str | None = None
+    zenoh_mode: str | None = None  # peer or client; None: client when it only connects, else the file's or peer
     zenoh: bool = True
     dashboard: bool = True
     speed: float = 1.0
@@ -53,6 +56,19 @@ class ServiceSettings:
     token: str | None = None
     dashboard_host: str | None = None
     dashboard_origins: list[str] = field(default_factory=list)
+    api_url: str | None = None  # announced on the network instead of http://<host>:<api-port>/api
+    dashboard_url: str | None = None  # likewise for the dashboard
+
+    @property
+    def effective_zenoh_mode(self) -> str | None:
+        """``--zenoh-mode``; else client when the twin joins routers without listening itself
+        (a star around routers: no peer-to-peer links, nothing to gossip); else the config
+        file's mode (None), else peer."""
+        if self.zenoh_mode:
+            return self.zenoh_mode
+        if self.zenoh_connect and not self.zenoh_listen:
+            return "client"
+        return None if self.zenoh_config_file else "peer"
 
     def validate(self) -> None:
         """Refuse, naming the flag, what would fail later or do harm: a port outside 1..65535, a
@@ -68,6 +84,13 @@ class ServiceSettings:
         if not TWIN_ID.fullmatch(self.twin_id):
             raise ValidationError("--twin-id", f"{self.twin_id!r} is not one key segment: use letters, digits, '_', '-' or '.' "
                                                "(no '/', '*', '$', '?', '#'), at most 64 characters, starting with a letter or digit")
+        if self.zenoh_mode == "client" and self.zenoh_listen:
+            raise ValidationError("--zenoh-listen", "a zenoh client does not listen: give --zenoh-mode peer, or connect only")
+        if self.effective_zenoh_mode == "client" and not self.zenoh_connect and not self.zenoh_config_file:
+            raise ValidationError("--zenoh-connect", "a zenoh client needs a router to connect to (--zenoh-connect tcp/HOST:7447)")
+        for flag, url in (("--api-url", self.api_url), ("--dashboard-url", self.dashboard_url)):
+            if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
+                raise ValidationError(flag, f"{url!r} is not an http(s) URL")
 
     @property
     def effective_dashboard_host(self) -> str:
@@ -112,8 +135,10 @@ class Service:
         self.experiments = ExperimentManager()
         self.telemetry: ZenohTelemetry | None = None
         self.dashboard: Any = None
+        self._stopping = threading.Event()
+        self._connector: threading.Thread | None = None
         self.app: FastAPI = create_app(self.runtime, self.experiments, token=self.token, host=settings.host,
-                                       allowed_origins=settings.dashboard_origins)
+                                       allowed_origins=settings.dashboard_origins, network=self.network)
 
     @property
     def zenoh_listen(self) -> list[str]:
@@ -121,6 +146,33 @@ class Service:
         routers or brings its own config."""
         s = self.settings
         return s.zenoh_listen or ([] if s.zenoh_connect or s.zenoh_config_file else [DEFAULT_ZENOH_LISTEN])
+
+    @property
+    def zenoh_state(self) -> str:
+        """``off`` (--no-zenoh), ``connecting`` (a client whose router is not up yet) or ``connected``."""
+        if self.telemetry is not None:
+            return "connected"
+        return "connecting" if self._connector is not None and self._connector.is_alive() else "off"
+
+    def announcement(self) -> dict[str, Any]:
+        """What this twin announces on ``maglev/<twin-id>/info`` (``server.network``)."""
+        s = self.settings
+        api = s.api_url or f"http://{advertised_host(s.host)}:{s.api_port}/api"
+        dashboard = None
+        if self.dashboard is not None:
+            dashboard = s.dashboard_url or f"http://{advertised_host(s.effective_dashboard_host)}:{self.dashboard.port}/"
+        urls = {"api_url": api, "dashboard_url": dashboard, "token_required": bool(self.token), "hostname": socket.gethostname(),
+                "pid": os.getpid(), "zenoh": self.zenoh_state}
+        return announcement(self.runtime.status(), urls)
+
+    def network(self) -> dict[str, Any]:
+        """``GET /api/network``: the twins this one's zenoh session reaches (itself included)."""
+        telemetry = self.telemetry
+        if telemetry is None:
+            twins = [{**self.announcement(), "answered": True}]
+        else:
+            twins = discover(telemetry.session)
+        return {"twin_id": self.settings.twin_id, "zenoh": self.zenoh_state, "twins": twins}
 
     def start(self) -> None:
         """Start zenoh, the dashboard, the experiment worker and the live loop.
@@ -130,7 +182,7 @@ class Service:
         """
         s = self.settings
         if s.zenoh:
-            self.telemetry = self.open_telemetry(self._zenoh_config())
+            self.open_telemetry(self._zenoh_config())
         if s.dashboard:
             from web.dashboard import Dashboard
 
@@ -157,18 +209,45 @@ class Service:
                     zenoh_config(**{"listen" if flag == "--zenoh-listen" else "connect": [endpoint]})
                 except zenoh.ZError as error:
                     raise ValidationError(flag, f"{endpoint}: {zenoh_message(error)}") from None
-        return zenoh_config(listen=self.zenoh_listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
+        return zenoh_config(mode=s.effective_zenoh_mode, listen=self.zenoh_listen, connect=s.zenoh_connect, config_file=s.zenoh_config_file)
 
-    def open_telemetry(self, config: Any) -> ZenohTelemetry:
+    def open_telemetry(self, config: Any) -> None:
+        """Open zenoh and start publishing; a client whose router is not up yet keeps trying
+        in the background (the twin runs meanwhile; ``zenoh_state`` says so).
+
+        Raises:
+            ValidationError: zenoh refused the config (a port in use, a bad address).
+        """
         import zenoh
 
         try:
-            return ZenohTelemetry(self.runtime, config)
+            session = zenoh.open(config)
         except zenoh.ZError as error:
+            if unreachable(error) and config_mode(config) == "client":
+                self._connector = threading.Thread(target=self._connect_later, args=(config,), name="maglev-zenoh-connect", daemon=True)
+                self._connector.start()
+                return
             field = "--zenoh-listen" if self.zenoh_listen else ("--zenoh-connect" if self.settings.zenoh_connect else "--zenoh-config")
             raise ValidationError(field, f"zenoh could not open: {zenoh_message(error)}") from None
+        self.telemetry = ZenohTelemetry(self.runtime, session, describe=self.announcement)
+
+    def _connect_later(self, config: Any) -> None:
+        import zenoh
+
+        try:
+            session = open_session(config, self._stopping)
+        except zenoh.ZError as error:
+            log.error("zenoh could not open: %s", zenoh_message(error))
+            return
+        if session is None:  # stopped first
+            return
+        self.telemetry = ZenohTelemetry(self.runtime, session, describe=self.announcement)
+        print(f"maglev-twin: zenoh connected to {', '.join(self.settings.zenoh_connect)}: publishing", file=sys.stderr, flush=True)
 
     def stop(self) -> None:
+        self._stopping.set()
+        if self._connector is not None:
+            self._connector.join(timeout=2)
         if self.dashboard is not None:
             self.dashboard.close()
             self.dashboard = None
@@ -195,14 +274,24 @@ class Service:
             if not s.loopback_only and not s.dashboard_host:
                 lines.append("              (loopback only; --dashboard-host exposes it, behind the same token)")
         lines.append(f"  REST API    http://{host}:{s.api_port}/api   (docs http://{host}:{s.api_port}/docs)")
-        if self.telemetry is not None:
+        if s.zenoh:
             where = self.zenoh_listen or s.zenoh_connect or [f"as configured in {s.zenoh_config_file}"]
-            lines.append(f"  zenoh       {', '.join(where)}   keys maglev/{s.twin_id}/state|events|snapshot")
+            mode = f"{s.effective_zenoh_mode} " if s.effective_zenoh_mode else ""
+            waiting = "   (no router yet: publishing once it is up)" if self.zenoh_state == "connecting" else ""
+            lines.append(f"  zenoh       {mode}{', '.join(where)}   keys maglev/{s.twin_id}/state|events|snapshot|info{waiting}")
         if self.token:
             lines.append(f"  write endpoints need 'Authorization: Bearer {self.token}'")
         lines.append("  Ctrl-C stops")
         return "\n".join(lines)
 
+
+
+def advertised_host(host: str) -> str:
+    """The host name a URL to this machine is announced with: a wildcard bind announces the
+    machine's name (``--api-url`` overrides it where that is not what others reach)."""
+    if host in ("0.0.0.0", "::", ""):
+        return socket.getfqdn()
+    return f"[{host}]" if ":" in host else host
 
 
 def zenoh_message(error: Exception) -> str:

@@ -3,7 +3,8 @@
 Keys under ``maglev/<twin-id>/``: ``state`` (one JSON message per frame, column-wise, ``seq``
 numbering samples without gaps), ``events`` (applied commands, faults, rig switches, run
 changes), ``snapshot`` (a queryable answering with the latest full state) and the liveliness
-token ``maglev/<twin-id>`` while the twin runs. Publishers use congestion control DROP: a slow
+token ``maglev/<twin-id>`` while the twin runs; ``info`` (a queryable answering with the twin's
+announcement: rig, sim time, URLs; ``server.network``). Publishers use congestion control DROP: a slow
 or dead subscriber never stalls the twin.
 """
 
@@ -49,6 +50,13 @@ def twin_from_key(key: str) -> str:
     return parts[1] if len(parts) > 1 else ""
 
 
+RECONNECT = {"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}
+"""How often a client retries a router it lost (zenoh's default backs off to 4 s): a restarted
+router has its twins, loggers and dashboards back within about a second."""
+RETRY_S = 0.5
+"""Period of ``open_session``'s attempts while a client's router is not up yet."""
+
+
 def zenoh_config(
     *,
     mode: str | None = None,
@@ -78,7 +86,44 @@ def zenoh_config(
         config.insert_json5("listen/endpoints", json.dumps(list(listen)))
     if connect or not config_file:
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if config.get_json("connect/retry") == "null":  # unless the file sets its own
+        config.insert_json5("connect/retry", json.dumps(RECONNECT))
     return config
+
+
+def config_mode(config: zenoh.Config) -> str:
+    """The session mode a config opens (``peer`` when it does not say)."""
+    return json.loads(config.get_json("mode")) or "peer"
+
+
+def unreachable(error: Exception) -> bool:
+    """A client's ``zenoh.open`` failed only because no router (or peer) answered yet."""
+    return "Unable to connect" in str(error)
+
+
+def open_session(config: zenoh.Config, stop: Any, on_waiting: Any = None) -> zenoh.Session | None:
+    """``zenoh.open``; a client whose router is not up yet retries every ``RETRY_S`` until it is
+    (``None`` if ``stop``, a ``threading.Event``, is set first).
+
+    Args:
+        on_waiting: called once, with the error, when the first attempt finds no router.
+
+    Raises:
+        zenoh.ZError: any other failure (a bad endpoint, a port in use, refused credentials
+            look like "Unable to connect" and are retried).
+    """
+    waiting = False
+    while True:
+        try:
+            return zenoh.open(config)
+        except zenoh.ZError as error:
+            if config_mode(config) != "client" or not unreachable(error):
+                raise
+            if not waiting and on_waiting is not None:
+                on_waiting(error)
+            waiting = True
+            if stop.wait(RETRY_S):
+                return None
 
 
 # ---------------------------------------------------------------------------------------- codec
@@ -165,24 +210,29 @@ def encode(data: Any) -> bytes:
 
 
 class ZenohTelemetry:
-    """Publishes a runtime over zenoh: a runtime listener plus a queryable and a token.
+    """Publishes a runtime over zenoh: a runtime listener plus queryables and a token.
 
     Args:
         runtime: the live twin.
-        config: the session config (``zenoh_config``).
+        session: an open session (``zenoh_config``, ``open_session``); closed by ``close``.
+        describe: the twin's announcement for ``maglev/<twin-id>/info`` (``server.network``);
+            none: the twin is not announced.
     """
 
-    def __init__(self, runtime: Runtime, config: zenoh.Config) -> None:
+    def __init__(self, runtime: Runtime, session: zenoh.Session, describe: Any = None) -> None:
+        from server.network import Announcer
+
         self.runtime = runtime
         twin = runtime.twin_id
-        self.session = zenoh.open(config)
+        self.session = session
         json_encoding = zenoh.Encoding.APPLICATION_JSON
         drop = zenoh.CongestionControl.DROP
         # Keep every declared entity referenced: undeclared on garbage collection otherwise.
         self._state = self.session.declare_publisher(state_key(twin), encoding=json_encoding, congestion_control=drop)
         self._events = self.session.declare_publisher(events_key(twin), encoding=json_encoding, congestion_control=drop)
         self._snapshot = self.session.declare_queryable(snapshot_key(twin), self._answer_snapshot)
-        self._token = self.session.liveliness().declare_token(liveliness_key(twin))
+        self._announcer = Announcer(self.session, twin, describe) if describe is not None else None
+        self._token = self.session.liveliness().declare_token(liveliness_key(twin))  # last: announced once it answers
         self.published = 0
         runtime.add_listener(self)
 
@@ -204,6 +254,8 @@ class ZenohTelemetry:
     def close(self) -> None:
         """Stop publishing, drop the token (subscribers see it vanish) and close the session."""
         self.runtime.remove_listener(self)
+        if self._announcer is not None:
+            self._announcer.close()
         for entity in (self._token, self._snapshot, self._state, self._events):
             try:
                 entity.undeclare()
