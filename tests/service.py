@@ -11,7 +11,10 @@ import sys
 import time
 import urllib.error
 import urllib.request
-from typing import Any
+from pathlib import Path
+from typing import Any, Self
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 def thread_cpu(pid: int) -> dict[str, float]:
@@ -51,15 +54,18 @@ class ServiceProcess:
         viser_url: the dashboard URL.
     """
 
-    def __init__(self, *args: str, twin_id: str = "test", dashboard: bool = False, env: dict[str, str] | None = None) -> None:
+    def __init__(self, *args: str, twin_id: str = "test", dashboard: bool = False, env: dict[str, str] | None = None,
+                 connect: str | None = None) -> None:
         self.twin_id = twin_id
         self.api_port, self.viser_port, self.zenoh_port = free_port(), free_port(), free_port()
         self.api = f"http://127.0.0.1:{self.api_port}/api"
         self.viser_url = f"http://127.0.0.1:{self.viser_port}/"
-        self.zenoh_endpoint = f"tcp/127.0.0.1:{self.zenoh_port}"
+        self.zenoh_endpoint = connect or f"tcp/127.0.0.1:{self.zenoh_port}"
+        # connect: a zenoh client of that router (or peer), as a twin of a network is started
+        zenoh_flags = ["--zenoh-connect", connect] if connect else ["--zenoh-listen", self.zenoh_endpoint]
         self.args = [
             sys.executable, "-m", "server", "serve", "--api-port", str(self.api_port),
-            "--viser-port", str(self.viser_port), "--zenoh-listen", self.zenoh_endpoint, "--twin-id", twin_id, *args,
+            "--viser-port", str(self.viser_port), *zenoh_flags, "--twin-id", twin_id, *args,
         ]
         if not dashboard:
             self.args.append("--no-dashboard")
@@ -126,6 +132,63 @@ class ServiceProcess:
         status, body = self.request("GET", path)
         assert status == 200, (status, body)
         return body
+
+
+class CliProcess:
+    """``python -m server <command> ...`` (``log``, ``router``, ...) with its stderr in a file
+    (so it can never block on a pipe)."""
+
+    command = ""
+
+    def __init__(self, tmp_path: Path, *args: str, name: str | None = None) -> None:
+        self.args = [sys.executable, "-m", "server", self.command, *args]
+        self.err_path = tmp_path / f"{name or self.command}.stderr"
+        self.process: subprocess.Popen | None = None
+
+    def __enter__(self) -> Self:
+        with open(self.err_path, "w") as err:
+            self.process = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.process is not None and self.process.poll() is None:
+            self.process.kill()
+            self.process.wait()
+
+    @property
+    def stderr(self) -> str:
+        return self.err_path.read_text()
+
+    def wait_for(self, text: str, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while text not in self.stderr:
+            assert self.process is not None
+            if self.process.poll() is not None and text not in self.stderr:
+                raise AssertionError(f"{self.command} exited ({self.process.returncode}) before {text!r}:\n{self.stderr}")
+            if time.monotonic() > deadline:
+                raise AssertionError(f"{self.command} did not print {text!r} within {timeout} s:\n{self.stderr}")
+            time.sleep(0.05)
+
+    def stop(self, timeout: float = 10.0) -> tuple[int, float]:
+        """Ctrl-C; (exit code, seconds until it exited)."""
+        assert self.process is not None
+        started = time.perf_counter()
+        self.process.send_signal(signal.SIGINT)
+        try:
+            code = self.process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.process.wait()
+            raise AssertionError(f"{self.command} did not exit within {timeout} s of Ctrl-C:\n{self.stderr}") from None
+        return code, time.perf_counter() - started
+
+
+class LoggerProcess(CliProcess):
+    command = "log"
+
+
+class RouterProcess(CliProcess):
+    command = "router"
 
 
 def _parse(data: bytes, content_type: str) -> Any:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import signal
 import struct
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,57 +24,11 @@ from server.cli import build_parser
 from server.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, record, scan_csv, scan_mcap
 from server.records import csv_header
 from server.telemetry import parse_frame, zenoh_config
-from tests.service import ServiceProcess, free_port
+from tests.service import LoggerProcess, ServiceProcess, free_port
 from twin import Simulator, make_rig
 
 REPO = Path(__file__).resolve().parents[1]
 RECORD_S = 10.0
-
-
-class LoggerProcess:
-    """``python -m server log ...`` with its stderr in a file (so it can never block on a pipe)."""
-
-    def __init__(self, tmp_path: Path, *args: str, name: str = "log") -> None:
-        self.args = [sys.executable, "-m", "server", "log", *args]
-        self.err_path = tmp_path / f"{name}.stderr"
-        self.process: subprocess.Popen | None = None
-
-    def __enter__(self) -> LoggerProcess:
-        with open(self.err_path, "w") as err:
-            self.process = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=err, cwd=REPO)
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        if self.process is not None and self.process.poll() is None:
-            self.process.kill()
-            self.process.wait()
-
-    @property
-    def stderr(self) -> str:
-        return self.err_path.read_text()
-
-    def wait_for(self, text: str, timeout: float = 60.0) -> None:
-        deadline = time.monotonic() + timeout
-        while text not in self.stderr:
-            assert self.process is not None
-            if self.process.poll() is not None and text not in self.stderr:
-                raise AssertionError(f"logger exited ({self.process.returncode}) before {text!r}:\n{self.stderr}")
-            if time.monotonic() > deadline:
-                raise AssertionError(f"logger did not print {text!r} within {timeout} s:\n{self.stderr}")
-            time.sleep(0.05)
-
-    def stop(self, timeout: float = 10.0) -> tuple[int, float]:
-        """Ctrl-C; (exit code, seconds until it exited)."""
-        assert self.process is not None
-        started = time.perf_counter()
-        self.process.send_signal(signal.SIGINT)
-        try:
-            code = self.process.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait()
-            raise AssertionError(f"logger did not exit within {timeout} s of Ctrl-C:\n{self.stderr}") from None
-        return code, time.perf_counter() - started
 
 
 def read_csv(path: Path) -> tuple[str, np.ndarray]:
