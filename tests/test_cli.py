@@ -2,8 +2,10 @@
 
 import csv
 import json
+import os
 import subprocess
 import sys
+from typing import Any
 
 import pytest
 
@@ -65,3 +67,42 @@ def test_the_readme_schedule_runs_and_holds_the_target_where_it_says():
     block, events, sim = run_schedule(schedule)
     assert sim.fault == "" and sim.alarms == []
     assert abs(block.column("position/z2")[-1] - 0.0345) < 5e-6
+
+
+def test_flags_of_the_long_running_commands_come_from_the_environment_too():
+    from server.cli import build_parser
+    from server.envflags import apply_environment
+
+    def parse(argv: list[str], env: dict[str, str]) -> Any:
+        args = build_parser().parse_args(argv)
+        apply_environment(args, argv, env)
+        return args
+
+    env = {"MAGLEV_TWIN_RIG": "lamstf", "MAGLEV_TWIN_API_PORT": "8123", "MAGLEV_TWIN_NO_DASHBOARD": "true",
+           "MAGLEV_TWIN_ZENOH_CONNECT": "tcp/a:7447, tcp/b:7447", "MAGLEV_TWIN_TWIN_ID": "lab-3"}
+    args = parse(["serve"], env)
+    assert (args.rig, args.api_port, args.no_dashboard, args.zenoh_connect, args.twin_id) == (
+        "lamstf", 8123, True, ["tcp/a:7447", "tcp/b:7447"], "lab-3")
+    # the command line wins, a list included (not appended to the environment's)
+    args = parse(["serve", "--rig", "balls", "--api-port=9000", "--zenoh-connect", "tcp/c:7447"], env)
+    assert (args.rig, args.api_port, args.zenoh_connect) == ("balls", 9000, ["tcp/c:7447"])
+    assert parse(["serve"], {"MAGLEV_TWIN_NO_DASHBOARD": "0"}).no_dashboard is False
+    # a required flag may come from the environment; other commands than these ignore it
+    assert parse(["log"], {"MAGLEV_TWIN_OUT": "lab.mcap"}).out == "lab.mcap"
+    assert parse(["simulate", "--out", "x.csv"], {"MAGLEV_TWIN_RIG": "lamstf"}).rig is None
+
+
+@pytest.mark.parametrize("env, message", [
+    ({"MAGLEV_TWIN_API_PORT": "eighty"}, "MAGLEV_TWIN_API_PORT='eighty': invalid int value"),
+    ({"MAGLEV_TWIN_RIG": "maglev"}, "MAGLEV_TWIN_RIG='maglev': must be one of angstrom, balls, lamstf"),
+    ({"MAGLEV_TWIN_NO_ZENOH": "perhaps"}, "MAGLEV_TWIN_NO_ZENOH='perhaps': expected one of 1, true"),
+])
+def test_a_bad_environment_value_is_refused_naming_the_variable(env: dict[str, str], message: str):
+    result = subprocess.run([sys.executable, "-m", "server", "serve"], capture_output=True, text=True,
+                            env={**os.environ, **env}, timeout=60)
+    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr, result.stderr
+
+
+def test_a_required_flag_missing_from_both_names_both():
+    log = run_cli("log", check=False)
+    assert log.returncode == 2 and "--out (or MAGLEV_TWIN_OUT)" in log.stderr, log.stderr
