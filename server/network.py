@@ -75,7 +75,8 @@ def discover(session: zenoh.Session, timeout_s: float = DISCOVERY_TIMEOUT_S) -> 
     twins running under one id are both listed, with ``duplicate: true``.
     """
     tokens = session.liveliness().get(f"{PREFIX}/*", timeout=timeout_s)  # both queries in flight at once
-    replies = session.get(f"{PREFIX}/*/info", timeout=timeout_s)
+    # No consolidation: two twins under one id reply on the same key, and both must be seen.
+    replies = session.get(f"{PREFIX}/*/info", timeout=timeout_s, consolidation=zenoh.ConsolidationMode.NONE)
     found: list[dict[str, Any]] = []
     for reply in replies:
         if reply.ok is None:

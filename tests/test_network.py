@@ -182,3 +182,33 @@ def test_network_without_zenoh_is_the_twin_alone() -> None:
         network = twin.get("/network")
     assert network["zenoh"] == "off"
     assert [(t["twin_id"], t["answered"], t["api_url"]) for t in network["twins"]] == [("solo", True, twin.api)]
+
+
+def test_discover_lists_silent_and_duplicate_twins() -> None:
+    """A token without an announcement is listed as not answering; one id used by two twins is
+    flagged on both; the table says so."""
+    from server.network import Announcer, discover, table
+    from server.telemetry import liveliness_key
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sessions = [zenoh.open(zenoh_config(listen=[endpoint])), zenoh.open(zenoh_config(connect=[endpoint]))]
+    try:
+        held = [
+            Announcer(sessions[0], "twin-a", lambda: {"twin_id": "twin-a", "run": "r1", "rig": "balls", "running": True}),
+            Announcer(sessions[1], "twin-a", lambda: {"twin_id": "twin-a", "run": "r2", "rig": "lamstf", "running": False}),
+            sessions[0].liveliness().declare_token(liveliness_key("twin-a")),
+            sessions[1].liveliness().declare_token(liveliness_key("silent")),
+        ]
+        time.sleep(0.2)
+        started = time.perf_counter()
+        found = discover(sessions[1], timeout_s=0.5)
+        elapsed = time.perf_counter() - started
+        assert [(t["twin_id"], t.get("run"), t["answered"], t.get("duplicate", False)) for t in found] == [
+            ("silent", None, False, False), ("twin-a", "r1", True, True), ("twin-a", "r2", True, True)]
+        assert elapsed < 0.45, elapsed  # the queries end when every twin has answered, not at the timeout
+        text = table(found)
+        assert "not answering" in text and text.count("(id used twice!)") == 2, text
+        del held
+    finally:
+        for session in sessions:
+            session.close()
