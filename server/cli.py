@@ -215,27 +215,71 @@ def cmd_serve(args: argparse.Namespace) -> int:
     )
 
 
+DASHBOARD_FIND_S = 3.0
+"""How long ``dashboard`` without ``--api`` looks for a twin before it starts without one."""
+
+
 def cmd_dashboard(args: argparse.Namespace) -> int:
+    """``maglev-twin dashboard``: a dashboard for a twin elsewhere, with a picker of the twins
+    seen on the zenoh network. With ``--api`` it shows that twin; without, the first twin found
+    by id (or ``--twin``). Nothing found in ``DASHBOARD_FIND_S``: it says so and starts anyway,
+    showing "no twin found" until one appears (a lab starts its twins and dashboards in any
+    order). An endpoint that cannot be reached is an error (exit 2)."""
     import threading
 
-    from server.service import TOKEN_ENV, resolve_token
+    import zenoh
+
+    from server.network import discover
+    from server.service import TOKEN_ENV, resolve_token, zenoh_message
     from server.threads import exit_now, stop_on_signals
     from web.dashboard import Dashboard
     from web.link import RemoteLink
 
     # The dashboard's own token, by serve's rule: --token (or the environment) if given, else
-    # none on loopback, else a fresh one; the twin's write endpoints get --token as before.
+    # none on loopback, else a fresh one; the twin's write endpoints get --token as before (a
+    # twin picked from the network gets it when its announcement says it requires a token).
     token = resolve_token(args.token, [args.host])
     stop = threading.Event()
     with stop_on_signals(stop):  # from the start: a Ctrl-C during start-up still closes zenoh
-        link = RemoteLink(args.api, args.connect, token=args.token or os.environ.get(TOKEN_ENV))
         try:
-            dashboard = Dashboard(link, host=args.host, port=args.viser_port, allowed_origins=args.dashboard_origin or [], token=token)
+            link = RemoteLink(args.api, args.connect, token=args.token or os.environ.get(TOKEN_ENV))
+        except zenoh.ZError as error:
+            print(f"maglev-twin: error: --connect: cannot reach {', '.join(args.connect)}: {zenoh_message(error)}", file=sys.stderr)
+            return 2
+        except OSError as error:  # --api does not answer
+            print(f"maglev-twin: error: --api: {args.api} does not answer: {getattr(error, 'reason', error)}", file=sys.stderr)
+            return 2
+        try:
+            if args.api is not None and args.twin is not None and args.twin != link.twin_id:
+                print(f"maglev-twin: error: --twin: the twin at --api {args.api} is {link.twin_id!r}, not {args.twin!r}", file=sys.stderr)
+                link.close()
+                return 2
+            deadline = time.monotonic() + DASHBOARD_FIND_S
+            while not link.targeted and not stop.is_set():
+                seen = [t for t in discover(link.session, 1.0) if t.get("answered") and t.get("api_url")]
+                entry = next((t for t in seen if args.twin in (None, t["twin_id"])), None)
+                if entry is not None:
+                    try:
+                        link.target(entry["api_url"], token_required=entry.get("token_required"))
+                        break
+                    except OSError:  # announced but its API does not answer (yet): the picker retries
+                        pass
+                if time.monotonic() >= deadline:
+                    what = f"twin {args.twin!r} not found" if args.twin else "no twin found"
+                    print(f"maglev-twin dashboard: {what} on {', '.join(args.connect)} within {DASHBOARD_FIND_S:g} s: "
+                          "waiting, the Twin picker lists each twin as it appears", file=sys.stderr)
+                    break
+                stop.wait(0.3)
+            dashboard = Dashboard(
+                link, host=args.host, port=args.viser_port, allowed_origins=args.dashboard_origin or [], token=token,
+                picker=True, want=args.twin,
+            )
         except BaseException:
             link.close()
             raise
         try:
-            print(f"maglev-twin dashboard for twin {link.twin_id!r} at {link.api}\n  dashboard   {dashboard.url}\n  Ctrl-C stops", file=sys.stderr)
+            shown = f"for twin {link.twin_id!r} at {link.api}" if link.targeted else "(no twin yet)"
+            print(f"maglev-twin dashboard {shown}\n  dashboard   {dashboard.url}\n  Ctrl-C stops", file=sys.stderr)
             while not stop.wait(0.5):  # a plain wait() would not wake for the signal handler
                 pass
         finally:
@@ -295,8 +339,9 @@ def build_parser() -> argparse.ArgumentParser:
     mirror_flags(serve)
 
     dashboard = sub.add_parser("dashboard", help="the browser dashboard for a twin running elsewhere")
-    dashboard.add_argument("--connect", action="append", required=True, metavar="EP", help="the twin's zenoh endpoint (or a router)")
-    dashboard.add_argument("--api", required=True, help="the twin's REST API, e.g. http://127.0.0.1:8000")
+    dashboard.add_argument("--connect", action="append", required=True, metavar="EP", help="a zenoh endpoint of the network: a router or a twin (repeatable)")
+    dashboard.add_argument("--api", help="the REST API of the twin to show, e.g. http://127.0.0.1:8000 (default: the twins on the network are discovered, the first by id is shown; the Twin picker lists them all)")
+    dashboard.add_argument("--twin", metavar="ID", help="the twin to show first, by id (default: the first by id)")
     dashboard.add_argument("--host", default="127.0.0.1")
     dashboard.add_argument("--viser-port", type=int, default=8081)
     dashboard.add_argument("--token", help="bearer token for the twin's write endpoints (or $MAGLEV_TWIN_TOKEN); the dashboard then needs it too")

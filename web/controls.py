@@ -238,6 +238,16 @@ class Controls:
             if not ok:
                 entry.applied_at = 0.0
 
+    def forget(self) -> None:
+        """Another twin is shown: a value still being typed or just applied belonged to the
+        previous one (never sent to the new twin), the fields take the new twin's values at the
+        next sync, and the message line is cleared."""
+        for entries in self._entries_by_rig.values():
+            for entry in entries.values():
+                entry.pending, entry.applied_at = None, 0.0
+        self._speed_entry.pending, self._speed_entry.applied_at = None, 0.0
+        self.message.content = ""
+
     # ------------------------------------------------------------------------------ layout
     def build(self, info: dict[str, Any]) -> None:
         """Inputs for every setpoint and gain of every mode of a rig (shown per mode).

@@ -4,18 +4,25 @@ Its parts, one module each: ``web.scenes`` (each rig's 3D scene, a registry), ``
 (plot specs from the channel catalog and the dockable plot panel), ``web.controls`` (rig,
 mode, run, setpoints, gains, disturbances in display units, fault injections), ``web.status`` (status line,
 faults and alarms as notifications, the event list), ``web.link`` (how it reaches a twin) and
-``web.guard`` (who may connect). This module lays them out and runs one thread that drives
+``web.guard`` (who may connect) and ``web.picker`` (the Twin picker of a remote dashboard:
+the twins on the zenoh network, one of them shown). This module lays them out and runs one thread that drives
 them: number fields settle and apply, the status and controls follow the twin at ``sync_hz``,
 the scene at ``pose_hz`` and the plots at ``plot_hz``, every update inside
 ``server.atomic()``.
 
 GUI handles are shared by all browsers, so several browsers stay in step, and changes made
 over REST show up at the next sync.
+
+A remote dashboard with a picker (``maglev-twin dashboard --connect EP``) retargets its link
+to the twin picked (``_retarget``): the scene, plots, controls and events are rebuilt as on a
+rig switch and start empty, nothing of the previous twin is carried over. A twin that leaves the
+network or stops answering is said so in the status line, its last data kept on screen.
 """
 
 from __future__ import annotations
 
 import contextlib
+import html
 import io
 import logging
 import threading
@@ -23,12 +30,15 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from server.records import csv_text
 from server.threads import name_os_thread
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
 from web.guard import dashboard_url, serve_viser
 from web.link import LocalLink, TwinLink
+from web.picker import TwinPicker
 from web.plots import PlotPanel
 from web.scenes import scene_for
 from web.status import StatusPanel
@@ -50,11 +60,14 @@ class Dashboard:
         sync_hz: status line and control sync rate, Hz.
         allowed_origins: browser origins besides the dashboard's own that may connect.
         token: when set, a browser must present it (``?token=...`` in the URL) to connect.
+        picker: a Twin picker at the top of the panel, discovering on the link's zenoh session
+            (a ``RemoteLink``; it may follow no twin yet: the first one seen is then shown).
+        want: with ``picker``, the twin to show first (None: the first answering one by id).
     """
 
     def __init__(
         self, twin: Any, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 10.0, sync_hz: float = 5.0,
-        allowed_origins: Sequence[str] = (), token: str | None = None,
+        allowed_origins: Sequence[str] = (), token: str | None = None, picker: bool = False, want: str | None = None,
     ) -> None:
         self.link: TwinLink = twin if hasattr(twin, "command") else LocalLink(twin)
         self.token = token
@@ -69,7 +82,15 @@ class Dashboard:
         self._scene: Any = None
         self._handles: dict[str, Any] = {}
         self._events_seen = 0
+        self._blank = False  # plots to clear until the twin now shown has sent samples
+        self._problem = ""  # why no twin could be shown (the first one seen did not answer)
+        self._unreachable = ""  # why the twin shown does not answer (its REST API), if it does not
+        self._retry_at: dict[str, float] = {}  # twin id -> when a failed retarget may be tried again
+        self._want = want
+        self.picker: TwinPicker | None = None
         self.updates = 0
+        if picker:
+            self.picker = TwinPicker(self.server.gui, self.link.session, want=want)  # type: ignore[attr-defined]
         self._build_static()
         self._sync(force=True)
         self._thread = threading.Thread(target=self._loop, name="maglev-dashboard", daemon=True)
@@ -87,6 +108,8 @@ class Dashboard:
     def close(self) -> None:
         self._stop.set()
         self._thread.join(2.0)
+        if self.picker is not None:
+            self.picker.close()
         with contextlib.redirect_stdout(io.StringIO()):
             self.server.stop()
         self.link.close()
@@ -98,7 +121,8 @@ class Dashboard:
         main.dock_left()
         main.set_width(MAIN_PANEL_WIDTH_PX)
         self.status = StatusPanel(self.server, lambda kind, payload: self.controls.send(kind, payload))
-        self.controls = Controls(gui, self.link.command, tuple(RIGS), self.link.status()["rig"])
+        rig = self.link.status()["rig"] if self._targeted() else next(iter(RIGS))
+        self.controls = Controls(gui, self.link.command, tuple(RIGS), rig)
         with gui.add_folder("View"):
             self._window = gui.add_dropdown("Plot window [s]", options=WINDOWS_S, initial_value="5")
             self._window.on_update(lambda _e: self.plots.set_window(float(self._window.value)))
@@ -158,11 +182,89 @@ class Dashboard:
         name = f"{self._rig}-t{block.t_s[0]:.3f}-{block.t_s[-1]:.3f}s.csv"
         client.send_file_download(name, csv_text(block, units).encode(), save_immediately=True)
 
+    # -------------------------------------------------------------------------------- network
+    def _targeted(self) -> bool:
+        return bool(getattr(self.link, "targeted", True))
+
+    def _network(self) -> None:
+        """The picker's part of a pass: carry out a pick (or show the first twin seen when none
+        is shown), bring the dropdown in line, and say in the status line what is wrong."""
+        picker = self.picker
+        if picker is None:
+            return
+        fresh = picker.refresh()
+        entry = picker.take_pick()
+        if entry is None and not self._targeted():
+            entry = picker.first_choice()
+        if entry is not None and time.monotonic() >= self._retry_at.get(entry["twin_id"], 0.0):
+            self._retarget(entry)
+        if fresh or entry is not None:
+            with self.server.atomic():
+                picker.sync(self.link.twin_id if self._targeted() else None)  # type: ignore[attr-defined]
+        self.status.set_notice(self._notice())
+
+    def _retarget(self, entry: dict[str, Any]) -> None:
+        """Show the twin of ``entry`` (an announcement) from now on; on failure say why and
+        keep the twin shown."""
+        with self._lock:
+            try:
+                self.link.target(entry["api_url"], token_required=entry.get("token_required"))  # type: ignore[attr-defined]
+            except Exception as error:  # shown where a refused command is, or in the status line while none is shown
+                self._retry_at[entry["twin_id"]] = time.monotonic() + 2.0
+                problem = f"twin {entry['twin_id']!r} cannot be shown: its API {entry['api_url']} does not answer ({_reason(error)})"
+                if self._targeted():
+                    self.controls.message.content = f"<div style='color:#c92a2a;font-size:0.85em'><b>Error</b>: {html.escape(problem)}</div>"
+                else:
+                    self._problem = problem
+                log.warning("%s", problem)
+                return
+            self._problem = self._unreachable = ""
+            self._events_seen, self._blank = 0, True
+            with self.server.atomic():
+                self.status.forget()
+                self.controls.forget()
+            self._sync(force=True)
+
+    def _notice(self) -> str:
+        """The status line's warning: no twin, the twin shown gone or not answering, a token missing."""
+        picker = self.picker
+        if not self._targeted():
+            if self._problem:
+                return self._problem
+            if picker is not None and picker.want is not None:
+                return f"twin {picker.want!r} not found on the network (the Twin picker lists the twins seen)"
+            return "no twin found on the network: the Twin picker lists one as soon as it appears"
+        twin = getattr(self.link, "twin_id", None)
+        lost = picker.lost(twin) if picker is not None else None
+        if lost is not None:
+            return f"twin {twin!r} has left the network (last seen {time.strftime('%H:%M:%S', time.localtime(lost))}): its last data shown"
+        if self._unreachable:
+            return self._unreachable
+        entry = picker.twins.get(twin) if picker is not None else None
+        if entry is not None and entry.get("token_required") and not getattr(self.link, "token", None):
+            return f"twin {twin!r} requires a token: start the dashboard with --token to control it"
+        return ""
+
     # ----------------------------------------------------------------------------------- loop
     def _sync(self, force: bool = False) -> None:
         """Status line, events, and controls brought back in line with the twin's settings."""
+        if not self._targeted():
+            return
+        if self.picker is not None and self.picker.lost(self.link.twin_id) is not None:  # type: ignore[attr-defined]
+            return  # gone from the network: no REST request to wait for (the status line says so)
         with self._lock:
-            status = self.link.status()
+            try:
+                status = self.link.status()
+            except OSError as error:  # the remote twin has stopped, or its host is gone: keep its last data
+                unreachable = f"twin {getattr(self.link, 'twin_id', '')!r} does not answer ({_reason(error)}): its last data shown"
+                if unreachable != self._unreachable:
+                    log.warning("%s", unreachable)
+                self._unreachable = unreachable
+                self.status.set_notice(self._notice())
+                return
+            if self._unreachable:
+                self._unreachable = ""
+                self.status.set_notice(self._notice())
             if force or status["rig"] != self._rig:
                 info = self.link.rig_info()
                 if info["name"] != status["rig"]:
@@ -194,7 +296,16 @@ class Dashboard:
                 self._caption.content = caption
 
     def _update_plots(self, readouts: bool) -> None:
-        block = self.link.samples(float(self._window.value))
+        window = float(self._window.value)
+        block = self.link.samples(window)
+        if self._blank:  # another twin shown: its plots start empty, not with the last twin's samples
+            if len(block) >= 2:
+                self._blank = False
+            else:
+                names = [c["name"] for c in self._info.get("channels", ())]
+                with self.server.atomic():
+                    self.plots.update(np.array([-window, 0.0]), np.full((2, len(names)), np.nan), names, readouts=True)
+                return
         with self.server.atomic():
             self.plots.update(block.t_s, block.data, block.channels, readouts=readouts)
 
@@ -209,6 +320,7 @@ class Dashboard:
                     self.controls.apply_pending()
                 if now >= next_sync:
                     next_sync = now + 1.0 / self.sync_hz
+                    self._network()
                     self._sync()
                 if not self.server.get_clients():  # nobody watching: nothing to draw
                     self._stop.wait(0.05)
@@ -226,3 +338,9 @@ class Dashboard:
                 log.exception("dashboard update failed")
                 time.sleep(0.5)
             self._stop.wait(max(0.0, min(next_pose, next_plot, next_sync, now + 0.05) - time.perf_counter()))
+
+
+def _reason(error: BaseException) -> str:
+    """``connection refused``: why a request to a twin failed, short."""
+    reason = getattr(error, "reason", None) or error
+    return str(getattr(reason, "strerror", None) or reason).lower() or type(error).__name__

@@ -7,6 +7,7 @@ command path and validation: a refused command raises ``TwinError`` naming the f
 from __future__ import annotations
 
 import collections
+import contextlib
 import functools
 import json
 import logging
@@ -122,11 +123,20 @@ class LocalLink:
 class RemoteLink:
     """A twin elsewhere: commands and status over REST, samples over zenoh.
 
+    ``target`` retargets the link to another twin of the network (the dashboard's Twin picker,
+    ``web.picker``): its REST API and its zenoh keys; the samples and events kept for the
+    previous twin are dropped, none of its messages still in flight lands in the new twin's.
+    A link made with ``api=None`` has no twin yet (``status()`` and the rest raise ``NoTwin``).
+
     Args:
-        api: base URL of the twin's REST API (``http://host:8000`` or ``.../api``).
+        api: base URL of the twin's REST API (``http://host:8000`` or ``.../api``), or None.
         zenoh_connect: zenoh endpoints to join (the twin's peer or a router).
         token: bearer token for write endpoints, if the twin requires one.
         buffer_s: seconds of samples kept locally for the plots.
+        session: an open zenoh session to use instead of opening one (the link then leaves it
+            open on ``close``).
+        token_required: whether the twin wants the token (its announcement says); None when
+            not known: the token, if any, is sent on every write, as before.
     """
 
     ROUTES = {
@@ -135,31 +145,76 @@ class RemoteLink:
         "run": ("PUT", "/twin/run"), "step": ("POST", "/twin/step"), "rig": ("PUT", "/twin/rig"),
     }
 
-    def __init__(self, api: str, zenoh_connect: list[str], *, token: str | None = None, buffer_s: float = 60.0) -> None:
+    def __init__(
+        self, api: str | None, zenoh_connect: list[str], *, token: str | None = None, buffer_s: float = 60.0,
+        session: Any = None, token_required: bool | None = None,
+    ) -> None:
         import zenoh
 
-        self.api = api.rstrip("/") + ("" if api.rstrip("/").endswith("/api") else "/api")
         self.token = token
         self.buffer_s = buffer_s
         self._lock = threading.Lock()
-        twin = self._http("GET", "/twin")
-        self.twin_id = twin["twin_id"]
-        self._rig = twin["rig"]
-        self._ring = self._new_ring(self._rig)
+        self._retarget_lock = threading.Lock()
+        self._generation = 0
+        self._subs: list[Any] = []
+        self.api: str | None = None
+        self.twin_id: str | None = None
+        self._send_token = True
+        self._rig = ""
+        self._ring = self._new_ring("")
         self._latest_seq = -1
         self._events = EventLog()
-        self.session = zenoh.open(zenoh_config(mode="client", connect=zenoh_connect))
-        self._sub = self.session.declare_subscriber(state_key(self.twin_id), self._on_state)
-        self._event_sub = self.session.declare_subscriber(events_key(self.twin_id), self._on_event)
+        twin = self._http("GET", "/twin", api=api_base(api)) if api is not None else None  # an unreachable API fails before zenoh opens
+        self._own_session = session is None
+        self.session = session if session is not None else zenoh.open(zenoh_config(mode="client", connect=zenoh_connect))
+        if twin is not None:
+            self._switch(api_base(api), twin, token_required)
 
-    def _on_event(self, sample: Any) -> None:
+    def target(self, api: str, token_required: bool | None = None) -> dict[str, Any]:
+        """Follow the twin at ``api`` from now on; return its ``GET /api/twin``.
+
+        Raises (and keeps following the previous twin) if that API does not answer."""
+        base = api_base(api)
+        twin = self._http("GET", "/twin", api=base)
+        self._switch(base, twin, token_required)
+        return twin
+
+    def _switch(self, base: str, twin: dict[str, Any], token_required: bool | None) -> None:
+        import zenoh
+
+        with self._retarget_lock:
+            with self._lock:
+                self._generation += 1  # callbacks of the previous twin still in flight are ignored from here
+                generation = self._generation
+                old, self._subs = self._subs, []
+            for sub in old:  # outside the lock: an undeclare may wait for a callback that wants it
+                with contextlib.suppress(zenoh.ZError):
+                    sub.undeclare()
+            with self._lock:
+                self.api, self.twin_id, self._rig = base, str(twin["twin_id"]), str(twin["rig"])
+                self._send_token = token_required is not False
+                self._ring = self._new_ring(self._rig)
+                self._events = EventLog()
+            self._subs = [
+                self.session.declare_subscriber(state_key(self.twin_id), functools.partial(self._on_state, generation)),
+                self.session.declare_subscriber(events_key(self.twin_id), functools.partial(self._on_event, generation)),
+            ]
+
+    @property
+    def generation(self) -> int:
+        """How many twins the link has followed (changes on each ``target``)."""
+        return self._generation
+
+    def _on_event(self, generation: int, sample: Any) -> None:
         try:
             event = json.loads(sample.payload.to_bytes())
         except ValueError:
             log.warning("ignored a malformed event on %s", sample.key_expr)
             return
         if isinstance(event, dict):
-            self._events.append(event)
+            with self._lock:
+                if generation == self._generation:
+                    self._events.append(event)
 
     def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
         return self._events.since(count)
@@ -174,7 +229,7 @@ class RemoteLink:
             rate, names = 1000.0, ()
         return SampleRing(int(self.buffer_s * rate), channels or names)
 
-    def _on_state(self, sample: Any) -> None:
+    def _on_state(self, generation: int, sample: Any) -> None:
         try:
             frame = parse_frame(decode_state(sample.payload.to_bytes()), str(sample.key_expr), 0)
         except ValueError:
@@ -182,16 +237,21 @@ class RemoteLink:
             return
         block = SampleBlock(frame.seq, frame.t, frame.data, frame.names)
         with self._lock:
+            if generation != self._generation:
+                return  # the previous twin's
             if frame.names != self._ring.channels:
                 self._ring = self._new_ring(frame.rig, frame.names)
             self._rig = frame.rig
             self._ring.append(frame.seq, block)
 
-    def _http(self, method: str, path: str, body: Any = None) -> Any:
+    def _http(self, method: str, path: str, body: Any = None, *, api: str | None = None) -> Any:
+        base = api or self.api
+        if base is None:
+            raise NoTwin()
         data = json.dumps(body).encode() if body is not None else None
-        request = urllib.request.Request(self.api + path, data=data, method=method)
+        request = urllib.request.Request(base + path, data=data, method=method)
         request.add_header("Content-Type", "application/json")
-        if self.token and method != "GET":
+        if self.token and method != "GET" and self._send_token:
             request.add_header("Authorization", f"Bearer {self.token}")
         try:
             with urllib.request.urlopen(request, timeout=5) as response:
@@ -206,6 +266,11 @@ class RemoteLink:
 
     def rig_info(self) -> dict[str, Any]:
         return _catalog(self.status()["rig"]).as_dict()
+
+    @property
+    def targeted(self) -> bool:
+        """Whether the link follows a twin (not made with ``api=None`` and never targeted)."""
+        return self.api is not None
 
     def status(self) -> dict[str, Any]:
         return self._http("GET", "/twin")
@@ -230,10 +295,23 @@ class RemoteLink:
 
     def close(self) -> None:
         try:
-            self._sub.undeclare()
-            self._event_sub.undeclare()
+            for sub in self._subs:
+                sub.undeclare()
         finally:
-            self.session.close()
+            if self._own_session:
+                self.session.close()
 
 
-__all__ = ["TwinLink", "LocalLink", "RemoteLink", "TwinError"]
+def api_base(api: str) -> str:
+    """``http://host:8000`` or ``http://host:8000/api/`` -> ``http://host:8000/api``."""
+    return api.rstrip("/") + ("" if api.rstrip("/").endswith("/api") else "/api")
+
+
+class NoTwin(TwinError):
+    """A remote link that follows no twin yet (none found on the network)."""
+
+    def __init__(self) -> None:
+        super().__init__("twin", "no twin found")
+
+
+__all__ = ["TwinLink", "LocalLink", "NoTwin", "RemoteLink", "TwinError", "api_base"]

@@ -92,10 +92,11 @@ def describe_event(event: Mapping[str, Any], info: Mapping[str, Any], specs: Map
 
 
 def status_html(status: Mapping[str, Any], info: Mapping[str, Any]) -> str:
-    """The status line: rig, mode, run state, time, real-time factor; fault and alarms in colour."""
+    """The status line: twin id, rig, mode, run state, time, real-time factor; fault and alarms in colour."""
     state = "running" if status.get("running") else "paused"
+    twin = f"twin <b>{html.escape(str(status['twin_id']))}</b> &middot; " if status.get("twin_id") else ""
     lines = [
-        f"<b>{html.escape(str(status.get('rig', '?')))}</b> / {html.escape(str(status.get('mode', '?')))}"
+        f"{twin}<b>{html.escape(str(status.get('rig', '?')))}</b> / {html.escape(str(status.get('mode', '?')))}"
         f" &middot; {state} at {float(status.get('speed', 0.0)):g}x",
         f"sim time {float(status.get('sim_time_s', 0.0)):.3f} s &middot; tick {int(status.get('tick', 0))}"
         f" &middot; real-time factor {float(status.get('realtime_factor', 0.0)):.3f}",
@@ -132,6 +133,8 @@ class StatusPanel:
         self._alarm_notified: dict[str, float] = {}  # alarm -> when it was last notified (monotonic s)
         self._info: Mapping[str, Any] = {}
         self._specs: dict[str, dict[str, Any]] = {}
+        self._status: Mapping[str, Any] | None = None
+        self._notice = ""
         server.on_client_connect(self._greet)
 
     def build_events(self) -> None:
@@ -149,13 +152,39 @@ class StatusPanel:
         self._specs = setting_specs(info)
 
     def update(self, status: Mapping[str, Any]) -> None:
-        self.line.content = status_html(status, self._info)
+        self._status = status
+        self._render()
         fault = status.get("fault") or ""
         if fault != self._fault:
             self.reset_button.color = "red" if fault else None
             if not fault:
                 self.clear_notifications()
             self._fault = fault
+
+    def set_notice(self, text: str) -> None:
+        """A line in orange above the status (the twin shown has left the network, does not
+        answer, none was found); ``""`` removes it. The last status stays under it."""
+        if text != self._notice:
+            self._notice = text
+            self._render()
+
+    def _render(self) -> None:
+        notice = f"<div style='color:{ORANGE};font-weight:700;font-size:0.85em'>{html.escape(self._notice)}</div>" if self._notice else ""
+        content = notice + (status_html(self._status, self._info) if self._status is not None else "") or "connecting..."
+        if self.line.content != content:
+            self.line.content = content
+
+    def forget(self) -> None:
+        """Another twin is shown: its events, faults and status start afresh."""
+        self.events.clear()
+        self._status = None
+        self._alarm_notified.clear()
+        self._fault = ""
+        self.reset_button.color = None
+        self.clear_notifications()
+        if self.event_list is not None:
+            self.event_list.content = "<i>none yet</i>"
+        self._render()
 
     def clear_notifications(self) -> None:
         for handle in self.notifications:

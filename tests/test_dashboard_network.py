@@ -1,0 +1,195 @@
+"""``maglev-twin dashboard --connect EP`` and its Twin picker, with real processes: a router, two
+twins on different rigs joined to it, the dashboard discovering them (no ``--api``), in
+Debian's chromium driven by Playwright."""
+
+from __future__ import annotations
+
+import concurrent.futures
+import contextlib
+import re
+import signal
+import subprocess
+import sys
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from tests.service import ServiceProcess, free_port, port_is_free
+from tests.test_dashboard import open_dashboard, plot_state, plots_filled, type_number, wait_until
+
+DASH = "\u2014"
+
+
+@contextlib.contextmanager
+def router():
+    """``maglev-twin router`` on a free loopback port; yields its endpoint."""
+    port = free_port()
+    process = subprocess.Popen(
+        [sys.executable, "-m", "server", "router", "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert wait_until(lambda: not port_is_free(port) or process.poll() is not None, 30) and process.poll() is None, process.stderr.read()
+        yield f"tcp/127.0.0.1:{port}"
+    finally:
+        stop(process)
+
+
+def twin(rig: str, twin_id: str, endpoint: str) -> ServiceProcess:
+    """``maglev-twin serve --rig RIG --twin-id ID --zenoh-connect EP --no-dashboard`` (a client of the router)."""
+    service = ServiceProcess("--rig", rig, "--zenoh-connect", endpoint, twin_id=twin_id)
+    at = service.args.index("--zenoh-listen")
+    del service.args[at:at + 2]  # only the router: the twin is a zenoh client
+    return service
+
+
+def stop(process: subprocess.Popen) -> None:
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        process.wait(10)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
+
+
+@contextlib.contextmanager
+def dashboard(endpoint: str, log: Path, *extra: str):
+    """``maglev-twin dashboard --connect EP`` on a free port; yields (its URL, its stderr file)."""
+    port = free_port()
+    with log.open("w") as err:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "server", "dashboard", "--connect", endpoint, "--viser-port", str(port), *extra], stderr=err, text=True,
+        )
+
+    def page_served() -> bool:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as response:
+                return response.status == 200
+        except OSError:
+            return process.poll() is not None
+
+    try:
+        assert wait_until(lambda: page_served() and "Ctrl-C stops" in log.read_text(), 60) and process.poll() is None, log.read_text()
+        yield f"http://127.0.0.1:{port}/", log
+    finally:
+        stop(process)
+    assert process.returncode == 0, log.read_text()
+
+
+def both_seen(service: ServiceProcess, ids: set[str]) -> bool:
+    return {t["twin_id"] for t in service.get("/network")["twins"] if t.get("answered")} >= ids
+
+
+@pytest.fixture(scope="module")
+def network():
+    """A router and two twins joined to it, ``b`` (balls) and ``l`` (lamstf), both started at once."""
+    with router() as endpoint, contextlib.ExitStack() as stack:
+        twins = {"b": twin("balls", "b", endpoint), "l": twin("lamstf", "l", endpoint)}
+        with concurrent.futures.ThreadPoolExecutor(2) as pool:
+            started = [pool.submit(service.__enter__) for service in twins.values()]
+            for service in twins.values():
+                stack.callback(service.__exit__, None, None, None)  # stopped even if the other failed
+            for future in started:
+                future.result()
+        assert wait_until(lambda: both_seen(twins["b"], set(twins)), 30), twins["b"].get("/network")
+        yield endpoint, twins
+
+
+def twin_dropdown(page):
+    return page.get_by_role("combobox", name="Twin", exact=True)
+
+
+def test_the_picker_lists_both_twins_shows_the_first_and_commands_reach_the_twin_picked(browser, network, tmp_path):
+    """The dashboard shows ``b`` (first by id) and lists ``l`` too; ``l`` picked, the scene,
+    status, controls and plots are lamstf's, and Pause and a gain typed in the panel reach ``l``
+    (its REST API), not ``b``; ``b`` picked again, the panel is balls' again."""
+    from playwright.sync_api import expect
+
+    endpoint, twins = network
+    b, lamstf = twins["b"], twins["l"]
+    gains_of_b = b.get("/twin/state")["settings"]
+    errors: list[str] = []
+    with dashboard(endpoint, tmp_path / "dashboard.log") as (url, log):
+        assert "for twin 'b' at " + b.api in log.read_text()
+        page = open_dashboard(browser, url, errors=errors)  # z1 [mm]: balls' controls
+        picker = twin_dropdown(page)
+        expect(picker).to_have_value(re.compile(rf"^b {DASH} balls \("))
+        expect(page.get_by_text(re.compile(r"twin b · balls / single"))).to_be_visible()
+        picker.click()
+        options = page.get_by_role("option")
+        expect(options).to_have_count(2, timeout=20_000)
+        assert [re.sub(r" \(.*", "", text) for text in options.all_inner_texts()] == [f"b {DASH} balls", f"l {DASH} lamstf"]
+        options.filter(has_text=f"l {DASH} lamstf").click()
+
+        expect(page.get_by_label("theta_y [mrad]", exact=True)).to_be_visible(timeout=30_000)
+        expect(page.get_by_text(re.compile(r"twin l · lamstf / digital"))).to_be_visible(timeout=30_000)
+        expect(page.get_by_label("z1 [mm]", exact=True)).to_be_hidden()
+        expect(picker).to_have_value(re.compile(rf"^l {DASH} lamstf \("))
+        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
+        titles = {p["title"] for p in plot_state(page)}
+        assert "theta_y angle and setpoint [mrad]" in titles and not any("z1" in t for t in titles), titles
+
+        type_number(page, "omega_z [rad/s]", "100")
+        assert wait_until(lambda: lamstf.get("/twin/state")["settings"]["gains.omega_z"] == 100.0, 20)
+        expect(page.get_by_text(re.compile(r"^gains omega_z = 100"))).to_be_visible(timeout=20_000)  # l's event list
+        page.get_by_role("button", name="Pause").click()
+        assert wait_until(lambda: not lamstf.get("/twin")["running"], 20), lamstf.get("/twin")
+        assert b.get("/twin")["running"] and b.get("/twin/state")["settings"] == gains_of_b
+
+        picker.click()
+        page.get_by_role("option").filter(has_text=f"b {DASH} balls").click()
+        expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
+        expect(page.get_by_text(re.compile(r"twin b · balls / single"))).to_be_visible(timeout=30_000)
+        expect(page.get_by_text(re.compile(r"^gains omega_z"))).to_have_count(0)  # l's events are not b's
+        page.close()
+    lamstf.request("PUT", "/twin/run", {"running": True})
+    lamstf.request("PATCH", "/twin/gains", {"omega_z": 75.0})
+    assert not errors, errors
+
+
+def test_the_remote_link_retargets_and_keeps_nothing_of_the_previous_twin(network):
+    """``RemoteLink.target``: the samples and events kept are the new twin's only, from the
+    moment it is targeted; commands go to the new twin."""
+    from web.link import RemoteLink
+
+    endpoint, twins = network
+    link = RemoteLink(twins["b"].api, [endpoint])
+    try:
+        assert wait_until(lambda: len(link.samples(1.0)) > 100, 20)
+        generation = link.generation
+        link.target(twins["l"].api.removesuffix("/api"))
+        assert link.twin_id == "l" and link.api == twins["l"].api and link.generation == generation + 1
+        assert link.events_since(0) == (0, [])
+        block = link.samples(1.0)
+        assert not len(block) or "position/z1" not in block.channels  # none of b's samples kept
+        assert wait_until(lambda: len(link.samples(1.0)) > 100, 20)
+        assert "angle/theta_y" in link.samples(1.0).channels and link.rig_info()["name"] == "lamstf"
+        link.command("setpoint", {"z": 0.0002})
+        assert wait_until(lambda: twins["l"].get("/twin/state")["settings"]["setpoint.z"] == 0.0002)
+        assert wait_until(lambda: any(e["kind"] == "setpoint" for e in link.events_since(0)[1]), 10)
+        link.command("setpoint", {"z": 0.0})
+    finally:
+        link.close()
+
+
+def test_on_an_empty_network_the_dashboard_waits_shows_a_twin_that_starts_and_says_when_it_leaves(browser, tmp_path):
+    """No twin yet: one line on stderr, "no twin found" in the panel; a twin started later is
+    shown without a reload; stopped, the status line says it has left, its last data kept."""
+    from playwright.sync_api import expect
+
+    with router() as endpoint, dashboard(endpoint, tmp_path / "dashboard.log") as (url, log):
+        assert "no twin found on " + endpoint in log.read_text()
+        page = open_dashboard(browser, url, ready_label="Twin")
+        expect(page.get_by_text(re.compile("no twin found on the network"))).to_be_visible()
+        expect(twin_dropdown(page)).to_have_value("no twin found")
+        with twin("balls", "late", endpoint):
+            expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
+            expect(page.get_by_text(re.compile(r"twin late · balls / single"))).to_be_visible(timeout=30_000)
+            expect(twin_dropdown(page)).to_have_value(re.compile(rf"^late {DASH} balls \("))
+            assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
+        expect(page.get_by_text(re.compile(r"twin 'late' (has left the network|does not answer)"))).to_be_visible(timeout=30_000)
+        expect(page.get_by_text(re.compile(r"twin 'late' has left the network"))).to_be_visible(timeout=30_000)
+        expect(twin_dropdown(page)).to_have_value(f"late {DASH} not seen")
+        assert plots_filled(page)  # the last data stays
+        page.close()
