@@ -329,6 +329,11 @@ def test_zenoh_configs_parse_and_the_router_admits_twins_and_viewers_only(tmp_pa
             sessions.append(viewer)
             states = received(viewer, "maglev/x/state", 10, until=len)
             assert states and json.loads(states[0])["twin"] == "x", "the viewer receives the twin's state"
+            listed = subprocess.run([sys.executable, "-m", "server", "ls", "--connect", endpoint, "--json", "--timeout", "2",
+                                     "--zenoh-config", str(ZENOH_DIR / "viewer.json5")], capture_output=True, text=True, timeout=60)
+            assert listed.returncode == 0, listed.stderr
+            twins = json.loads(listed.stdout)
+            assert [(t["twin_id"], t["answered"]) for t in twins] == [("x", True)], f"`maglev-twin ls` as the viewer: {twins}"
 
             # Wrong password, no credentials: refused at open, or at least given nothing.
             for label, changes in (("wrong password", {"transport/auth/usrpwd/password": '"not-the-password"'}),
