@@ -249,6 +249,9 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
         except OSError as error:  # --api does not answer
             print(f"maglev-twin: error: --api: {args.api} does not answer: {getattr(error, 'reason', error)}", file=sys.stderr)
             return 2
+        except TwinError as error:  # --api answers, but not as a twin (HTTP 404: not a twin's API)
+            print(f"maglev-twin: error: --api: {args.api}: {error.message}", file=sys.stderr)
+            return 2
         try:
             if args.api is not None and args.twin is not None and args.twin != link.twin_id:
                 print(f"maglev-twin: error: --twin: the twin at --api {args.api} is {link.twin_id!r}, not {args.twin!r}", file=sys.stderr)

@@ -193,3 +193,78 @@ def test_on_an_empty_network_the_dashboard_waits_shows_a_twin_that_starts_and_sa
         expect(twin_dropdown(page)).to_have_value(f"late {DASH} not seen")
         assert plots_filled(page)  # the last data stays
         page.close()
+
+
+def test_twin_picks_the_twin_shown_first_and_must_match_api(network, tmp_path):
+    """``--twin l`` shows ``l`` (not the first by id); ``--api`` of ``b`` with ``--twin l`` is
+    refused (exit 2) naming both."""
+    endpoint, twins = network
+    with dashboard(endpoint, tmp_path / "dashboard.log", "--twin", "l") as (_url, log):
+        assert "for twin 'l' at " + twins["l"].api in log.read_text()
+    refused = subprocess.run(
+        [sys.executable, "-m", "server", "dashboard", "--connect", endpoint, "--api", twins["b"].api, "--twin", "l", "--viser-port", str(free_port())],
+        capture_output=True, text=True, timeout=60,
+    )
+    assert refused.returncode == 2 and "the twin at --api" in refused.stderr and "'b', not 'l'" in refused.stderr, refused.stderr
+
+
+class _Dropdown:
+    def __init__(self, options, initial_value):
+        self.options, self.value, self.callbacks = tuple(options), initial_value, []
+
+    def on_update(self, callback):
+        self.callbacks.append(callback)
+
+    def pick(self, label):  # as a browser does
+        from types import SimpleNamespace
+
+        self.value = label
+        for callback in self.callbacks:
+            callback(SimpleNamespace(client_id=1, target=self))
+
+
+class _Gui:
+    def add_dropdown(self, label, options, initial_value, hint=""):
+        self.dropdown = _Dropdown(options, initial_value)
+        return self.dropdown
+
+
+def test_the_picker_lists_the_twins_seen_keeps_the_shown_one_and_takes_picks():
+    """TwinPicker without a network: labels, a twin that leaves (gone from the list unless it is
+    the one shown, which stays as "not seen"), a pick of a twin that does not answer ignored."""
+    from web.picker import NONE_FOUND, TwinPicker
+
+    seen = [[]]
+    b = {"twin_id": "b", "answered": True, "rig": "balls", "hostname": "pc1", "api_url": "http://pc1:8000/api"}
+    l_ = {"twin_id": "l", "answered": True, "rig": "lamstf", "hostname": "pc2", "api_url": "http://pc2:8000/api", "token_required": True}
+    quiet = {"twin_id": "q", "answered": False}
+    gui = _Gui()
+    picker = TwinPicker(gui, None, refresh_s=0.02, discover=lambda _session, _timeout: list(seen[0]))
+    try:
+        def refreshed():
+            version = picker.version
+            return wait_until(lambda: picker.refresh() or picker.version > version, 5)
+
+        assert refreshed() and picker.first_choice() is None
+        picker.sync(None)
+        assert gui.dropdown.value == NONE_FOUND
+        seen[0] = [b, l_, quiet]
+        assert wait_until(lambda: picker.refresh() and len(picker.twins) == 3, 5)
+        assert picker.first_choice() is b
+        picker.sync("b")
+        assert gui.dropdown.options == (f"b {DASH} balls (pc1)", f"l {DASH} lamstf (pc2) [token]", f"q {DASH} not answering")
+        assert gui.dropdown.value == f"b {DASH} balls (pc1)"
+        gui.dropdown.pick(f"q {DASH} not answering")
+        assert picker.take_pick() is None  # does not answer: nothing to show
+        gui.dropdown.pick(f"l {DASH} lamstf (pc2) [token]")
+        assert picker.take_pick() is l_ and picker.take_pick() is None
+        picker.sync("l")
+        seen[0] = [b]
+        assert wait_until(lambda: picker.refresh() and "l" not in picker.twins, 5)
+        picker.sync("l")
+        assert gui.dropdown.options == (f"b {DASH} balls (pc1)", f"l {DASH} not seen") and gui.dropdown.value == f"l {DASH} not seen"
+        assert picker.lost("l") is not None and picker.lost("b") is None and picker.lost("never") is None
+        picker.sync("b")
+        assert gui.dropdown.options == (f"b {DASH} balls (pc1)",)  # a twin gone is listed no more
+    finally:
+        picker.close()

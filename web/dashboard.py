@@ -37,7 +37,7 @@ from server.threads import name_os_thread
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
 from web.guard import dashboard_url, serve_viser
-from web.link import LocalLink, TwinLink
+from web.link import LocalLink, TwinLink, api_base
 from web.picker import TwinPicker
 from web.plots import PlotPanel
 from web.scenes import scene_for
@@ -196,6 +196,10 @@ class Dashboard:
         entry = picker.take_pick()
         if entry is None and not self._targeted():
             entry = picker.first_choice()
+        elif entry is None and self._unreachable:  # the twin shown restarted elsewhere (another API port)
+            again = picker.twins.get(self.link.twin_id)  # type: ignore[attr-defined]
+            if again is not None and again.get("answered") and again.get("api_url") and api_base(again["api_url"]) != self.link.api:  # type: ignore[attr-defined]
+                entry = again
         if entry is not None and time.monotonic() >= self._retry_at.get(entry["twin_id"], 0.0):
             self._retarget(entry)
         if fresh or entry is not None:
