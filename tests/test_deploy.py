@@ -384,12 +384,20 @@ NEEDS_ROOT = ("useradd", "groupadd", "adduser", "chown", "chmod")
 directories (the test runs as whoever runs pytest, in directories it owns)."""
 
 
-def test_dockerfile_installs_and_starts_in_a_fresh_venv(tmp_path: Path):
+@pytest.fixture
+def scratch(tmp_path: Path):
+    """``tmp_path``, emptied afterwards: the venv is ~1 GB and pytest keeps three runs' temp dirs."""
+    yield tmp_path
+    shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
     """The Dockerfile's COPY, RUN, ENV, CMD and HEALTHCHECK, run in a temp dir and a fresh venv.
 
     The pip install needs the package registry and uses pip's cache: ``--no-cache-dir`` (right
     in an image layer) is dropped here, or every CI run would download every wheel again.
     """
+    tmp_path = scratch
     started = time.perf_counter()
     instructions = dockerfile_instructions()
     assert only(instructions, "FROM") == "python:3.11-slim"
