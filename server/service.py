@@ -16,6 +16,7 @@ import sys
 import threading
 from dataclasses import dataclass, field
 from typing import Any
+from urllib.parse import quote
 
 import uvicorn
 from fastapi import FastAPI
@@ -157,7 +158,7 @@ class Service:
     def announcement(self) -> dict[str, Any]:
         """What this twin announces on ``maglev/<twin-id>/info`` (``server.network``)."""
         s = self.settings
-        api = s.api_url or f"http://{advertised_host(s.host)}:{s.api_port}/api"
+        api = api_base(s.api_url) if s.api_url else f"http://{advertised_host(s.host)}:{s.api_port}/api"
         dashboard = None
         if self.dashboard is not None:
             dashboard = s.dashboard_url or f"http://{advertised_host(s.effective_dashboard_host)}:{self.dashboard.port}/"
@@ -270,10 +271,15 @@ class Service:
             from web.guard import dashboard_url
 
             shown = s.effective_dashboard_host if s.effective_dashboard_host not in ("0.0.0.0", "::") else host
-            lines.append(f"  dashboard   {dashboard_url(shown, self.dashboard.port, self.token)}")
+            url = dashboard_url(shown, self.dashboard.port, self.token)
+            if s.dashboard_url:  # what others reach (a container's published port, a proxy)
+                url = s.dashboard_url + (f"?token={quote(self.token, safe='')}" if self.token else "") + f"   (here {url})"
+            lines.append(f"  dashboard   {url}")
             if not s.loopback_only and not s.dashboard_host:
                 lines.append("              (loopback only; --dashboard-host exposes it, behind the same token)")
-        lines.append(f"  REST API    http://{host}:{s.api_port}/api   (docs http://{host}:{s.api_port}/docs)")
+        api = api_base(s.api_url) if s.api_url else f"http://{host}:{s.api_port}/api"
+        here = f", here http://{host}:{s.api_port}/api" if s.api_url else ""
+        lines.append(f"  REST API    {api}   (docs {api.removesuffix('/api').rstrip('/')}/docs{here})")
         if s.zenoh:
             where = self.zenoh_listen or s.zenoh_connect or [f"as configured in {s.zenoh_config_file}"]
             mode = f"{s.effective_zenoh_mode} " if s.effective_zenoh_mode else ""
@@ -284,6 +290,13 @@ class Service:
         lines.append("  Ctrl-C stops")
         return "\n".join(lines)
 
+
+
+def api_base(url: str) -> str:
+    """``--api-url`` as announced: the API's base, ending in ``/api`` (``http://pc:8001`` ->
+    ``http://pc:8001/api``; a proxy's ``https://lab/maglev/api`` stays)."""
+    url = url.rstrip("/")
+    return url if url.endswith("/api") else url + "/api"
 
 
 def advertised_host(host: str) -> str:
