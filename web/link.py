@@ -161,6 +161,7 @@ class RemoteLink:
         self.twin_id: str | None = None
         self._send_token = True
         self._rig = ""
+        self._run = ""  # the run id of the samples held
         self._ring = self._new_ring("")
         self._latest_seq = -1
         self._events = EventLog()
@@ -191,7 +192,7 @@ class RemoteLink:
                 with contextlib.suppress(zenoh.ZError):
                     sub.undeclare()
             with self._lock:
-                self.api, self.twin_id, self._rig = base, str(twin["twin_id"]), str(twin["rig"])
+                self.api, self.twin_id, self._rig, self._run = base, str(twin["twin_id"]), str(twin["rig"]), ""
                 self._send_token = token_required is not False
                 self._ring = self._new_ring(self._rig)
                 self._events = EventLog()
@@ -239,9 +240,9 @@ class RemoteLink:
         with self._lock:
             if generation != self._generation:
                 return  # the previous twin's
-            if frame.names != self._ring.channels:
-                self._ring = self._new_ring(frame.rig, frame.names)
-            self._rig = frame.rig
+            if frame.names != self._ring.channels or (frame.run and self._run and frame.run != self._run):
+                self._ring = self._new_ring(frame.rig, frame.names)  # another rig, or the twin restarted: its time starts again
+            self._rig, self._run = frame.rig, frame.run or self._run
             self._ring.append(frame.seq, block)
 
     def _http(self, method: str, path: str, body: Any = None, *, api: str | None = None) -> Any:
