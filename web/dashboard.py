@@ -49,7 +49,7 @@ PLOT_PANEL_WIDTH_PX = 540.0
 
 
 class Dashboard:
-    """A viser server showing one twin.
+    """A viser server showing one twin at a time (with ``picker``, any twin of the network).
 
     Args:
         twin: a ``Runtime`` (in-process) or any ``TwinLink`` (e.g. ``RemoteLink``).
@@ -86,7 +86,6 @@ class Dashboard:
         self._problem = ""  # why no twin could be shown (the first one seen did not answer)
         self._unreachable = ""  # why the twin shown does not answer (its REST API), if it does not
         self._retry_at: dict[str, float] = {}  # twin id -> when a failed retarget may be tried again
-        self._want = want
         self.picker: TwinPicker | None = None
         self.updates = 0
         if picker:
