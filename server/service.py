@@ -11,6 +11,7 @@ import logging
 import os
 import re
 import secrets
+import signal
 import socket
 import sys
 import threading
@@ -360,10 +361,20 @@ def serve(settings: ServiceSettings) -> int:
     print(service.banner(), file=sys.stderr, flush=True)
     config = uvicorn.Config(service.app, log_level="warning", timeout_graceful_shutdown=1, lifespan="off", workers=1)
     server = uvicorn.Server(config)
+    # uvicorn shuts down on SIGINT and SIGTERM, then raises the signal again for the handler it
+    # found: SIGTERM's default would end the process before the ``finally`` below stops the
+    # experiment workers (orphans of 210 MB each), and as a container's PID 1 it would be
+    # ignored, so that ``docker stop`` waits for its SIGKILL. SIGTERM is Ctrl-C here.
+    previous_term = signal.signal(signal.SIGTERM, _interrupt)
     try:
         server.run(sockets=[sock])
     except KeyboardInterrupt:  # uvicorn re-raises the signal once it has shut down cleanly
         pass
     finally:
         service.stop()
+        signal.signal(signal.SIGTERM, previous_term)
     exit_now(0)  # everything we own is closed
+
+
+def _interrupt(_signum: int, _frame: Any) -> None:
+    raise KeyboardInterrupt

@@ -87,12 +87,12 @@ class ServiceProcess:
         self.stop(timeout=5.0)  # __exit__ is not called when __enter__ raises: leave nothing running
         raise RuntimeError(f"serve did not come up in 60 s: {self.stderr[-2000:]}")
 
-    def stop(self, timeout: float = 10.0) -> float:
-        """Ctrl-C the service; return how long it took to exit, s."""
+    def stop(self, timeout: float = 10.0, sig: int = signal.SIGINT) -> float:
+        """Ctrl-C (or ``sig``) the service; return how long it took to exit, s."""
         assert self.process is not None
         started = time.perf_counter()
         if self.process.poll() is None:
-            self.process.send_signal(signal.SIGINT)
+            self.process.send_signal(sig)
         try:
             self.process.wait(timeout)
         except subprocess.TimeoutExpired:
@@ -132,6 +132,17 @@ class ServiceProcess:
         status, body = self.request("GET", path)
         assert status == 200, (status, body)
         return body
+
+
+def interrupt(process: subprocess.Popen, timeout: float = 10.0) -> None:
+    """Ctrl-C a process and wait for it; kill it if it has not exited within ``timeout``."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        process.wait(timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        process.wait()
 
 
 class CliProcess:

@@ -7,7 +7,6 @@ from __future__ import annotations
 import concurrent.futures
 import contextlib
 import re
-import signal
 import subprocess
 import sys
 import urllib.request
@@ -15,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.service import ServiceProcess, free_port, port_is_free
+from tests.service import ServiceProcess, free_port, interrupt, port_is_free
 from tests.test_dashboard import open_dashboard, plot_state, plots_filled, type_number, wait_until
 
 DASH = "\u2014"
@@ -32,25 +31,12 @@ def router():
         assert wait_until(lambda: not port_is_free(port) or process.poll() is not None, 30) and process.poll() is None, process.stderr.read()
         yield f"tcp/127.0.0.1:{port}"
     finally:
-        stop(process)
+        interrupt(process)
 
 
 def twin(rig: str, twin_id: str, endpoint: str) -> ServiceProcess:
     """``maglev-twin serve --rig RIG --twin-id ID --zenoh-connect EP --no-dashboard`` (a client of the router)."""
-    service = ServiceProcess("--rig", rig, "--zenoh-connect", endpoint, twin_id=twin_id)
-    at = service.args.index("--zenoh-listen")
-    del service.args[at:at + 2]  # only the router: the twin is a zenoh client
-    return service
-
-
-def stop(process: subprocess.Popen) -> None:
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-    try:
-        process.wait(10)
-    except subprocess.TimeoutExpired:
-        process.kill()
-        process.wait()
+    return ServiceProcess("--rig", rig, twin_id=twin_id, connect=endpoint)
 
 
 @contextlib.contextmanager
@@ -73,7 +59,7 @@ def dashboard(endpoint: str, log: Path, *extra: str):
         assert wait_until(lambda: page_served() and "Ctrl-C stops" in log.read_text(), 60) and process.poll() is None, log.read_text()
         yield f"http://127.0.0.1:{port}/", log
     finally:
-        stop(process)
+        interrupt(process)
     assert process.returncode == 0, log.read_text()
 
 

@@ -30,7 +30,7 @@ import zenoh
 from server.cli import build_parser
 from server.envflags import ENV_PREFIX, apply_environment, environment_of
 from server.service import ServiceSettings
-from tests.service import ServiceProcess, free_port
+from tests.service import ServiceProcess, free_port, interrupt
 
 ROOT = Path(__file__).resolve().parent.parent
 DOCKER = ROOT / "docker"
@@ -368,12 +368,7 @@ def test_zenoh_configs_parse_and_the_router_admits_twins_and_viewers_only(tmp_pa
     finally:
         for session in sessions:
             session.close()
-        router.send_signal(signal.SIGINT)
-        try:
-            router.wait(10)
-        except subprocess.TimeoutExpired:
-            router.kill()
-            router.wait()
+        interrupt(router)
     print(f"\nzenoh auth/ACL test: {time.perf_counter() - started:.1f} s")
 
 
@@ -493,12 +488,7 @@ def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
         after = {p.relative_to(cache) for p in cache.rglob("*") if p.is_file()}
         assert after == warmed, f"serve compiled kernels the build did not warm: {sorted(map(str, after - warmed))}"
     finally:
-        service.send_signal(signal.SIGINT)
-        try:
-            service.wait(20)
-        except subprocess.TimeoutExpired:
-            service.kill()
-            service.wait()
+        interrupt(service, 20)
     assert service.returncode in (0, -signal.SIGINT, 130), service.communicate()[1][-3000:]
     timings = ", ".join(f"{name!r} {seconds:.1f} s" for name, seconds in steps.items())
     print(f"\nDockerfile in a fresh venv: {time.perf_counter() - started:.1f} s (install and RUN steps {installed:.1f} s: "

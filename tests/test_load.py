@@ -1,6 +1,6 @@
 """A class hammering one twin (issue 12), bounded: per rig, a real ``maglev-twin serve`` with its
 dashboard, 50 concurrent REST clients on keep-alive connections (reads and gain writes) for
-``LOAD_S`` while three zenoh subscribers and two dashboard websockets are connected. The twin
+``LOAD_S`` seconds while three zenoh subscribers and two dashboard websockets are connected. The twin
 keeps real time, every request is answered (no 5xx, no refusal of a valid request), and no
 subscriber misses a sample (``seq`` contiguous). ``make bench`` measures the same for longer and
 reports the latencies (tests/bench/bench_live.py)."""
@@ -19,7 +19,9 @@ import zenoh
 from server.telemetry import zenoh_config
 from tests.service import ServiceProcess
 
-LOAD_S = 30.0
+LOAD_S = {"angstrom": 30.0, "balls": 10.0, "lamstf": 10.0}
+"""The issue's 30 s on the rig that costs the most per simulated second (the Angstrom, 744 Hz
+with its 22.3 kHz sensor chain); 10 s on the others keeps CI within its 15 minutes."""
 CLIENTS = 50
 
 
@@ -75,7 +77,7 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
 
             def client(k: int) -> None:
                 connection = http.client.HTTPConnection("127.0.0.1", svc.api_port, timeout=10)
-                end = time.time() + LOAD_S
+                end = time.time() + LOAD_S[rig]
                 i = 0
                 while time.time() < end:
                     i += 1
@@ -114,7 +116,7 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
         assert not errors, errors[:5]
         statuses = {s for s, _ in answers}
         assert statuses == {200}, statuses
-        assert len(answers) > CLIENTS * LOAD_S * 5  # each client did several a second
+        assert len(answers) > CLIENTS * LOAD_S[rig] * 5  # each client did several a second
         # Real time through the load: simulated time kept pace with the wall clock.
         assert (after["sim_time_s"] - before["sim_time_s"]) / (wall_after - wall_before) == pytest.approx(1.0, abs=0.05)
         assert after["running"] and after["fault"] == ""

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -295,7 +296,9 @@ def _gone(pid: int) -> bool:
         return True
 
 
-def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind():
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(sig: int):
+    """Ctrl-C, and SIGTERM as ``docker stop``, systemd and supervisors send it."""
     service = ServiceProcess(twin_id="bye")
     with service:
         observer = zenoh.open(zenoh_config(mode="client", connect=[service.zenoh_endpoint]))
@@ -309,7 +312,7 @@ def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(
             children = _children(service.process.pid)
             assert children
             started = time.perf_counter()
-            elapsed = service.stop()
+            elapsed = service.stop(sig=sig)
             assert service.process.returncode == 0, service.stderr
             assert elapsed < 1.0
             assert "Traceback" not in service.stderr
