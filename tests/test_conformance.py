@@ -11,6 +11,7 @@ import pytest
 from twin import ConflictError, Reset, SetMode, SetParams, Simulator, make_rig
 from twin.analysis import checked_operating_point, linearize, nonzero_eigenvalues, sampled_poles, tick_jacobian
 from twin.commands import command_from_dict
+from twin.external import EXTERNAL_MODE, ExternalTiming
 from twin.rigs import RIGS
 from twin.schedule import Schedule, run_schedule
 
@@ -20,7 +21,12 @@ QUIET = {"params.sensor_noise": False}
 
 
 def in_mode(rig_name: str, mode: str, **settings) -> Simulator:
-    return Simulator(make_rig(rig_name), settings={"mode": mode, **settings})
+    """A twin in ``mode``; in ``external`` no controller answers, and it is never declared lost
+    (the commands held are the actuators' rests: the mode's mechanics, not a controller's)."""
+    sim = Simulator(make_rig(rig_name), settings={"mode": mode, **settings})
+    if mode == EXTERNAL_MODE:
+        sim.external_timing = ExternalTiming(timeout_s=math.inf)
+    return sim
 
 
 def analysable(rig_name: str, mode: str) -> Simulator:

@@ -29,6 +29,7 @@ import numpy as np
 from twin.blocks import zoh
 from twin.catalog import RigInfo
 from twin.commands import Settings, default_settings
+from twin.external import ExternalSpec
 
 
 @dataclass(frozen=True)
@@ -176,6 +177,9 @@ class Rig(ABC):
     state_names: tuple[str, ...]
     plant_state_names: tuple[str, ...]
     input_names: tuple[str, ...]
+    external: ExternalSpec | None = None
+    """What mode ``external`` hands an external controller and takes back (``twin.external``);
+    None: the rig has no such mode."""
     equilibrium_tolerance: float = 1e-6
     """Largest |plant_rhs| (SI units per second) accepted at an operating point."""
     prepared_cache_size: int = 16
@@ -236,6 +240,7 @@ class Rig(ABC):
         n_ticks: int,
         rng: np.random.Generator,
         ideal: bool = False,
+        command: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Run ``n_ticks`` controller ticks.
 
@@ -247,6 +252,10 @@ class Rig(ABC):
             rng: the twin's seeded generator; a rig must draw the same amount per tick,
                 so that results do not depend on how a run is cut into calls.
             ideal: sensor noise and quantization off (for analysis); ``rng`` is not used.
+            command: in mode ``external``, the actuator command (``external.actuators``) held
+                over these ticks in place of the rig's own controller output, through the same
+                limits, delay and injected faults; the own controller still runs (a shadow, for
+                a bumpless fallback). Ignored in the other modes.
 
         Returns:
             The state after the last tick, and the samples: shape ``(n_ticks, n_channels)``,

@@ -10,7 +10,7 @@ same seed and the same command schedule give bit-identical traces, however a run
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -31,7 +31,12 @@ from twin.commands import (
     default_settings,
 )
 from twin.errors import RigFailure
+from twin.external import CONTROLLER_LATE, CONTROLLER_LOST, EXTERNAL_MODE, ExternalLoop, ExternalTiming
 from twin.rig import Rig
+
+Exchange = Callable[[int, float, np.ndarray], Any]
+"""An external controller's transport: (tick, t in s, sensor reading) -> its reply for that tick
+(``{"tick", "actuators"}``), None when nothing came by the deadline, or ``twin.external.LOST``."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +133,14 @@ class Simulator:
         self._level_columns = [(i, c) for i, c in enumerate(self.info.channels) if c.levels]
         self._levels = {i: math.nan for i, _ in self._level_columns}  # last value of each
         self._failure = ""  # text of an exception the rig raised; cleared by a reset
+        # Mode external (twin.external): the loop's counters and held command, and the bits of the
+        # twin's own flags (controller_lost latching until a reset, controller_late per tick).
+        self.external_timing = ExternalTiming()
+        self.external: ExternalLoop | None = None
+        self._own_fault_bits = 0
+        self._reported_faults = 0  # the fault column of the last row: a bit not in it is news
+        self._lost_bit = 1 << self.info.faults.index(CONTROLLER_LOST) if CONTROLLER_LOST in self.info.faults else 0
+        self._late_bit = 1 << self.info.alarms.index(CONTROLLER_LATE) if CONTROLLER_LATE in self.info.alarms else 0
 
     # ----------------------------------------------------------------------------- inspection
     @property
@@ -150,10 +163,14 @@ class Simulator:
         """Copy of the full rig state (layout: ``rig.state_names``)."""
         return self._state.copy()
 
+    def _fault_word(self) -> int:
+        """The latched fault bits: the rig's (in its state) and the twin's own (controller_lost)."""
+        return self.rig.fault_bits(self._state) | self._own_fault_bits
+
     @property
     def faults(self) -> list[str]:
         """Names of the latched faults (``internal`` once the rig has raised), [] if none."""
-        names = RigInfo.flag_names(self.info.faults, self.rig.fault_bits(self._state))
+        names = RigInfo.flag_names(self.info.faults, self._fault_word())
         return names + (["internal"] if self._failure else [])
 
     @property
@@ -164,7 +181,7 @@ class Simulator:
     @property
     def fault(self) -> str:
         """Current faults as text ('; '-separated), '' if none."""
-        texts = [f.text for k, f in enumerate(self.info.faults) if self.rig.fault_bits(self._state) >> k & 1]
+        texts = [f.text for k, f in enumerate(self.info.faults) if self._fault_word() >> k & 1]
         return "; ".join(texts + ([self._failure] if self._failure else []))
 
     @property
@@ -221,8 +238,12 @@ class Simulator:
                 self._disturbance[:] = 0.0
                 self._disturbance_ticks_left[:] = 0
                 self._failure = ""
+                self._own_fault_bits = 0
+                self._reported_faults = 0
+                self.external = None
             elif isinstance(command, SetMode):
                 self._state, self._settings = self.rig.on_mode_change(self._state, self._settings)
+                self.external = None  # a new external controller starts with fresh counters
                 if self._settings is not after:  # the rig moved settings (bumpless): the rest follows
                     settings = self._settings
                     for j in range(i + 1, len(pending)):
@@ -243,8 +264,12 @@ class Simulator:
         self._next_settings = self._settings
 
     # -------------------------------------------------------------------------------- running
-    def run(self, n_ticks: int) -> SampleBlock:
+    def run(self, n_ticks: int, exchange: Exchange | None = None) -> SampleBlock:
         """Apply queued commands, then advance ``n_ticks`` ticks and return their samples.
+
+        In mode ``external`` every tick goes through ``exchange`` (``run_external``); without
+        one nothing answers: the previous command is held and the controller is lost after the
+        timeout, as for a controller that went away.
 
         Raises:
             RigFailure: the rig raised inside ``advance``; recorded as the fault ``internal``
@@ -255,6 +280,12 @@ class Simulator:
         self._apply_pending()
         if self._failure:
             raise RigFailure("rig", self._failure)
+        if self._settings.mode == EXTERNAL_MODE and self.rig.external is not None:
+            return self.run_external(n_ticks, exchange or _nobody)
+        return self._run(n_ticks)
+
+    def _run(self, n_ticks: int, command: np.ndarray | None = None) -> SampleBlock:
+        """``n_ticks`` ticks with the queued commands applied (``command``: the external one)."""
         blocks: list[np.ndarray] = []
         start = self.tick
         remaining = n_ticks
@@ -263,15 +294,23 @@ class Simulator:
             running = self._disturbance_ticks_left[self._disturbance_ticks_left > 0]
             if len(running):
                 chunk = min(chunk, int(running.min()))
-            fault_before = self.rig.fault_bits(self._state)
+            fault_before = self._reported_faults
             try:
-                self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng)
+                if command is None:
+                    self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng)
+                else:
+                    self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng, command=command)
             except Exception as error:  # a bug or a numerical breakdown: never a silent death
                 self._fail(error)
                 if blocks:  # keep what was computed before the failure
                     break
                 raise RigFailure("rig", self._failure) from error
+            if self._own_fault_bits or (self.external is not None and self.external.late):
+                rows[:, self._fault_column] = rows[:, self._fault_column].astype(np.int64) | self._own_fault_bits
+                if self.external is not None and self.external.late:
+                    rows[:, self._alarm_column] = rows[:, self._alarm_column].astype(np.int64) | self._late_bit
             self._record_flags(rows, fault_before)
+            self._reported_faults = int(rows[-1, self._fault_column])
             if len(running):
                 self._disturbance_ticks_left = np.maximum(self._disturbance_ticks_left - chunk, 0)
                 self._disturbance[self._disturbance_ticks_left == 0] = 0.0
@@ -282,6 +321,42 @@ class Simulator:
         self._last_row = data[-1]
         t = np.arange(start, self.tick) * self.info.dt_s
         return SampleBlock(start, t, data, self.info.channel_names)
+
+    def run_external(self, n_ticks: int, exchange: Exchange) -> SampleBlock:
+        """``n_ticks`` ticks in mode ``external``, one exchange each (see ``twin.external``).
+
+        Per tick: the queued commands are applied; the tick is run once on a copy (the rig's
+        ``advance`` leaves its input alone; the random generator is rewound after it) for the
+        sensor reading, which does not depend on this tick's command; ``exchange`` gets it and
+        returns the reply; ``ExternalLoop.take`` makes it the command (or holds the previous);
+        the tick is run for real with it. A lost controller raises ``controller_lost`` and
+        switches to the rig's fallback mode from the next tick; the remaining ticks run there.
+        """
+        spec = self.rig.external
+        assert spec is not None
+        blocks = []
+        for _ in range(n_ticks):
+            self._apply_pending()
+            if self._failure:
+                if blocks:
+                    break
+                raise RigFailure("rig", self._failure)
+            if self._settings.mode != EXTERNAL_MODE:  # lost, or switched by a command
+                blocks.append(self._run(1))
+                continue
+            if self.external is None:
+                self.external = ExternalLoop(spec, self.info.dt_s, self.external_timing)
+            loop = self.external
+            rewind = self._rng.bit_generator.state
+            _, rows = self.rig.advance(self._state, self._settings, self._disturbance, 1, self._rng, command=loop.command)
+            self._rng.bit_generator.state = rewind
+            sensors = rows[0, [self.info.channel_index(name) for name in spec.sensors]]
+            command = loop.take(self.tick, exchange(self.tick, self.t_s, sensors))
+            blocks.append(self._run(1, command))
+            if loop.lost and not self._own_fault_bits & self._lost_bit:  # latched; the fallback from the next tick
+                self._own_fault_bits |= self._lost_bit
+                self.submit(SetMode(spec.fallback_mode))
+        return SampleBlock.concatenate(blocks)
 
     def _fail(self, error: Exception) -> None:
         self._failure = f"internal error in rig {self.info.name!r} at tick {self.tick}: {type(error).__name__}: {error}"
@@ -321,6 +396,11 @@ class Simulator:
     def run_for(self, duration_s: float) -> SampleBlock:
         """Advance by ``duration_s`` seconds (rounded to whole ticks, at least one)."""
         return self.run(max(1, round(duration_s * self.info.tick_rate_hz)))
+
+
+def _nobody(_tick: int, _t: float, _sensors: np.ndarray) -> None:
+    """No external controller attached: nothing ever answers."""
+    return None
 
 
 def _level(levels: tuple[str, ...], value: float) -> str | None:

@@ -44,6 +44,7 @@ from twin.blocks import has_flag, lowpass_alpha, lowpass_step, raise_flag, satur
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.commands import Settings
 from twin.errors import ConflictError
+from twin.external import CONTROLLER_LATE, CONTROLLER_LOST, ExternalSpec
 from twin.integrators import rk4_finish, rk4_position
 from twin.layout import Layout
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
@@ -243,8 +244,8 @@ def controller_tick(c, zm1, zm2, memory):
 
 # Controller vector layout (BallsRig.prepare): the 5 gains from K_GAINS on, then the injections.
 K_MODE, K_DT, K_ALPHA, K_SP1, K_SP2, K_NOISE, K_IMAX, K_GAINS = range(8)
-K_COIL, K_SENSOR1, K_SENSOR2 = K_GAINS + 5, K_GAINS + 6, K_GAINS + 7
-N_CONTROLLER = K_GAINS + 8
+K_COIL, K_SENSOR1, K_SENSOR2, K_EXTERNAL = K_GAINS + 5, K_GAINS + 6, K_GAINS + 7, K_GAINS + 8
+N_CONTROLLER = K_GAINS + 9
 # Injected states (codes in the controller vector): coil, then each laser sensor.
 COIL_OK, COIL_OPEN, COIL_AT_LIMIT = 0.0, 1.0, 2.0
 SENSOR_OK, SENSOR_DROPOUT, SENSOR_SATURATED = 0.0, 1.0, 2.0
@@ -284,15 +285,20 @@ INJECTIONS = (
     injection("sensor_z1_saturated", "the PM's laser sensor reads the far edge of its window, 30 mm", "sensor_at_range"),
     injection("sensor_z2_saturated", "the target's laser sensor reads the far edge of its window, 45 mm", "sensor_at_range"),
 )
+NO_COMMAND = np.zeros(1)
+"""The external command passed outside mode external (unused there)."""
 CONTACT_M = 1e-9
 """A stop is 'touched' within this distance, m (contacts are resolved exactly to the stop)."""
 
 
 @njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
-def _advance(state, n_ticks, substeps, k, c, dist, noise, out):
-    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick."""
+def _advance(state, n_ticks, substeps, k, c, dist, noise, out, command):
+    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick.
+    Mode external: ``command[0]`` (A) is the amplifier's demand instead of the PD's, which
+    still runs on the readings (a shadow: its velocity estimates stay current)."""
     mode = c[K_MODE]
     with_target = mode == 1.0
+    external = c[K_EXTERNAL] != 0.0
     dt, sp1, sp2, noise_std, i_max = c[K_DT], c[K_SP1], c[K_SP2], c[K_NOISE], c[K_IMAX]
     r1, r2, stand, pm_max, target_max, tray = k[4], k[5], k[9], k[10], k[11], k[12]
     nan = np.nan
@@ -312,6 +318,8 @@ def _advance(state, n_ticks, substeps, k, c, dist, noise, out):
         if sensor2 != SENSOR_OK:
             zm2 = memory[1] if sensor2 == SENSOR_DROPOUT else target_max
         demand = controller_tick(c, zm1, zm2, memory)
+        if external:
+            demand = command[0]
         current = saturate(demand, 0.0, i_max)
         clamped = current != demand
         if coil != COIL_OK:
@@ -395,6 +403,21 @@ SINGLE = ModeSpec(
         SettingSpec("k1", "A/m", 0.0, 400.0, 125.0, "position gain K1 (Sec. III-B)"),
         SettingSpec("k2", "A s/m", 0.0, 20.0, 3.0, "velocity gain K2 (Sec. III-B)"),
     ),
+)
+
+EXTERNAL = ModeSpec(
+    name="external",
+    description=(
+        "The PM alone (plant eq. 1) under an external controller (twin.external): each tick it "
+        "gets the laser readings measured/z1 and measured/z2 and answers the coil current. The "
+        "PD of eq. (2) runs alongside with single's setpoint and gains, and takes over if the "
+        "controller is lost."
+    ),
+    setpoints=SINGLE.setpoints,
+    gains=SINGLE.gains,
+    shares="single",
+    absent=SINGLE.absent,
+    absent_inputs=SINGLE.absent_inputs,
 )
 
 INDIRECT = ModeSpec(
@@ -501,12 +524,12 @@ INFO = RigInfo(
     # Choice: 1 kHz, a common rate for such lab rigs; 20x the fastest closed-loop pole (98 rad/s).
     tick_rate_hz=1000.0,
     channels=CHANNELS,
-    modes=(SINGLE, INDIRECT),
+    modes=(SINGLE, INDIRECT, EXTERNAL),
     params=PARAMS,
     disturbances=DISTURBANCES,
     injections=INJECTIONS,
-    faults=FAULTS,
-    alarms=ALARMS,
+    faults=(*FAULTS, CONTROLLER_LOST),
+    alarms=(*ALARMS, CONTROLLER_LATE),
     max_speed=100.0,
 )
 
@@ -518,6 +541,12 @@ class BallsRig(Rig):
     state_names = S.names
     plant_state_names = ("z1", "z2", "v1", "v2")
     input_names = ("current",)
+    external = ExternalSpec(
+        sensors=("measured/z1", "measured/z2"),
+        actuators=(SettingSpec("current/coil", "A", 0.0, 1.0, 0.0, "the amplifier's demand: the coil current (0..params.current_limit_a, then clamped)"),),
+        fallback_mode="single",
+        description="the two laser readings (m; measured/z2 is NaN: the target is not on the rig in external) in, the coil current (A) out",
+    )
     substeps = 2
     """Plant RK4 steps per 1 ms tick: 0.5 ms steps, |lambda| h < 0.05 for the fastest pole."""
     equilibrium_tolerance = 1e-6
@@ -590,6 +619,7 @@ class BallsRig(Rig):
         dt = self.info.dt_s
         c = np.zeros(N_CONTROLLER)
         c[K_MODE], c[K_DT], c[K_ALPHA] = mode, dt, lowpass_alpha(par["velocity_filter_hz"], dt)
+        c[K_EXTERNAL] = settings.mode == "external"
         c[K_SP1], c[K_SP2] = sp["z1"], sp.get("z2", 0.0)
         c[K_NOISE], c[K_IMAX] = par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"]
         c[K_GAINS:K_GAINS + 5] = [gains["i0"], gains["k1"], gains["k2"], gains.get("k3", 0.0), gains.get("k4", 0.0)]
@@ -609,13 +639,21 @@ class BallsRig(Rig):
         return np.array([z1, z2, 0.0, 0.0, z1, z2, 0.0, 0.0, 0.0])
 
     def on_mode_change(self, state: np.ndarray, settings: Settings) -> tuple[np.ndarray, Settings]:
-        return self.initial_state(settings), settings  # the configuration changed: bodies start afresh
+        """Into single or external (the PM alone, both) from one of them, the bodies carry on
+        and so do the PD's estimates: bumpless (an external controller's fallback). Otherwise
+        the configuration changes and the bodies start afresh; a target still resting on its
+        stand counts as not lifted, so the PM carries on then too."""
+        target_at_rest = state[S.z2] == settings.active_params["target_stand_z_m"] and state[S.v2] == 0.0
+        if settings.mode in ("single", "external") and target_at_rest:
+            return state, settings
+        return self.initial_state(settings), settings
 
-    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False):
+    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False, command=None):
         k, c = self.prepared(settings)
         noise, out = self.tick_buffers(n_ticks, 2, rng, ideal)  # ideal: zero noise
         new_state = state.copy()
-        _advance(new_state, n_ticks, self.substeps, k, c, np.asarray(disturbance, dtype=float), noise, out)
+        held = NO_COMMAND if command is None else np.asarray(command, dtype=float)
+        _advance(new_state, n_ticks, self.substeps, k, c, np.asarray(disturbance, dtype=float), noise, out, held)
         return new_state, out
 
     def fault_scenarios(self) -> dict[str, FaultScenario]:
@@ -624,6 +662,8 @@ class BallsRig(Rig):
             "pm_dropped": FaultScenario({"params.sensor_noise": False}, ({"t": 0.5, "disturbance": {"force/pm": 0.05, "duration_s": 0.2}},), 1.5),
             # the target's stand beyond its sensor window: it is out of sight from the start
             "target_dropped": FaultScenario({"mode": "indirect", "params.target_stand_z_m": 0.048}, (), 0.5),
+            # mode external with nobody answering: lost after the timeout, the PD takes over
+            "controller_lost": FaultScenario({"mode": "external"}, (), 1.0),
         }
 
     # ------------------------------------------------------------------------------ analysis
@@ -728,6 +768,9 @@ class BallsRig(Rig):
         return ControllerModel(ad, bd, cd, dd, measured, self.info.dt_s, 0.0, names)
 
     def operating_point(self, settings):
+        if settings.mode == "external":
+            raise ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
+                                                   "analyse single for the plant and the fallback")
         sp = settings.setpoint
         if settings.mode == "single":
             try:
