@@ -85,6 +85,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.schedule import run_schedule
 
     schedule = _load_schedule(args)
+    external = _ExternalController(args) if args.controller else None
     bar = ProgressBar(f"simulate {schedule.rig} {schedule.duration_s:g} s", enabled=not args.quiet)
     started = time.perf_counter()
     out = sys.stdout if args.out == "-" else open(args.out, "w", newline="")
@@ -97,9 +98,11 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             write_csv(out, block, units, header=written == 0)
             written += len(block)
 
-        _, events, sim = run_schedule(schedule, progress=bar, sink=write)
+        _, events, sim = run_schedule(schedule, progress=bar, sink=write, exchange_for=external.attach if external else None)
     finally:
         bar.close()
+        if external is not None:
+            external.close()
         if out is not sys.stdout:
             out.close()
     wall = time.perf_counter() - started
@@ -118,7 +121,47 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             f"fault: {sim.fault or 'none'}; {len(events)} events; wrote {args.out}",
             file=sys.stderr,
         )
+        if external is not None and sim.external is not None:
+            stats, latency = sim.external.stats(), external.io.latency()
+            print(f"external controller {external.io.controller or '?'}: {stats['accepted']} replies accepted, {stats['missed']} missed, "
+                  f"refused {stats['refused'] or 'none'}; round trip p50 {latency['rtt_p50_s'] * 1e6:.0f} us, "
+                  f"p99 {latency['rtt_p99_s'] * 1e6:.0f} us", file=sys.stderr)
     return 0
+
+
+class _ExternalController:
+    """``simulate --controller EP``: the batch twin in lock-step with a controller over zenoh."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        import zenoh
+
+        from server.telemetry import zenoh_config
+
+        self.args = args
+        try:
+            self.session = zenoh.open(zenoh_config(mode="client", connect=[args.controller]))
+        except zenoh.ZError as error:
+            raise ValidationError("--controller", f"cannot reach {args.controller}: {error}") from None
+        self.io: Any = None
+
+    def attach(self, sim: Any) -> Any:
+        from server.external_io import LOCKSTEP, ZenohIO, io_key, spec_of
+
+        if sim.rig.external is None:
+            raise ValidationError("--controller", f"rig {sim.info.name} has no mode external")
+        if sim.settings.mode != "external":
+            raise ValidationError("--controller", "the run must be in mode external (--set mode=external)")
+        self.io = ZenohIO(self.session, self.args.twin_id, lambda: spec_of(sim), timing=LOCKSTEP, lost_after_s=self.args.controller_timeout)
+        if not self.args.quiet:
+            print(f"simulate: waiting for a controller on {io_key(self.args.twin_id, 'sensors')} ...", file=sys.stderr, flush=True)
+        if not self.io.wait_for_controller(self.args.controller_wait):
+            raise ValidationError("--controller", f"no controller subscribed to {io_key(self.args.twin_id, 'sensors')} within {self.args.controller_wait:g} s")
+        return self.io.exchange
+
+    def close(self) -> None:
+        if self.io is not None:
+            self.io.close()
+        self.session.close()
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
@@ -361,6 +404,10 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--out", required=True, help="CSV file, or - for stdout")
     simulate.add_argument("--events", help="also write the applied events as JSON here")
     simulate.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    simulate.add_argument("--controller", metavar="EP", help="lock-step with an external controller reached at this zenoh endpoint (mode external; server/controller.py)")
+    simulate.add_argument("--twin-id", default="sim", help="the twin id of the io keys with --controller: maglev/<twin-id>/io/... (default sim)")
+    simulate.add_argument("--controller-timeout", type=float, default=2.0, metavar="S", help="no reply for S seconds: the controller is lost (default 2)")
+    simulate.add_argument("--controller-wait", type=float, default=60.0, metavar="S", help="wait up to S seconds for the controller to subscribe (default 60)")
     simulate.set_defaults(func=cmd_simulate)
 
     analyze = sub.add_parser("analyze", help="linearization, open- and closed-loop poles")

@@ -107,6 +107,7 @@ def run_schedule(
     progress: Callable[[float], None] | None = None,
     chunk_s: float = 1.0,
     sink: Callable[[SampleBlock], None] | None = None,
+    exchange_for: Callable[[Simulator], Any] | None = None,
 ) -> tuple[SampleBlock | None, list[Event], Simulator]:
     """Run ``schedule`` as fast as the CPU allows.
 
@@ -116,11 +117,14 @@ def run_schedule(
         chunk_s: simulated seconds per ``Simulator.run`` call between progress reports.
         sink: if given, receives each chunk of samples as it is produced (e.g. a file writer)
             and nothing is kept in memory.
+        exchange_for: given the simulator before it runs, returns the transport of an external
+            controller (``twin.simulator.Exchange``) for the ticks in mode ``external``.
 
     Returns:
         All samples (None with a ``sink``), all events, and the simulator at the end.
     """
     sim = Simulator(make_rig(schedule.rig), seed=schedule.seed, settings=schedule.settings)
+    exchange = exchange_for(sim) if exchange_for is not None else None
     rate = sim.info.tick_rate_hz
     total = max(1, round(schedule.duration_s * rate))
     chunk = max(1, round(chunk_s * rate))
@@ -134,7 +138,7 @@ def run_schedule(
             next_command += 1
         stop = boundaries[next_command][0] if next_command < len(boundaries) else total
         stop = min(stop, sim.tick + chunk, total)
-        block = sim.run(max(1, stop - sim.tick))
+        block = sim.run(max(1, stop - sim.tick), exchange)
         if sink is not None:
             sink(block)
         else:

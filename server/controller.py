@@ -1,0 +1,89 @@
+"""Bring your own controller: a small client for a twin in mode ``external``.
+
+Subclass ``Controller``, write ``control(t, sensors) -> actuators`` (SI units, in the order of
+the twin's ``io/spec``), and ``run`` it against a twin by zenoh endpoint and twin id::
+
+    class Hold(Controller):
+        def control(self, t, sensors):
+            return [0.3]
+
+    Hold().run(connect=["tcp/127.0.0.1:7447"], twin_id="twin")
+
+``on_spec(spec)`` is called once first with the twin's ``io/spec`` (rates, units, ranges, the
+twin's current settings). ``control`` runs on zenoh's receive thread: a reply per tick, as soon
+as the reading arrives. The wire format is in ``server.external_io``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import orjson
+import zenoh
+
+from server.external_io import io_key
+from server.telemetry import zenoh_config
+
+
+class Controller:
+    """An external controller (see the module doc)."""
+
+    name = "python"
+    """Shown by the twin as who controls it."""
+
+    def on_spec(self, spec: dict[str, Any]) -> None:
+        """Called once, before the first tick, with the twin's ``io/spec``."""
+
+    def control(self, t: float, sensors: np.ndarray) -> Sequence[float]:
+        """The actuator command for the reading ``sensors`` taken at sim time ``t`` (s)."""
+        raise NotImplementedError
+
+    def run(self, connect: Sequence[str] = ("tcp/127.0.0.1:7447",), twin_id: str = "twin", *, listen: Sequence[str] = (),
+            stop: threading.Event | None = None, duration_s: float | None = None, spec_timeout_s: float = 30.0) -> int:
+        """Control the twin until ``stop`` is set or ``duration_s`` has passed; return the ticks answered.
+
+        Raises:
+            TimeoutError: the twin did not answer ``io/spec`` within ``spec_timeout_s``.
+        """
+        stop = stop or threading.Event()
+        mode = "peer" if listen else "client"
+        session = zenoh.open(zenoh_config(mode=mode, connect=list(connect), listen=list(listen)))
+        try:
+            self.on_spec(self._spec(session, twin_id, spec_timeout_s))
+            publisher = session.declare_publisher(io_key(twin_id, "actuators"), encoding=zenoh.Encoding.APPLICATION_JSON,
+                                                  congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            answered = 0
+
+            def on_sensors(sample: zenoh.Sample) -> None:
+                nonlocal answered
+                message = orjson.loads(sample.payload.to_bytes())
+                sensors = np.array([np.nan if v is None else v for v in message["sensors"]], dtype=float)
+                command = [float(v) for v in self.control(float(message["t"]), sensors)]
+                publisher.put(orjson.dumps({"tick": message["tick"], "actuators": command, "controller": self.name}))
+                answered += 1
+
+            subscriber = session.declare_subscriber(io_key(twin_id, "sensors"), on_sensors)
+            deadline = None if duration_s is None else time.monotonic() + duration_s
+            while not stop.wait(0.05):
+                if deadline is not None and time.monotonic() > deadline:
+                    break
+            subscriber.undeclare()
+            publisher.undeclare()
+            return answered
+        finally:
+            session.close()
+
+    @staticmethod
+    def _spec(session: zenoh.Session, twin_id: str, timeout_s: float) -> dict[str, Any]:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for reply in session.get(io_key(twin_id, "spec"), timeout=1.0):
+                if reply.ok is not None:
+                    return orjson.loads(reply.ok.payload.to_bytes())
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"twin {twin_id!r} did not answer {io_key(twin_id, 'spec')} within {timeout_s:g} s")
+            time.sleep(0.1)

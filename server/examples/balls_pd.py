@@ -1,0 +1,57 @@
+"""The balls paper's PD of eq. (2) as an external controller of a twin in mode ``external``:
+I = I0 + K1 (z1 - Z~10) + K2 dz1/dt, the velocity a backward difference through the first-order
+low-pass the twin's own controller uses. Gains, reference and filter come from the twin's
+settings (``io/spec``), so its trace equals the built-in ``single`` mode's, bit for bit.
+
+    python -m server.examples.balls_pd --connect tcp/127.0.0.1:7447 --twin-id twin     # a live twin
+    python -m server.examples.balls_pd --listen tcp/127.0.0.1:7450 --twin-id sim &      # a batch run:
+    maglev-twin simulate --set mode=external --controller tcp/127.0.0.1:7450 --duration 5 --out run.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from server.controller import Controller
+from twin.blocks import lowpass_alpha
+
+
+class BallsPD(Controller):
+    name = "balls-pd (eq. 2)"
+
+    def on_spec(self, spec: dict[str, Any]) -> None:
+        s = spec["settings"]
+        self.i0, self.k1, self.k2, self.z_ref = s["gains.i0"], s["gains.k1"], s["gains.k2"], s["setpoint.z1"]
+        self.dt = spec["dt_s"]
+        self.alpha = lowpass_alpha(s["params.velocity_filter_hz"], self.dt)
+        self.previous, self.velocity = s["params.initial_z1_m"], 0.0  # the PM at rest where it starts
+
+    def control(self, t: float, sensors: np.ndarray) -> Sequence[float]:
+        z1 = sensors[0]
+        self.velocity = self.velocity + self.alpha * ((z1 - self.previous) / self.dt - self.velocity)
+        self.previous = z1
+        return [self.i0 + self.k1 * (z1 - self.z_ref) + self.k2 * self.velocity]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--connect", action="append", default=None, metavar="EP", help="the twin's zenoh endpoint (default tcp/127.0.0.1:7447)")
+    parser.add_argument("--listen", action="append", default=None, metavar="EP", help="listen here instead (a peer the twin connects to)")
+    parser.add_argument("--twin-id", default="twin")
+    parser.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    args = parser.parse_args(argv)
+    try:
+        connect = args.connect or ([] if args.listen else ["tcp/127.0.0.1:7447"])
+        ticks = BallsPD().run(connect, args.twin_id, listen=args.listen or [], duration_s=args.duration)
+    except KeyboardInterrupt:
+        return 0
+    print(f"answered {ticks} ticks")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
