@@ -31,7 +31,10 @@ square root stays away from zero), and i = g_hat sqrt(F / C_hat) (eq. 10). Modes
 (V_d = 2 pi f_bw (e + 2 pi f_i integral e) per axis: P, or PI with f_i > 0), ``velocity``
 (V_d = the setpoint velocities, open loop) and ``auto`` (the paper's: constant scan velocity
 towards the target while an axis's error exceeds 100 nm, position control below; each axis's
-sub-mode is a channel).
+sub-mode is a channel), ``external`` (``twin.external``: an external controller gets the six
+FIR-decimated probe gaps measured/c1..c6 the controller reads and answers the twelve currents,
+which go through the same DAC, 0..limit amplifiers, touchdown trip and injected actuator failures;
+position control runs alongside as a shadow and takes over bumplessly if it is lost).
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from twin.blocks import fir_decimator_taps, fir_output, fir_push, quantize, rais
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.commands import Settings
 from twin.errors import ConflictError
+from twin.external import CONTROLLER_LATE, CONTROLLER_LOST, ExternalSpec
 from twin.layout import Layout
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
 from twin.rigs import angstrom_model as model
@@ -99,21 +103,24 @@ C_POSE, C_VEL, C_PROBE, C_SP, C_ERR, C_SPV, C_ERRV, C_I, C_SUB = (
     0, 6, C.measured_c1, C.setpoint_x, C.error_x, C.setpoint_v_x, C.error_v_x, C.current_a1, C.submode_x,
 )
 C_MODE, C_FAULT, C_ALARM = C.mode, C.fault, C.alarm
-MODE_POSITION, MODE_VELOCITY, MODE_AUTO = 0.0, 1.0, 2.0
+MODE_POSITION, MODE_VELOCITY, MODE_AUTO, MODE_EXTERNAL = 0.0, 1.0, 2.0, 3.0
 SUB_VELOCITY, SUB_POSITION = 0.0, 1.0
 FAULT_TOUCHDOWN = 1
 ALARM_CURRENT_LIMITED, ALARM_PROBE_AT_RANGE, ALARM_ACTUATOR_FAILED, ALARM_SENSOR_DROPOUT = 1, 2, 4, 8
 # Scalars (AngstromRig.prepare), then the injections: whether any actuator and any probe failed,
-# each actuator's state (12), each probe's (6).
+# each actuator's state (12), each probe's (6); then whether the currents come from outside.
 K_MODE, K_H, K_DT, K_NOISE, K_ADC_LSB, K_DAC_LSB, K_IMAX, K_PRELOAD, K_C_HAT, K_WEIGHT, K_WEIGHT_TRUE, K_ADC_ON = range(12)
 K_ANY_ACTUATOR, K_ANY_PROBE, K_ACTUATOR = 12, 13, 14
 K_PROBE = K_ACTUATOR + 12
-N_SCALARS = K_PROBE + 6
+K_EXTERNAL = K_PROBE + 6
+N_SCALARS = K_EXTERNAL + 1
 ACTUATOR_OK, ACTUATOR_OPEN, ACTUATOR_AT_LIMIT = 0.0, 1.0, 2.0
 PROBE_OK, PROBE_DROPOUT, PROBE_SATURATED = 0.0, 1.0, 2.0
 # Per-axis table rows.
 R_SP, R_SPV, R_KP, R_KI, R_ENTER, R_LEAVE, R_SCAN, R_VMAX = range(8)
 PROBE_GAP = model.PROBE_GAP_M
+NO_COMMAND = np.zeros(12)
+"""The external command passed outside mode external (unused there)."""
 
 
 # ------------------------------------------------------------------------------------ plant
@@ -290,9 +297,15 @@ def probe_filter_outputs(state, taps, out):
 
 @njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
 def _advance(state, n_ticks, scalars, table, true_null, points, normals, constants, model_null, mass, pose_map,
-             probe_offset, pair_map, pair_elements, taps, disturbance, noise, ideal, out):
-    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick."""
+             probe_offset, pair_map, pair_elements, taps, disturbance, noise, ideal, out, command):
+    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick.
+    Mode external: ``command`` (12 currents, A) goes through the DAC and the amplifiers' 0..limit
+    instead of the linearizing currents, which position control still computes (a shadow: its
+    integrators stay current)."""
     mode, h, noise_std = scalars[K_MODE], scalars[K_H], scalars[K_NOISE]
+    external = scalars[K_EXTERNAL] != 0.0
+    dac_lsb = 0.0 if ideal else scalars[K_DAC_LSB]
+    shadow = np.empty(12)
     adc_lsb = 0.0 if ideal or scalars[K_ADC_ON] == 0.0 else scalars[K_ADC_LSB]
     n_taps = taps.shape[0]
     rot = np.empty((3, 3))
@@ -322,9 +335,15 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
             vd[:] = 0.0
         else:
             desired_velocities(pose_hat, scalars, table, state, vd)
+            own = shadow if external else currents
             if linearizing_currents(pose_hat, vd, scalars, points, normals, model_null, constants, pair_map, pair_elements,
-                                    ideal, currents, rot, m_gaps, m_w, m_b):
+                                    ideal, own, rot, m_gaps, m_w, m_b) and not external:
                 alarm = raise_flag(alarm, ALARM_CURRENT_LIMITED)
+            if external:  # the same DAC and amplifiers; a demand outside 0..limit is clipped
+                for k in range(12):
+                    currents[k] = quantize(command[k], dac_lsb, 0.0, i_max)
+                    if currents[k] >= i_max or command[k] < 0.0:
+                        alarm = raise_flag(alarm, ALARM_CURRENT_LIMITED)
             if any_actuator:  # an open coil carries no current, a stuck amplifier gives its limit
                 alarm = raise_flag(alarm, ALARM_ACTUATOR_FAILED)
                 for k in range(12):
@@ -457,6 +476,14 @@ AUTO = ModeSpec(
     "below, position control (back to scanning above 200 nm). Each axis's sub-mode is the channel submode/<axis>.",
     POSITION.setpoints, POSITION.gains, shares="position", absent=POSITION.absent,
 )
+EXTERNAL = ModeSpec(
+    "external",
+    "An external controller (twin.external): each tick it gets the six probe gaps measured/c1..c6 as the "
+    "controller reads them (22.3 kHz, 16-bit ADC, FIR, decimated by 30) and answers the twelve actuator "
+    "currents, through the 12-bit DAC and the 0..limit amplifiers. Position control runs alongside with "
+    "its targets and gains and takes over if the controller is lost.",
+    POSITION.setpoints, POSITION.gains, shares="position", absent=POSITION.absent,
+)
 VELOCITY = ModeSpec(
     "velocity",
     "Open-loop constant velocity per axis (Fig. 7): F_d = B_hat V_d, its accuracy that of the model.",
@@ -476,7 +503,7 @@ CHANNELS = (
     *(ChannelSpec(f"error/{v}", "rad/s" if v in ANGULAR else "m/s", f"{v}: the platen's minus the commanded (velocity mode)", display="µrad/s" if v in ANGULAR else "µm/s") for v in RATES),
     *(ChannelSpec(f"current/a{k}", "A", f"actuator a{k} coil current (after the 12-bit DAC and the amplifier)", display="mA") for k in range(1, 13)),
     *(ChannelSpec(f"submode/{a}", "1", f"{a}: 0 constant velocity, 1 position control", levels=("velocity", "position")) for a in AXES),
-    ChannelSpec("mode", "1", "controller mode index: 0 position, 1 velocity, 2 auto"),
+    ChannelSpec("mode", "1", "controller mode index: 0 position, 1 velocity, 2 auto, 3 external"),
     ChannelSpec("fault", "1", "latched fault bits: 1 touchdown (RigInfo.faults)"),
     ChannelSpec("alarm", "1", "alarm bits: 1 a current clipped at the amplifier's limit, 2 a probe at the end of its ADC range, "
                 "4 an actuator failed, 8 a probe dropped out (RigInfo.alarms)"),
@@ -523,28 +550,45 @@ INFO = RigInfo(
     source="Ludwick, Trumper, Holmes: Feedback Linearization in a Six Degree-of-Freedom Mag-Lev Stage",
     tick_rate_hz=TICK_RATE_HZ,
     channels=CHANNELS,
-    modes=(POSITION, VELOCITY, AUTO),
+    modes=(POSITION, VELOCITY, AUTO, EXTERNAL),
     params=PARAMS,
     disturbances=DISTURBANCES,
     injections=INJECTIONS,
-    faults=(FlagSpec("touchdown", "touchdown: a film closed below 5 um, the platen rests on the frame; amplifiers off"),),
+    faults=(FlagSpec("touchdown", "touchdown: a film closed below 5 um, the platen rests on the frame; amplifiers off"), CONTROLLER_LOST),
     alarms=(
         FlagSpec("current_limited", "a current at the amplifier's limit: the demanded force needs more (clipped)"),
         FlagSpec("probe_at_range", "a probe reading at the end of its +-50 um ADC range"),
         FlagSpec("actuator_failed", "an actuator's current does not follow its demand: the coil open or its amplifier stuck at the limit"),
         FlagSpec("sensor_dropout", "a probe lost its signal: the ADC keeps its last sample"),
+        CONTROLLER_LATE,
     ),
     max_speed=20.0,
 )
 
 
+DEFAULT_LIMIT_A = next(p.default for p in PARAMS if p.name == "current_limit_a")
+"""The amplifiers' range an external controller's commands are checked against (the default)."""
+
+
 class AngstromRig(Rig):
-    """The Angstrom Stage with its feedback-linearizing controller: modes position, velocity, auto."""
+    """The Angstrom Stage with its feedback-linearizing controller: modes position, velocity, auto,
+    external."""
 
     info = INFO
     state_names = S.names
     plant_state_names = (*AXES, *RATES)
     input_names = tuple(f"i{k}" for k in range(1, 13))
+    external = ExternalSpec(
+        sensors=tuple(f"measured/c{k}" for k in range(1, 7)),
+        actuators=tuple(
+            SettingSpec(f"current/a{k}", "A", 0.0, DEFAULT_LIMIT_A, 0.0,
+                        f"actuator a{k}'s current demand (then the 12-bit DAC and 0..params.current_limit_a)")
+            for k in range(1, 13)
+        ),
+        fallback_mode="position",
+        description="the six probe gaps (m, about 100 um; FIR-decimated as the controller reads them) in, "
+                    "the twelve actuator currents (A; they only pull) out",
+    )
     equilibrium_tolerance = 1e-8
     """m/s^2 and rad/s^2: 1e-9 of g."""
 
@@ -589,6 +633,7 @@ class AngstromRig(Rig):
             scalars[K_PROBE + c] = PROBE_DROPOUT if dropout else PROBE_SATURATED if saturated else PROBE_OK
         scalars[K_ANY_ACTUATOR] = float(np.any(scalars[K_ACTUATOR:K_ACTUATOR + 12] != ACTUATOR_OK))
         scalars[K_ANY_PROBE] = float(np.any(scalars[K_PROBE:K_PROBE + 6] != PROBE_OK))
+        scalars[K_EXTERNAL] = settings.mode == "external"
         table = np.zeros((8, 6))
         position, gains = settings.setpoints["position"], settings.gains["position"]
         velocity = settings.setpoints["velocity"]
@@ -632,7 +677,11 @@ class AngstromRig(Rig):
 
     def on_mode_change(self, state: np.ndarray, settings: Settings) -> tuple[np.ndarray, Settings]:
         """From velocity to position or auto: the target becomes the pose the controller sees
-        (bumpless; clipped to the travel), the integrators start at zero."""
+        (bumpless; clipped to the travel), the integrators start at zero. Between position and
+        external the state carries on, integrators too (external runs position as a shadow)."""
+        lockstep = (MODE_POSITION, MODE_EXTERNAL)
+        if settings.mode in ("position", "external") and state[S_LAST_MODE] in lockstep:
+            return state, settings
         state = state.copy()
         state[S_INT:S_INT + 6] = 0.0
         state[S_SUB:S_SUB + 6] = SUB_VELOCITY if settings.mode == "velocity" else SUB_POSITION
@@ -645,19 +694,24 @@ class AngstromRig(Rig):
         table = {**settings.setpoints, "position": target, "auto": target}
         return state, replace(settings, setpoints=table)
 
-    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False):
+    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False, command=None):
         scalars, table, true_null = self.prepared(settings)
         noise, out = self.tick_buffers(n_ticks, 6 * DECIMATION, rng, ideal)
         new_state = state.copy()
         _advance(new_state, n_ticks, scalars, table, true_null, self._points, self._normals, self._constants, self._nominal,
                  self._mass, self._pose_map, np.zeros(6), self._pair_map, self._pair_elements, self._taps,
-                 np.asarray(disturbance, dtype=float), noise, ideal, out)
+                 np.asarray(disturbance, dtype=float), noise, ideal, out, NO_COMMAND if command is None else np.asarray(command, dtype=float))
         return new_state, out
 
     def fault_scenarios(self) -> dict[str, FaultScenario]:
         # Open loop at 50 um/s downward. The films resist closing (damping ~ 1/g^3): the platen
         # reaches -86 um in 5 s with the amplifiers at their limit, and touches down after ~31 s.
-        return {"touchdown": FaultScenario({"mode": "velocity", "setpoint.v_z": -50e-6, "params.sensor_noise": False}, (), 40.0)}
+        return {
+            "touchdown": FaultScenario({"mode": "velocity", "setpoint.v_z": -50e-6, "params.sensor_noise": False}, (), 40.0),
+            # mode external with nobody answering (the amplifiers at 0 A: the platen sinks): lost
+            # after the timeout, position control takes over
+            "controller_lost": FaultScenario({"mode": "external"}, (), 1.0),
+        }
 
     # ------------------------------------------------------------------------------ analysis
     def plant_rhs(self, x, u, settings):
@@ -727,6 +781,9 @@ class AngstromRig(Rig):
         return result
 
     def operating_point(self, settings: Settings) -> OperatingPoint:
+        if settings.mode == "external":
+            raise ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
+                                                   "analyse position for the plant and the fallback")
         if settings.mode == "velocity":
             raise ConflictError("operating_point", "mode velocity is open loop: every pose at rest is an equilibrium of the integrating plant; analyse position")
         pose, _, currents = self._equilibrium(settings)
@@ -791,7 +848,7 @@ class AngstromRig(Rig):
 
     def analysis_extras(self, settings: Settings) -> dict:
         """The damping matrix at the operating point (N s/m, N s, N m s/rad by block)."""
-        if settings.mode == "velocity":
+        if settings.mode in ("velocity", "external"):
             return {}
         pose, _, _ = self._equilibrium(settings)
         _, _, true_null = self.prepared(settings)

@@ -30,8 +30,11 @@ is held, never a NaN.
 Modes: ``digital`` (the rig as built: the lead networks discretized by zero-order hold at 1 kHz,
 the output 0.43 ms after the sample; the plant integrated in the two segments of each period, one
 RK4 step each), ``analog`` (the same design as continuous lead networks, integrated with the plant,
-four RK4 steps per millisecond), ``off`` (amplifiers off: the element rests on its support). Analog
-and digital share one design: the gains are per-axis omega/zeta or P/R (eqs. 30-34), always in
+four RK4 steps per millisecond), ``off`` (amplifiers off: the element rests on its support),
+``external`` (``twin.external``: an external controller gets the five shadow-sensor readings
+measured/s1..s5 and answers the five coil currents, which reach the coils through the same
++-limit, 0.43 ms delay and injected coil failures as digital's; digital runs alongside as a shadow
+and takes over bumplessly if the controller is lost). Analog, digital and external share one design: the gains are per-axis omega/zeta or P/R (eqs. 30-34), always in
 agreement, and the roll-off omega_r of eq. (35).
 """
 
@@ -48,6 +51,7 @@ from twin.blocks import has_flag, raise_flag, saturate
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.commands import Settings
 from twin.errors import ConflictError
+from twin.external import CONTROLLER_LATE, CONTROLLER_LOST, ExternalSpec
 from twin.layout import Layout
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
 from twin.rigs.lamstf_model import (
@@ -87,8 +91,8 @@ ANALOG_SUBSTEPS = 4
 CONTACT_M = 1e-9
 
 # State, channels, and the kernel's controller table.
-S = Layout((*PLANT_STATE, *(f"lead_{a}" for a in AXES), *(f"held_i{k}" for k in range(1, 6)), *(f"held_s{k}" for k in range(1, 6)), "fault"))
-S_PLANT, S_LEAD, S_HELD_I, S_HELD_S, S_FAULT = 0, S.lead_theta_y, S.held_i1, S.held_s1, S.fault
+S = Layout((*PLANT_STATE, *(f"lead_{a}" for a in AXES), *(f"held_i{k}" for k in range(1, 6)), *(f"held_s{k}" for k in range(1, 6)), "last_mode", "fault"))
+S_PLANT, S_LEAD, S_HELD_I, S_HELD_S, S_LAST_MODE, S_FAULT = 0, S.lead_theta_y, S.held_i1, S.held_s1, S.last_mode, S.fault
 C = Layout((
     "angle/theta_y", "angle/theta_z", "position/x", "position/y", "position/z",
     "rate/theta_y", "rate/theta_z", "velocity/x", "velocity/y", "velocity/z",
@@ -100,14 +104,15 @@ C = Layout((
 ))
 C_Q, C_MEASURED, C_SETPOINT, C_ERROR, C_WRENCH, C_CURRENT = 0, C.measured_s1, C.setpoint_theta_y, C.error_theta_y, C.torque_theta_y, C.current_coil1
 C_MODE, C_FAULT, C_ALARM = C.mode, C.fault, C.alarm
-MODE_DIGITAL, MODE_ANALOG, MODE_OFF = 0.0, 1.0, 2.0
+MODE_DIGITAL, MODE_ANALOG, MODE_OFF, MODE_EXTERNAL = 0.0, 1.0, 2.0, 3.0
 # Controller table rows (LamstfRig.prepare): per axis.
 R_SETPOINT, R_A, R_B, R_C, R_D = range(5)
 # Scalars (LamstfRig.prepare), then the injections: the fault bits of the sensors failed, whether
-# any coil failed, and each coil's state.
+# any coil failed, and each coil's state; then whether the coil currents come from outside.
 K_MODE, K_DT, K_DELAY, K_NOISE, K_IMAX, K_SENSORS_FAILED, K_ANY_COIL = range(7)
 K_COIL = 7
-N_SCALARS = K_COIL + 5
+K_EXTERNAL = K_COIL + 5
+N_SCALARS = K_EXTERNAL + 1
 COIL_OK, COIL_OPEN, COIL_AT_LIMIT = 0.0, 1.0, 2.0
 
 SENSOR_PLACES = ("vertical, front", "vertical, rear", "horizontal, front", "horizontal, rear", "axial")
@@ -131,6 +136,8 @@ INJECTIONS = (
     *(injection(f"sensor_{k}_saturated", f"shadow sensor {k} ({where}) reads the end of its +-1 mm range: out of range, lost, its last valid reading held", f"sensor_{k}_lost")
       for k, where in enumerate(SENSOR_PLACES, start=1)),
 )
+NO_COMMAND = np.zeros(5)
+"""The external command passed outside mode external (unused there)."""
 
 
 # ------------------------------------------------------------------------------------- sensors
@@ -186,6 +193,21 @@ def _currents(wrench, disturbance, to_currents, bias, i_max, out):
         demand = bias[k]
         for j in range(5):
             demand += to_currents[k, j] * (wrench[j] + disturbance[j])
+        out[k] = saturate(demand, -i_max, i_max)
+        clamped = clamped or out[k] != demand
+    return clamped
+
+
+@njit(cache=True, nogil=True)
+def _external_currents(command, disturbance, to_currents, i_max, out):
+    """Mode external: the coil currents (A) commanded from outside plus the disturbance wrench
+    through B-tilde^-1 (as ``_currents`` adds it), each within +-i_max. Returns True if any was
+    clamped."""
+    clamped = False
+    for k in range(5):
+        demand = command[k]
+        for j in range(5):
+            demand += to_currents[k, j] * disturbance[j]
         out[k] = saturate(demand, -i_max, i_max)
         clamped = clamped or out[k] != demand
     return clamped
@@ -262,9 +284,14 @@ def _contact_and_loss(x, fault):
 
 
 @njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
-def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants, disturbance, noise, out):
-    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick."""
+def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants, disturbance, noise, out, command):
+    """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick.
+    Mode external: ``command`` (5 coil currents, A) replaces the lead networks' output, which
+    digital's lead networks still compute on the readings (a shadow: their state stays current);
+    the wrench channels are then those the shadow commands."""
     mode, dt, delay, noise_std, i_max = scalars[K_MODE], scalars[K_DT], scalars[K_DELAY], scalars[K_NOISE], scalars[K_IMAX]
+    external = scalars[K_EXTERNAL] != 0.0
+    digital = mode == MODE_DIGITAL or external
     sensors_failed, any_coil, coil_state = int(scalars[K_SENSORS_FAILED]), scalars[K_ANY_COIL] != 0.0, scalars[K_COIL:K_COIL + 5]
     x = state[0:10].copy()
     lead = state[S_LEAD:S_LEAD + 5]
@@ -285,11 +312,14 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
         if tripped:
             wrench[:] = 0.0
             currents[:] = 0.0
-        elif mode == MODE_DIGITAL:  # u[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]
+        elif digital:  # u[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]
             _lead_output(table, lead, pose, wrench)
             for j in range(5):
                 lead[j] = table[R_A, j] * lead[j] + table[R_B, j] * (pose[j] - table[R_SETPOINT, j])
-            clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
+            if external:
+                clamped = _external_currents(command, disturbance, to_currents, i_max, currents)
+            else:
+                clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
         else:  # analog: the output at the sample, for the record (integrated continuously below)
             _lead_output(table, lead, pose, wrench)
             clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
@@ -319,7 +349,7 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
         if tripped:
             _rk4(x, dt, currents, coils, constants, disturbance, k1, k2, k3, k4, stage)
             held_i[:] = 0.0
-        elif mode == MODE_DIGITAL:  # the previous output until the delay, then the new one
+        elif digital:  # the previous output until the delay, then the new one
             if delay > 0.0:
                 _rk4(x, delay, held_i, coils, constants, no_wrench, k1, k2, k3, k4, stage)
             _rk4(x, dt - delay, currents, coils, constants, no_wrench, k1, k2, k3, k4, stage)
@@ -344,6 +374,7 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
             lead[:] = xa[10:15]
             held_i[:] = currents
         state[S_FAULT] = _contact_and_loss(x, fault)
+        state[S_LAST_MODE] = mode
     state[0:10] = x
 
 
@@ -404,6 +435,14 @@ ANALOG = ModeSpec(
     SETPOINTS, GAINS,
 )
 OFF = ModeSpec("off", "Amplifiers off: no coil current, the element rests on its support.", (), ())
+EXTERNAL = ModeSpec(
+    "external",
+    "An external controller (twin.external): each tick it gets the five shadow-sensor readings "
+    "measured/s1..s5 (with noise, the lost ones held) and answers the five coil currents, applied "
+    "0.43 ms after the sample through the amplifiers' +-limit. Digital's lead networks run alongside "
+    "with the shared design and take over if the controller is lost.",
+    SETPOINTS, GAINS, shares="analog",  # digital's design, which digital keeps under analog's key
+)
 
 
 def _axis_display(axis: str) -> tuple[str, str]:
@@ -431,7 +470,7 @@ CHANNELS = (
     ChannelSpec("force/y", "N", "commanded force along y, F_yc (eq. 20)", display="mN"),
     ChannelSpec("force/z", "N", "commanded force along z, F_zc (eq. 21), about the weight the bias carries", display="mN"),
     *(ChannelSpec(f"current/coil{k}", "A", f"coil {k} current, Table A3's sign, after the amplifier's limit") for k in range(1, 6)),
-    ChannelSpec("mode", "1", "controller mode index: 0 digital, 1 analog, 2 off"),
+    ChannelSpec("mode", "1", "controller mode index: 0 digital, 1 analog, 2 off, 3 external"),
     ChannelSpec("fault", "1", "latched fault bits: 1-16 shadow sensors 1-5 lost, 32 element lost (RigInfo.faults)"),
     ChannelSpec("alarm", "1", "alarm bits: 1 coil saturated, 2 element on its support, 4 coil failed (RigInfo.alarms)"),
 )
@@ -455,6 +494,9 @@ PARAMS = (
     ),
 )
 
+P_DEFAULT_LIMIT_A = next(p.default for p in PARAMS if p.name == "current_limit_a")
+"""The amplifiers' +-range an external controller's commands are checked against (the default)."""
+
 DISTURBANCES = (
     # Sec. 4 applies pulse torques and forces on every axis through B-tilde; Fig. 3's sizes are
     # not in the text. Defaults: ~3 mrad and ~160 um of static deflection at the design stiffness.
@@ -477,12 +519,12 @@ INFO = RigInfo(
     "Using Electromagnets Mounted in a Planar Array (NASA Langley)",
     tick_rate_hz=1000.0,  # Sec. 4: 1 kHz
     channels=CHANNELS,
-    modes=(DIGITAL, ANALOG, OFF),
+    modes=(DIGITAL, ANALOG, OFF, EXTERNAL),
     params=PARAMS,
     disturbances=DISTURBANCES,
     injections=INJECTIONS,
-    faults=FAULTS,
-    alarms=ALARMS,
+    faults=(*FAULTS, CONTROLLER_LOST),
+    alarms=(*ALARMS, CONTROLLER_LATE),
     max_speed=100.0,
 )
 
@@ -491,12 +533,22 @@ AGREEMENT_RTOL = 1e-6
 
 
 class LamstfRig(Rig):
-    """LAMSTF's cylinder, sensors and decoupled controller: modes digital, analog, off."""
+    """LAMSTF's cylinder, sensors and decoupled controller: modes digital, analog, off, external."""
 
     info = INFO
     state_names = S.names
     plant_state_names = PLANT_STATE
     input_names = tuple(f"i{k}" for k in range(1, 6))
+    external = ExternalSpec(
+        sensors=tuple(f"measured/s{k}" for k in range(1, 6)),
+        actuators=tuple(
+            SettingSpec(f"current/coil{k}", "A", -P_DEFAULT_LIMIT_A, P_DEFAULT_LIMIT_A, 0.0,
+                        f"coil {k}'s amplifier demand, Table A3's sign (then within +-params.current_limit_a, 0.43 ms after the sample)")
+            for k in range(1, 6)
+        ),
+        fallback_mode="digital",
+        description="the five shadow-sensor readings (m, as digital reads them: noise, the lost ones held) in, the five coil currents (A) out",
+    )
     equilibrium_tolerance = 1e-7
 
     def __init__(self, params: LamstfParams | None = None) -> None:
@@ -575,13 +627,14 @@ class LamstfRig(Rig):
         for k in range(1, 6):
             scalars[K_COIL + k - 1] = COIL_OPEN if inject(f"coil_{k}_open") else COIL_AT_LIMIT if inject(f"coil_{k}_stuck_at_limit") else COIL_OK
         scalars[K_ANY_COIL] = float(np.any(scalars[K_COIL:K_COIL + 5] != COIL_OK))
+        scalars[K_EXTERNAL] = settings.mode == "external"
         position, rate, roll_off = self._gains(settings)
         table = np.zeros((5, 5))
         table[R_SETPOINT] = self._setpoint(settings)
         # eq. (35) per axis: x' = -wr x + e, out = wr (P - R wr) x + R wr e; digital: its ZOH.
         table[R_C] = roll_off * (position - rate * roll_off)
         table[R_D] = rate * roll_off
-        if mode == MODE_DIGITAL:
+        if mode in (MODE_DIGITAL, MODE_EXTERNAL):
             table[R_A] = math.exp(-roll_off * dt)
             table[R_B] = (1.0 - table[R_A]) / roll_off
         else:
@@ -604,6 +657,7 @@ class LamstfRig(Rig):
         readings = np.empty(5)
         sensor_readings(x[0:5], readings)
         state[S_HELD_S:S_HELD_S + 5] = readings
+        state[S_LAST_MODE] = self.info.mode_names.index(settings.mode)
         return state
 
     def initial_state(self, settings: Settings) -> np.ndarray:
@@ -613,14 +667,19 @@ class LamstfRig(Rig):
         return self._full_state(x, settings, np.zeros(5))
 
     def on_mode_change(self, state: np.ndarray, settings: Settings) -> tuple[np.ndarray, Settings]:
-        """The plant carries on; the controller starts at rest on the last readings (bumpless)."""
+        """The plant carries on; the controller starts at rest on the last readings (bumpless).
+        Between digital and external the lead networks carry on too (external runs them as a
+        shadow): nothing changes but who drives the coils."""
+        lockstep = (self.info.mode_names.index("digital"), self.info.mode_names.index("external"))
+        if settings.mode in ("digital", "external") and state[S_LAST_MODE] in lockstep:
+            return state, settings
         state = state.copy()
         pose = np.empty(5)
         pose_from_readings(state[S_HELD_S:S_HELD_S + 5], pose)
         state[S_LEAD:S_LEAD + 5] = self._lead_at_rest(settings, pose)
         return state, settings
 
-    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False):
+    def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False, command=None):
         scalars, table = self.prepared(settings)
         noise, out = self.tick_buffers(n_ticks, 5, rng, ideal)
         if ideal:
@@ -628,7 +687,7 @@ class LamstfRig(Rig):
             scalars[K_NOISE] = 0.0
         new_state = state.copy()
         _advance(new_state, n_ticks, scalars, table, self._to_currents, self._bias, self._coils, self._constants,
-                 np.asarray(disturbance, dtype=float), noise, out)
+                 np.asarray(disturbance, dtype=float), noise, out, NO_COMMAND if command is None else np.asarray(command, dtype=float))
         return new_state, out
 
     def fault_scenarios(self) -> dict[str, FaultScenario]:
@@ -645,13 +704,15 @@ class LamstfRig(Rig):
             "sensor_4_lost": FaultScenario(quiet, pulse("torque/theta_z", -2e-3), 1.0),
             "sensor_5_lost": FaultScenario(quiet, pulse("force/x", 0.5), 1.0),  # 4 mm static
             "element_lost": FaultScenario(quiet, pulse("force/y", 0.5, 0.3), 1.5),
+            # mode external with nobody answering: lost after the timeout, digital takes over
+            "controller_lost": FaultScenario({"mode": "external"}, (), 1.0),
         }
 
     # ------------------------------------------------------------------------------ analysis
     def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:
         plant = list(range(10))
         full = plant + list(range(S_LEAD, S_LEAD + 5))
-        if settings.mode == "digital" and settings.active_params["computational_delay_s"] > 0.0:
+        if settings.mode in ("digital", "external") and settings.active_params["computational_delay_s"] > 0.0:
             full += list(range(S_HELD_I, S_HELD_I + 5))  # the output held over the delay
         return plant, full
 
@@ -660,6 +721,9 @@ class LamstfRig(Rig):
         bias gradients pull the element a little off it (no integral action)."""
         if settings.mode == "off":
             raise ConflictError("operating_point", "mode off: the amplifiers are off and the element rests on its support; analyse digital or analog")
+        if settings.mode == "external":
+            raise ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
+                                                   "analyse digital for the plant and the fallback")
         position, _, _ = self._gains(settings)
         setpoint = self._setpoint(settings)
 
@@ -721,7 +785,7 @@ class LamstfRig(Rig):
         """The design per axis (omega, zeta, P, R), and the closed loop as Table 4 lists it
         (natural frequency, damping) for the continuous loop with the lead networks and for the
         digital implementation with its delay, whichever mode is analysed."""
-        if settings.mode == "off":
+        if settings.mode in ("off", "external"):
             return {}
         g = settings.gains["analog"]
         design = {a: {n: g[f"{n}_{a}"] for n in ("omega", "zeta", "p", "r")} for a in AXES}
