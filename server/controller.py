@@ -16,6 +16,7 @@ as the reading arrives. The wire format is in ``server.external_io``.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Sequence
@@ -27,6 +28,8 @@ import zenoh
 
 from server.external_io import io_key
 from server.telemetry import zenoh_config
+
+log = logging.getLogger(__name__)
 
 
 class Controller:
@@ -60,11 +63,22 @@ class Controller:
 
             def on_sensors(sample: zenoh.Sample) -> None:
                 nonlocal answered
-                message = orjson.loads(sample.payload.to_bytes())
-                sensors = np.array([np.nan if v is None else v for v in message["sensors"]], dtype=float)
-                command = [float(v) for v in self.control(float(message["t"]), sensors)]
-                publisher.put(orjson.dumps({"tick": message["tick"], "actuators": command, "controller": self.name}))
+                try:
+                    message = orjson.loads(sample.payload.to_bytes())
+                    sensors = np.array([np.nan if v is None else v for v in message["sensors"]], dtype=float)
+                    command = [float(v) for v in self.control(float(message["t"]), sensors)]
+                except Exception:  # no reply: the twin holds the previous command and counts a miss
+                    if not failures:
+                        log.exception("control() failed (reported once; the twin counts each as a miss)")
+                    failures.append(1)
+                    return
+                try:
+                    publisher.put(orjson.dumps({"tick": message["tick"], "actuators": command, "controller": self.name}))
+                except zenoh.ZError:  # stopping: the publisher is gone
+                    return
                 answered += 1
+
+            failures: list[int] = []
 
             subscriber = session.declare_subscriber(io_key(twin_id, "sensors"), on_sensors)
             deadline = None if duration_s is None else time.monotonic() + duration_s

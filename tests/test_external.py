@@ -1,0 +1,193 @@
+"""Mode ``external``: the twin as the plant of a controller elsewhere (issue 14).
+
+The example PD over real zenoh in lock-step against the built-in controller (bit for bit), the
+reply rules of ``twin.external`` (refused replies never reach the plant), and the real-time
+transport: a deadline held, misses counted with the output held, a lost controller's fallback."""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zenoh
+
+from server.controller import Controller
+from server.external_io import REALTIME, ZenohIO, spec_of
+from server.telemetry import zenoh_config
+from tests.service import REPO, free_port, interrupt
+from twin import Reset, Simulator, make_rig
+from twin.external import LOST, ExternalLoop, ExternalTiming
+
+
+def read_csv(path: Path) -> dict[str, np.ndarray]:
+    with open(path) as handle:
+        rows = list(csv.reader(handle))
+    return {name: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
+
+
+def test_lockstep_with_the_example_pd_reproduces_the_built_in_controller_bit_for_bit(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    simulate = [sys.executable, "-m", "server", "simulate", "--rig", "balls", "--duration", "3", "--seed", "7",
+                "--set", "setpoint.z1=0.0172", "--quiet"]
+    subprocess.run([*simulate, "--out", str(tmp_path / "own.csv")], check=True, cwd=REPO, timeout=120)
+    controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--listen", endpoint, "--twin-id", "pd"],
+                                  cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        run = subprocess.run([*simulate, "--set", "mode=external", "--controller", endpoint, "--twin-id", "pd",
+                              "--out", str(tmp_path / "external.csv")], capture_output=True, text=True, cwd=REPO, timeout=120)
+        assert run.returncode == 0, run.stderr
+    finally:
+        interrupt(controller)
+    own, external = read_csv(tmp_path / "own.csv"), read_csv(tmp_path / "external.csv")
+    assert own.keys() == external.keys() and len(own["t [s]"]) == 3000
+    for name in own:
+        if name.startswith("mode"):
+            assert np.all(own[name] == 0) and np.all(external[name] == 2)  # single, external
+        else:
+            np.testing.assert_array_equal(own[name], external[name], err_msg=name)
+
+
+# ------------------------------------------------------------------------------------- replies
+def loop(timeout_s: float = 0.05) -> ExternalLoop:
+    return ExternalLoop(make_rig("balls").external, 0.001, ExternalTiming(timeout_s=timeout_s))
+
+
+@pytest.mark.parametrize("reply, reason", [
+    ({"tick": 4, "actuators": [0.3]}, "tick"),
+    ({"tick": 5, "actuators": [0.3, 0.1]}, "length"),
+    ({"tick": 5, "actuators": [float("nan")]}, "value"),
+    ({"tick": 5, "actuators": ["0.3"]}, "value"),
+    ({"tick": 5, "actuators": [True]}, "value"),
+    ({"tick": 5, "actuators": [1.5]}, "range"),
+    ({"tick": 5, "actuators": [-0.1]}, "range"),
+    ({"tick": True, "actuators": [0.3]}, "tick"),
+    ("not an object", "format"),
+])
+def test_a_bad_reply_is_refused_counted_and_never_reaches_the_plant(reply: object, reason: str) -> None:
+    external = loop()
+    assert list(external.take(4, {"tick": 4, "actuators": [0.25]})) == [0.25]
+    assert list(external.take(5, reply)) == [0.25]  # held
+    assert external.refused == {reason: 1} and external.missed == 1 and external.accepted == 1
+    assert reason in external.last_refusal
+
+
+def test_misses_hold_raise_late_and_a_silence_past_the_timeout_is_lost() -> None:
+    external = loop(timeout_s=0.05)
+    external.take(0, {"tick": 0, "actuators": [0.3]})
+    for tick in range(1, 20):
+        assert list(external.take(tick, None)) == [0.3]
+    assert external.late and not external.lost
+    for tick in range(20, 60):
+        external.take(tick, None)
+    assert external.lost and 50 <= external.missed <= 51  # 50 ms of 1 ms ticks; none counted once lost
+    assert loop().take(0, LOST) is not None and loop().lost is False
+
+
+def test_a_lost_controller_hands_the_pm_to_the_built_in_pd_bumplessly_and_reset_recovers() -> None:
+    sim = Simulator(make_rig("balls"), seed=1)
+    sim.external_timing = ExternalTiming(timeout_s=0.05)
+    sim.run_for(1.0)  # the PD holds the PM at its reference
+    sim.submit_settings({"mode": "external"})
+    pd = _pd_from(sim)
+    sim.run(500, lambda tick, t, sensors: {"tick": tick, "actuators": pd(sensors)})
+    assert sim.settings.mode == "external" and sim.faults == []
+    block = sim.run(300)  # nobody answers: the last current held for the 50 ms timeout, then the PD again
+    assert sim.settings.mode == "single" and "controller_lost" in sim.faults and "stopped answering" in sim.fault
+    z1 = block.column("position/z1")
+    # 50 ms of a held current let the unstable PM drift 2.6 mm; the PD catches it and holds it again
+    assert sim.faults == ["controller_lost"] and abs(z1[-1] - 0.01761) < 1e-4, (sim.faults, z1[-1])
+    kinds = [(e.kind, e.data.get("raised")) for e in sim.pop_events()]
+    assert ("fault", ["controller_lost"]) in kinds and ("mode", None) in kinds
+    sim.submit(Reset())
+    sim.run(10)
+    assert sim.faults == [] and sim.external is None
+
+
+def _pd_from(sim: Simulator):
+    """The example PD fed from a running twin's settings and state (its filter memory)."""
+    from server.examples.balls_pd import BallsPD
+
+    pd = BallsPD()
+    pd.on_spec(spec_of(sim))
+    state = dict(zip(sim.rig.state_names, sim.state))
+    pd.previous, pd.velocity = state["zm1_prev"], state["v1_est"]
+    return lambda sensors: list(pd.control(0.0, sensors))
+
+
+# --------------------------------------------------------------------------------- real time
+class Sleepy(Controller):
+    """The example PD that sleeps ``sleep_s`` on every ``every``-th tick."""
+
+    def __init__(self, sleep_s: float = 0.0, every: int = 0) -> None:
+        from server.examples.balls_pd import BallsPD
+
+        self.pd = BallsPD()
+        self.sleep_s, self.every, self.ticks = sleep_s, every, 0
+
+    def on_spec(self, spec):
+        self.pd.on_spec(spec)
+
+    def control(self, t, sensors):
+        self.ticks += 1
+        if self.every and self.ticks % self.every == 0:
+            time.sleep(self.sleep_s)
+        return self.pd.control(t, sensors)
+
+
+def realtime_run(controller: Controller, seconds: float, *, kill_after_s: float | None = None) -> tuple[Simulator, ZenohIO, list[float]]:
+    """A twin in external mode paced at 1 kHz against ``controller`` in a thread, deadline 0.8 ms."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    session = zenoh.open(zenoh_config(listen=[endpoint]))
+    sim = Simulator(make_rig("balls"), seed=2, settings={"mode": "external"})
+    sim.external_timing = ExternalTiming(timeout_s=0.1)
+    io = ZenohIO(session, "rt", lambda: spec_of(sim), timing=REALTIME, deadline_s=0.0008)
+    stop = threading.Event()
+    thread = threading.Thread(target=controller.run, args=([endpoint], "rt"), kwargs={"stop": stop}, daemon=True)
+    thread.start()
+    late: list[float] = []
+    try:
+        assert io.wait_for_controller(10)
+        start = time.perf_counter()
+        for k in range(int(seconds * 1000)):
+            due = start + k * 0.001
+            while time.perf_counter() < due:
+                pass
+            late.append(time.perf_counter() - due)
+            sim.run(1, io.exchange)
+            if kill_after_s is not None and k == int(kill_after_s * 1000):
+                stop.set()
+                thread.join(2)
+    finally:
+        stop.set()
+        thread.join(2)
+        io.close()
+        session.close()
+    return sim, io, late
+
+
+def test_realtime_a_prompt_controller_meets_the_deadline_a_sleepy_one_misses_and_is_held() -> None:
+    sim, io, _ = realtime_run(Sleepy(), 1.0)
+    stats = sim.external.stats()
+    print(f"prompt: {stats}, {io.latency()}")
+    # A quiet machine misses none (make bench); the suite runs beside browsers and other twins.
+    assert stats["missed"] <= 50 and sim.faults == [] and not stats["late"], stats
+
+    sim, io, _ = realtime_run(Sleepy(sleep_s=0.003, every=50), 1.0)
+    stats = sim.external.stats()
+    print(f"sleepy: {stats}, {io.latency()}")
+    assert stats["missed"] >= 20 and not stats["lost"] and sim.faults == [] and sim.settings.mode == "external"
+    assert io.stale >= 10  # its late replies came, after their ticks
+    assert np.isfinite(sim.latest_sample()["position/z1"])
+
+
+def test_realtime_a_killed_controller_is_lost_and_the_built_in_pd_takes_over() -> None:
+    sim, io, _ = realtime_run(Sleepy(), 1.0, kill_after_s=0.4)
+    assert "controller_lost" in sim.faults and sim.settings.mode == "single"
+    last = sim.latest_sample()
+    assert abs(last["position/z1"] - 0.01761) < 1e-3 and all(np.isfinite(v) for k, v in last.items() if "z2" not in k and "target" not in k)
