@@ -236,3 +236,13 @@ def _state_names(rig_name: str) -> tuple[str, ...]:
         "lamstf": ("theta_y", "theta_z", "x", "y", "z"),
         "angstrom": ("x", "y", "z", "theta_x", "theta_y", "theta_z"),
     }[rig_name]
+
+
+def test_angstrom_from_velocity_into_external_the_targets_become_the_pose_as_for_position():
+    sim = Simulator(make_rig("angstrom"), settings={"mode": "velocity", "setpoint.v_z": 20e-6, **QUIET})
+    sim.run_for(0.2)
+    sim.submit(SetMode(EXTERNAL_MODE))
+    sim.run(1)
+    target = sim.settings.setpoint
+    assert target == sim.settings.setpoints["position"] == sim.settings.setpoints["auto"]
+    assert target["z"] > 3e-6  # 0.2 s at 20 um/s

@@ -691,7 +691,7 @@ class AngstromRig(Rig):
         target = {}
         for spec, value in zip(POSITION.setpoints, pose):
             target[spec.name] = float(min(max(value, spec.minimum), spec.maximum))
-        table = {**settings.setpoints, "position": target, "auto": target}
+        table = {**settings.setpoints, **{m.name: target for m in self.info.modes if m.settings_key == "position"}}
         return state, replace(settings, setpoints=table)
 
     def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False, command=None):
