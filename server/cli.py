@@ -254,6 +254,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             zenoh_config_file=args.zenoh_config, zenoh_mode=args.zenoh_mode, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
             speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
             dashboard_origins=args.dashboard_origin or [], api_url=args.api_url, dashboard_url=args.dashboard_url,
+            external_timing=args.external_timing, external_deadline=args.external_deadline, external_timeout_s=args.external_timeout,
         )
     )
 
@@ -381,6 +382,10 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--api-url", metavar="URL", help="the API's URL announced on the network (default http://<host>:<api-port>/api; "
                                                         "set it behind NAT, a container or a proxy)")
     serve.add_argument("--dashboard-url", metavar="URL", help="the dashboard's URL announced on the network (likewise)")
+    serve.add_argument("--external-timing", choices=("realtime", "lockstep"), default="realtime",
+                       help="mode external: realtime (each tick at its time, a reply deadline; late: the output held) or lockstep (wait for every reply)")
+    serve.add_argument("--external-deadline", type=float, default=0.8, metavar="F", help="realtime: a reply's deadline as a fraction of the tick period (default 0.8)")
+    serve.add_argument("--external-timeout", type=float, default=0.5, metavar="S", help="no reply accepted for S s: controller lost, the rig's own controller takes over (default 0.5)")
     serve.set_defaults(func=cmd_serve)
     mirror_flags(serve)
 

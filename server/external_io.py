@@ -40,7 +40,7 @@ import zenoh
 from server.telemetry import PREFIX
 from twin.external import LOST
 
-LOCKSTEP, REALTIME = "lockstep", "realtime"
+LOCKSTEP, REALTIME = "lockstep", "realtime"  # (server.runtime repeats REALTIME)
 RTT_KEPT = 2000
 """Round trips kept for the latency percentiles."""
 
@@ -115,6 +115,8 @@ class ZenohIO:
         sent = time.perf_counter_ns()
         message = {"twin": self.twin_id, "tick": tick, "t": t, "sensors": sensors}
         self._sensors.put(orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
+        if not self.controller_present():  # nobody to wait for (the twin's own controller holds meanwhile)
+            return None if self._inbox.empty() else self._inbox.get_nowait()[1]
         wait_s = self.lost_after_s if self.timing == LOCKSTEP else self.deadline_s
         until = sent + int(wait_s * 1e9)
         refused: Any = None  # a reply for another tick, or not an object: handed on to be refused

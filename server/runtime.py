@@ -44,6 +44,9 @@ from twin import (
 )
 from twin.catalog import SettingSpec
 from twin.commands import check_value
+from twin.external import EXTERNAL_MODE, LOST, ExternalTiming
+
+REALTIME = "realtime"  # server.external_io's timing names (not imported: zenoh stays out of this module)
 
 log = logging.getLogger(__name__)
 
@@ -238,6 +241,11 @@ class Runtime:
         self.frame_budget_s = 0.5 * frame_s if frame_budget_s is None else frame_budget_s
         self.step_chunk_s = step_chunk_s
         self.run_id = secrets.token_hex(4)
+        # Mode external (twin.external): the transport to the controller (server.external_io's
+        # ZenohIO, set by the service once zenoh is up) and the twin-side timeout.
+        self.external_io: Any = None
+        self.external_timing = ExternalTiming()
+        self.external_deadline_fraction = 0.8  # of the tick period, real time
         self._lock = threading.RLock()
         # Batches computed in order (loop thread, step from a REST thread) reach the listeners
         # in that order: each takes a ticket under _lock and publishes when its turn comes,
@@ -272,6 +280,7 @@ class Runtime:
 
     # ------------------------------------------------------------------------------ lifecycle
     def _install(self, sim: Simulator) -> None:
+        sim.external_timing = self.external_timing
         self._sim = sim
         self._ring = SampleRing(max(1, int(self.buffer_s * sim.info.tick_rate_hz)), sim.info.channel_names)
         self._view = (self._ring, sim.info.tick_rate_hz)  # one attribute: read without the lock
@@ -579,6 +588,7 @@ class Runtime:
                 "lag_p50_s": float(lag_p50), "lag_p99_s": float(lag_p99),
                 "cpu_per_frame_s": float(np.mean(cpu)), "frame_budget_s": self.frame_budget_s,
                 "cost_per_tick_s": self._cost_per_tick or 0.0, "alive": self.alive, "ready": self.ready,
+                "external": self.external_status(),
             }
 
     # ----------------------------------------------------------------------------------- loop
@@ -589,9 +599,11 @@ class Runtime:
         first_tick = sim.tick
         cpu0 = time.thread_time()
         try:
-            block = sim.run(n)
+            block = sim.run(n, self._exchange)
         except Exception as error:  # RigFailure, or whatever a rig's kernel raised
             return None, self._fail(error, "run")
+        if self._sim is not sim:  # switched to another rig while an external controller was awaited
+            return None, []
         ran = len(block)  # fewer than n: the rig failed part-way, the simulator kept the rows before
         cost = (time.thread_time() - cpu0) / ran
         self._cost_per_tick = cost if self._cost_per_tick is None else self._cost_per_tick + COST_EWMA * (cost - self._cost_per_tick)
@@ -606,6 +618,48 @@ class Runtime:
         wall_t0 = time.time() - (now - self._due(first_tick)) if self._running else time.time()
         speed = self._speed if self._running else 0.0
         return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0, speed), events
+
+    def _exchange(self, tick: int, t: float, sensors: np.ndarray) -> Any:
+        """Mode external: tick ``tick``'s reading out, its reply back (``twin.simulator.Exchange``).
+
+        Real time: the reading goes out when the tick falls due (the frame runs the next
+        frame's ticks, each paced to the wall clock) and the reply has its deadline. The lock is
+        released while waiting: reads and commands go on (a command applies at the next tick).
+        """
+        io, sim = self.external_io, self._sim
+        if io is None:
+            return None
+        saved = self._lock._release_save()  # every level this thread holds
+        io.deadline_s = self.external_deadline_fraction * sim.info.dt_s / self._speed
+        try:
+            if self._running and io.timing == REALTIME:
+                wait = self._due(tick) - time.perf_counter()
+                if wait > 0.0:
+                    time.sleep(wait)
+            return io.exchange(tick, t, sensors) if self._sim is sim else LOST
+        finally:
+            self._lock._acquire_restore(saved)
+
+    def external_status(self) -> dict[str, Any] | None:
+        """Who controls the twin in mode external, the replies counted and the round trip; None
+        outside it."""
+        with self._lock:
+            loop = self._sim.external  # kept after a fallback, until the next switch to external or a reset
+            if loop is None and self._sim.settings.mode != EXTERNAL_MODE:
+                return None
+            stats = loop.stats() if loop is not None else {}
+        io = self.external_io
+        return {"controller": io.controller if io is not None else "", "timing": io.timing if io is not None else "none",
+                **stats, **(io.latency() if io is not None else {}), "stale": io.stale if io is not None else 0}
+
+    def external_spec(self) -> dict[str, Any]:
+        """The ``io/spec`` answer for the rig running now."""
+        from server.external_io import spec_of
+
+        with self._lock:
+            if self._sim.rig.external is None:
+                raise ConflictError("mode", f"rig {self._sim.info.name} has no mode external")
+            return spec_of(self._sim)
 
     def _fail(self, error: BaseException, where: str) -> list[dict[str, Any]]:
         """Under the lock: latch a failure, pause the twin; return the events to publish (what
@@ -700,6 +754,10 @@ class Runtime:
             if capped or late:  # a frame that could not run all its due ticks, or ran late
                 self.overruns += 1
 
+    def _paced_external(self) -> bool:
+        io = self.external_io
+        return io is not None and io.timing == REALTIME and self._sim.settings.mode == EXTERNAL_MODE
+
     def _frame(self) -> bool:
         """One frame: run the due ticks within the budget and publish; True if the budget cut it."""
         cpu0 = time.thread_time()
@@ -710,7 +768,8 @@ class Runtime:
             events: list[dict[str, Any]] = []
             rate = self._sim.info.tick_rate_hz
             if self._running:
-                target = math.floor(self._position(now) + 1e-9)
+                ahead = self.frame_s if self._paced_external() else 0.0  # those ticks wait for their time in _exchange
+                target = math.floor(self._position(now + ahead) + 1e-9)
                 due = target - self._sim.tick
                 # Within the budget: a rig too heavy for the speed falls behind instead of
                 # taking the machine (first frame of a rig: one frame's worth, to measure it).

@@ -24,11 +24,13 @@ from fastapi import FastAPI
 
 from server.api import create_app
 from server.experiments import ExperimentManager
+from server.external_io import ZenohIO
 from server.network import announcement, discover
 from server.runtime import Runtime
 from server.telemetry import ZenohTelemetry, config_mode, open_session, unreachable, zenoh_config
 from server.threads import exit_now
 from twin.errors import ValidationError
+from twin.external import ExternalTiming
 
 log = logging.getLogger(__name__)
 TOKEN_ENV = "MAGLEV_TWIN_TOKEN"
@@ -58,6 +60,9 @@ class ServiceSettings:
     token: str | None = None
     dashboard_host: str | None = None
     dashboard_origins: list[str] = field(default_factory=list)
+    external_timing: str = "realtime"  # mode external: realtime (a deadline per tick) or lockstep
+    external_deadline: float = 0.8  # realtime: the reply's deadline, a fraction of the tick period
+    external_timeout_s: float = 0.5  # no accepted reply for this long (simulated s): controller lost
     api_url: str | None = None  # announced on the network instead of http://<host>:<api-port>/api
     dashboard_url: str | None = None  # likewise for the dashboard
 
@@ -90,6 +95,10 @@ class ServiceSettings:
             raise ValidationError("--zenoh-listen", "a zenoh client does not listen: give --zenoh-mode peer, or connect only")
         if self.effective_zenoh_mode == "client" and not self.zenoh_connect and not self.zenoh_config_file:
             raise ValidationError("--zenoh-connect", "a zenoh client needs a router to connect to (--zenoh-connect tcp/HOST:7447)")
+        if not 0.05 <= self.external_deadline <= 1.0:
+            raise ValidationError("--external-deadline", f"{self.external_deadline:g} is not a fraction of the tick period in 0.05..1")
+        if not 0.001 <= self.external_timeout_s <= 60.0:
+            raise ValidationError("--external-timeout", f"{self.external_timeout_s:g} s is outside 0.001..60 s")
         for flag, url in (("--api-url", self.api_url), ("--dashboard-url", self.dashboard_url)):
             if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
                 raise ValidationError(flag, f"{url!r} is not an http(s) URL")
@@ -134,6 +143,9 @@ class Service:
         self.settings = settings
         self.token = settings.resolved_token()
         self.runtime = Runtime(settings.rig, twin_id=settings.twin_id, seed=settings.seed, frame_s=settings.frame_s, speed=settings.speed)
+        self.runtime.external_timing = ExternalTiming(timeout_s=settings.external_timeout_s)
+        self.runtime.external_deadline_fraction = settings.external_deadline
+        self.runtime._sim.external_timing = self.runtime.external_timing
         self.experiments = ExperimentManager()
         self.telemetry: ZenohTelemetry | None = None
         self.dashboard: Any = None
@@ -231,6 +243,13 @@ class Service:
                 return
             field = "--zenoh-listen" if self.zenoh_listen else ("--zenoh-connect" if self.settings.zenoh_connect else "--zenoh-config")
             raise ValidationError(field, f"zenoh could not open: {zenoh_message(error)}") from None
+        self._publish_on(session)
+
+    def _publish_on(self, session: Any) -> None:
+        """Telemetry, the announcement and mode external's io keys on an open session."""
+        s = self.settings
+        self.runtime.external_io = ZenohIO(session, s.twin_id, self.runtime.external_spec, timing=s.external_timing,
+                                           lost_after_s=max(s.external_timeout_s, 0.05))
         self.telemetry = ZenohTelemetry(self.runtime, session, describe=self.announcement)
 
     def _connect_later(self, config: Any) -> None:
@@ -243,7 +262,7 @@ class Service:
             return
         if session is None:  # stopped first
             return
-        self.telemetry = ZenohTelemetry(self.runtime, session, describe=self.announcement)
+        self._publish_on(session)
         print(f"maglev-twin: zenoh connected to {', '.join(self.settings.zenoh_connect)}: publishing", file=sys.stderr, flush=True)
 
     def stop(self) -> None:
@@ -253,6 +272,9 @@ class Service:
         if self.dashboard is not None:
             self.dashboard.close()
             self.dashboard = None
+        if self.runtime.external_io is not None:
+            self.runtime.external_io.close()
+            self.runtime.external_io = None
         if self.telemetry is not None:
             self.telemetry.close()
             self.telemetry = None

@@ -11,7 +11,7 @@ import pytest
 from twin import ConflictError, Reset, SetMode, SetParams, Simulator, make_rig
 from twin.analysis import checked_operating_point, linearize, nonzero_eigenvalues, sampled_poles, tick_jacobian
 from twin.commands import command_from_dict
-from twin.external import EXTERNAL_MODE, ExternalTiming
+from twin.external import CONTROLLER_LOST, EXTERNAL_MODE, ExternalTiming
 from twin.rigs import RIGS
 from twin.schedule import Schedule, run_schedule
 
@@ -168,13 +168,15 @@ def test_the_structural_sampled_loop_is_what_the_simulator_runs(rig_name, mode):
 
 
 # ------------------------------------------------------------------------------------ faults
-FAULTS = [(rig, fault.name) for rig in sorted(RIGS) for fault in make_rig(rig).info.faults]
+FAULTS = [(rig, fault.name) for rig in sorted(RIGS) for fault in make_rig(rig).info.faults if fault != CONTROLLER_LOST]
+"""The rigs' own faults; ``controller_lost`` is the twin's, raised by an external controller that
+goes silent (tests/test_external.py)."""
 
 
 @pytest.mark.parametrize("rig_name", sorted(RIGS))
 def test_every_fault_has_a_scenario(rig_name):
     rig = make_rig(rig_name)
-    assert set(rig.fault_scenarios()) == {f.name for f in rig.info.faults}
+    assert set(rig.fault_scenarios()) == {f.name for f in rig.info.faults if f != CONTROLLER_LOST}
 
 
 @pytest.mark.parametrize("rig_name,fault", FAULTS, ids=[f"{r}-{f}" for r, f in FAULTS])

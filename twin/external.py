@@ -16,6 +16,9 @@ How a reply is taken (``ExternalLoop.take``), per tick, deterministic:
 - missed (no reply by the deadline, or refused): the previous command is held;
 - lost: no accepted reply for ``timeout_s`` of simulated time (or the transport says so): the
   latched fault ``controller_lost``, and the rig's ``fallback_mode`` takes over.
+- before its first accepted reply the controller is not engaged: the rig's own controller holds
+  the plant (the readings go out all the same), and silence is neither a miss nor a loss. So a
+  switch to ``external`` before the controller is up drops nothing.
 
 The alarm ``controller_late`` is raised while more than ``miss_alarm_fraction`` of the last
 ``MISS_WINDOW`` ticks were missed.
@@ -104,6 +107,12 @@ class ExternalLoop:
         self._hi = np.array([a.maximum for a in self.spec.actuators])
 
     @property
+    def engaged(self) -> bool:
+        """A reply has been accepted: the external controller drives the plant. Until then the
+        rig's own controller (its fallback mode) holds it while the readings go out."""
+        return self.accepted > 0
+
+    @property
     def late(self) -> bool:
         """``controller_late``: too many of the last ticks missed."""
         return bool(self._window) and sum(self._window) > self.timing.miss_alarm_fraction * MISS_WINDOW
@@ -114,6 +123,8 @@ class ExternalLoop:
         (the previous one held unless accepted)."""
         if self.lost:
             return self.command
+        if not self.engaged and (reply is None or reply is LOST):
+            return self.command  # no controller yet: nothing is missed, nothing is lost
         problem = "" if reply is None or reply is LOST else self._check(tick, reply)
         if reply is not None and reply is not LOST and not problem:
             self.command = np.array(reply["actuators"], dtype=float)
@@ -151,7 +162,7 @@ class ExternalLoop:
         return ""
 
     def stats(self) -> dict[str, Any]:
-        return {"accepted": self.accepted, "missed": self.missed, "refused": dict(self.refused), "lost": self.lost,
+        return {"engaged": self.engaged, "accepted": self.accepted, "missed": self.missed, "refused": dict(self.refused), "lost": self.lost,
                 "late": self.late, "last_refusal": self.last_refusal}
 
 

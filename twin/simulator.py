@@ -129,6 +129,7 @@ class Simulator:
         self._last_row: np.ndarray | None = None
         self._fault_column = self.info.channel_index("fault")
         self._alarm_column = self.info.channel_index("alarm")
+        self._mode_column = self.info.channel_index("mode")
         self._alarm_bits = 0  # as of the last row produced
         self._level_columns = [(i, c) for i, c in enumerate(self.info.channels) if c.levels]
         self._levels = {i: math.nan for i, _ in self._level_columns}  # last value of each
@@ -243,7 +244,8 @@ class Simulator:
                 self.external = None
             elif isinstance(command, SetMode):
                 self._state, self._settings = self.rig.on_mode_change(self._state, self._settings)
-                self.external = None  # a new external controller starts with fresh counters
+                if command.mode == EXTERNAL_MODE:
+                    self.external = None  # a new external controller starts with fresh counters (the last one's stay until then)
                 if self._settings is not after:  # the rig moved settings (bumpless): the rest follows
                     settings = self._settings
                     for j in range(i + 1, len(pending)):
@@ -284,8 +286,10 @@ class Simulator:
             return self.run_external(n_ticks, exchange or _nobody)
         return self._run(n_ticks)
 
-    def _run(self, n_ticks: int, command: np.ndarray | None = None) -> SampleBlock:
-        """``n_ticks`` ticks with the queued commands applied (``command``: the external one)."""
+    def _run(self, n_ticks: int, command: np.ndarray | None = None, settings: Settings | None = None) -> SampleBlock:
+        """``n_ticks`` ticks with the queued commands applied (``command``: the external one;
+        ``settings``: in place of the settings in force, for these ticks)."""
+        settings = settings or self._settings
         blocks: list[np.ndarray] = []
         start = self.tick
         remaining = n_ticks
@@ -297,9 +301,9 @@ class Simulator:
             fault_before = self._reported_faults
             try:
                 if command is None:
-                    self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng)
+                    self._state, rows = self.rig.advance(self._state, settings, self._disturbance, chunk, self._rng)
                 else:
-                    self._state, rows = self.rig.advance(self._state, self._settings, self._disturbance, chunk, self._rng, command=command)
+                    self._state, rows = self.rig.advance(self._state, settings, self._disturbance, chunk, self._rng, command=command)
             except Exception as error:  # a bug or a numerical breakdown: never a silent death
                 self._fail(error)
                 if blocks:  # keep what was computed before the failure
@@ -352,7 +356,12 @@ class Simulator:
             self._rng.bit_generator.state = rewind
             sensors = rows[0, [self.info.channel_index(name) for name in spec.sensors]]
             command = loop.take(self.tick, exchange(self.tick, self.t_s, sensors))
-            blocks.append(self._run(1, command))
+            if loop.engaged:
+                blocks.append(self._run(1, command))
+            else:  # no controller yet: the rig's own holds the plant, the mode stays external
+                block = self._run(1, settings=replace(self._settings, mode=spec.fallback_mode))
+                block.data[:, self._mode_column] = self.info.mode_names.index(EXTERNAL_MODE)
+                blocks.append(block)
             if loop.lost and not self._own_fault_bits & self._lost_bit:  # latched; the fallback from the next tick
                 self._own_fault_bits |= self._lost_bit
                 self.submit(SetMode(spec.fallback_mode))

@@ -29,9 +29,13 @@ class BallsPD(Controller):
         self.dt = spec["dt_s"]
         self.alpha = lowpass_alpha(s["params.velocity_filter_hz"], self.dt)
         self.previous, self.velocity = s["params.initial_z1_m"], 0.0  # the PM at rest where it starts
+        self.first = True
 
     def control(self, t: float, sensors: np.ndarray) -> Sequence[float]:
         z1 = sensors[0]
+        if self.first and t > 0.0:  # joined a twin already running: start at rest on this reading
+            self.previous = z1
+        self.first = False
         self.velocity = self.velocity + self.alpha * ((z1 - self.previous) / self.dt - self.velocity)
         self.previous = z1
         return [self.i0 + self.k1 * (z1 - self.z_ref) + self.k2 * self.velocity]

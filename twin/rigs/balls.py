@@ -662,8 +662,6 @@ class BallsRig(Rig):
             "pm_dropped": FaultScenario({"params.sensor_noise": False}, ({"t": 0.5, "disturbance": {"force/pm": 0.05, "duration_s": 0.2}},), 1.5),
             # the target's stand beyond its sensor window: it is out of sight from the start
             "target_dropped": FaultScenario({"mode": "indirect", "params.target_stand_z_m": 0.048}, (), 0.5),
-            # mode external with nobody answering: lost after the timeout, the PD takes over
-            "controller_lost": FaultScenario({"mode": "external"}, (), 1.0),
         }
 
     # ------------------------------------------------------------------------------ analysis
