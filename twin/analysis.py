@@ -343,9 +343,33 @@ def tick_jacobian(rig: Rig, settings: Settings, rel_step: float = 1e-7) -> np.nd
     return finite_difference_jacobian(tick, base[full_ix], rel_step=rel_step)
 
 
+def linearization_report(rig: Rig, lin: Linearization) -> dict[str, Any]:
+    """The open-loop plant of ``lin`` as plain JSON, for a controller designer: x' = A dx + B du,
+    dy = C dx about (``x_op``, ``u_op``), over the plant states taking part in the analysis of
+    the mode. C is the twin's own controller's ``measured`` (the sampled one: what the rig's
+    controller reads at the tick, before any prefilter); the outputs are named by the rig's
+    external sensors where there are as many or more (their order leads), else y0, y1, ...
+    ``dt_s`` is the tick (the controller period)."""
+    c = np.asarray(lin.sampled.measured, dtype=float)
+    sensors = tuple(rig.external.sensors) if rig.external is not None else ()
+    outputs = list(sensors[: c.shape[0]]) if len(sensors) >= c.shape[0] else [f"y{i}" for i in range(c.shape[0])]
+    return {
+        "state_names": list(lin.state_names),
+        "input_names": list(lin.input_names),
+        "output_names": outputs,
+        "a": lin.a.tolist(),
+        "b": lin.b.tolist(),
+        "c": c.tolist(),
+        "x_op": lin.x0.tolist(),
+        "u_op": lin.u0.tolist(),
+        "dt_s": float(rig.info.dt_s),
+    }
+
+
 def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
     """The ``analyze --json`` report (DESIGN.md): operating point, gains and poles ([re, im],
-    rad/s), plus the sampled loop's poles and the Jacobian check.
+    rad/s), plus the sampled loop's poles, the Jacobian check and the open-loop plant itself
+    (``linearization``: A, B, C, the operating point and the tick, see ``linearization_report``).
 
     Raises:
         ConflictError: no physical operating point (names the residual or the limit).
@@ -369,4 +393,5 @@ def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
         **({"sensor_oversample": lin.sampled.oversample, "prefilter_taps": len(lin.sampled.taps)} if lin.sampled.oversampled else {}),
         "jacobian_relative_error": lin.jacobian_error,
         **rig.analysis_extras(settings),
+        "linearization": linearization_report(rig, lin),
     }
