@@ -385,7 +385,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--external-timing", choices=("realtime", "lockstep"), default="realtime",
                        help="mode external: realtime (each tick at its time, a reply deadline; late: the output held) or lockstep (wait for every reply)")
     serve.add_argument("--external-deadline", type=float, default=0.8, metavar="F", help="realtime: a reply's deadline as a fraction of the tick period (default 0.8)")
-    serve.add_argument("--external-timeout", type=float, default=0.5, metavar="S", help="no reply accepted for S s: controller lost, the rig's own controller takes over (default 0.5)")
+    serve.add_argument("--external-timeout", type=float, default=None, metavar="S",
+                       help="no reply accepted for S s: controller lost, the rig's own controller takes over (default: the rig's, balls 0.02 s)")
     serve.set_defaults(func=cmd_serve)
     mirror_flags(serve)
 

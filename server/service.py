@@ -62,7 +62,7 @@ class ServiceSettings:
     dashboard_origins: list[str] = field(default_factory=list)
     external_timing: str = "realtime"  # mode external: realtime (a deadline per tick) or lockstep
     external_deadline: float = 0.8  # realtime: the reply's deadline, a fraction of the tick period
-    external_timeout_s: float = 0.5  # no accepted reply for this long (simulated s): controller lost
+    external_timeout_s: float | None = None  # no accepted reply for this long (simulated s): lost; None: the rig's
     api_url: str | None = None  # announced on the network instead of http://<host>:<api-port>/api
     dashboard_url: str | None = None  # likewise for the dashboard
 
@@ -97,7 +97,7 @@ class ServiceSettings:
             raise ValidationError("--zenoh-connect", "a zenoh client needs a router to connect to (--zenoh-connect tcp/HOST:7447)")
         if not 0.05 <= self.external_deadline <= 1.0:
             raise ValidationError("--external-deadline", f"{self.external_deadline:g} is not a fraction of the tick period in 0.05..1")
-        if not 0.001 <= self.external_timeout_s <= 60.0:
+        if self.external_timeout_s is not None and not 0.001 <= self.external_timeout_s <= 60.0:
             raise ValidationError("--external-timeout", f"{self.external_timeout_s:g} s is outside 0.001..60 s")
         for flag, url in (("--api-url", self.api_url), ("--dashboard-url", self.dashboard_url)):
             if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
@@ -249,7 +249,7 @@ class Service:
         """Telemetry, the announcement and mode external's io keys on an open session."""
         s = self.settings
         self.runtime.external_io = ZenohIO(session, s.twin_id, self.runtime.external_spec, timing=s.external_timing,
-                                           lost_after_s=max(s.external_timeout_s, 0.05))
+                                           lost_after_s=max(s.external_timeout_s or 0.0, 0.5))
         self.telemetry = ZenohTelemetry(self.runtime, session, describe=self.announcement)
 
     def _connect_later(self, config: Any) -> None:

@@ -191,3 +191,43 @@ def test_realtime_a_killed_controller_is_lost_and_the_built_in_pd_takes_over() -
     assert "controller_lost" in sim.faults and sim.settings.mode == "single"
     last = sim.latest_sample()
     assert abs(last["position/z1"] - 0.01761) < 1e-3 and all(np.isfinite(v) for k, v in last.items() if "z2" not in k and "target" not in k)
+
+
+def test_the_live_service_in_external_mode_a_controller_joins_leaves_and_the_pd_takes_over() -> None:
+    """A real ``serve``: the switch to external before any controller drops nothing; the example
+    PD joins (REST shows who controls, the round trip, the misses); killed, it is lost within the
+    rig's 20 ms timeout and the built-in PD holds the PM; no NaN; a reset clears the fault."""
+    from tests.service import ServiceProcess
+
+    with ServiceProcess(twin_id="ext") as twin:  # the rig's timeout: 20 ms
+        twin.wait_ready()
+        time.sleep(1.0)  # the PD lifts the PM to its reference
+        assert twin.request("PUT", "/twin/mode", {"mode": "external"})[0] == 200
+        time.sleep(0.5)
+        status = twin.get("/twin")
+        assert status["mode"] == "external" and status["faults"] == [] and status["external"]["engaged"] is False
+        controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--connect", twin.zenoh_endpoint, "--twin-id", "ext"],
+                                      cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.time() + 20
+            while not twin.get("/twin")["external"]["engaged"]:
+                assert time.time() < deadline, "the controller never engaged"
+                time.sleep(0.1)
+            time.sleep(2.0)
+            external = twin.get("/twin")["external"]
+            state = twin.get("/twin/state")
+            print(f"live: {external}")
+            assert external["controller"] == "balls-pd (eq. 2)" and external["accepted"] > 1500 and not external["lost"]
+            assert external["missed"] < 0.2 * external["accepted"] and external["rtt_p50_s"] < 0.0008
+            assert abs(state["channels"]["position/z1"] - 0.01761) < 2e-4 and twin.get("/twin")["faults"] == []
+        finally:
+            controller.kill()
+            controller.wait()
+        time.sleep(1.0)
+        status, state = twin.get("/twin"), twin.get("/twin/state")
+        assert status["mode"] == "single" and status["faults"] == ["controller_lost"] and status["external"]["lost"], status
+        assert abs(state["channels"]["position/z1"] - 0.01761) < 2e-4
+        assert all(v is not None for k, v in state["channels"].items() if not k.endswith(("z2", "pm_target")))
+        assert twin.request("POST", "/twin/reset")[0] == 200
+        time.sleep(0.3)
+        assert twin.get("/twin")["faults"] == []

@@ -54,12 +54,16 @@ class ExternalSpec:
             accepts (a command outside it is refused, not clamped).
         fallback_mode: the rig's own mode that takes over when the controller is lost.
         description: what the sensors and actuators are, for the wire schema.
+        timeout_s: the rig's default for ``ExternalTiming.timeout_s``: how long a held command
+            may stand in for a silent controller before the fallback, s of simulated time. An
+            open-loop unstable body (a levitated magnet) needs it short.
     """
 
     sensors: tuple[str, ...]
     actuators: tuple[SettingSpec, ...]
     fallback_mode: str
     description: str = ""
+    timeout_s: float = 0.1
 
     @property
     def actuator_names(self) -> tuple[str, ...]:
@@ -69,7 +73,7 @@ class ExternalSpec:
         return {
             "sensors": [{"name": name, "unit": units.get(name, "")} for name in self.sensors],
             "actuators": [{"name": a.name, "unit": a.unit, "minimum": a.minimum, "maximum": a.maximum} for a in self.actuators],
-            "fallback_mode": self.fallback_mode, "description": self.description,
+            "fallback_mode": self.fallback_mode, "description": self.description, "timeout_s": self.timeout_s,
         }
 
 
@@ -78,11 +82,12 @@ class ExternalTiming:
     """How long the twin waits (the transport's business) and when it gives up.
 
     Attributes:
-        timeout_s: no accepted reply for this long (simulated s): controller lost.
+        timeout_s: no accepted reply for this long (simulated s): controller lost; None: the
+            rig's ``ExternalSpec.timeout_s``.
         miss_alarm_fraction: ``controller_late`` above this fraction of missed ticks.
     """
 
-    timeout_s: float = 0.5
+    timeout_s: float | None = None
     miss_alarm_fraction: float = 0.1
 
 
@@ -105,6 +110,10 @@ class ExternalLoop:
         self._window: deque[bool] = deque(maxlen=MISS_WINDOW)
         self._lo = np.array([a.minimum for a in self.spec.actuators])
         self._hi = np.array([a.maximum for a in self.spec.actuators])
+
+    @property
+    def timeout_s(self) -> float:
+        return self.spec.timeout_s if self.timing.timeout_s is None else self.timing.timeout_s
 
     @property
     def engaged(self) -> bool:
@@ -139,7 +148,7 @@ class ExternalLoop:
         self.missed += 1
         self._window.append(True)
         self._since_accepted_s += self.dt_s
-        if reply is LOST or self._since_accepted_s >= self.timing.timeout_s:
+        if reply is LOST or self._since_accepted_s >= self.timeout_s:
             self.lost = True
         return self.command
 

@@ -546,6 +546,9 @@ class BallsRig(Rig):
         actuators=(SettingSpec("current/coil", "A", 0.0, 1.0, 0.0, "the amplifier's demand: the coil current (0..params.current_limit_a, then clamped)"),),
         fallback_mode="single",
         description="the two laser readings (m; measured/z2 is NaN: the target is not on the rig in external) in, the coil current (A) out",
+        # The PM is open-loop unstable: a current held at its last value for 50 ms let it drift
+        # 2.6 mm before the PD caught it again, for 200 ms it dropped (tests/test_external.py).
+        timeout_s=0.02,
     )
     substeps = 2
     """Plant RK4 steps per 1 ms tick: 0.5 ms steps, |lambda| h < 0.05 for the fastest pole."""
