@@ -42,7 +42,7 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
-BENCHES = ("bench_balls", "bench_lamstf", "bench_angstrom", "bench_sweep", "bench_service", "bench_live", "bench_dashboard")
+BENCHES = ("bench_balls", "bench_lamstf", "bench_angstrom", "bench_sweep", "bench_service", "bench_live", "bench_dashboard", "bench_external")
 RIGS = ("balls", "lamstf", "angstrom")
 DEFAULT_OUT = HERE / "REPORT.md"
 
@@ -246,6 +246,14 @@ def notes(results: dict) -> list[str]:
     if sweep:
         out.append(f"- sweep (balls Fig. 7 map): {sweep['runs']:,} runs of 2 s end to end in {sweep['wall_s']:.1f} s on {sweep['cores']} cores "
                    f"({sweep['runs_per_s']:.0f} runs/s; one process {sweep['serial_runs_per_s']:.0f} runs/s).")
+    ext = results.get("bench_external")
+    if ext:
+        lock, rt = ext["lockstep"], ext["realtime"]
+        total = max(1, rt["accepted"] + rt["missed"])
+        out.append(f"- external controller (balls, the example PD in its own process, zenoh on loopback): lock-step {lock['ticks_per_s']:.0f} ticks/s, "
+                   f"round trip p50 {lock['rtt_p50_s'] * 1e6:.0f} / p99 {lock['rtt_p99_s'] * 1e6:.0f} us; real time at 1 kHz (deadline 0.8 ms): "
+                   f"{rt['missed']} of {total} ticks missed ({rt['missed'] / total:.2%}), round trip p50 {rt['rtt_p50_s'] * 1e6:.0f} / "
+                   f"p99 {rt['rtt_p99_s'] * 1e6:.0f} us (goal: p99 < 1 ms, no miss on a quiet machine).")
     svc = results.get("bench_service")
     if svc:
         subs = svc["subscribers"]
