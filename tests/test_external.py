@@ -231,3 +231,15 @@ def test_the_live_service_in_external_mode_a_controller_joins_leaves_and_the_pd_
         assert twin.request("POST", "/twin/reset")[0] == 200
         time.sleep(0.3)
         assert twin.get("/twin")["faults"] == []
+
+
+def test_the_dashboard_says_who_controls_the_rig_the_round_trip_and_the_misses() -> None:
+    from web.status import status_html
+
+    base = {"twin_id": "x", "rig": "balls", "mode": "external"}
+    line = status_html({**base, "external": {"controller": "my <pd>", "engaged": True, "timing": "realtime", "rtt_p50_s": 3e-4,
+                                             "rtt_p99_s": 7e-4, "missed": 3, "refused": {"range": 1, "tick": 1}}}, {})
+    assert "controlled by <b>my &lt;pd&gt;</b>" in line and "p50 300 us, p99 700 us" in line and "missed 3, refused 2" in line
+    assert "waiting for a controller" in status_html({**base, "external": {"engaged": False, "timing": "lockstep"}}, {})
+    assert "lost" in status_html({**base, "mode": "single", "external": {"controller": "pd", "lost": True}}, {})
+    assert "controlled by" not in status_html({**base, "mode": "single", "external": None}, {})

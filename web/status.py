@@ -112,9 +112,30 @@ def status_html(status: Mapping[str, Any], info: Mapping[str, Any]) -> str:
         lines.append(f"<span style='color:{ORANGE};font-weight:700'>ALARM: {html.escape(described)}</span>")
     else:
         lines.append("alarms: none")
+    external = status.get("external")
+    if external:
+        lines.append(external_line(external))
     if not status.get("ready", True):
         lines.append(f"<span style='color:{ORANGE}'>warming up...</span>")
     return "<div style='font-size:0.85em;line-height:1.45'>" + "<br>".join(lines) + "</div>"
+
+
+def external_line(external: Mapping[str, Any]) -> str:
+    """Mode external: who controls the rig, the round trip and the misses (``GET /api/twin``'s
+    ``external``)."""
+    def us(value: Any) -> str:
+        return f"{float(value) * 1e6:.0f} us" if isinstance(value, int | float) and value == value else "-"
+
+    who = html.escape(str(external.get("controller") or "a controller"))
+    if external.get("lost"):
+        return f"<span style='color:{RED}'>external controller {who} lost: the rig's own controller holds it</span>"
+    if not external.get("engaged"):
+        return f"<span style='color:{ORANGE}'>external: waiting for a controller ({html.escape(str(external.get('timing', '')))}); the rig's own holds it</span>"
+    refused = sum((external.get("refused") or {}).values())
+    color = ORANGE if external.get("late") else GREEN
+    return (f"<span style='color:{color}'>controlled by <b>{who}</b></span> ({html.escape(str(external.get('timing', '')))}) &middot; "
+            f"round trip p50 {us(external.get('rtt_p50_s'))}, p99 {us(external.get('rtt_p99_s'))} &middot; "
+            f"missed {int(external.get('missed', 0))}, refused {refused}")
 
 
 class StatusPanel:
