@@ -5,13 +5,14 @@ external and its fallback are bumpless. balls is here for comparison (it was fir
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from twin import Reset, SetMode, Simulator, make_rig
-from twin.external import EXTERNAL_MODE, ExternalTiming
+from twin.external import EXTERNAL_MODE
 
 QUIET = {"params.sensor_noise": False}
 
@@ -23,20 +24,15 @@ class Case:
     errors: dict[str, float]  # error channels the fallback keeps small: the bound after 1 s of it
     saturation: str  # the rig's alarm for a clamped current
     settle_s: float  # the fallback brings the body to its setpoint in this long from the start
-    lost_faults: tuple[str, ...] = ("controller_lost",)  # the faults after a silent controller
 
 
 CASES = {
-    # balls: its rest command is the coil off, so the PM falls out of its window during the 0.5 s
-    # of silence (pm_dropped) before the PD takes over: nothing is left to hold
-    "balls": Case("balls", ("position/z1",), {"error/z1": 0.2e-3}, "coil_saturated", 1.0, ("pm_dropped", "controller_lost")),
-    # lamstf: at rest (0 A) the element falls 0.8 mm onto its support; digital lifts it again
+    "balls": Case("balls", ("position/z1",), {"error/z1": 0.2e-3}, "coil_saturated", 1.0),
     "lamstf": Case(
         "lamstf", ("angle/theta_y", "angle/theta_z", "position/x", "position/y", "position/z"),
         {"error/theta_y": 0.5e-3, "error/theta_z": 0.5e-3, "error/x": 20e-6, "error/y": 20e-6, "error/z": 20e-6},
         "coil_saturated", 1.0,
     ),
-    # angstrom: at rest (0 A) the platen sinks through the oil, < 1 um in 0.5 s; position brings it back
     "angstrom": Case(
         "angstrom", ("position/x", "position/y", "position/z", "angle/theta_x", "angle/theta_y", "angle/theta_z"),
         {"error/x": 5e-9, "error/y": 5e-9, "error/z": 5e-9, "error/theta_x": 1e-6, "error/theta_y": 1e-6, "error/theta_z": 1e-6},
@@ -155,41 +151,68 @@ def test_lamstf_the_computational_delay_applies_to_the_external_command():
         ends = [sim.rig.advance(sim.state, settings, np.zeros(5), 1, np.random.default_rng(1), command=command + step)[0][5:10]
                 for step in (0.0, 0.5)]  # the velocities after the tick, without and with a 0.5 A step
         effect[delay] = ends[1] - ends[0]
-    ratio = effect[0.43e-3] / effect[0.0]
-    np.testing.assert_allclose(ratio, 1.0 - 0.43, rtol=0.02)
+    np.testing.assert_allclose(effect[0.43e-3], (1.0 - 0.43) * effect[0.0], atol=0.02 * np.max(np.abs(effect[0.0])))
 
 
 # ---------------------------------------------------------------------------- a lost controller
+def assert_held(sim: Simulator, block, case: Case) -> None:
+    """The rig's own controller holds the body: no fault but controller_lost, small errors."""
+    assert set(sim.faults) <= {"controller_lost"}
+    tail = block.data[len(block) // 2:]
+    for name, bound in case.errors.items():
+        assert np.max(np.abs(tail[:, sim.info.channel_index(name)])) < bound, name
+
+
 @pytest.mark.parametrize("rig_name", RIGS)
-def test_a_silent_controller_is_lost_within_the_timeout_and_the_fallback_holds_the_body(rig_name):
+def test_before_its_first_reply_a_silent_controller_is_not_lost_and_the_own_controller_holds(rig_name):
+    """Nothing ever answers: the readings go out every tick, the rig's own controller holds the
+    body (twin.external: not engaged), mode stays external, nothing is missed or lost."""
     rig = make_rig(rig_name)
     case, spec = CASES[rig_name], rig.external
     sim = settled(rig_name)
     sim.submit(SetMode(EXTERNAL_MODE))
-    timeout = ExternalTiming().timeout_s
     asked = []
 
     def nobody(tick, t, sensors):
         asked.append((tick, sensors.copy()))
         return None
 
-    sim.run_external(round((timeout + 0.1) * sim.info.tick_rate_hz), nobody)
-    assert sim.faults == list(case.lost_faults)
-    assert sim.settings.mode == spec.fallback_mode
+    block = sim.run_external(round((spec.timeout_s + 1.0) * sim.info.tick_rate_hz), nobody)
+    assert len(asked) == len(block) and all(len(s) == len(spec.sensors) and np.isfinite(s[0]) for _, s in asked)
+    assert sim.settings.mode == EXTERNAL_MODE and np.all(block.column("mode") == sim.info.mode_names.index(EXTERNAL_MODE))
+    assert sim.faults == [] and not sim.external.lost and sim.external.missed == 0
+    assert_held(sim, block, case)
+
+
+@pytest.mark.parametrize("rig_name", RIGS)
+def test_a_controller_that_goes_silent_is_lost_within_the_timeout_and_the_fallback_holds_the_body(rig_name):
+    """It answers (the fallback's last output, held) for 10 ticks, then nothing: lost the rig's
+    timeout (ExternalSpec.timeout_s) after its last reply, the fallback mode from the next tick,
+    which holds the body; a reset clears controller_lost."""
+    rig = make_rig(rig_name)
+    case, spec = CASES[rig_name], rig.external
+    sim = settled(rig_name)
+    timeout = spec.timeout_s
+    command = in_range_command(rig, sim.run(1).data[-1], sim)
+    sim.submit(SetMode(EXTERNAL_MODE))
+    asked = []
+
+    def then_silent(tick, t, sensors):
+        asked.append(t)
+        return {"tick": tick, "actuators": command.tolist()} if len(asked) <= 10 else None
+
+    block = sim.run_external(10 + round((timeout + 0.05) * sim.info.tick_rate_hz), then_silent)
+    assert sim.faults == ["controller_lost"] and sim.settings.mode == spec.fallback_mode
     lost = [e for e in sim.events if e.kind == "fault" and "controller_lost" in e.data["raised"]]
     assert len(lost) == 1
-    started = asked[0][0] / sim.info.tick_rate_hz
-    assert lost[0].t_s - started <= timeout + 2 * sim.info.dt_s
-    assert len(asked) == round(timeout * sim.info.tick_rate_hz)  # asked every tick until lost, then no more
-    assert all(len(s) == len(spec.sensors) and np.isfinite(s[0]) for _, s in asked)
+    assert lost[0].t_s - asked[9] <= timeout + 2 * sim.info.dt_s
+    assert len(asked) == 10 + math.ceil(timeout * sim.info.tick_rate_hz - 1e-9)  # asked every tick until lost, then no more
+    fallback = sim.info.mode_names.index(spec.fallback_mode)
+    assert np.all(block.column("mode")[len(asked):] == fallback)
 
     block = sim.run_for(1.0)  # the rig's own controller holds the body
-    assert sim.faults == list(case.lost_faults)
-    assert np.all(block.column("mode") == sim.info.mode_names.index(spec.fallback_mode))
-    if case.lost_faults == ("controller_lost",):
-        tail = block.data[len(block) // 2:]
-        for name, bound in case.errors.items():
-            assert np.max(np.abs(tail[:, sim.info.channel_index(name)])) < bound, name
+    assert sim.faults == ["controller_lost"] and np.all(block.column("mode") == fallback)
+    assert_held(sim, block, case)
 
     sim.submit(Reset())
     sim.run_for(0.2)

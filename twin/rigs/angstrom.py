@@ -588,6 +588,9 @@ class AngstromRig(Rig):
         fallback_mode="position",
         description="the six probe gaps (m, about 100 um; FIR-decimated as the controller reads them) in, "
                     "the twelve actuator currents (A; they only pull) out",
+        # The damped platen only drifts under held currents: position's last output held for
+        # 0.1 s moved it 2 nm (0.5 s: 10 nm) before position control brought it back.
+        timeout_s=0.1,
     )
     equilibrium_tolerance = 1e-8
     """m/s^2 and rad/s^2: 1e-9 of g."""
@@ -706,12 +709,7 @@ class AngstromRig(Rig):
     def fault_scenarios(self) -> dict[str, FaultScenario]:
         # Open loop at 50 um/s downward. The films resist closing (damping ~ 1/g^3): the platen
         # reaches -86 um in 5 s with the amplifiers at their limit, and touches down after ~31 s.
-        return {
-            "touchdown": FaultScenario({"mode": "velocity", "setpoint.v_z": -50e-6, "params.sensor_noise": False}, (), 40.0),
-            # mode external with nobody answering (the amplifiers at 0 A: the platen sinks): lost
-            # after the timeout, position control takes over
-            "controller_lost": FaultScenario({"mode": "external"}, (), 1.0),
-        }
+        return {"touchdown": FaultScenario({"mode": "velocity", "setpoint.v_z": -50e-6, "params.sensor_noise": False}, (), 40.0)}
 
     # ------------------------------------------------------------------------------ analysis
     def plant_rhs(self, x, u, settings):

@@ -548,6 +548,9 @@ class LamstfRig(Rig):
         ),
         fallback_mode="digital",
         description="the five shadow-sensor readings (m, as digital reads them: noise, the lost ones held) in, the five coil currents (A) out",
+        # Open-loop unstable (Table 1: poles at +-58.8 rad/s): digital's last output held for 20 ms
+        # let the pitch drift 4.6 mrad before digital caught it; for 50 ms the element was lost.
+        timeout_s=0.02,
     )
     equilibrium_tolerance = 1e-7
 
@@ -704,8 +707,6 @@ class LamstfRig(Rig):
             "sensor_4_lost": FaultScenario(quiet, pulse("torque/theta_z", -2e-3), 1.0),
             "sensor_5_lost": FaultScenario(quiet, pulse("force/x", 0.5), 1.0),  # 4 mm static
             "element_lost": FaultScenario(quiet, pulse("force/y", 0.5, 0.3), 1.5),
-            # mode external with nobody answering: lost after the timeout, digital takes over
-            "controller_lost": FaultScenario({"mode": "external"}, (), 1.0),
         }
 
     # ------------------------------------------------------------------------------ analysis
