@@ -269,3 +269,29 @@ def test_angstrom_from_velocity_into_external_the_targets_become_the_pose_as_for
     target = sim.settings.setpoint
     assert target == sim.settings.setpoints["position"] == sim.settings.setpoints["auto"]
     assert target["z"] > 3e-6  # 0.2 s at 20 um/s
+
+
+def test_lamstf_the_analysed_controller_reads_the_sensors_external_hands_out():
+    """analyze --json's linearization names its outputs by the external sensors: for lamstf its C
+    is the shadow sensors' geometry (not the pose the lead networks act on), and the loop is the
+    same as from the pose."""
+    from twin.analysis import analyze, linearize
+    from twin.rigs.lamstf import sensor_readings
+    from twin.rigs.lamstf_model import lead_controller
+
+    sim = Simulator(make_rig("lamstf"), settings={"setpoint.theta_y": 5e-3, "setpoint.x": 0.2e-3})
+    report = analyze(sim.rig, sim.settings)["linearization"]
+    assert report["output_names"] == list(sim.rig.external.sensors)
+    pose = np.array(report["x_op"][:5])
+
+    def readings(q):
+        out = np.empty(5)
+        sensor_readings(q, out)
+        return out
+
+    numeric = np.column_stack([(readings(pose + 1e-7 * e) - readings(pose - 1e-7 * e)) / 2e-7 for e in np.eye(5)])
+    np.testing.assert_allclose(np.array(report["c"])[:, :5], numeric, atol=1e-9)
+    pose_in = lead_controller(sim.rig.params, *sim.rig._gains(sim.settings))  # the design, pose in
+    model = linearize(sim.rig, sim.settings).controller
+    np.testing.assert_allclose(model.d @ model.measured, pose_in.d @ pose_in.measured, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(model.b @ model.measured, pose_in.b @ pose_in.measured, rtol=1e-9, atol=1e-9)

@@ -153,6 +153,19 @@ def sensor_readings(q, out):
     out[4] = q[2] + AXIAL_ARM_M * (ux - 1.0)
 
 
+def sensor_jacobian(q: np.ndarray) -> np.ndarray:
+    """d(readings)/d(pose) of ``sensor_readings`` at the pose q (5 x 5)."""
+    cy, sy, cz, sz = math.cos(q[0]), math.sin(q[0]), math.cos(q[1]), math.sin(q[1])
+    a, arm = SENSOR_ARM_M, AXIAL_ARM_M
+    return np.array([  # columns: theta_y, theta_z, x, y, z
+        [-a * cy, 0.0, 0.0, 0.0, 1.0],
+        [a * cy, 0.0, 0.0, 0.0, 1.0],
+        [-a * sy * sz, a * cy * cz, 0.0, 1.0, 0.0],
+        [a * sy * sz, -a * cy * cz, 0.0, 1.0, 0.0],
+        [-arm * sy * cz, -arm * cy * sz, 1.0, 0.0, 0.0],
+    ])
+
+
 @njit(cache=True, nogil=True)
 def pose_from_readings(s, out):
     """The controller's inverse of ``sensor_readings``: pose (theta_y, theta_z, x, y, z)."""
@@ -768,10 +781,16 @@ class LamstfRig(Rig):
         return plant_jacobian(self.params, x, u)
 
     def controller_model(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
-        """The lead networks of eq. (35) as one linear system, measured pose to coil currents
-        (the sensors' geometry is inverted exactly, so the measured pose is the pose)."""
+        """The lead networks of eq. (35) as one linear system, from the five shadow-sensor
+        readings (what the controller reads, and mode external hands out: ``measured`` is their
+        geometry about ``point``) through the exact inverse of that geometry to the pose, to the
+        coil currents. The loop is the pose-in one of ``lead_controller``: G^-1 G = I."""
         position, rate, roll_off = self._gains(settings)
-        return lead_controller(self.params, position, rate, roll_off)
+        pose_in = lead_controller(self.params, position, rate, roll_off)
+        geometry = sensor_jacobian(point.state[0:5])
+        to_pose = np.linalg.inv(geometry)
+        measured = np.hstack([geometry, np.zeros((5, 5))])
+        return replace(pose_in, b=pose_in.b @ to_pose, d=pose_in.d @ to_pose, measured=measured)
 
     def sampled_controller(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
         """digital: the ZOH discretization at 1 kHz with the computational delay; analog: the
