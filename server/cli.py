@@ -85,7 +85,15 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from twin.schedule import run_schedule
 
     schedule = _load_schedule(args)
-    external = _ExternalController(args) if args.controller else None
+    external = None
+    if args.controller:
+        from server.external_io import LockstepLink
+
+        def waiting(key: str) -> None:
+            if not args.quiet:
+                print(f"simulate: waiting for a controller on {key} ...", file=sys.stderr, flush=True)
+
+        external = LockstepLink(args.controller, args.twin_id, lost_after_s=args.controller_timeout, wait_s=args.controller_wait, on_wait=waiting)
     bar = ProgressBar(f"simulate {schedule.rig} {schedule.duration_s:g} s", enabled=not args.quiet)
     started = time.perf_counter()
     out = sys.stdout if args.out == "-" else open(args.out, "w", newline="")
@@ -127,41 +135,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                   f"refused {stats['refused'] or 'none'}; round trip p50 {latency['rtt_p50_s'] * 1e6:.0f} us, "
                   f"p99 {latency['rtt_p99_s'] * 1e6:.0f} us", file=sys.stderr)
     return 0
-
-
-class _ExternalController:
-    """``simulate --controller EP``: the batch twin in lock-step with a controller over zenoh."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        import zenoh
-
-        from server.telemetry import zenoh_config
-
-        self.args = args
-        try:
-            self.session = zenoh.open(zenoh_config(mode="client", connect=[args.controller]))
-        except zenoh.ZError as error:
-            raise ValidationError("--controller", f"cannot reach {args.controller}: {error}") from None
-        self.io: Any = None
-
-    def attach(self, sim: Any) -> Any:
-        from server.external_io import LOCKSTEP, ZenohIO, io_key, spec_of
-
-        if sim.rig.external is None:
-            raise ValidationError("--controller", f"rig {sim.info.name} has no mode external")
-        if sim.settings.mode != "external":
-            raise ValidationError("--controller", "the run must be in mode external (--set mode=external)")
-        self.io = ZenohIO(self.session, self.args.twin_id, lambda: spec_of(sim), timing=LOCKSTEP, lost_after_s=self.args.controller_timeout)
-        if not self.args.quiet:
-            print(f"simulate: waiting for a controller on {io_key(self.args.twin_id, 'sensors')} ...", file=sys.stderr, flush=True)
-        if not self.io.wait_for_controller(self.args.controller_wait):
-            raise ValidationError("--controller", f"no controller subscribed to {io_key(self.args.twin_id, 'sensors')} within {self.args.controller_wait:g} s")
-        return self.io.exchange
-
-    def close(self) -> None:
-        if self.io is not None:
-            self.io.close()
-        self.session.close()
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:

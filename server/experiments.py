@@ -45,21 +45,77 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     """
     from server.records import csv_text
 
+    controller = check_controller(schedule_data.get("controller"))
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+    link = None
+    if controller is not None:  # lock-step with an external controller (mode external, server.external_io)
+        from server.external_io import LockstepLink
+
+        link = LockstepLink(controller["connect"], controller["twin_id"], lost_after_s=controller["timeout_s"],
+                            wait_s=controller["wait_s"], field="controller")
     started = time.perf_counter()
-    block, events, sim = run_schedule(schedule)
+    try:
+        block, events, sim = run_schedule(schedule, exchange_for=link.attach if link is not None else None)
+    finally:
+        if link is not None:
+            link.close()
     wall = time.perf_counter() - started
-    return {
+    result = {
         "csv": csv_text(block, sim.info.units).encode(), "metrics": metrics(block, sim.info.units, wall, sim.fault),
         "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
     }
+    if link is not None and sim.external is not None and link.io is not None:
+        result["metrics"]["external"] = {**sim.external.stats(), **link.io.latency(), "controller": link.io.controller}
+    return result
+
+
+CONTROLLER_WAIT_S = 10.0
+"""How long an experiment waits for its controller to subscribe, by default (at most 60 s)."""
+
+
+def check_controller(data: Any) -> dict[str, Any] | None:
+    """An experiment's ``controller``: ``{"connect": EP, "twin_id": ID, "timeout_s", "wait_s"}``
+    (a zenoh endpoint where the controller, or a router, is reached; the io keys' twin id), or
+    None. Requires mode external in the schedule's settings.
+
+    Raises:
+        ValidationError: naming the field.
+    """
+    if data is None:
+        return None
+    from server.telemetry import TWIN_ID, zenoh_config
+
+    if not isinstance(data, dict):
+        raise ValidationError("controller", "expected an object {connect, twin_id}")
+    unknown = set(data) - {"connect", "twin_id", "timeout_s", "wait_s"}
+    if unknown:
+        raise ValidationError(f"controller.{sorted(unknown)[0]}", "unknown field")
+    connect, twin_id = data.get("connect"), data.get("twin_id", "experiment")
+    if not isinstance(connect, str):
+        raise ValidationError("controller.connect", "expected a zenoh endpoint, e.g. tcp/127.0.0.1:7450")
+    try:
+        zenoh_config(mode="client", connect=[connect])
+    except Exception as error:
+        raise ValidationError("controller.connect", f"{connect!r}: {str(error).split(' at /')[0]}") from None
+    if not isinstance(twin_id, str) or not TWIN_ID.fullmatch(twin_id):
+        raise ValidationError("controller.twin_id", "one key segment: letters, digits, '_', '-', '.'")
+    out = {"connect": connect, "twin_id": twin_id}
+    for name, default, low, high in (("timeout_s", 2.0, 0.01, 60.0), ("wait_s", CONTROLLER_WAIT_S, 0.0, 60.0)):
+        value = data.get(name, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+            raise ValidationError(f"controller.{name}", f"expected a number of seconds in {low:g}..{high:g}")
+        out[name] = float(value)
+    return out
 
 
 def _validate(schedule_data: dict[str, Any]) -> tuple[str, str, bool] | None:
     """Validator-process body: None if the schedule is valid, else (field, message, is a
     conflict). Validating 10,000 commands takes ~0.3 s of CPU: not on the service's threads."""
     try:
-        Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+        controller = check_controller(schedule_data.get("controller")) if isinstance(schedule_data, dict) else None
+        schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
+        if controller is not None and schedule.settings.get("mode") != "external":
+            raise ValidationError("controller", "an external controller needs mode external in the settings")
     except TwinError as error:
         return error.field, error.message, isinstance(error, ConflictError)
     return None

@@ -118,6 +118,16 @@ def schedule_schema(max_duration_s: float, max_commands: int) -> dict[str, Any]:
             "duration_s": {"type": "number", "exclusiveMinimum": 0, "maximum": max_duration_s, "description": "simulated length, s"},
             "settings": dotted_settings_schema() | {"minProperties": 0},
             "commands": {"type": "array", "items": command_schema(), "maxItems": max_commands},
+            "controller": {
+                "type": "object", "additionalProperties": False, "required": ["connect"],
+                "description": "mode external: run in lock-step with an external controller (server/controller.py) reached at this zenoh endpoint",
+                "properties": {
+                    "connect": {"type": "string", "description": "zenoh endpoint of the controller or a router, e.g. tcp/127.0.0.1:7450"},
+                    "twin_id": {"type": "string", "pattern": r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", "description": "the io keys' twin id: maglev/<twin_id>/io/..."},
+                    "timeout_s": {"type": "number", "minimum": 0.01, "maximum": 60, "description": "no reply for this long: the controller is lost, s"},
+                    "wait_s": {"type": "number", "minimum": 0, "maximum": 60, "description": "how long to wait for the controller to subscribe, s"},
+                },
+            },
         },
         "description": "a timed command schedule, run faster than real time on its own twin",
     }

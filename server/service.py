@@ -27,7 +27,7 @@ from server.experiments import ExperimentManager
 from server.external_io import ZenohIO
 from server.network import announcement, discover
 from server.runtime import Runtime
-from server.telemetry import ZenohTelemetry, config_mode, open_session, unreachable, zenoh_config
+from server.telemetry import TWIN_ID, ZenohTelemetry, config_mode, open_session, unreachable, zenoh_config
 from server.threads import exit_now
 from twin.errors import ValidationError
 from twin.external import ExternalTiming
@@ -35,8 +35,6 @@ from twin.external import ExternalTiming
 log = logging.getLogger(__name__)
 TOKEN_ENV = "MAGLEV_TWIN_TOKEN"
 DEFAULT_ZENOH_LISTEN = "tcp/127.0.0.1:7447"
-TWIN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
-"""A twin id is one zenoh key segment, the same in every key: ``maglev/<twin-id>/...``."""
 
 
 @dataclass

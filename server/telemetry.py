@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -26,6 +27,8 @@ if TYPE_CHECKING:  # annotations only: `log` and `dashboard` start without the t
 log = logging.getLogger(__name__)
 
 PREFIX = "maglev"
+TWIN_ID = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,63}")
+"""A twin id is one zenoh key segment, the same in every key: ``maglev/<twin-id>/...``."""
 
 
 def state_key(twin_id: str) -> str:

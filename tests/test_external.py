@@ -243,3 +243,38 @@ def test_the_dashboard_says_who_controls_the_rig_the_round_trip_and_the_misses()
     assert "waiting for a controller" in status_html({**base, "external": {"engaged": False, "timing": "lockstep"}}, {})
     assert "lost" in status_html({**base, "mode": "single", "external": {"controller": "pd", "lost": True}}, {})
     assert "controlled by" not in status_html({**base, "mode": "single", "external": None}, {})
+
+
+def test_an_experiment_runs_in_lockstep_with_an_external_controller_and_equals_the_built_in_one() -> None:
+    from tests.service import ServiceProcess
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    # the PD reads its reference once, from io/spec: a setpoint changed later is the twin's, not its own
+    schedule = {"rig": "balls", "duration_s": 1.0, "seed": 3, "settings": {"setpoint.z1": 0.0172}}
+    with ServiceProcess(twin_id="host") as twin:
+        refused = twin.request("POST", "/experiments", {**schedule, "controller": {"connect": endpoint}})
+        assert refused[0] == 422 and refused[1]["field"] == "controller", refused  # not in mode external
+        bad = twin.request("POST", "/experiments", {**schedule, "settings": {"mode": "external", **schedule["settings"]}, "controller": {"connect": "nowhere"}})
+        assert bad[0] == 422 and bad[1]["field"] == "controller.connect", bad
+        controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--listen", endpoint, "--twin-id", "exp"],
+                                      cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            ids = [twin.request("POST", "/experiments", body)[1]["id"] for body in (
+                schedule, {**schedule, "settings": {"mode": "external", **schedule["settings"]}, "controller": {"connect": endpoint, "twin_id": "exp"}})]
+            results = []
+            for experiment in ids:
+                deadline = time.time() + 60
+                while (summary := twin.get(f"/experiments/{experiment}"))["status"] not in ("done", "failed"):
+                    assert time.time() < deadline
+                    time.sleep(0.1)
+                assert summary["status"] == "done", summary.get("error")
+                results.append((summary, twin.request("GET", f"/experiments/{experiment}/data")[1]))
+        finally:
+            interrupt(controller)
+    (own, own_csv), (external, external_csv) = results
+    assert external["metrics"]["external"]["accepted"] == 1000 and external["metrics"]["external"]["missed"] == 0
+    own_rows, external_rows = [line.split(",") for line in own_csv.splitlines()], [line.split(",") for line in external_csv.splitlines()]
+    mode = own_rows[0].index(next(h for h in own_rows[0] if h.startswith("mode")))
+    assert len(own_rows) == len(external_rows) == 1001
+    for a, b in zip(own_rows[1:], external_rows[1:]):
+        assert a[:mode] + a[mode + 1:] == b[:mode] + b[mode + 1:]

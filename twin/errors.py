@@ -21,6 +21,11 @@ class TwinError(Exception):
         self.field = field
         self.message = message
 
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        # Picklable with both arguments: raised in a worker process (an experiment, a sweep),
+        # it reaches the service intact instead of breaking the process pool on unpickling.
+        return type(self), (self.field, self.message)
+
 
 class ValidationError(TwinError):
     """The input itself is invalid: wrong type, not finite, out of range, unknown name."""
