@@ -164,11 +164,39 @@ class ZenohIO:
                 pass
 
 
+def message_schemas(n_sensors: int, n_actuators: int) -> dict[str, Any]:
+    """JSON Schemas (draft 2020-12) of the two io messages, for a client in any language."""
+    number = {"type": "number"}
+    return {
+        "sensors": {
+            "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "maglev io/sensors", "type": "object",
+            "required": ["twin", "tick", "t", "sensors"],
+            "properties": {
+                "twin": {"type": "string"}, "tick": {"type": "integer", "minimum": 0, "description": "controller tick, answer it"},
+                "t": {**number, "description": "simulated time of the reading, s"},
+                "sensors": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": n_sensors, "maxItems": n_sensors,
+                            "description": "in io/spec's order and SI units; null: a body the mode does not have"},
+            },
+        },
+        "actuators": {
+            "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "maglev io/actuators", "type": "object",
+            "required": ["tick", "actuators"],
+            "properties": {
+                "tick": {"type": "integer", "description": "the tick answered"},
+                "actuators": {"type": "array", "items": number, "minItems": n_actuators, "maxItems": n_actuators,
+                              "description": "finite, each inside its io/spec range, SI units"},
+                "controller": {"type": "string", "maxLength": 64, "description": "a name shown as who controls the twin"},
+            },
+        },
+    }
+
+
 def spec_of(sim: Any) -> dict[str, Any]:
-    """The ``io/spec`` answer of a simulator (its rig's ``ExternalSpec`` and current settings)."""
-    info = sim.info
-    return {"rig": info.name, "tick_rate_hz": info.tick_rate_hz, "dt_s": info.dt_s,
-            **sim.rig.external.as_dict(info.units), "settings": sim.settings.as_dict()}
+    """The ``io/spec`` answer of a simulator: its rig's ``ExternalSpec``, the message schemas and
+    its settings as they will be at the next tick (a mode switch just submitted included)."""
+    info, spec = sim.info, sim.rig.external
+    return {"rig": info.name, "tick_rate_hz": info.tick_rate_hz, "dt_s": info.dt_s, **spec.as_dict(info.units),
+            "schemas": message_schemas(len(spec.sensors), len(spec.actuators)), "settings": sim.pending_settings.as_dict()}
 
 
 class LockstepLink:

@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import orjson
 import pytest
 import zenoh
 
@@ -278,3 +279,50 @@ def test_an_experiment_runs_in_lockstep_with_an_external_controller_and_equals_t
     assert len(own_rows) == len(external_rows) == 1001
     for a, b in zip(own_rows[1:], external_rows[1:]):
         assert a[:mode] + a[mode + 1:] == b[:mode] + b[mode + 1:]
+
+
+def test_bad_replies_over_zenoh_are_refused_counted_and_the_plant_never_sees_them() -> None:
+    """A controller that answers wrong ticks, wrong lengths, NaN (as JSON null), out-of-range
+    values and garbage: every one refused by reason, the twin holds its previous command; the
+    messages follow the schemas io/spec publishes."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    twin_session = zenoh.open(zenoh_config(listen=[endpoint]))
+    sim = Simulator(make_rig("balls"), seed=4, settings={"mode": "external"})
+    io = ZenohIO(twin_session, "bad", lambda: spec_of(sim), timing=REALTIME, deadline_s=0.005)
+    rogue = zenoh.open(zenoh_config(mode="client", connect=[endpoint]))
+    publisher = rogue.declare_publisher("maglev/bad/io/actuators")
+    ticks: list[int] = []
+    sent = iter([
+        lambda k: {"tick": k, "actuators": [0.3], "controller": "rogue"},  # engaged: 0.3 A from now on
+        lambda k: {"tick": k + 7, "actuators": [0.9]},
+        lambda k: {"tick": k, "actuators": [0.9, 0.9]},
+        lambda k: {"tick": k, "actuators": [None]},
+        lambda k: {"tick": k, "actuators": [7.0]},
+        lambda k: b"not json",
+        lambda k: [k, 0.9],
+    ])
+
+    def on_sensors(sample: zenoh.Sample) -> None:
+        message = orjson.loads(sample.payload.to_bytes())
+        ticks.append(message["tick"])
+        reply = next(sent, None)
+        if reply is not None:
+            body = reply(message["tick"])
+            publisher.put(body if isinstance(body, bytes) else orjson.dumps(body))
+
+    sub = rogue.declare_subscriber("maglev/bad/io/sensors", on_sensors)
+    try:
+        assert io.wait_for_controller(10)
+        spec = spec_of(sim)
+        block = sim.run(7, io.exchange)
+    finally:
+        sub.undeclare()
+        publisher.undeclare()
+        rogue.close()
+        io.close()
+        twin_session.close()
+    stats = sim.external.stats()
+    assert stats["accepted"] == 1 and stats["refused"] == {"tick": 1, "length": 1, "value": 1, "range": 1, "format": 2}, stats
+    np.testing.assert_array_equal(block.column("current/coil")[1:], 0.3)  # held through every refusal
+    assert io.controller == "rogue" and ticks == list(range(7))
+    assert spec["schemas"]["actuators"]["properties"]["actuators"]["maxItems"] == 1 and len(spec["sensors"]) == 2
