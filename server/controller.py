@@ -101,3 +101,27 @@ class Controller:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"twin {twin_id!r} did not answer {io_key(twin_id, 'spec')} within {timeout_s:g} s")
             time.sleep(0.1)
+
+
+def command_line(factory: Any, description: str, argv: Sequence[str] | None = None, add_arguments: Any = None) -> int:
+    """The command line of an example controller: ``--connect EP`` (a twin or router; default
+    tcp/127.0.0.1:7447) or ``--listen EP`` (a peer the twin connects to, as ``simulate
+    --controller EP`` does), ``--twin-id``, ``--duration``; ``add_arguments(parser)`` adds its
+    own, and ``factory(args)`` builds the controller."""
+    import argparse
+
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--connect", action="append", default=None, metavar="EP", help="the twin's zenoh endpoint (default tcp/127.0.0.1:7447)")
+    parser.add_argument("--listen", action="append", default=None, metavar="EP", help="listen here instead (a peer the twin connects to)")
+    parser.add_argument("--twin-id", default="twin")
+    parser.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
+    if add_arguments is not None:
+        add_arguments(parser)
+    args = parser.parse_args(argv)
+    try:
+        connect = args.connect or ([] if args.listen else ["tcp/127.0.0.1:7447"])
+        ticks = factory(args).run(connect, args.twin_id, listen=args.listen or [], duration_s=args.duration)
+    except KeyboardInterrupt:
+        return 0
+    print(f"answered {ticks} ticks")
+    return 0

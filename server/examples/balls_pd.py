@@ -10,13 +10,12 @@ settings (``io/spec``), so its trace equals the built-in ``single`` mode's, bit 
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from server.controller import Controller
+from server.controller import Controller, command_line
 from twin.blocks import lowpass_alpha
 
 
@@ -42,19 +41,7 @@ class BallsPD(Controller):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--connect", action="append", default=None, metavar="EP", help="the twin's zenoh endpoint (default tcp/127.0.0.1:7447)")
-    parser.add_argument("--listen", action="append", default=None, metavar="EP", help="listen here instead (a peer the twin connects to)")
-    parser.add_argument("--twin-id", default="twin")
-    parser.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
-    args = parser.parse_args(argv)
-    try:
-        connect = args.connect or ([] if args.listen else ["tcp/127.0.0.1:7447"])
-        ticks = BallsPD().run(connect, args.twin_id, listen=args.listen or [], duration_s=args.duration)
-    except KeyboardInterrupt:
-        return 0
-    print(f"answered {ticks} ticks")
-    return 0
+    return command_line(lambda _args: BallsPD(), __doc__.split("\n\n")[0], argv)
 
 
 if __name__ == "__main__":

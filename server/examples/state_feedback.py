@@ -57,7 +57,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
-from server.controller import Controller
+from server.controller import Controller, command_line
 
 Z_MAX_M, V_MAX_M_S, I_MAX_A = 0.2e-3, 20e-3, 0.05
 """Bryson's rule: the excursions that each cost one unit (see the module doc, 3)."""
@@ -211,22 +211,11 @@ class BallsStateFeedback(Controller):
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--connect", action="append", default=None, metavar="EP", help="the twin's zenoh endpoint (default tcp/127.0.0.1:7447)")
-    parser.add_argument("--listen", action="append", default=None, metavar="EP", help="listen here instead (a peer the twin connects to)")
-    parser.add_argument("--twin-id", default="twin")
-    parser.add_argument("--duration", type=float, default=None, help="stop after S seconds (default: Ctrl-C)")
-    parser.add_argument("--in-process", action="store_true", help="call twin.analysis.analyze here instead of running maglev-twin analyze --json")
-    parser.add_argument("--design-out", metavar="FILE", help="write the design (linearization, Q, R, K, L, poles) as JSON")
-    args = parser.parse_args(argv)
-    try:
-        connect = args.connect or ([] if args.listen else ["tcp/127.0.0.1:7447"])
-        controller = BallsStateFeedback(args.in_process, args.design_out)
-        ticks = controller.run(connect, args.twin_id, listen=args.listen or [], duration_s=args.duration)
-    except KeyboardInterrupt:
-        return 0
-    print(f"answered {ticks} ticks")
-    return 0
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        parser.add_argument("--in-process", action="store_true", help="call twin.analysis.analyze here instead of running maglev-twin analyze --json")
+        parser.add_argument("--design-out", metavar="FILE", help="write the design (linearization, Q, R, K, L, poles) as JSON")
+
+    return command_line(lambda args: BallsStateFeedback(args.in_process, args.design_out), __doc__.split("\n\n")[0], argv, add_arguments)
 
 
 if __name__ == "__main__":
