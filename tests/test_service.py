@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -168,7 +169,7 @@ def test_rigs_catalog_lists_channels_modes_gains_and_travel(svc):
     assert single["name"] == "single" and single["setpoints"][0]["min"] == pytest.approx(0.012)
     assert [g["name"] for g in single["gains"]] == ["i0", "k1", "k2"]
     lamstf = rigs["lamstf"]
-    assert [m["name"] for m in lamstf["modes"]] == ["digital", "analog", "off"] and lamstf["modes"][0]["shares"] == "analog"
+    assert [m["name"] for m in lamstf["modes"]] == ["digital", "analog", "off", "external"] and lamstf["modes"][0]["shares"] == "analog"
     assert {"omega_z", "zeta_z", "p_z", "r_z", "roll_off"} <= {g["name"] for g in lamstf["modes"][0]["gains"]}
 
 
@@ -299,6 +300,7 @@ def _gone(pid: int) -> bool:
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(sig: int):
     """Ctrl-C, and SIGTERM as ``docker stop``, systemd and supervisors send it."""
+    shm_before = set(os.listdir("/dev/shm"))
     service = ServiceProcess(twin_id="bye")
     with service:
         observer = zenoh.open(zenoh_config(mode="client", connect=[service.zenoh_endpoint]))
@@ -324,7 +326,16 @@ def test_ctrl_c_shuts_everything_down_within_a_second_and_leaves_nothing_behind(
             wait_for(lambda: all(_gone(c) for c in children), timeout=2.0)
             assert time.perf_counter() - started < 1.0
             time.sleep(0.2)
-            assert "leaked" not in service.stderr and "resource_tracker" not in service.stderr, service.stderr
+            # Nothing left in /dev/shm. The tracker may still print its "leaked semaphore" warning
+            # for one it finds already unlinked ("No such file"): its bookkeeping lost an
+            # unregister in the race of the fast exit (seen in ~1 of 3 runs here), not a leak.
+            # Anything else it says is one.
+            assert not [p for p in os.listdir("/dev/shm") if p.startswith("sem.mp-") and p not in shm_before]
+            warned = re.findall(r"resource_tracker: '(/mp-[^']+)': \[Errno 2\] No such file", service.stderr)
+            leaked = re.findall(r"There appear to be (\d+) leaked", service.stderr)
+            assert sum(map(int, leaked)) == len(warned), service.stderr
+            other = [line for line in service.stderr.splitlines() if "resource_tracker" in line and "leaked" not in line and "No such file" not in line]
+            assert not other, service.stderr
             wait_for(lambda: any("DELETE" in t for t in tokens), timeout=3)
         finally:
             observer.close()
