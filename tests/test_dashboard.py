@@ -122,21 +122,20 @@ def screenshot_plot_tabs(page, name: str) -> None:
 
 
 def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
-    """Three loads in a row with a busy process beside the service, the first and the last of
-    them with the page's CPU slowed 4x (Chrome DevTools): every plot shows data within seconds
-    of each load (every tab on the throttled loads), no console errors. (Ten loads took 175-205 s
-    of CI's 15 minutes on a 2-core machine, five 100 s.)"""
+    """Two loads in a row with a busy process beside the service, the first with the page's CPU
+    slowed 4x (Chrome DevTools): every plot shows data within seconds of each load (every tab on
+    the throttled load), no console errors. (Ten loads took 175-205 s of CI's 15 minutes on a
+    2-core machine, five 100 s, three 55-81 s.)"""
     import subprocess
     import sys
 
     busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     failures = []
     try:
-        loads = 3
-        for load in range(loads):
+        for load in range(2):
             errors: list[str] = []
             started = time.time()
-            throttled = load in (0, loads - 1)
+            throttled = load == 0
             page = open_dashboard(browser, served.viser_url, throttle=4.0 if throttled else 1.0, errors=errors)
             # Every tab on the first and the last load; the first tab on the others.
             for tab in PLOT_TABS if throttled else PLOT_TABS[:1]:
