@@ -247,7 +247,8 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
     import zenoh
 
     from server.network import discover
-    from server.service import TOKEN_ENV, resolve_token, zenoh_message
+    from server.service import TOKEN_ENV, resolve_token
+    from server.telemetry import zenoh_message
     from server.threads import exit_now, stop_on_signals
     from web.dashboard import Dashboard
     from web.link import RemoteLink

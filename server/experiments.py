@@ -83,7 +83,7 @@ def check_controller(data: Any) -> dict[str, Any] | None:
     """
     if data is None:
         return None
-    from server.telemetry import TWIN_ID, zenoh_config
+    from server.telemetry import TWIN_ID, zenoh_config, zenoh_message
 
     if not isinstance(data, dict):
         raise ValidationError("controller", "expected an object {connect, twin_id}")
@@ -96,7 +96,7 @@ def check_controller(data: Any) -> dict[str, Any] | None:
     try:
         zenoh_config(mode="client", connect=[connect])
     except Exception as error:
-        raise ValidationError("controller.connect", f"{connect!r}: {str(error).split(' at /')[0]}") from None
+        raise ValidationError("controller.connect", f"{connect!r}: {zenoh_message(error)}") from None
     if not isinstance(twin_id, str) or not TWIN_ID.fullmatch(twin_id):
         raise ValidationError("controller.twin_id", "one key segment: letters, digits, '_', '-', '.'")
     out = {"connect": connect, "twin_id": twin_id}

@@ -38,9 +38,8 @@ import orjson
 import zenoh
 
 from server.telemetry import PREFIX
-from twin.external import LOST
+from twin.external import LOCKSTEP, LOST
 
-LOCKSTEP, REALTIME = "lockstep", "realtime"  # (server.runtime repeats REALTIME)
 RTT_KEPT = 2000
 """Round trips kept for the latency percentiles."""
 
@@ -116,7 +115,7 @@ class ZenohIO:
         message = {"twin": self.twin_id, "tick": tick, "t": t, "sensors": sensors}
         self._sensors.put(orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
         if not self.controller_present():  # nobody to wait for (the twin's own controller holds meanwhile)
-            return None if self._inbox.empty() else self._inbox.get_nowait()[1]
+            return None
         wait_s = self.lost_after_s if self.timing == LOCKSTEP else self.deadline_s
         until = sent + int(wait_s * 1e9)
         refused: Any = None  # a reply for another tick, or not an object: handed on to be refused
@@ -210,7 +209,7 @@ class LockstepLink:
 
     def __init__(self, connect: str, twin_id: str, *, lost_after_s: float = 2.0, wait_s: float = 60.0,
                  field: str = "--controller", on_wait: Any = None) -> None:
-        from server.telemetry import open_session, zenoh_config
+        from server.telemetry import open_session, zenoh_config, zenoh_message
         from twin.errors import ValidationError
 
         self.twin_id, self.lost_after_s, self.wait_s, self.field, self.on_wait = twin_id, lost_after_s, wait_s, field, on_wait
@@ -220,7 +219,7 @@ class LockstepLink:
         try:
             session = open_session(zenoh_config(mode="client", connect=[connect]), gave_up)
         except zenoh.ZError as error:
-            raise ValidationError(field, f"cannot reach {connect}: {str(error).split(' at /')[0]}") from None
+            raise ValidationError(field, f"cannot reach {connect}: {zenoh_message(error)}") from None
         finally:
             timer.cancel()
         if session is None:

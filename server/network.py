@@ -126,7 +126,7 @@ def client_config(connect: list[str], config_file: str | None) -> zenoh.Config:
 
 def cmd_ls(args: Any) -> int:
     """``maglev-twin ls``: the twins on the network, as a table or ``--json``."""
-    from server.service import zenoh_message
+    from server.telemetry import zenoh_message
 
     connect = list(args.connect or ([] if args.zenoh_config else ["tcp/127.0.0.1:7447"]))
     try:
@@ -148,7 +148,7 @@ def cmd_router(args: Any) -> int:
 
     It prints the twins joining and leaving the network (their liveliness tokens).
     """
-    from server.service import zenoh_message
+    from server.telemetry import zenoh_message
     from server.threads import exit_now, stop_on_signals
 
     listen = list(args.listen or ([] if args.config else [DEFAULT_ROUTER_LISTEN]))

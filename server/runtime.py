@@ -44,9 +44,7 @@ from twin import (
 )
 from twin.catalog import SettingSpec
 from twin.commands import check_value
-from twin.external import EXTERNAL_MODE, LOST, ExternalTiming
-
-REALTIME = "realtime"  # server.external_io's timing names (not imported: zenoh stays out of this module)
+from twin.external import EXTERNAL_MODE, LOST, REALTIME, ExternalTiming
 
 log = logging.getLogger(__name__)
 
@@ -629,8 +627,8 @@ class Runtime:
         io, sim = self.external_io, self._sim
         if io is None:
             return None
-        saved = self._lock._release_save()  # every level this thread holds
         io.deadline_s = self.external_deadline_fraction * sim.info.dt_s / self._speed
+        saved = self._lock._release_save()  # every level this thread holds
         try:
             if self._running and io.timing == REALTIME:
                 wait = self._due(tick) - time.perf_counter()

@@ -27,7 +27,15 @@ from server.experiments import ExperimentManager
 from server.external_io import ZenohIO
 from server.network import announcement, discover
 from server.runtime import Runtime
-from server.telemetry import TWIN_ID, ZenohTelemetry, config_mode, open_session, unreachable, zenoh_config
+from server.telemetry import (
+    TWIN_ID,
+    ZenohTelemetry,
+    config_mode,
+    open_session,
+    unreachable,
+    zenoh_config,
+    zenoh_message,
+)
 from server.threads import exit_now
 from twin.errors import ValidationError
 from twin.external import ExternalTiming
@@ -326,14 +334,6 @@ def advertised_host(host: str) -> str:
     if host in ("0.0.0.0", "::", ""):
         return socket.getfqdn()
     return f"[{host}]" if ":" in host else host
-
-
-def zenoh_message(error: Exception) -> str:
-    """zenoh's error text without its Rust source locations and JSON5 wrapping."""
-    text = str(error)
-    wrapped = re.search(r'msg: "(.*?)"', text)
-    text = wrapped.group(1) if wrapped else text
-    return re.sub(r" at /\S+?\.rs:\d+\.?", "", text).strip()
 
 
 def bind_api_socket(host: str, port: int) -> socket.socket:

@@ -94,6 +94,14 @@ def zenoh_config(
     return config
 
 
+def zenoh_message(error: Exception) -> str:
+    """zenoh's error text without its Rust source locations and JSON5 wrapping."""
+    text = str(error)
+    wrapped = re.search(r'msg: "(.*?)"', text)
+    text = wrapped.group(1) if wrapped else text
+    return re.sub(r" at /\S+?\.rs:\d+\.?", "", text).strip()
+
+
 def config_mode(config: zenoh.Config) -> str:
     """The session mode a config opens (``peer`` when it does not say)."""
     return json.loads(config.get_json("mode")) or "peer"

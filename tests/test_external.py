@@ -19,11 +19,11 @@ import pytest
 import zenoh
 
 from server.controller import Controller
-from server.external_io import REALTIME, ZenohIO, spec_of
+from server.external_io import ZenohIO, spec_of
 from server.telemetry import zenoh_config
 from tests.service import REPO, free_port, interrupt
 from twin import Reset, Simulator, make_rig
-from twin.external import LOST, ExternalLoop, ExternalTiming
+from twin.external import LOST, REALTIME, ExternalLoop, ExternalTiming
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:

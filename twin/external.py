@@ -36,6 +36,8 @@ import numpy as np
 from twin.catalog import FlagSpec, SettingSpec
 
 EXTERNAL_MODE = "external"
+LOCKSTEP, REALTIME = "lockstep", "realtime"
+"""The transport's timings: wait for every reply, or a deadline per tick (``server.external_io``)."""
 CONTROLLER_LOST = FlagSpec("controller_lost", "the external controller stopped answering: the rig's own controller took over")
 CONTROLLER_LATE = FlagSpec("controller_late", "the external controller misses its deadline on many ticks: its previous output is held")
 MISS_WINDOW = 100
@@ -180,4 +182,4 @@ def _rest(actuator: SettingSpec) -> float:
     return float(actuator.default)
 
 
-__all__ = ["EXTERNAL_MODE", "CONTROLLER_LATE", "CONTROLLER_LOST", "LOST", "ExternalLoop", "ExternalSpec", "ExternalTiming"]
+__all__ = ["EXTERNAL_MODE", "LOCKSTEP", "REALTIME", "CONTROLLER_LATE", "CONTROLLER_LOST", "LOST", "ExternalLoop", "ExternalSpec", "ExternalTiming"]

@@ -270,8 +270,7 @@ class Simulator:
         """Apply queued commands, then advance ``n_ticks`` ticks and return their samples.
 
         In mode ``external`` every tick goes through ``exchange`` (``run_external``); without
-        one nothing answers: the previous command is held and the controller is lost after the
-        timeout, as for a controller that went away.
+        one nothing answers, no controller engages, and the rig's own controller holds the plant.
 
         Raises:
             RigFailure: the rig raised inside ``advance``; recorded as the fault ``internal``
@@ -338,6 +337,7 @@ class Simulator:
         """
         spec = self.rig.external
         assert spec is not None
+        sensor_columns = [self.info.channel_index(name) for name in spec.sensors]
         blocks = []
         for _ in range(n_ticks):
             self._apply_pending()
@@ -354,7 +354,7 @@ class Simulator:
             rewind = self._rng.bit_generator.state
             _, rows = self.rig.advance(self._state, self._settings, self._disturbance, 1, self._rng, command=loop.command)
             self._rng.bit_generator.state = rewind
-            sensors = rows[0, [self.info.channel_index(name) for name in spec.sensors]]
+            sensors = rows[0, sensor_columns]
             command = loop.take(self.tick, exchange(self.tick, self.t_s, sensors))
             if loop.engaged:
                 blocks.append(self._run(1, command))

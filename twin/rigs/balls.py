@@ -468,7 +468,7 @@ CHANNELS = (
     ChannelSpec("gap/em_pm", "m", "EM face to PM surface, z1 - r1", display="mm"),
     ChannelSpec("gap/pm_target", "m", "PM surface to target surface, (z2 - r2) - (z1 + r1)", display="mm"),
     ChannelSpec("current/coil", "A", "EM coil current I, after the amplifier's limits", display="mA"),
-    ChannelSpec("mode", "1", "controller mode index: 0 single, 1 indirect"),
+    ChannelSpec("mode", "1", "controller mode index: 0 single, 1 indirect, 2 external"),
     ChannelSpec("fault", "1", "latched fault bits: 1 PM dropped, 2 target dropped (RigInfo.faults)"),
     ChannelSpec("alarm", "1", "alarm bits: 1 PM at the face, 2 PM on the target, 4 target on its stand, 8 coil saturated, "
                 "16 coil failed, 32 sensor dropout, 64 sensor at range (RigInfo.alarms)"),
