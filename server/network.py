@@ -28,6 +28,14 @@ ANNOUNCED = ("twin_id", "run", "rig", "mode", "sim_time_s", "running", "speed", 
 """The ``GET /api/twin`` fields a twin announces, besides its URLs."""
 
 
+def api_base(url: str) -> str:
+    """A twin's REST API base, ending in ``/api``: ``http://pc:8001`` and ``http://pc:8001/api/``
+    -> ``http://pc:8001/api`` (a proxy's ``https://lab/maglev/api`` stays). Announced URLs
+    (``--api-url``) and the dashboard's ``--api`` both go through it."""
+    url = url.rstrip("/")
+    return url if url.endswith("/api") else url + "/api"
+
+
 def info_key(twin_id: str) -> str:
     return f"{PREFIX}/{twin_id}/info"
 

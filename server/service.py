@@ -25,7 +25,7 @@ from fastapi import FastAPI
 from server.api import create_app
 from server.experiments import ExperimentManager
 from server.external_io import ZenohIO
-from server.network import announcement, discover
+from server.network import announcement, api_base, discover
 from server.runtime import Runtime
 from server.telemetry import (
     TWIN_ID,
@@ -319,13 +319,6 @@ class Service:
         lines.append("  Ctrl-C stops")
         return "\n".join(lines)
 
-
-
-def api_base(url: str) -> str:
-    """``--api-url`` as announced: the API's base, ending in ``/api`` (``http://pc:8001`` ->
-    ``http://pc:8001/api``; a proxy's ``https://lab/maglev/api`` stays)."""
-    url = url.rstrip("/")
-    return url if url.endswith("/api") else url + "/api"
 
 
 def advertised_host(host: str) -> str:

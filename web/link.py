@@ -16,6 +16,7 @@ import urllib.error
 import urllib.request
 from typing import Any, Protocol
 
+from server.network import api_base
 from server.runtime import SampleRing
 from server.telemetry import decode_state, events_key, parse_frame, state_key, zenoh_config
 from twin import ConflictError, SampleBlock, TwinError, ValidationError, command_from_dict
@@ -301,11 +302,6 @@ class RemoteLink:
         finally:
             if self._own_session:
                 self.session.close()
-
-
-def api_base(api: str) -> str:
-    """``http://host:8000`` or ``http://host:8000/api/`` -> ``http://host:8000/api``."""
-    return api.rstrip("/") + ("" if api.rstrip("/").endswith("/api") else "/api")
 
 
 class NoTwin(TwinError):
