@@ -103,6 +103,7 @@ def test_a_lost_controller_hands_the_pm_to_the_built_in_pd_bumplessly_and_reset_
     z1 = block.column("position/z1")
     # 50 ms of a held current let the unstable PM drift 2.6 mm; the PD catches it and holds it again
     assert sim.faults == ["controller_lost"] and abs(z1[-1] - 0.01761) < 1e-4, (sim.faults, z1[-1])
+    assert "controller_late" not in sim.alarms  # the fallback holds the PM: nothing is late any more
     kinds = [(e.kind, e.data.get("raised")) for e in sim.pop_events()]
     assert ("fault", ["controller_lost"]) in kinds and ("mode", None) in kinds
     sim.submit(Reset())

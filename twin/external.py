@@ -125,8 +125,9 @@ class ExternalLoop:
 
     @property
     def late(self) -> bool:
-        """``controller_late``: too many of the last ticks missed."""
-        return bool(self._window) and sum(self._window) > self.timing.miss_alarm_fraction * MISS_WINDOW
+        """``controller_late``: too many of the last ticks missed (never once lost: the rig's own
+        controller holds the plant then, and ``controller_lost`` says why)."""
+        return not self.lost and bool(self._window) and sum(self._window) > self.timing.miss_alarm_fraction * MISS_WINDOW
 
     def take(self, tick: int, reply: Any) -> np.ndarray:
         """The command for ``tick`` given the transport's ``reply``: a mapping ``{"tick",
