@@ -63,6 +63,7 @@ from typing import IO, Any, NoReturn
 
 import orjson
 
+from server.records import csv_header, write_csv_rows
 from server.telemetry import Frame, parse_frame
 from server.threads import exit_now, stop_on_signals
 
@@ -330,8 +331,6 @@ def _read_index(index: Path, repair: bool) -> list[dict[str, Any]]:
 def scan_csv(out: Path) -> Earlier:
     """Read (and repair) a CSV recording for ``--resume``: each stream file is cut after its last
     complete row; its first and last seq come from its first and last row."""
-    from server.records import csv_header
-
     earlier = Earlier()
     index = streams_index(out)
     if not index.exists():
@@ -464,8 +463,6 @@ class CsvSink:
         return path
 
     def open_stream(self, stream: Stream) -> None:
-        from server.records import csv_header
-
         path = self.path_for(stream.twin)
         if self._index is None:
             self._index = open(self._index_path, "ab")
@@ -481,8 +478,6 @@ class CsvSink:
 
     def reopen_stream(self, stream: Stream) -> None:
         """Append to a stream of the recording resumed (its torn last row already cut)."""
-        from server.records import csv_header
-
         path = Path(stream.target)
         handle = open(path, "a", newline="")
         if handle.tell() == 0:  # killed before even the header reached the file
@@ -496,10 +491,7 @@ class CsvSink:
             stream.handle.close()
 
     def write(self, stream: Stream, frame: Frame) -> None:
-        from server.records import write_csv
-        from twin.simulator import SampleBlock
-
-        write_csv(stream.handle, SampleBlock(frame.seq, frame.t, frame.data, frame.names), frame.units, header=False)
+        write_csv_rows(stream.handle, frame.seq, frame.t, frame.data)
 
     def event(self, twin: str, event: dict[str, Any], received_ns: int) -> None:
         if self._events is None:

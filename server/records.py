@@ -1,14 +1,19 @@
-"""Writing sample blocks to files: CSV with SI units in the header."""
+"""Writing sample blocks to files: CSV with SI units in the header.
+
+Light on purpose (numpy only, no ``twin``): ``maglev-twin log`` writes its CSV with it and must
+be writing from its first sample, not seconds later behind scipy's import.
+"""
 
 from __future__ import annotations
 
 import io
 from collections.abc import Mapping
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 
-from twin.simulator import SampleBlock
+if TYPE_CHECKING:
+    from twin.simulator import SampleBlock
 
 
 def csv_header(channels: tuple[str, ...], units: Mapping[str, str]) -> str:
@@ -16,13 +21,19 @@ def csv_header(channels: tuple[str, ...], units: Mapping[str, str]) -> str:
     return ",".join(["seq", "t [s]"] + [f"{name} [{units[name]}]" for name in channels])
 
 
+def write_csv_rows(out: TextIO, seq: int, t_s: np.ndarray, data: np.ndarray) -> None:
+    """Rows ``seq, t, channels...`` for samples numbered from ``seq`` (``repr``-exact floats,
+    ``nan`` where a body is absent); ``t_s`` (n,) in s, ``data`` (n, channels)."""
+    seqs = np.arange(seq, seq + len(t_s), dtype=float)
+    table = np.column_stack([seqs, t_s, data])
+    np.savetxt(out, table, delimiter=",", fmt=["%d", "%.17g"] + ["%.17g"] * data.shape[1])
+
+
 def write_csv(out: TextIO, block: SampleBlock, units: Mapping[str, str], *, header: bool = True) -> None:
-    """Write ``block`` as CSV rows (``repr``-exact floats, ``nan`` where a body is absent)."""
+    """Write ``block`` as CSV rows, after its header unless ``header`` is false."""
     if header:
         out.write(csv_header(block.channels, units) + "\n")
-    seq = np.arange(block.seq, block.seq + len(block), dtype=float)
-    table = np.column_stack([seq, block.t_s, block.data])
-    np.savetxt(out, table, delimiter=",", fmt=["%d", "%.17g"] + ["%.17g"] * block.data.shape[1])
+    write_csv_rows(out, block.seq, block.t_s, block.data)
 
 
 def csv_text(block: SampleBlock, units: Mapping[str, str]) -> str:

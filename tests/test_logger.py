@@ -444,6 +444,17 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
     print(f"\nresume: {'; '.join(report)}; twin at {rate:.3f} x real time")
 
 
+def test_the_logger_loads_nothing_heavy_before_or_at_its_first_sample() -> None:
+    """The CSV writer is ready when the logger subscribes: it used to import ``twin`` (scipy,
+    3.3 s on a loaded machine) at the first sample, and a logger killed in those seconds left no
+    file at all, against "flushed every frame"."""
+    import subprocess
+
+    probe = "import sys, server.logger, server.records; print(sorted(m for m in ('scipy', 'twin', 'numba') if m in sys.modules))"
+    loaded = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
+    assert loaded == "[]"
+
+
 def test_an_existing_out_is_refused_without_resume_or_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """An --out holding a recording: refused with one line naming --out (exit 2, as the CLI
     prints an OSError), the files untouched; --resume with --overwrite is a usage error;

@@ -9,10 +9,12 @@
 
 - time from spawning ``serve`` to a ready twin (kernels compiled before the loop starts);
 - REST GET /api/twin latency while a 100000-tick step runs (the step releases the lock between
-  chunks).
+  chunks);
+- Ctrl-C to exit, with an experiment's worker pool to stop (the suite checks that the exit is
+  clean, this measures how long it takes).
 
 Goals (issue 3): lag p99 < one frame, no sample lost, REST p99 < 30 ms, zenoh p99 < 25 ms.
-Goals (issue 7): REST p99 during a long step < 50 ms.
+Goals (issue 7): REST p99 during a long step < 50 ms. Goal (issue 12): Ctrl-C exits within 1 s.
 """
 
 from __future__ import annotations
@@ -125,6 +127,10 @@ def measure() -> dict:
             session.close()
         results = [json.loads(sub.communicate(timeout=30)[0].strip().splitlines()[-1]) for sub in subs]
         step_latency, step_s = rest_during_step(svc)
+        experiment = svc.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.5})[1]["id"]
+        while svc.get(f"/experiments/{experiment}")["status"] != "done":
+            time.sleep(0.05)
+        shutdown_s = svc.stop()
 
     sim_s = end_status["sim_time_s"] - start_status["sim_time_s"]
     rtf = sim_s / (end_wall - start_wall)
@@ -145,7 +151,9 @@ def measure() -> dict:
     p99 = np.percentile(step_latency, 99)
     print(f"REST GET /twin during a 100000-tick step ({step_s:.2f} s): {len(step_latency)} requests, p50 "
           f"{np.percentile(step_latency, 50) * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms (goal p99 < 50 ms: ratio {p99 / 0.050:.2f})")
+    print(f"Ctrl-C to exit (an experiment pool to stop) {shutdown_s:.2f} s (goal < 1 s: ratio {shutdown_s / 1.0:.2f})")
     return {
+        "shutdown_s": shutdown_s,
         "answered_s": answered_s, "rtf": rtf, "runtime_rtf": end_status["realtime_factor"],
         "overruns": end_status["overruns"] - start_status["overruns"], "slips": end_status["slips"] - start_status["slips"],
         "lag_p50_s": end_status["lag_p50_s"], "lag_p99_s": end_status["lag_p99_s"], "frame_s": frame,

@@ -260,7 +260,8 @@ def notes(results: dict) -> list[str]:
         out.append(f"- bench_service (balls, 60 s, 3 subscribers at once): lag p99 {fmt_ms(svc['lag_p99_s'])} ms, REST command-to-effect "
                    f"p50 {fmt_ms(svc['command_to_effect']['p50_s'])} / p99 {fmt_ms(svc['command_to_effect']['p99_s'])} ms, zenoh p99 "
                    + ", ".join(fmt_ms(s["p99"]) for s in subs) + " ms, lost " + ", ".join(str(s["lost"]) for s in subs)
-                   + f"; GET /api/twin during a 100000-tick step p99 {fmt_ms(svc['step']['p99_s'])} ms.")
+                   + f"; GET /api/twin during a 100000-tick step p99 {fmt_ms(svc['step']['p99_s'])} ms"
+                   + (f"; Ctrl-C to exit {svc['shutdown_s']:.2f} s (goal < 1 s)." if "shutdown_s" in svc else "."))
     failed = [name for name, r in results.items() if r is None]
     if failed:
         out.append(f"- FAILED (see the terminal): {', '.join(failed)}.")
