@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import io
+import math
 import re
 import time
 from pathlib import Path
@@ -121,6 +122,92 @@ def screenshot_plot_tabs(page, name: str) -> None:
         page.screenshot(path=str(ARTIFACTS / f"dashboard-{name}-{tab.lower()}.png"))
 
 
+DRAWN_JS = """() => Object.values(window.__viserTestpoints?.uplots || {}).filter(({chart}) => chart.root.offsetParent !== null).map(({chart}) => {
+    // Pixels of the chart's canvas in the colour of one of its coloured (not black) series: what
+    // it draws of its data, whatever its data arrays hold.
+    const hex = c => typeof c === 'string' && /^#[0-9a-f]{6}$/i.test(c) ? [1, 3, 5].map(i => parseInt(c.slice(i, i + 2), 16)) : null;
+    const colours = chart.series.slice(1).map((s, i) => hex(typeof s.stroke === 'function' ? s.stroke(chart, i + 1) : s.stroke))
+        .filter(c => c && c.some(v => v > 40));
+    const canvas = chart.ctx.canvas;
+    if (!canvas.width || !canvas.height) return {title: '', drawn: 0, y: [NaN, NaN], snapshot: ''};  // mounted, not sized yet
+    const image = chart.ctx.getImageData(0, 0, canvas.width, canvas.height).data;
+    let drawn = 0;
+    for (let p = 0; p < image.length; p += 4)
+        if (colours.some(c => Math.abs(image[p] - c[0]) + Math.abs(image[p + 1] - c[1]) + Math.abs(image[p + 2] - c[2]) < 60)) drawn++;
+    return {title: chart.root.querySelector('.u-title')?.textContent || '', drawn, y: [chart.scales.y.min, chart.scales.y.max],
+            snapshot: canvas.toDataURL().length + ':' + canvas.toDataURL().slice(-64)};
+})"""
+
+
+def plots_drawn(page) -> list[dict]:
+    """Every plot shown in the open tab: its title, the pixels its series draw, its y range and
+    a fingerprint of its canvas."""
+    return page.evaluate(DRAWN_JS)
+
+
+def check_every_plot_draws(page, where: str, failures: list) -> None:
+    """Each tab: every plot shown draws its data: pixels in its series' colours on its canvas
+    and a finite y range (a blank plot has neither, though its data arrays and readout are
+    full). Two snapshots a second apart are also compared, and recorded, not required: a body
+    at rest on its stop (lamstf in mode off) draws the same trace twice. A failure is recorded
+    with what each plot showed."""
+    for tab in page.get_by_role("tab").all_inner_texts():
+        # force: no wait for two steady animation frames, which a page rendering its 3D scene
+        # in software (headless chromium) gives slowly: 3-8 s per click on lamstf
+        page.get_by_role("tab", name=tab).click(force=True)
+        ok = wait_until(lambda: (p := plots_drawn(page)) and all(x["drawn"] > 50 and all(map(math.isfinite, x["y"])) for x in p), 30)
+        first = plots_drawn(page)
+        time.sleep(0.5)
+        second = plots_drawn(page)
+        if not ok or len(first) != len(second):
+            moved = [a["snapshot"] != b["snapshot"] for a, b in zip(first, second)]
+            failures.append((where, tab, [(p["title"], p["drawn"], p["y"]) for p in second], moved))
+
+
+@pytest.mark.parametrize("rig, ready", [("balls", "z1 [mm]"), ("lamstf", "theta_y [mrad]"), ("angstrom", "x [nm]")])
+def test_every_plot_of_every_mode_draws_its_data(browser, rig: str, ready: str):
+    """Each mode of the rig in turn, each tab: every plot shown draws data within seconds, none
+    blank while its readout updates (balls' Errors in single and the Angstrom's Positions in
+    velocity were: one series with no data, NaN, made uPlot's range NaN). A screenshot of each
+    mode's first tab: test-artifacts/dashboard-modes-<rig>-<mode>.png."""
+    errors: list[str] = []
+    failures: list = []
+    with live_dashboard(rig, f"modes-{rig}") as (runtime, dashboard):
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors, ready_label=ready)
+        for mode in [m["name"] for m in runtime.info.as_dict()["modes"]]:
+            runtime.submit_settings({"mode": mode})
+            assert wait_until(lambda mode=mode: runtime.latest()["settings"]["mode"] == mode, 30)
+            assert wait_until(lambda mode=mode: f"mode <b>{mode}</b>" in dashboard.status.line.content, 30)
+            check_every_plot_draws(page, f"{rig}/{mode}", failures)
+            page.get_by_role("tab").first.click()
+            ARTIFACTS.mkdir(exist_ok=True)
+            page.screenshot(path=str(ARTIFACTS / f"dashboard-modes-{rig}-{mode}.png"))
+        page.close()
+    assert not failures, failures
+    assert not errors, errors
+
+
+def test_balls_errors_in_single_and_angstrom_positions_in_velocity_are_drawn(browser):
+    """The two plots found blank by a user, by name: each draws its trace, its target's or
+    setpoint's series (no data in the mode) dropped."""
+    for rig, mode, ready, tab, title in (("balls", "single", "z1 [mm]", "Errors", "errors"), ("angstrom", "velocity", "v_x [µm/s]", "Positions", "x position")):
+        with live_dashboard(rig, f"blank-{rig}") as (runtime, dashboard):
+            runtime.submit_settings({"mode": mode})
+            page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", ready_label=ready)
+            page.get_by_role("tab", name=tab).click()
+            def drawn(page=page, title=title) -> bool:
+                named = [p for p in plots_drawn(page) if p["title"].startswith(title)]
+                return bool(named) and all(p["drawn"] > 50 and all(map(math.isfinite, p["y"])) for p in named)
+
+            assert wait_until(drawn, 30), plots_drawn(page)
+            # The legend gives the value under the cursor (without one it reads "--").
+            over = page.evaluate("() => document.querySelector('.uplot .u-over').getBoundingClientRect().toJSON()")
+            page.mouse.move(over["x"] + 0.5 * over["width"], over["y"] + 0.5 * over["height"])
+            legend = page.locator(".uplot .u-legend").first
+            assert wait_until(lambda legend=legend: re.search(r"[-\d.]+\d$", legend.inner_text().strip()) is not None, 30), legend.inner_text()
+            page.close()
+
+
 def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
     """Two loads in a row with a busy process beside the service, the first with the page's CPU
     slowed 4x (Chrome DevTools): every plot shows data within seconds of each load (every tab on
@@ -153,21 +240,72 @@ def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(brows
     assert not failures, failures
 
 
-def test_a_value_outside_the_travel_is_refused_visibly_and_changes_nothing(browser, served):
+def test_a_value_outside_the_travel_is_refused_in_the_field_and_changes_nothing(browser, served):
     from playwright.sync_api import expect
 
     page = open_dashboard(browser, served.viser_url)
     before = served.get("/twin/state")["settings"]
     type_number(page, "z1 [mm]", "50")  # 50 mm: beyond the 12-22 mm travel; never clamped to 22
-    expect(page.get_by_text(re.compile(r"Refused.*setpoint\.z1.*50\.000 mm is outside"))).to_be_visible(timeout=10_000)
-    time.sleep(1.0)
+    expect(page.get_by_text(re.compile(r"refused, not sent: 50\.000 mm is outside \[12\.000 mm, 22\.000 mm\]"))).to_be_visible(timeout=30_000)
     assert served.get("/twin/state")["settings"] == before
-    expect(page.get_by_label("z1 [mm]", exact=True)).to_have_value(re.compile(r"^17\.61"), timeout=10_000)
+    expect(page.get_by_label("z1 [mm]", exact=True)).to_have_value("50")  # kept, to be corrected
     # 17.5 typed in the mm field is 0.0175 m in the twin.
     type_number(page, "z1 [mm]", "17.5")
-    assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175, abs=1e-12)), served.get("/twin/state")["settings"]
+    assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175, abs=1e-12), 30), served.get("/twin/state")["settings"]
+    expect(page.get_by_text(re.compile(r"refused, not sent"))).to_have_count(0, timeout=30_000)
     page.close()
     served.request("PUT", "/twin/setpoint", {"z1": 0.01761})
+
+
+def type_slowly(page, label: str, text: str, per_key_s: float = 0.35) -> None:
+    """Select the field's text and type ``text`` key by key at a person's pace (no Enter)."""
+    field = page.get_by_label(label, exact=True)
+    field.click()
+    field.press("Control+a")
+    for key in text:
+        field.press(key)
+        time.sleep(per_key_s)
+
+
+def commands_since(link, count: int, kind: str) -> list[dict]:
+    return [e["data"] for e in link.events_since(count)[1] if e["kind"] == kind]
+
+
+def test_typing_key_by_key_sends_nothing_until_enter_then_exactly_what_was_typed(browser):
+    """``0.32`` into i0 and ``17.45`` into z1 at 350 ms per key: while typing, the field is
+    pending and nothing reaches the twin (it used to apply 0 A for 1.6 s, and 17.000 then 17.430
+    on the way to 17.45); Enter sends one command with the value typed. The same for Speed.
+    Out of range on the Angstrom (60000 nm): nothing is sent, the field says why."""
+    from playwright.sync_api import expect
+
+    with live_dashboard("balls", "typing") as (runtime, dashboard):
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/")
+        for label, text, kind, name, si in (("i0 [A]", "0.32", "gains", "i0", 0.32), ("z1 [mm]", "17.45", "setpoint", "z1", 0.01745),
+                                            ("Speed [x]", "0.5", "run", "speed", 0.5)):
+            count, _ = dashboard.link.events_since(0)
+            type_slowly(page, label, text)
+            expect(page.get_by_text(re.compile(rf"pending {re.escape(text)}"))).to_be_visible(timeout=30_000)
+            time.sleep(1.0)  # longer than the old settle time: still nothing sent
+            assert commands_since(dashboard.link, count, kind) == []
+            page.get_by_label(label, exact=True).press("Enter")
+            if kind == "run":
+                assert wait_until(lambda si=si: runtime.status()["speed"] == pytest.approx(si), 30), runtime.status()
+            else:
+                assert wait_until(lambda count=count, kind=kind: commands_since(dashboard.link, count, kind), 30)
+                time.sleep(1.0)  # nothing else follows
+                assert commands_since(dashboard.link, count, kind) == [{name: pytest.approx(si)}]
+            expect(page.get_by_text(re.compile(r"pending "))).to_have_count(0, timeout=30_000)
+        page.close()
+    with live_dashboard("angstrom", "typing-nm") as (runtime, dashboard):
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", ready_label="x [nm]")
+        before = runtime.latest()["settings"]["setpoint.x"]
+        count, _ = dashboard.link.events_since(0)
+        type_slowly(page, "x [nm]", "60000")
+        page.get_by_label("x [nm]", exact=True).press("Enter")
+        expect(page.get_by_text(re.compile(r"refused, not sent: 60000\.0 nm is outside \[-50000\.0 nm, 50000\.0 nm\]"))).to_be_visible(timeout=30_000)
+        time.sleep(1.0)
+        assert commands_since(dashboard.link, count, "setpoint") == [] and runtime.latest()["settings"]["setpoint.x"] == before
+        page.close()
 
 
 def test_dashboard_in_chromium_shows_panel_and_scene_and_follows_both_ways(browser, served):
@@ -235,6 +373,29 @@ def test_dashboard_mode_switch_shows_the_modes_controls_and_plots(browser, serve
     expect(page.get_by_label("z2 [mm]", exact=True)).to_be_hidden(timeout=10_000)
     page.close()
     assert not errors, errors
+
+
+def test_a_chattering_alarm_is_one_entry_and_its_notification_goes_when_it_clears(browser):
+    """A 20 mN pulse on the PM for 0.1 s saturates the amplifier on and off for a few ms
+    (coil_saturated raised and cleared 8 times in the twin's event stream): the Events list shows
+    one entry with its count and first and last time; once the alarm has cleared, the status
+    line says none and no alarm notification is left."""
+    from playwright.sync_api import expect
+
+    with live_dashboard("balls", "chatter") as (runtime, dashboard):
+        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/")
+        count, _ = dashboard.link.events_since(0)
+        dashboard.link.command("disturbance", {"force/pm": -0.02, "duration_s": 0.1})
+        assert wait_until(lambda: len([e for e in dashboard.link.events_since(count)[1] if e["kind"] == "alarm" and e["data"].get("raised")]) >= 2, 30)
+        raised = [e for e in dashboard.link.events_since(count)[1] if e["kind"] == "alarm" and "coil_saturated" in e["data"].get("raised", [])]
+        entry = page.get_by_text(re.compile(r"^alarm coil_saturated: .* \(x\d+\); cleared$"))
+        expect(entry).to_have_count(1, timeout=30_000)
+        assert f"(x{len(raised)})" in entry.inner_text()
+        expect(page.get_by_text("alarms: none", exact=True)).to_be_visible(timeout=30_000)
+        expect(page.get_by_text(re.compile(r"^Alarm: coil_saturated"))).to_have_count(0, timeout=30_000)
+        ARTIFACTS.mkdir(exist_ok=True)
+        page.screenshot(path=str(ARTIFACTS / "dashboard-chatter.png"))
+        page.close()
 
 
 def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser, served):
@@ -394,7 +555,7 @@ def test_a_fault_injected_from_the_dashboard_raises_its_alarm_and_a_reset_repair
         page.get_by_role("button", name="Pause").click()
         assert wait_until(lambda: not runtime.status()["running"], 10)
         page.get_by_text("Faults", exact=True).click()  # the folder is collapsed by default
-        box = page.get_by_label("coil_open", exact=True)
+        box = page.get_by_label("EM coil open", exact=True)  # the catalog's label; inject.coil_open in its tooltip
         box.check()
         time.sleep(2 * HOLD_S)  # paused: the click waits for the next tick, and the box keeps it
         expect(box).to_be_checked(timeout=10_000)
@@ -404,7 +565,7 @@ def test_a_fault_injected_from_the_dashboard_raises_its_alarm_and_a_reset_repair
         assert "coil_failed" in runtime.latest()["alarms"]
         expect(page.get_by_text(re.compile(r"^ALARM: coil_failed"))).to_be_visible(timeout=10_000)
         expect(page.get_by_text("injected coil_open", exact=True)).to_be_visible(timeout=10_000)  # the event list
-        expect(page.get_by_text(re.compile(r"^injected: coil_open$"))).to_be_visible(timeout=10_000)  # the Faults folder
+        expect(page.get_by_text(re.compile(r"^injected: EM coil open$"))).to_be_visible(timeout=10_000)  # the Faults folder
         ARTIFACTS.mkdir(exist_ok=True)
         page.screenshot(path=str(ARTIFACTS / "dashboard-inject.png"))
         page.get_by_role("button", name="Reset twin").click()

@@ -9,7 +9,6 @@ import pytest
 from twin import ValidationError, make_rig
 from web.controls import (
     HOLD_S,
-    SETTLE_S,
     Controls,
     NumberEntry,
     decimals_for,
@@ -17,8 +16,8 @@ from web.controls import (
     injection_groups,
     range_error,
 )
-from web.plots import decimate, format_value, plot_specs, shown
-from web.status import describe_event, status_html
+from web.plots import coinciding, decimate, display_unit_for, format_value, plot_specs, shown, y_range_for
+from web.status import EventList, describe_event, status_html
 
 BALLS = make_rig("balls").info.as_dict()
 
@@ -110,6 +109,9 @@ class FakeHandle:
     def on_click(self, callback):
         self.callback = callback
 
+    def on_submit(self, callback):
+        self.submit_callback = callback
+
     def remove(self):
         pass
 
@@ -134,7 +136,14 @@ class FakeGui:
         return handle
 
 
-def test_a_number_field_applies_only_when_settled_and_refuses_out_of_travel_visibly():
+def keystrokes(controls, entry, *values):
+    """Typing: each value lands in the field as the browser sends it (a keystroke's parse)."""
+    for value in values:
+        entry.handle.value = value
+        controls.typed(entry)
+
+
+def test_a_number_field_sends_only_on_enter_and_refuses_out_of_travel_in_the_field():
     sent = []
 
     def command(kind, payload):
@@ -145,28 +154,42 @@ def test_a_number_field_applies_only_when_settled_and_refuses_out_of_travel_visi
     controls = Controls(FakeGui(), command, ("balls",), "balls")
     controls.build(BALLS)
     controls.show_mode("single")
+    controls.sync({"setpoint.z1": 0.01761, "gains.k1": 125.0, "mode": "single"}, "single", 1.0)
     entry = controls.entry("setpoint.z1", "single")
-    assert isinstance(entry, NumberEntry) and entry.handle.visible
-    assert controls.entry("setpoint.z2", "single") is None and controls.entry("setpoint.z2", "indirect").handle.visible is False
-    # Keystrokes 1, 17, 17.5 (mm): nothing is sent until the typing settles, then 0.0175 m.
-    for k, typed in enumerate((1.0, 17.0, 17.5)):
-        controls._typed(entry, typed)
-        controls.apply_pending(now=entry.pending[1] + 0.1 * k)
-    assert sent == []
-    controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
-    assert sent == [("setpoint", {"z1": pytest.approx(0.0175)})]
-    # 50 mm is outside the travel: refused here, visibly, and nothing is sent.
-    controls._typed(entry, 50.0)
-    controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
-    assert len(sent) == 1 and "Refused" in controls.message.content and "setpoint.z1" in controls.message.content
-    # The field goes back to the twin's value at the next sync.
-    controls.sync({"setpoint.z1": 0.0175, "mode": "single"}, "single", 1.0)
-    assert entry.handle.value == 17.5
-    # The twin's own refusal is shown the same way.
+    assert isinstance(entry, NumberEntry) and entry.box.visible and entry.handle.value == 17.61
+    assert controls.entry("setpoint.z2", "single") is None and controls.entry("setpoint.z2", "indirect").box.visible is False
+    # Keystrokes 1, 17, 17.4, 17.45 (mm): nothing is sent, however long the typing pauses; the
+    # field is pending, says so, and the twin's value does not overwrite it.
+    keystrokes(controls, entry, 1.0, 17.0, 17.4, 17.45)
+    controls.sync({"setpoint.z1": 0.01761, "mode": "single"}, "single", 1.0, now=1e9)
+    assert sent == [] and entry.pending and entry.handle.value == 17.45
+    assert "pending" in entry.note.content and "Enter" in entry.note.content and "17.610 mm" in entry.note.content and entry.note.visible
+    # Enter: one command, 17.45 mm; the note goes.
+    assert controls.submit(entry)
+    assert sent == [("setpoint", {"z1": pytest.approx(0.01745)})] and not entry.pending and entry.note.content == ""
+    keystrokes(controls, entry, 17.45)  # a keystroke's callback that ran after Enter's: nothing pending
+    assert not entry.pending and entry.note.content == ""
+    # 50 mm is outside the travel: refused in the field, with the range; nothing is sent; the
+    # field keeps what was typed, and the twin's value does not overwrite it.
+    keystrokes(controls, entry, 5.0, 50.0)
+    assert not controls.submit(entry)
+    assert len(sent) == 1 and "refused" in entry.note.content and "50.000 mm is outside [12.000 mm, 22.000 mm]" in entry.note.content
+    controls.sync({"setpoint.z1": 0.01745, "mode": "single"}, "single", 1.0, now=1e9)
+    assert entry.handle.value == 50.0 and "refused" in entry.note.content
+    # Typing again clears the refusal; Enter sends the new value.
+    keystrokes(controls, entry, 1.0, 17.0, 17.5)
+    assert "refused" not in entry.note.content and "pending" in entry.note.content
+    assert controls.submit(entry) and sent[-1] == ("setpoint", {"z1": pytest.approx(0.0175)})
+    # Enter without a change sends nothing.
+    assert controls.submit(entry) and len(sent) == 2
+    # The twin's own refusal is shown in the field the same way.
     k1 = controls.entry("gains.k1", "single")
-    controls._typed(k1, 350.0)
-    controls.apply_pending(now=k1.pending[1] + SETTLE_S + 0.01)
-    assert "gains.k1" in controls.message.content and "the twin says no" in controls.message.content
+    keystrokes(controls, k1, 3.0, 35.0, 350.0)
+    assert not controls.submit(k1)
+    assert "refused" in k1.note.content and "the twin says no" in k1.note.content and len(sent) == 2
+    # A field nobody typed in follows the twin (REST, another browser).
+    controls.sync({"setpoint.z1": 0.0176, "gains.k1": 125.0, "mode": "single"}, "single", 1.0, now=1e9)
+    assert entry.handle.value == 17.6
 
 
 def test_derived_settings_are_shown_disabled_with_the_twins_value():
@@ -219,12 +242,11 @@ def test_the_speed_field_follows_the_rigs_largest_speed():
     controls.build(BALLS)
     controls.sync({}, "single", 1.0, max_speed=20.0)
     entry = controls._speed_entry
-    controls._typed(entry, 50.0)
-    controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
-    assert sent == [] and "speed" in controls.message.content and "outside" in controls.message.content
-    controls._typed(entry, 5.0)
-    controls.apply_pending(now=entry.pending[1] + SETTLE_S + 0.01)
-    assert sent == [("run", {"speed": 5.0})]
+    keystrokes(controls, entry, 5.0, 50.0)
+    assert not controls.submit(entry)
+    assert sent == [] and "outside" in entry.note.content and "20" in entry.note.content
+    keystrokes(controls, entry, 5.0)
+    assert controls.submit(entry) and sent == [("run", {"speed": 5.0})]
 
 
 def test_a_chattering_alarm_is_notified_once_and_a_fault_until_reset():
@@ -254,8 +276,18 @@ def test_a_chattering_alarm_is_notified_once_and_a_fault_until_reset():
         chatter.append({"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": ["coil_saturated"], "cleared": [], "text": "limit"}})
         chatter.append({"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": [], "cleared": ["coil_saturated"], "text": ""}})
     panel.add_events(chatter)
+    assert notes == []  # cleared by the end: no notification left over it (the list has it)
+    chatter.append({"kind": "alarm", "t": 0.2, "tick": 200, "data": {"raised": ["coil_saturated"], "cleared": [], "text": "limit"}})
+    panel.add_events(chatter[-3:])  # ... and raised again, still on: one notification
     assert notes == [("Alarm: coil_saturated", "orange")]
-    assert len(panel.events) == 12  # the list keeps the newest
+    rows = panel.events.newest()
+    assert len(rows) == 1 and rows[0].count == 202 and not rows[0].cleared  # one entry, counted, first and last time
+    assert "0.000-0.200 s" in panel.event_list.content and "(x202)" in panel.event_list.content
+    for tick in range(201, 400):  # chattering on: no further notification
+        panel.add_events([{"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": ["coil_saturated"], "cleared": [], "text": "limit"}},
+                          {"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": [], "cleared": ["coil_saturated"], "text": ""}}])
+        panel.add_events([{"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": ["coil_saturated"], "cleared": [], "text": "limit"}}])
+    assert notes == [("Alarm: coil_saturated", "orange")] and len(panel.events.newest()) == 1
     panel.add_events([{"kind": "fault", "t": 1.0, "tick": 1000, "data": {"raised": ["pm_dropped"], "text": "PM fell"}}])
     assert notes[-1] == ("Fault: pm_dropped", "red") and len(panel.notifications) == 1
     panel.add_events([{"kind": "reset", "t": 1.1, "tick": 1100, "data": {"value": True}}])
@@ -287,18 +319,19 @@ def test_fault_injections_are_checkboxes_per_rig_that_follow_the_twin_and_show_a
     boxes = controls.injection_entries
     assert list(boxes) == [i["name"] for i in BALLS["injections"]] and len(boxes) == 6
     coil = boxes["coil_open"]
-    assert coil.handle.value is False and coil.handle.label == "coil_open" and "Raises coil_failed" in coil.handle.hint
+    assert coil.handle.value is False and coil.handle.label == "EM coil open" and "Raises coil_failed" in coil.handle.hint
+    assert "(inject.coil_open)" in coil.handle.hint  # the human label in the panel, the name in its tooltip
     click(coil, True)
     assert sent == [("inject", {"coil_open": True})] and controls.message.content == ""
     # Paused at tick 100: the twin's settings in force still say off; the box stays ticked.
     controls.sync({"mode": "single", **off}, "single", 1.0, now=coil.applied_at + 10 * HOLD_S, tick=100)
     assert coil.handle.value is True and "injected: none" in controls.injected.content
     controls.sync({"mode": "single", **off, "inject.coil_open": True}, "single", 1.0, now=coil.applied_at + 10 * HOLD_S, tick=101)
-    assert coil.handle.value is True and "coil_open" in controls.injected.content
+    assert coil.handle.value is True and "EM coil open" in controls.injected.content
     # Changed elsewhere (REST, a schedule): the box follows.
     controls.sync({"mode": "single", **off, "inject.coil_open": True, "inject.sensor_z1_dropout": True}, "single", 1.0, tick=200)
     assert boxes["sensor_z1_dropout"].handle.value is True
-    assert "coil_open, sensor_z1_dropout" in controls.injected.content
+    assert "EM coil open, PM sensor (z1) dropout" in controls.injected.content
     # Repair all switches off what the twin has on, and nothing else.
     assert controls.repair_all()
     assert sent[-1] == ("inject", {"coil_open": False, "sensor_z1_dropout": False})
@@ -324,3 +357,79 @@ def test_fault_injections_are_checkboxes_per_rig_that_follow_the_twin_and_show_a
     assert [(kind, len(specs)) for kind, specs in injection_groups(BALLS["injections"])] == [("", 6)]
     angstrom = make_rig("angstrom").info.as_dict()["injections"]
     assert [(kind, len(specs)) for kind, specs in injection_groups(angstrom)] == [("actuator", 24), ("probe", 12)]
+
+
+def test_events_are_listed_by_tick_and_chattering_alarms_coalesce():
+    events = EventList(shown=5)
+    events.add({"kind": "setpoint", "t": 0.2, "tick": 200}, "setpoint b")
+    events.add({"kind": "setpoint", "t": 0.1, "tick": 100}, "setpoint a")  # arrived late: still listed in tick order
+    for tick in (300, 301, 305):
+        events.add({"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"raised": ["target_on_stand"], "text": "on its stand"}}, "")
+        events.add({"kind": "alarm", "t": tick / 1000, "tick": tick, "data": {"cleared": ["target_on_stand"]}}, "")
+    assert [r.text for r in events.newest()] == ["alarm target_on_stand: on its stand", "setpoint b", "setpoint a"]
+    alarm = events.newest()[0]
+    assert (alarm.count, alarm.t_first, alarm.t_last, alarm.cleared) == (3, 0.3, 0.305, True)
+    # Raised again long after (more than COALESCE_S of simulated time): a new entry.
+    events.add({"kind": "alarm", "t": 20.0, "tick": 20_000, "data": {"raised": ["target_on_stand"], "text": "on its stand"}}, "")
+    assert [r.count for r in events.newest()[:2]] == [1, 3] and not events.newest()[0].cleared
+
+
+def test_a_cleared_alarm_takes_its_notification_with_it_and_at_most_two_show():
+    from web.status import StatusPanel
+
+    shown_now: dict[int, FakeHandle] = {}
+
+    class Client:
+        def add_notification(self, title, body, **kwargs):
+            handle = FakeHandle()
+            handle.title, handle.body, handle.color = title, body, kwargs.get("color")
+            handle.remove = lambda: shown_now.pop(id(handle), None)
+            shown_now[id(handle)] = handle
+            return handle
+
+    class Server:
+        gui = FakeGui()
+
+        def on_client_connect(self, callback):
+            pass
+
+        def get_clients(self):
+            return {0: Client()}
+
+    panel = StatusPanel(Server(), lambda kind, payload: True)
+    panel.set_info(BALLS)
+    panel.build_events()
+    status = {"rig": "balls", "mode": "single", "running": True, "fault": "", "alarms": []}
+    names = ["coil_saturated", "target_on_stand", "pm_on_stop"]
+    panel.add_events([{"kind": "alarm", "t": 0.1 * k, "tick": 100 * k, "data": {"raised": [n], "text": ""}} for k, n in enumerate(names)])
+    panel.add_events([{"kind": "fault", "t": 1.0, "tick": 1000, "data": {"raised": ["pm_dropped"], "text": "PM fell"}}])
+    panel.add_events([{"kind": "fault", "t": 1.1, "tick": 1100, "data": {"raised": ["target_dropped"], "text": "fell"}}])
+    assert len(shown_now) == 2  # one stack: the fault's and the alarms'
+    alarm = next(h for h in shown_now.values() if h.color == "orange")
+    assert alarm.title == "Alarm: coil_saturated, target_on_stand and 1 more"
+    assert next(h for h in shown_now.values() if h.color == "red").title == "Fault: target_dropped"
+    panel.update({**status, "fault": "target_dropped", "alarms": ["pm_on_stop"]})
+    assert alarm.title == "Alarm: pm_on_stop"
+    panel.update({**status, "fault": "target_dropped", "alarms": []})  # cleared: its notification goes
+    assert [h.color for h in shown_now.values()] == ["red"]
+    panel.update(status)  # the fault reset
+    assert shown_now == {}
+
+
+def test_a_plots_unit_and_range_follow_its_values_and_coinciding_traces_are_found():
+    mm, nm = ("mm", 1e3), ("nm", 1e9)
+    assert display_unit_for("m", 0.0176, mm) == mm
+    assert display_unit_for("m", 5.1214e-11, mm) == nm  # lamstf's 51 pm off zero: not 0.000051 mm
+    assert display_unit_for("m", 2e-6, mm) == ("µm", 1e6)
+    assert display_unit_for("m", 1.2e-6, ("µm", 1e6)) == ("µm", 1e6) and display_unit_for("m", 0.8e-6, ("µm", 1e6)) == ("µm", 1e6)  # hysteresis
+    assert display_unit_for("1", 5.0, ("1", 1.0)) == ("1", 1.0)
+    lo, hi = y_range_for(17.598, 17.621, None)
+    assert lo <= 17.598 and hi >= 17.621 and hi - lo < 0.1
+    assert y_range_for(17.600, 17.620, (lo, hi)) == (lo, hi)  # held while it holds the data
+    assert y_range_for(17.0, 17.7, (lo, hi)) != (lo, hi)
+    low, high = y_range_for(0.0, 0.0, None)
+    assert low < 0.0 < high
+    t = np.linspace(0, 1, 200)
+    a, b = np.sin(t), np.cos(t)
+    assert coinciding(np.column_stack([a, b, a + 1e-6, b]), 2.0) == [(2, 0), (3, 1)]
+    assert coinciding(np.column_stack([a, np.full_like(a, np.nan)]), 2.0) == []

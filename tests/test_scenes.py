@@ -526,7 +526,9 @@ def test_lamstf_scene_is_registered_with_its_cameras():
     assert isinstance(SCENES["lamstf"](), LamstfScene)
     scene = scene_for("lamstf")
     cameras = scene.cameras()
-    assert list(cameras) == ["front", "side", "top", "close-up"]
+    assert list(cameras) == ["front", "array", "side", "top", "close-up"]
+    position, look_at = cameras["front"]  # the default frames the levitated element (at z = 0), not the whole array
+    assert np.linalg.norm(np.subtract(position, look_at)) < 0.3 and abs(look_at[2]) < 0.02
     position, look_at = cameras["close-up"]
     assert np.linalg.norm(np.subtract(position, look_at)) < 0.2 and abs(look_at[2]) < 0.01  # at the element
     position, look_at = cameras["side"]

@@ -129,17 +129,20 @@ class InjectionSpec(SettingSpec):
         reports: the fault or alarm names (``RigInfo.faults``, ``RigInfo.alarms``) of which the
             rig raises one at least, at the tick the injection takes effect (while its controller
             runs: a rig already tripped by a fault, or with its amplifiers off, reports that).
+        label: what the part and its failure are called by people (``"EM coil open"``), for a
+            checkbox or a list; the name stays the key everywhere else.
     """
 
     reports: tuple[str, ...] = ()
+    label: str = ""
 
     def as_dict(self) -> dict[str, Any]:
-        return {**super().as_dict(), "default": bool(self.default), "reports": list(self.reports)}
+        return {**super().as_dict(), "default": bool(self.default), "reports": list(self.reports), "label": self.label or self.name}
 
 
-def injection(name: str, description: str, *reports: str) -> InjectionSpec:
-    """The switch ``inject.<name>``: a boolean, off by default, raising ``reports``."""
-    return InjectionSpec(name, "1", 0.0, 1.0, 0.0, description, kind="bool", resolution=1.0, reports=reports)
+def injection(name: str, label: str, description: str, *reports: str) -> InjectionSpec:
+    """The switch ``inject.<name>`` (``label`` for people): a boolean, off by default, raising ``reports``."""
+    return InjectionSpec(name, "1", 0.0, 1.0, 0.0, description, kind="bool", resolution=1.0, reports=reports, label=label)
 
 
 @dataclass(frozen=True)

@@ -3,10 +3,15 @@ and fault injections.
 
 Every control goes through the twin's command path (``TwinLink.command``) and its validation.
 Number fields are shown and typed in the catalog's display unit (mm, µm, mA, mN) and sent in SI.
-They are never clamped in the browser (viser's number input would silently clamp a value outside
-its min/max and send it): a value is applied once the user has stopped typing for
-``SETTLE_S``, checked against the setting's range here and by the twin, and a refused value
-shows its error and the field returns to the twin's value. Nothing else changes.
+A number field sends its value on Enter only, never while it is being typed: each field sits in
+a form of its own (viser's form: Enter submits it), and its keystrokes only mark it *pending*,
+said in orange under the field with the twin's value beside it. viser sends no focus events, so
+a value left typed without Enter stays pending (and says so) instead of being applied when the
+field loses focus. On Enter the value is checked against the setting's range here, then by the
+twin; a refused value stays in the field, with why and the range in display units under it in
+red, and nothing is sent. A pending or refused field is never overwritten by the twin's value;
+the others follow the twin. Values are never clamped in the browser (viser's number input would
+silently clamp a value outside its min/max and send it).
 
 Inputs are created once per rig for the settings of every mode and shown or hidden on a mode
 switch (creating and removing components while a browser replays them raced; see web.plots).
@@ -34,8 +39,6 @@ from typing import Any
 
 from twin import TwinError
 
-SETTLE_S = 0.6
-"""A number field is applied this long after its last keystroke (no half-typed values sent)."""
 HOLD_S = 0.6
 """After a value is applied, the sync leaves the field alone this long (the twin applies it at
 its next tick; the state read back may still be the old one)."""
@@ -56,24 +59,40 @@ def display_text(value_si: float, spec: dict[str, Any]) -> str:
     return f"{value_si * scale:.{digits}f} {spec.get('display_unit', spec['unit'])}"
 
 
+def range_text(spec: dict[str, Any]) -> str:
+    """``[12.000 mm, 22.000 mm]``: a setting's range in its display unit."""
+    return f"[{display_text(spec['min'], spec)}, {display_text(spec['max'], spec)}]"
+
+
 def range_error(value_si: float, spec: dict[str, Any]) -> str | None:
     """Why ``value_si`` cannot be applied (outside the range, not finite), or None."""
     if not math.isfinite(value_si):
         return "must be a finite number"
     if not spec["min"] <= value_si <= spec["max"]:
-        return f"{display_text(value_si, spec)} is outside [{display_text(spec['min'], spec)}, {display_text(spec['max'], spec)}]"
+        return f"{display_text(value_si, spec)} is outside {range_text(spec)}"
     return None
+
+
+PENDING_COLOR, REFUSED_COLOR = "#e8590c", "#c92a2a"
 
 
 @dataclass
 class NumberEntry:
-    """One number field bound to a dotted setting, typed in its display unit."""
+    """One number field bound to a dotted setting, typed in its display unit.
+
+    ``shown`` is the display value the field last got from the twin (or the value applied from
+    it): the field is *pending* while what it holds differs from it. ``refused`` says why the
+    value in the field was not sent (shown under the field until the value is changed)."""
 
     dotted: str
     group: str  # command kind: "setpoint", "gains", "run"
     spec: dict[str, Any]
     handle: Any
-    pending: tuple[float, float] | None = None  # (display value, when typed)
+    note: Any = None  # the line under the field: pending or refused
+    box: Any = None  # the form holding the field and its note (shown per mode)
+    shown: float = math.nan
+    refused: str = ""
+    refused_value: float = math.nan  # the display value refused (a keystroke that changes it clears the refusal)
     applied_at: float = 0.0
     modes: set[str] = field(default_factory=set)
 
@@ -81,8 +100,34 @@ class NumberEntry:
     def scale(self) -> float:
         return float(self.spec.get("display_scale", 1.0))
 
+    @property
+    def unit(self) -> str:
+        return str(self.spec.get("display_unit", self.spec["unit"]))
+
     def shown_value(self, value_si: float) -> float:
         return round(value_si * self.scale, decimals_for(float(self.spec.get("step", 0.0)) * self.scale))
+
+    @property
+    def typed(self) -> float:
+        """What the field holds, in display units."""
+        return float(self.handle.value)
+
+    @property
+    def pending(self) -> bool:
+        """Typed, not applied (and not refused)."""
+        return not self.refused and self.typed != self.shown
+
+    def note_html(self) -> str:
+        """The line under the field: a pending value, a refused one, or nothing."""
+        unit = "" if self.unit in ("1", "") else f" {self.unit}"
+        twin = f"the twin: {html.escape(display_text(self.shown / self.scale, self.spec))}" if math.isfinite(self.shown) else ""
+        if self.refused:
+            return (f"<div style='color:{REFUSED_COLOR};font-size:0.8em'><b>refused</b>, not sent: {html.escape(self.refused)}"
+                    + (f"; {twin}" if twin else "") + "</div>")
+        if self.pending:
+            return (f"<div style='color:{PENDING_COLOR};font-size:0.8em'><b>pending</b> {self.typed:g}{html.escape(unit)}: "
+                    "Enter applies it" + (f" ({twin})" if twin else "") + "</div>")
+        return ""
 
 
 @dataclass
@@ -121,14 +166,15 @@ def injection_groups(specs: Sequence[dict[str, Any]]) -> list[tuple[str, list[di
 def injection_hint(spec: dict[str, Any]) -> str:
     """``the EM coil open: .... Raises coil_failed.``: what a checkbox does, for its tooltip."""
     reports = ", ".join(spec.get("reports", ()))
-    return f"{spec['description']}." + (f" Raises {reports}." if reports else "") + " Untick to repair; a reset repairs every part."
+    return (f"{spec['description']} (inject.{spec['name']})." + (f" Raises {reports}." if reports else "")
+            + " Untick to repair; a reset repairs every part.")
 
 
-def injected_html(names: list[str]) -> str:
-    """The line above the checkboxes: which parts are failed now."""
-    if not names:
+def injected_html(labels: list[str]) -> str:
+    """The line above the checkboxes: which parts are failed now (their labels)."""
+    if not labels:
         return "<div style='font-size:0.85em'>injected: none</div>"
-    return f"<div style='font-size:0.85em;color:#c92a2a'><b>injected</b>: {html.escape(', '.join(names))}</div>"
+    return f"<div style='font-size:0.85em;color:#c92a2a'><b>injected</b>: {html.escape(', '.join(labels))}</div>"
 
 
 class Controls:
@@ -137,6 +183,7 @@ class Controls:
     def __init__(self, gui: Any, command: Callable[[str, Any], Any], rigs: tuple[str, ...], rig: str) -> None:
         self.gui = gui
         self._command = command
+        self._entry_lock = threading.Lock()  # keystrokes and Enter arrive on viser's threads, the sync on the dashboard's
         self.entries: dict[str, NumberEntry] = {}
         self._entries_by_rig: dict[str, dict[str, NumberEntry]] = {}
         self.message = gui.add_html("")
@@ -147,9 +194,11 @@ class Controls:
             self._on_user(self.mode, lambda v: self.send("mode", v))
             self.run_buttons = gui.add_button_group("Run", options=("Pause", "Resume", "Step", "Reset"))
             self.run_buttons.on_click(lambda event: self._run_action(event.target.value))
-            self.speed = gui.add_number("Speed [x]", initial_value=1.0, step=0.1, hint="real-time factor the twin is driven at")
-            self._speed_entry = NumberEntry("speed", "run", {"name": "speed", "unit": "1", "min": 0.1, "max": 100.0, "step": 0.1}, self.speed)
-            self._on_user(self.speed, lambda v: self._typed(self._speed_entry, v))
+            speed_spec = {"name": "speed", "unit": "1", "min": 0.1, "max": 100.0, "step": 0.1, "default": 1.0,
+                          "description": "real-time factor the twin is driven at"}
+            self._speed_entry = self._add_field("speed", "run", speed_spec, "Speed [x]", "real-time factor the twin is driven at; Enter applies")
+            self._speed_entry.shown = 1.0
+            self.speed = self._speed_entry.handle
         self.setpoint_folder = gui.add_folder("Setpoints")
         self.gain_folder = gui.add_folder("Gains")
         with gui.add_folder("Disturbance", expand_by_default=False):
@@ -214,38 +263,60 @@ class Controls:
         elif action == "Reset":
             self.send("reset")
 
-    def _typed(self, entry: NumberEntry, value: Any) -> None:
-        entry.pending = (float(value), time.monotonic())
+    def typed(self, entry: NumberEntry) -> None:
+        """A keystroke in a field (its value already in ``entry.handle``): pending, never sent."""
+        with self._entry_lock:
+            if entry.refused and entry.typed != entry.refused_value:
+                entry.refused = ""
+            self._show_note(entry)
 
-    def apply_pending(self, now: float | None = None) -> None:
-        """Apply the number fields whose typing has settled (call often: ~10 Hz or more)."""
-        now = time.monotonic() if now is None else now
-        for entry in (*self.entries.values(), self._speed_entry):
-            if entry.pending is None or now - entry.pending[1] < SETTLE_S:
-                continue
-            value_si = entry.pending[0] / entry.scale
-            entry.pending = None
-            entry.applied_at = now
+    def submit(self, entry: NumberEntry) -> bool:
+        """Enter in a field: check its value, send it, say what became of it under the field.
+        Return whether the twin took it."""
+        with self._entry_lock:
+            value = entry.typed
+            if value == entry.shown and not entry.refused:
+                return True  # nothing typed: nothing to send
+            value_si = value / entry.scale
             problem = range_error(value_si, entry.spec)
-            if problem is not None:
-                self.refuse(entry.dotted, problem)
-                entry.applied_at = 0.0  # the next sync puts the twin's value back
-                continue
-            if entry.group == "run":
-                ok = self.send("run", {"speed": value_si})
+            if problem is None:
+                ok, problem = self._send_field(entry, value_si)
             else:
-                ok = self.send(entry.group, {entry.spec["name"]: value_si})
-            if not ok:
-                entry.applied_at = 0.0
+                ok = False
+            if ok:
+                entry.refused, entry.shown, entry.applied_at = "", value, time.monotonic()
+            else:
+                entry.refused, entry.refused_value = problem or "refused", value
+            self._show_note(entry)
+            return ok
+
+    def _send_field(self, entry: NumberEntry, value_si: float) -> tuple[bool, str]:
+        """Send one field's value; (taken, why not)."""
+        payload = {"speed": value_si} if entry.group == "run" else {entry.spec["name"]: value_si}
+        try:
+            self._command(entry.group, payload)
+        except TwinError as error:
+            return False, error.message
+        except Exception as error:  # e.g. the remote twin is unreachable
+            return False, str(error)
+        self.message.content = ""
+        return True, ""
+
+    @staticmethod
+    def _show_note(entry: NumberEntry) -> None:
+        content = entry.note_html()
+        if entry.note is not None and entry.note.content != content:
+            entry.note.content = content
+            entry.note.visible = bool(content)
 
     def forget(self) -> None:
         """Another twin is shown: a value still being typed or just applied belonged to the
         previous one (never sent to the new twin), the fields take the new twin's values at the
         next sync, and the message line is cleared."""
-        for entries in self._entries_by_rig.values():
-            for entry in entries.values():
-                entry.pending, entry.applied_at = None, 0.0
-        self._speed_entry.pending, self._speed_entry.applied_at = None, 0.0
+        with self._entry_lock:
+            for entry in (*(e for entries in self._entries_by_rig.values() for e in entries.values()), self._speed_entry):
+                entry.refused, entry.applied_at, entry.shown = "", 0.0, math.nan
+                self._show_note(entry)
         self.message.content = ""
 
     # ------------------------------------------------------------------------------ layout
@@ -255,8 +326,8 @@ class Controls:
         A rig's inputs are created on its first build and hidden, never removed, while another
         rig is shown (see ``web.plots.PlotPanel`` for the client race that removal runs into)."""
         for entry in self.entries.values():
-            if entry.handle.visible:
-                entry.handle.visible = False
+            if entry.box.visible:
+                entry.box.visible = False
         self.mode.options = tuple(m["name"] for m in info["modes"])
         self.rig.value = info["name"]
         if info["name"] not in self._entries_by_rig:
@@ -283,25 +354,32 @@ class Controls:
         return entries
 
     def _add_entry(self, dotted: str, group: str, spec: dict[str, Any]) -> NumberEntry:
-        scale = float(spec.get("display_scale", 1.0))
         unit = spec.get("display_unit", spec["unit"])
         label = f"{spec['name']} [{unit}]" if unit not in ("1", "") else spec["name"]
-        hint = f"{spec['description']}. Range {display_text(spec['min'], spec)} to {display_text(spec['max'], spec)}."
-        derived = bool(spec.get("derived"))
-        if derived:
+        hint = f"{spec['description']}. Range {range_text(spec)}. Enter applies a value typed."
+        if spec.get("derived"):
             hint = f"{spec['description']}. Derived by the twin: shown, not set."
+        return self._add_field(dotted, group, spec, label, hint, visible=False)
+
+    def _add_field(self, dotted: str, group: str, spec: dict[str, Any], label: str, hint: str, *, visible: bool = True) -> NumberEntry:
+        """A number field in a form of its own (Enter submits it), with its note line under it."""
+        scale = float(spec.get("display_scale", 1.0))
         step = float(spec.get("step", (spec["max"] - spec["min"]) / 1e4)) * scale
-        handle = self.gui.add_number(label, initial_value=round(spec["default"] * scale, decimals_for(step)), step=step, hint=hint, disabled=derived, visible=False)
-        entry = NumberEntry(dotted, group, spec, handle)
-        self._on_user(handle, lambda v: self._typed(entry, v))
+        with self.gui.add_form(None, visible=visible) as box:
+            handle = self.gui.add_number(label, initial_value=round(spec["default"] * scale, decimals_for(step)), step=step, hint=hint,
+                                         disabled=bool(spec.get("derived")))
+            note = self.gui.add_html("", visible=False)
+        entry = NumberEntry(dotted, group, spec, handle, note=note, box=box)
+        self._on_user(handle, lambda _v: self.typed(entry))
+        box.on_submit(lambda _event: self.submit(entry))
         return entry
 
     def show_mode(self, mode: str) -> None:
         self.mode.value = mode
         for entry in self.entries.values():
             visible = mode in entry.modes
-            if entry.handle.visible != visible:
-                entry.handle.visible = visible
+            if entry.box.visible != visible:
+                entry.box.visible = visible
 
     def sync(
         self, settings: dict[str, Any], mode: str, speed: float, now: float | None = None, max_speed: float | None = None, tick: int | None = None,
@@ -313,17 +391,26 @@ class Controls:
         if max_speed is not None:
             self._speed_entry.spec["max"] = float(max_speed)
         self._sync_injections(settings, now, tick)
-        for entry in (*self.entries.values(), self._speed_entry):
-            if entry is not self._speed_entry and mode not in entry.modes:
-                continue
-            if entry.pending is not None or now - entry.applied_at < HOLD_S:
-                continue
-            value_si = speed if entry is self._speed_entry else settings.get(entry.dotted)
-            if value_si is None:
-                continue
-            shown = entry.shown_value(float(value_si))
-            if float(entry.handle.value) != shown:
-                entry.handle.value = shown
+        with self._entry_lock:
+            for entry in (*self.entries.values(), self._speed_entry):
+                if entry is not self._speed_entry and mode not in entry.modes:
+                    continue
+                value_si = speed if entry is self._speed_entry else settings.get(entry.dotted)
+                if value_si is None or now - entry.applied_at < HOLD_S:
+                    continue
+                twin_value = entry.shown_value(float(value_si))
+                if not math.isfinite(entry.shown):  # a new twin or rig: the field takes its value
+                    entry.shown, entry.refused = twin_value, ""
+                    if entry.typed != twin_value:
+                        entry.handle.value = twin_value
+                    self._show_note(entry)
+                elif entry.pending or entry.refused:  # typed: never overwritten; its note names the twin's value
+                    if entry.shown != twin_value:
+                        entry.shown = twin_value
+                        self._show_note(entry)
+                elif entry.shown != twin_value or entry.typed != twin_value:
+                    entry.shown = twin_value
+                    entry.handle.value = twin_value
 
     def entry(self, dotted: str, mode: str) -> NumberEntry | None:
         """The field of ``dotted`` (``setpoint.z1``) shown in ``mode``."""
@@ -356,7 +443,7 @@ class Controls:
                 for kind, specs in injection_groups(info.get("injections", ())):
                     with self.gui.add_folder(f"{kind} ({len(specs)})", expand_by_default=False) if kind else contextlib.nullcontext():
                         for spec in specs:
-                            handle = self.gui.add_checkbox(spec["name"], initial_value=bool(spec.get("default", False)), hint=injection_hint(spec))
+                            handle = self.gui.add_checkbox(spec.get("label") or spec["name"], initial_value=bool(spec.get("default", False)), hint=injection_hint(spec))
                             entry = entries[spec["name"]] = InjectionEntry(spec, handle)
                             self._on_user(handle, lambda v, entry=entry: self.set_injection(entry, bool(v)))
         return _RigInjections(box, entries)
@@ -402,7 +489,7 @@ class Controls:
         injected = [name for name in entries if settings.get(f"inject.{name}") is True]
         if injected != self._injected_now:
             self._injected_now = injected
-            self.injected.content = injected_html(injected)
+            self.injected.content = injected_html([entries[name].spec.get("label") or name for name in injected])
         for entry in entries.values():
             value = settings.get(entry.dotted)
             if value is None:

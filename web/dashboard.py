@@ -6,7 +6,7 @@ mode, run, setpoints, gains, disturbances in display units, fault injections), `
 faults and alarms as notifications, the event list), ``web.link`` (how it reaches a twin) and
 ``web.guard`` (who may connect) and ``web.picker`` (the Twin picker of a remote dashboard:
 the twins on the zenoh network, one of them shown). This module lays them out and runs one thread that drives
-them: number fields settle and apply, the status and controls follow the twin at ``sync_hz``,
+them: the status and controls follow the twin at ``sync_hz``,
 the scene at ``pose_hz`` and the plots at ``plot_hz``, every update inside
 ``server.atomic()``.
 
@@ -319,8 +319,6 @@ class Dashboard:
         while not self._stop.is_set():
             now = time.perf_counter()
             try:
-                with self._lock:
-                    self.controls.apply_pending()
                 if now >= next_sync:
                     next_sync = now + 1.0 / self.sync_hz
                     self._network()

@@ -8,7 +8,17 @@ new rig needs no plot code. Rules, for a lab's eyes:
   gap, a sensor reading) gets one plot per axis, so that µm motion of a body 17 mm away is not
   flattened by another body 36 mm away; deviations (errors) and actuator currents share one plot;
 - a position (or angle) plot carries its setpoint, drawn last (on top), dashed and in black;
-- units are the catalog's display units, fixed per plot (they never flip between mA and A);
+- a series with no finite value in the window (a body absent in the mode, a setpoint the mode
+  does not use) is dropped from its plot: uPlot's auto range turns one all-NaN series into a NaN
+  range and a blank plot. A plot with nothing left says so in its readout line instead;
+- the y range is computed here from the finite values, rounded to a tick and held until the
+  data leaves it or fills less than a quarter of it (a new range, unit or series set rebuilds
+  the chart in the browser, so it changes rarely);
+- the display unit follows the values: the catalog's unit family (m: mm, µm, nm; rad: mrad,
+  µrad; A: mA, µA; N: mN, µN), chosen so that the largest value reads between 1 and 1000 (with
+  hysteresis: it never flips frame by frame), so that a lamstf position 51 pm off zero reads in nm, not as 0.000051 mm;
+- traces that coincide on screen (within 0.2 % of the plotted range, lamstf's coils 2 and 5)
+  are said to in the readout and the later one is drawn dashed over the earlier;
 - the x axis is simulated time relative to the newest sample, a fixed [-window, 0] s, so the
   view never depends on the browser keeping up with a moving range.
 
@@ -19,8 +29,8 @@ replays the GUI state was the race behind plots that stayed empty on a busy mach
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -34,6 +44,19 @@ WITH_SETPOINT = ("position", "angle")
 TABS = (("position", "Positions"), ("angle", "Positions"), ("error", "Errors"), ("current", "Currents"), ("gap", "Gaps"))
 """Channel group -> tab, in tab order; other groups get a tab of their own after these."""
 GROUPS_PLOTTED = ("position", "error", "current", "gap", "force", "torque", "angle", "attitude")
+UNIT_LADDERS: dict[str, tuple[tuple[str, float], ...]] = {
+    "m": (("m", 1.0), ("mm", 1e3), ("µm", 1e6), ("nm", 1e9)),
+    "rad": (("rad", 1.0), ("mrad", 1e3), ("µrad", 1e6), ("nrad", 1e9)),
+    "A": (("A", 1.0), ("mA", 1e3), ("µA", 1e6)),
+    "N": (("N", 1.0), ("mN", 1e3), ("µN", 1e6)),
+    "N m": (("N m", 1.0), ("mN m", 1e3), ("µN m", 1e6)),
+    "m/s": (("m/s", 1.0), ("mm/s", 1e3), ("µm/s", 1e6), ("nm/s", 1e9)),
+    "rad/s": (("rad/s", 1.0), ("mrad/s", 1e3), ("µrad/s", 1e6)),
+}
+"""Display units per SI unit, largest first (a plot's unit moves along its ladder)."""
+COINCIDE_ON, COINCIDE_OFF = 0.002, 0.01
+"""Two traces coincide when they differ by at most this share of the plotted range (no longer
+once they differ by more than ``COINCIDE_OFF``): at 230 px, under half a pixel."""
 MAX_PLOT_POINTS = 1000
 """Points per series sent to the browser: min/max pairs over 500 buckets (a plot is ~500 px wide)."""
 PLOT_HEIGHT_PX = 230
@@ -137,17 +160,77 @@ def format_value(value: float, unit: str, digits: int = 5) -> str:
     return f"{value:.{decimals}f} {unit}".rstrip()
 
 
-def latest_values(spec: PlotSpec, row: np.ndarray, index: Mapping[str, int]) -> list[tuple[str, float]]:
-    """(channel, value in the plot's display unit) for every channel of ``spec`` in one sample
-    ``row`` whose columns are ``index`` (channel -> column)."""
-    return [(name, float(row[index[name]]) * spec.scale if name in index else float("nan")) for name in spec.channels]
+def display_unit_for(unit_si: str, magnitude_si: float, current: tuple[str, float]) -> tuple[str, float]:
+    """The (display unit, display per SI) a plot of ``unit_si`` values up to ``magnitude_si`` in
+    size is drawn in: ``current`` while the largest value reads between 0.5 and 5000 in it,
+    else the largest unit of the ladder in which it reads at least 1 (the smallest, below)."""
+    ladder = UNIT_LADDERS.get(unit_si)
+    if ladder is None or not np.isfinite(magnitude_si) or magnitude_si <= 0.0:
+        return current
+    if current in ladder and 0.5 <= magnitude_si * current[1] < 5000.0:
+        return current
+    return next((step for step in ladder if magnitude_si * step[1] >= 1.0), ladder[-1])
 
 
-def _scales(window_s: float) -> dict[str, Any]:
-    """uPlot scales: x fixed at [-window, 0] s (never auto: see the module docstring), y auto."""
+def nice_step(raw: float) -> float:
+    """The 1, 2, 5 x 10^n at or above ``raw`` (> 0)."""
+    power = 10.0 ** np.floor(np.log10(raw))
+    return float(next(m for m in (1.0, 2.0, 5.0, 10.0) if m * power >= raw * (1 - 1e-12)) * power)
+
+
+def y_range_for(lo: float, hi: float, current: tuple[float, float] | None) -> tuple[float, float]:
+    """The y range to draw values in [lo, hi] (display units): ``current`` while it holds them
+    and they fill at least a quarter of it, else [lo, hi] widened to the ticks around it (about
+    four) with a margin, so that a noisy trace does not rebuild its chart every frame."""
+    if current is not None and current[0] <= lo and hi <= current[1] and (hi - lo) >= 0.25 * (current[1] - current[0]):
+        return current
+    span = hi - lo
+    if span <= 0.0:  # a constant: 1 (in the display unit) around zero, 0.1 % around another value
+        span = 2.0 if hi == 0.0 else abs(hi) * 2e-3
+    step = nice_step(span * 1.1 / 4.0)
+    low, high = np.floor(lo / step - 0.05) * step, np.ceil(hi / step + 0.05) * step
+    return float(low), float(high)
+
+
+def coinciding(columns: np.ndarray, plotted_span: float, before: Sequence[tuple[int, int]] = ()) -> list[tuple[int, int]]:
+    """Pairs (later, earlier) of columns whose traces coincide on screen (see ``COINCIDE_ON``;
+    a pair in ``before`` stays until ``COINCIDE_OFF``); each later column pairs once."""
+    pairs: list[tuple[int, int]] = []
+    if plotted_span <= 0.0 or columns.shape[1] < 2:
+        return pairs
+    paired: set[int] = set()
+    for later in range(1, columns.shape[1]):
+        for earlier in range(later):
+            if earlier in paired:
+                continue
+            with np.errstate(invalid="ignore"):
+                diff = np.nanmax(np.abs(columns[:, later] - columns[:, earlier])) if np.isfinite(columns[:, [later, earlier]]).all(axis=1).any() else np.inf
+            limit = (COINCIDE_OFF if (later, earlier) in before else COINCIDE_ON) * plotted_span
+            if diff <= limit:
+                pairs.append((later, earlier))
+                paired.add(later)
+                break
+    return pairs
+
+
+def _scales(window_s: float, y_range: tuple[float, float] | None = None) -> dict[str, Any]:
+    """uPlot scales: x fixed at [-window, 0] s (never auto: see the module docstring), y the range
+    computed here (auto only before any data: uPlot's auto range is NaN with a NaN series)."""
     from viser import uplot
 
-    return {"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": uplot.Scale(auto=True)}
+    y = uplot.Scale(auto=False, range=y_range) if y_range is not None else uplot.Scale(auto=True)
+    return {"x": uplot.Scale(time=False, auto=False, range=(-window_s, 0.0)), "y": y}
+
+
+@dataclass
+class _Drawn:
+    """What a plot's chart was last built with (a change rebuilds it in the browser)."""
+
+    present: tuple[str, ...] = ()
+    coincide: tuple[tuple[int, int], ...] = ()
+    unit: tuple[str, float] = ("", 1.0)
+    y_range: tuple[float, float] | None = None
+    empty: bool = False
 
 
 @dataclass
@@ -160,6 +243,7 @@ class _RigPlots:
     readouts: list[Any]
     visible: list[bool]
     window_s: float
+    drawn: list[_Drawn] = field(default_factory=list)
 
 
 class PlotPanel:
@@ -212,20 +296,16 @@ class PlotPanel:
             if spec.tab not in tabs:
                 tabs[spec.tab] = panel.add_tab(spec.tab)
             with tabs[spec.tab]:
-                series = [uplot.Series(label="t - now [s]")]
-                for i, name in enumerate(spec.channels):
-                    if name in spec.dashed:
-                        series.append(uplot.Series(label=name, stroke=SETPOINT_COLOR, width=1.5, dash=[6, 4]))
-                    else:
-                        series.append(uplot.Series(label=name, stroke=PALETTE[i % len(PALETTE)], width=1.5))
-                empty = (np.array([-window_s, 0.0]), *[np.full(2, np.nan) for _ in spec.channels])
+                unit = (spec.display_unit, spec.scale)
+                empty = (np.array([-window_s, 0.0]), *[np.zeros(2) for _ in spec.channels])
                 plots.handles.append(self.gui.add_uplot(
-                    data=empty, series=tuple(series), title=f"{spec.title} [{spec.display_unit}]",
-                    scales=_scales(window_s),
-                    axes=(uplot.Axis(label="simulated time relative to now [s]"), uplot.Axis(size=64, label=spec.display_unit)),
-                    legend=uplot.Legend(show=True), height=PLOT_HEIGHT_PX, padding=(14, 24, 0, 0),  # top: room for the highest tick label
+                    data=empty, series=_series(spec, spec.channels, ()), title=f"{spec.title} [{spec.display_unit}]",
+                    scales=_scales(window_s, (-1.0, 1.0)), axes=_axes(spec.display_unit),
+                    legend=uplot.Legend(show=True, live=True), height=PLOT_HEIGHT_PX, padding=(14, 24, 0, 0),  # top: room for the highest tick label
+                    visible=False,  # until it has data
                 ))
-                plots.readouts.append(self.gui.add_markdown(""))
+                plots.readouts.append(self.gui.add_markdown(f"*{spec.title}: waiting for data*"))
+                plots.drawn.append(_Drawn(present=spec.channels, unit=unit, y_range=(-1.0, 1.0), empty=True))
         panel.dock_right()
         panel.set_width(self.width_px)
         return plots
@@ -238,7 +318,7 @@ class PlotPanel:
         for k, spec in enumerate(plots.specs):
             visible = bool(shown(spec, absent))
             if visible != plots.visible[k]:
-                plots.handles[k].visible = visible
+                plots.handles[k].visible = visible and not plots.drawn[k].empty
                 plots.readouts[k].visible = visible
                 plots.visible[k] = visible
 
@@ -249,8 +329,8 @@ class PlotPanel:
         if plots is None or window_s == plots.window_s:
             return
         plots.window_s = window_s
-        for handle in plots.handles:
-            handle.scales = _scales(window_s)
+        for handle, drawn in zip(plots.handles, plots.drawn):
+            handle.scales = _scales(window_s, drawn.y_range)
 
     def update(self, t: np.ndarray, data: np.ndarray, channels: Sequence[str], *, readouts: bool = True) -> None:
         """Draw the samples (SI, columns ``channels``); ``t`` in s. Call inside ``server.atomic()``."""
@@ -264,10 +344,71 @@ class PlotPanel:
         for k, spec in enumerate(plots.specs):
             if not plots.visible[k] or not all(name in index for name in spec.channels):
                 continue
-            columns = dd[:, [index[name] for name in spec.channels]] * spec.scale
-            plots.handles[k].data = (x, *[np.ascontiguousarray(columns[:, i]) for i in range(columns.shape[1])])
-            if readouts:
-                values = latest_values(spec, data[-1], index)
-                plots.readouts[k].content = " · ".join(
-                    f"`{name}` **{format_value(v, spec.display_unit)}**" for name, v in values if np.isfinite(v)
-                )
+            self._draw(plots, k, x, dd[:, [index[name] for name in spec.channels]], data[-1, [index[name] for name in spec.channels]], readouts)
+
+    def _draw(self, plots: _RigPlots, k: int, x: np.ndarray, columns_si: np.ndarray, latest_si: np.ndarray, readouts: bool) -> None:
+        """One plot: its present series in the unit and range they call for (the chart rebuilt
+        only when those change), and its readout line."""
+        spec, handle, drawn = plots.specs[k], plots.handles[k], plots.drawn[k]
+        finite = np.isfinite(columns_si)
+        keep = [i for i in range(len(spec.channels)) if finite[:, i].any()]
+        if not keep:
+            if not drawn.empty:
+                drawn.empty = True
+                handle.visible = False
+            content = f"*{spec.title}: no data in the last {plots.window_s:g} s*"
+            if plots.readouts[k].content != content:
+                plots.readouts[k].content = content
+            return
+        present = tuple(spec.channels[i] for i in keep)
+        values_si = columns_si[:, keep]
+        magnitude = float(np.nanmax(np.abs(values_si)))
+        unit = display_unit_for(spec.unit, magnitude, drawn.unit if drawn.unit[0] else (spec.display_unit, spec.scale))
+        columns = values_si * unit[1]
+        lo, hi = float(np.nanmin(columns)), float(np.nanmax(columns))
+        scale_changed = unit != drawn.unit or present != drawn.present
+        y_range = y_range_for(lo, hi, None if scale_changed else drawn.y_range)
+        solid = [i for i, name in enumerate(present) if name not in spec.dashed]
+        before = () if present != drawn.present else drawn.coincide
+        coincide = tuple((solid[a], solid[b]) for a, b in coinciding(columns[:, solid], y_range[1] - y_range[0],
+                                                                   [(solid.index(a), solid.index(b)) for a, b in before if a in solid and b in solid]))
+        if scale_changed or y_range != drawn.y_range or coincide != drawn.coincide or drawn.empty:
+            handle.series = _series(spec, present, coincide)
+            handle.title = f"{spec.title} [{unit[0]}]"
+            handle.axes = _axes(unit[0])
+            handle.scales = _scales(plots.window_s, y_range)
+            plots.drawn[k] = drawn = _Drawn(present, coincide, unit, y_range)
+        handle.data = (x, *[np.ascontiguousarray(columns[:, i]) for i in range(columns.shape[1])])
+        if not handle.visible:
+            handle.visible = True
+        if readouts:
+            parts = [f"`{name}` **{format_value(float(latest_si[spec.channels.index(name)]) * unit[1], unit[0])}**" for name in present]
+            notes = [f"`{present[a]}` coincides with `{present[b]}` (drawn dashed over it)" for a, b in coincide]
+            content = " · ".join(parts) + ("<br>" + "; ".join(notes) if notes else "")
+            if plots.readouts[k].content != content:
+                plots.readouts[k].content = content
+
+
+COINCIDE_DASH = (3.0, 3.0)
+
+
+def _series(spec: PlotSpec, present: Sequence[str], coincide: Sequence[tuple[int, int]]) -> tuple[Any, ...]:
+    """uPlot series for the channels ``present`` of ``spec``: each keeps its colour (its place in
+    the spec), setpoints dashed in black, a trace that coincides with an earlier one dashed."""
+    from viser import uplot
+
+    later = {a for a, _ in coincide}
+    series = [uplot.Series(label="t - now [s]")]
+    for i, name in enumerate(present):
+        if name in spec.dashed:
+            series.append(uplot.Series(label=name, stroke=SETPOINT_COLOR, width=1.5, dash=(6.0, 4.0)))
+        else:
+            color = PALETTE[spec.channels.index(name) % len(PALETTE)]
+            series.append(uplot.Series(label=name, stroke=color, width=2.0 if i in later else 1.5, **({"dash": COINCIDE_DASH} if i in later else {})))
+    return tuple(series)
+
+
+def _axes(unit: str) -> tuple[Any, Any]:
+    from viser import uplot
+
+    return (uplot.Axis(label="simulated time relative to now [s]"), uplot.Axis(size=64, label=unit))

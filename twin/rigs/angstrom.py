@@ -533,10 +533,10 @@ DISTURBANCES = (
     *(SettingSpec(f"torque/{a}", "N m", -2.5, 2.5, 1e-3, f"external torque about {a[-1]}", display="mN m", resolution=1e-6) for a in AXES[3:]),
 )
 INJECTIONS = (
-    *(injection(f"actuator_{k}_open", f"actuator a{k}'s coil open: its current stays at 0 A whatever the demand", "actuator_failed") for k in range(1, 13)),
-    *(injection(f"actuator_{k}_stuck_at_limit", f"actuator a{k}'s amplifier stuck at params.current_limit_a", "actuator_failed") for k in range(1, 13)),
-    *(injection(f"probe_{k}_dropout", f"probe c{k} loses its signal: the ADC keeps its last sample", "sensor_dropout") for k in range(1, 7)),
-    *(injection(f"probe_{k}_saturated", f"probe c{k} reads the far end of its +-50 um ADC range", "probe_at_range") for k in range(1, 7)),
+    *(injection(f"actuator_{k}_open", f"actuator a{k} open", f"actuator a{k}'s coil open: its current stays at 0 A whatever the demand", "actuator_failed") for k in range(1, 13)),
+    *(injection(f"actuator_{k}_stuck_at_limit", f"actuator a{k} stuck at its limit", f"actuator a{k}'s amplifier stuck at params.current_limit_a", "actuator_failed") for k in range(1, 13)),
+    *(injection(f"probe_{k}_dropout", f"probe c{k} dropout", f"probe c{k} loses its signal: the ADC keeps its last sample", "sensor_dropout") for k in range(1, 7)),
+    *(injection(f"probe_{k}_saturated", f"probe c{k} saturated", f"probe c{k} reads the far end of its +-50 um ADC range", "probe_at_range") for k in range(1, 7)),
 )
 
 INFO = RigInfo(

@@ -278,12 +278,12 @@ FAULT_PM_DROPPED, FAULT_TARGET_DROPPED = 1, 2
 ALARM_PM_AT_FACE, ALARM_PM_ON_TARGET, ALARM_TARGET_ON_STAND, ALARM_COIL_SATURATED = 1, 2, 4, 8
 ALARM_COIL_FAILED, ALARM_SENSOR_DROPOUT, ALARM_SENSOR_AT_RANGE = 16, 32, 64
 INJECTIONS = (
-    injection("coil_open", "the EM coil open: its current stays at 0 A whatever the demand", "coil_failed"),
-    injection("coil_stuck_at_limit", "the amplifier stuck at its limit: the coil current stays at params.current_limit_a", "coil_failed"),
-    injection("sensor_z1_dropout", "the PM's laser sensor loses its beam: the controller gets its last reading, held", "sensor_dropout"),
-    injection("sensor_z2_dropout", "the target's laser sensor loses its beam: its last reading is held", "sensor_dropout"),
-    injection("sensor_z1_saturated", "the PM's laser sensor reads the far edge of its window, 30 mm", "sensor_at_range"),
-    injection("sensor_z2_saturated", "the target's laser sensor reads the far edge of its window, 45 mm", "sensor_at_range"),
+    injection("coil_open", "EM coil open", "the EM coil open: its current stays at 0 A whatever the demand", "coil_failed"),
+    injection("coil_stuck_at_limit", "amplifier stuck at its limit", "the amplifier stuck at its limit: the coil current stays at params.current_limit_a", "coil_failed"),
+    injection("sensor_z1_dropout", "PM sensor (z1) dropout", "the PM's laser sensor loses its beam: the controller gets its last reading, held", "sensor_dropout"),
+    injection("sensor_z2_dropout", "target sensor (z2) dropout", "the target's laser sensor loses its beam: its last reading is held", "sensor_dropout"),
+    injection("sensor_z1_saturated", "PM sensor (z1) saturated", "the PM's laser sensor reads the far edge of its window, 30 mm", "sensor_at_range"),
+    injection("sensor_z2_saturated", "target sensor (z2) saturated", "the target's laser sensor reads the far edge of its window, 45 mm", "sensor_at_range"),
 )
 NO_COMMAND = np.zeros(1)
 """The external command passed outside mode external (unused there)."""

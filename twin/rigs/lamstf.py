@@ -129,11 +129,11 @@ ALARMS = (
 )
 ALARM_COIL_SATURATED, ALARM_ON_SUPPORT, ALARM_COIL_FAILED = 1, 2, 4
 INJECTIONS = (
-    *(injection(f"coil_{k}_open", f"coil {k} open: its current stays at 0 A whatever the demand", "coil_failed") for k in range(1, 6)),
-    *(injection(f"coil_{k}_stuck_at_limit", f"coil {k}'s amplifier stuck at +params.current_limit_a", "coil_failed") for k in range(1, 6)),
-    *(injection(f"sensor_{k}_dropout", f"shadow sensor {k} ({where}) loses its beam: lost at once, its last valid reading held", f"sensor_{k}_lost")
+    *(injection(f"coil_{k}_open", f"coil {k} open", f"coil {k} open: its current stays at 0 A whatever the demand", "coil_failed") for k in range(1, 6)),
+    *(injection(f"coil_{k}_stuck_at_limit", f"coil {k} amplifier stuck at its limit", f"coil {k}'s amplifier stuck at +params.current_limit_a", "coil_failed") for k in range(1, 6)),
+    *(injection(f"sensor_{k}_dropout", f"sensor {k} dropout", f"shadow sensor {k} ({where}) loses its beam: lost at once, its last valid reading held", f"sensor_{k}_lost")
       for k, where in enumerate(SENSOR_PLACES, start=1)),
-    *(injection(f"sensor_{k}_saturated", f"shadow sensor {k} ({where}) reads the end of its +-1 mm range: out of range, lost, its last valid reading held", f"sensor_{k}_lost")
+    *(injection(f"sensor_{k}_saturated", f"sensor {k} saturated", f"shadow sensor {k} ({where}) reads the end of its +-1 mm range: out of range, lost, its last valid reading held", f"sensor_{k}_lost")
       for k, where in enumerate(SENSOR_PLACES, start=1)),
 )
 NO_COMMAND = np.zeros(5)

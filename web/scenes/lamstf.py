@@ -304,12 +304,13 @@ class LamstfScene:
         return " | ".join(parts)
 
     def cameras(self) -> dict[str, Camera]:
-        """Presets (position, look-at), m: the first frames the whole array and the element
-        obliquely from the front (-y). Sized for viser's 75 degree field of view: the array fills
-        about half the view's height."""
+        """Presets (position, look-at), m: the first (the default view) frames the levitated
+        element obliquely from the front (-y), the coils' tops below it; "array" the whole array.
+        Sized for viser's 75 degree field of view (from 0.6 m the element was a speck)."""
         deg = math.pi / 180.0
         return {
-            "front": orbit((0.0, 0.0, -0.13), 0.6, -30 * deg, 28 * deg),  # oblique
+            "front": orbit((0.0, 0.0, -0.015), 0.26, -30 * deg, 25 * deg),  # the element, the coils' tops below
+            "array": orbit((0.0, 0.0, -0.13), 0.6, -30 * deg, 28 * deg),  # oblique, the whole array
             "side": orbit((0.0, 0.0, -0.105), 0.55, 0.0, 2 * deg),  # the x-z plane, from -y
             "top": orbit((0.0, 0.0, -0.1), 0.62, 0.0, 85 * deg),  # nearly plan: x right, y up the screen
             "close-up": orbit((-0.012, 0.0, -0.002), 0.11, -30 * deg, 18 * deg),  # the element, its beams and the ruler
