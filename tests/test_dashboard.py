@@ -201,10 +201,14 @@ def test_balls_errors_in_single_and_angstrom_positions_in_velocity_are_drawn(bro
 
             assert wait_until(drawn, 30), plots_drawn(page)
             # The legend gives the value under the cursor (without one it reads "--").
-            over = page.evaluate("() => document.querySelector('.uplot .u-over').getBoundingClientRect().toJSON()")
+            chart = f"Array.from(document.querySelectorAll('.uplot')).find(u => u.offsetParent !== null && u.querySelector('.u-title').textContent.startsWith({title!r}))"
+            over = page.evaluate(f"() => {chart}.querySelector('.u-over').getBoundingClientRect().toJSON()")
             page.mouse.move(over["x"] + 0.5 * over["width"], over["y"] + 0.5 * over["height"])
-            legend = page.locator(".uplot .u-legend").first
-            assert wait_until(lambda legend=legend: re.search(r"[-\d.]+\d$", legend.inner_text().strip()) is not None, 30), legend.inner_text()
+
+            def legend(chart=chart, page=page) -> str:
+                return page.evaluate(f"() => {chart}.querySelector('.u-legend').innerText").replace("\n", " ").strip()
+
+            assert wait_until(lambda legend=legend: re.search(r"\d$", legend()) is not None, 30), legend()
             page.close()
 
 
@@ -387,10 +391,14 @@ def test_a_chattering_alarm_is_one_entry_and_its_notification_goes_when_it_clear
         count, _ = dashboard.link.events_since(0)
         dashboard.link.command("disturbance", {"force/pm": -0.02, "duration_s": 0.1})
         assert wait_until(lambda: len([e for e in dashboard.link.events_since(count)[1] if e["kind"] == "alarm" and e["data"].get("raised")]) >= 2, 30)
-        raised = [e for e in dashboard.link.events_since(count)[1] if e["kind"] == "alarm" and "coil_saturated" in e["data"].get("raised", [])]
         entry = page.get_by_text(re.compile(r"^alarm coil_saturated: .* \(x\d+\); cleared$"))
         expect(entry).to_have_count(1, timeout=30_000)
-        assert f"(x{len(raised)})" in entry.inner_text()
+
+        def raised() -> int:
+            return len([e for e in dashboard.link.events_since(count)[1] if e["kind"] == "alarm" and "coil_saturated" in e["data"].get("raised", [])])
+
+        assert wait_until(lambda: f"(x{raised()})" in entry.inner_text(), 30), (raised(), entry.inner_text())  # every raise, counted
+        assert raised() > 2
         expect(page.get_by_text("alarms: none", exact=True)).to_be_visible(timeout=30_000)
         expect(page.get_by_text(re.compile(r"^Alarm: coil_saturated"))).to_have_count(0, timeout=30_000)
         ARTIFACTS.mkdir(exist_ok=True)
@@ -504,7 +512,10 @@ def test_lamstf_in_the_browser_plots_fill_the_scene_draws_and_a_design_frequency
         page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors, ready_label="theta_y [mrad]")
         assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         titles = [p["title"] for p in plot_state(page)]
-        assert "z position and setpoint [mm]" in titles and "theta_y angle and setpoint [mrad]" in titles
+        # each axis in the unit its values call for (mm while the element lifts off, µm about the
+        # operating point; mrad or µrad)
+        assert any(re.fullmatch(r"z position and setpoint \[(mm|µm)\]", t) for t in titles), titles
+        assert any(re.fullmatch(r"theta_y angle and setpoint \[(mrad|µrad)\]", t) for t in titles), titles
         type_number(page, "theta_y [mrad]", "2")
         assert wait_until(lambda: runtime.latest()["settings"]["setpoint.theta_y"] == pytest.approx(2e-3), 30)
         type_number(page, "omega_z [rad/s]", "100")

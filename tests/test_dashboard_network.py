@@ -101,7 +101,7 @@ def test_the_picker_lists_both_twins_shows_the_first_and_commands_reach_the_twin
         page = open_dashboard(browser, url, errors=errors)  # z1 [mm]: balls' controls
         picker = twin_dropdown(page)
         expect(picker).to_have_value(re.compile(rf"^b {DASH} balls \("))
-        expect(page.get_by_text(re.compile(r"twin b · balls / single"))).to_be_visible()
+        expect(page.get_by_text("rig balls, mode single · twin id b", exact=True)).to_be_visible()
         picker.click()
         options = page.get_by_role("option")
         expect(options).to_have_count(2, timeout=20_000)
@@ -109,12 +109,12 @@ def test_the_picker_lists_both_twins_shows_the_first_and_commands_reach_the_twin
         options.filter(has_text=f"l {DASH} lamstf").click()
 
         expect(page.get_by_label("theta_y [mrad]", exact=True)).to_be_visible(timeout=30_000)
-        expect(page.get_by_text(re.compile(r"twin l · lamstf / digital"))).to_be_visible(timeout=30_000)
+        expect(page.get_by_text("rig lamstf, mode digital · twin id l", exact=True)).to_be_visible(timeout=30_000)
         expect(page.get_by_label("z1 [mm]", exact=True)).to_be_hidden()
         expect(picker).to_have_value(re.compile(rf"^l {DASH} lamstf \("))
         assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         titles = {p["title"] for p in plot_state(page)}
-        assert "theta_y angle and setpoint [mrad]" in titles and not any("z1" in t for t in titles), titles
+        assert {"theta_y angle and setpoint [µrad]", "theta_y angle and setpoint [mrad]"} & titles and not any("z1" in t for t in titles), titles
 
         type_number(page, "omega_z [rad/s]", "100")
         assert wait_until(lambda: lamstf.get("/twin/state")["settings"]["gains.omega_z"] == 100.0, 20)
@@ -126,7 +126,7 @@ def test_the_picker_lists_both_twins_shows_the_first_and_commands_reach_the_twin
         picker.click()
         page.get_by_role("option").filter(has_text=f"b {DASH} balls").click()
         expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
-        expect(page.get_by_text(re.compile(r"twin b · balls / single"))).to_be_visible(timeout=30_000)
+        expect(page.get_by_text("rig balls, mode single · twin id b", exact=True)).to_be_visible(timeout=30_000)
         expect(page.get_by_text(re.compile(r"^gains omega_z"))).to_have_count(0)  # l's events are not b's
         page.close()
     lamstf.request("PUT", "/twin/run", {"running": True})
@@ -171,7 +171,7 @@ def test_on_an_empty_network_the_dashboard_waits_shows_a_twin_that_starts_and_sa
         expect(twin_dropdown(page)).to_have_value("no twin found")
         with twin("balls", "late", endpoint):
             expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
-            expect(page.get_by_text(re.compile(r"twin late · balls / single"))).to_be_visible(timeout=30_000)
+            expect(page.get_by_text("rig balls, mode single · twin id late", exact=True)).to_be_visible(timeout=30_000)
             expect(twin_dropdown(page)).to_have_value(re.compile(rf"^late {DASH} balls \("))
             assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
         expect(page.get_by_text(re.compile(r"twin 'late' (has left the network|does not answer)"))).to_be_visible(timeout=30_000)

@@ -127,7 +127,7 @@ def status_html(status: Mapping[str, Any], info: Mapping[str, Any]) -> str:
         lines.append(external_line(external))
     if not status.get("ready", True):
         lines.append(f"<span style='color:{ORANGE}'>warming up...</span>")
-    return "<div style='font-size:0.85em;line-height:1.45'>" + "<br>".join(lines) + "</div>"
+    return "<div style='font-size:0.85em;line-height:1.45'>" + "".join(f"<div>{line}</div>" for line in lines) + "</div>"
 
 
 def external_line(external: Mapping[str, Any]) -> str:
