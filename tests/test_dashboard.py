@@ -148,18 +148,22 @@ def plots_drawn(page) -> list[dict]:
 def check_every_plot_draws(page, where: str, failures: list) -> None:
     """Each tab: every plot shown draws its data: pixels in its series' colours on its canvas
     and a finite y range (a blank plot has neither, though its data arrays and readout are
-    full). Two snapshots a second apart are also compared, and recorded, not required: a body
-    at rest on its stop (lamstf in mode off) draws the same trace twice. A failure is recorded
-    with what each plot showed."""
-    for tab in page.get_by_role("tab").all_inner_texts():
-        # force: no wait for two steady animation frames, which a page rendering its 3D scene
-        # in software (headless chromium) gives slowly: 3-8 s per click on lamstf
-        page.get_by_role("tab", name=tab).click(force=True)
-        ok = wait_until(lambda: (p := plots_drawn(page)) and all(x["drawn"] > 50 and all(map(math.isfinite, x["y"])) for x in p), 30)
-        first = plots_drawn(page)
-        time.sleep(0.5)
-        second = plots_drawn(page)
-        if not ok or len(first) != len(second):
+    full). A failure is recorded with what each plot showed and whether two snapshots of it
+    half a second apart differ (a body at rest on its stop, lamstf in mode off, draws the same
+    trace twice: a still plot is not a blank one)."""
+    tabs = page.get_by_role("tab").all_inner_texts()
+    for k, tab in enumerate(tabs):
+        # The first tab clicked (forced: Playwright's wait for two steady animation frames takes
+        # 3-8 s on a page rendering its 3D scene in software), the next ones by the arrow key.
+        if k == 0:
+            page.get_by_role("tab", name=tab).click(force=True)
+        else:
+            page.keyboard.press("ArrowRight")
+        assert wait_until(lambda tab=tab: page.get_by_role("tab", name=tab, selected=True).count() == 1, 30), f"{where}: tab {tab} not shown"
+        if not wait_until(lambda: (p := plots_drawn(page)) and all(x["drawn"] > 50 and all(map(math.isfinite, x["y"])) for x in p), 30):
+            first = plots_drawn(page)
+            time.sleep(0.5)
+            second = plots_drawn(page)
             moved = [a["snapshot"] != b["snapshot"] for a, b in zip(first, second)]
             failures.append((where, tab, [(p["title"], p["drawn"], p["y"]) for p in second], moved))
 
