@@ -116,7 +116,7 @@ def screenshot_plot_tabs(page, name: str) -> None:
     """Each plot tab, filled, saved as test-artifacts/dashboard-<name>-<tab>.png (the scene beside it)."""
     ARTIFACTS.mkdir(exist_ok=True)
     for tab in PLOT_TABS:
-        page.get_by_role("tab", name=tab).click()
+        page.get_by_role("tab", name=tab).click(force=True)  # see check_every_plot_draws
         assert wait_until(functools.partial(plots_filled, page), 15), plot_state(page)
         time.sleep(0.5)
         page.screenshot(path=str(ARTIFACTS / f"dashboard-{name}-{tab.lower()}.png"))
@@ -168,12 +168,39 @@ def check_every_plot_draws(page, where: str, failures: list) -> None:
             failures.append((where, tab, [(p["title"], p["drawn"], p["y"]) for p in second], moved))
 
 
+FOUND_BLANK = {("balls", "single"): ("Errors", "errors"), ("angstrom", "velocity"): ("Positions", "x position")}
+"""(rig, mode) -> (tab, plot title) of the plots a user found blank: one series with no data in
+the mode (the target's error, a position setpoint), NaN, made uPlot's range NaN."""
+
+
+def check_named_plot_draws_and_its_legend_reads(page, tab: str, title: str) -> None:
+    """The plot ``title`` (its start) in ``tab`` draws its trace, and its legend gives the value
+    under the cursor (without a cursor it reads "--")."""
+    page.get_by_role("tab", name=tab).click(force=True)
+
+    def drawn() -> bool:
+        named = [p for p in plots_drawn(page) if p["title"].startswith(title)]
+        return bool(named) and all(p["drawn"] > 50 and all(map(math.isfinite, p["y"])) for p in named)
+
+    assert wait_until(drawn, 30), plots_drawn(page)
+    chart = f"Array.from(document.querySelectorAll('.uplot')).find(u => u.offsetParent !== null && u.querySelector('.u-title').textContent.startsWith({title!r}))"
+    over = page.evaluate(f"() => {chart}.querySelector('.u-over').getBoundingClientRect().toJSON()")
+    page.mouse.move(over["x"] + 0.5 * over["width"], over["y"] + 0.5 * over["height"])
+
+    def legend() -> str:
+        return page.evaluate(f"() => {chart}.querySelector('.u-legend').innerText").replace("\n", " ").strip()
+
+    assert wait_until(lambda: re.search(r"\d$", legend()) is not None, 30), legend()
+    page.mouse.move(0, 0)
+
+
 @pytest.mark.parametrize("rig, ready", [("balls", "z1 [mm]"), ("lamstf", "theta_y [mrad]"), ("angstrom", "x [nm]")])
 def test_every_plot_of_every_mode_draws_its_data(browser, rig: str, ready: str):
     """Each mode of the rig in turn, each tab: every plot shown draws data within seconds, none
-    blank while its readout updates (balls' Errors in single and the Angstrom's Positions in
-    velocity were: one series with no data, NaN, made uPlot's range NaN). A screenshot of each
-    mode's first tab: test-artifacts/dashboard-modes-<rig>-<mode>.png."""
+    blank while its readout updates. By name, the two a user found blank (``FOUND_BLANK``:
+    balls' Errors in single, the Angstrom's Positions in velocity), with the value under the
+    cursor in their legend. A screenshot of each mode's first tab:
+    test-artifacts/dashboard-modes-<rig>-<mode>.png."""
     errors: list[str] = []
     failures: list = []
     with live_dashboard(rig, f"modes-{rig}") as (runtime, dashboard):
@@ -183,37 +210,14 @@ def test_every_plot_of_every_mode_draws_its_data(browser, rig: str, ready: str):
             assert wait_until(lambda mode=mode: runtime.latest()["settings"]["mode"] == mode, 30)
             assert wait_until(lambda mode=mode: f"mode <b>{mode}</b>" in dashboard.status.line.content, 30)
             check_every_plot_draws(page, f"{rig}/{mode}", failures)
-            page.get_by_role("tab").first.click()
+            if (rig, mode) in FOUND_BLANK:
+                check_named_plot_draws_and_its_legend_reads(page, *FOUND_BLANK[rig, mode])
+            page.get_by_role("tab").first.click(force=True)
             ARTIFACTS.mkdir(exist_ok=True)
             page.screenshot(path=str(ARTIFACTS / f"dashboard-modes-{rig}-{mode}.png"))
         page.close()
     assert not failures, failures
     assert not errors, errors
-
-
-def test_balls_errors_in_single_and_angstrom_positions_in_velocity_are_drawn(browser):
-    """The two plots found blank by a user, by name: each draws its trace, its target's or
-    setpoint's series (no data in the mode) dropped."""
-    for rig, mode, ready, tab, title in (("balls", "single", "z1 [mm]", "Errors", "errors"), ("angstrom", "velocity", "v_x [µm/s]", "Positions", "x position")):
-        with live_dashboard(rig, f"blank-{rig}") as (runtime, dashboard):
-            runtime.submit_settings({"mode": mode})
-            page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", ready_label=ready)
-            page.get_by_role("tab", name=tab).click()
-            def drawn(page=page, title=title) -> bool:
-                named = [p for p in plots_drawn(page) if p["title"].startswith(title)]
-                return bool(named) and all(p["drawn"] > 50 and all(map(math.isfinite, p["y"])) for p in named)
-
-            assert wait_until(drawn, 30), plots_drawn(page)
-            # The legend gives the value under the cursor (without one it reads "--").
-            chart = f"Array.from(document.querySelectorAll('.uplot')).find(u => u.offsetParent !== null && u.querySelector('.u-title').textContent.startsWith({title!r}))"
-            over = page.evaluate(f"() => {chart}.querySelector('.u-over').getBoundingClientRect().toJSON()")
-            page.mouse.move(over["x"] + 0.5 * over["width"], over["y"] + 0.5 * over["height"])
-
-            def legend(chart=chart, page=page) -> str:
-                return page.evaluate(f"() => {chart}.querySelector('.u-legend').innerText").replace("\n", " ").strip()
-
-            assert wait_until(lambda legend=legend: re.search(r"\d$", legend()) is not None, 30), legend()
-            page.close()
 
 
 def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
@@ -234,7 +238,7 @@ def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(brows
             page = open_dashboard(browser, served.viser_url, throttle=4.0 if throttled else 1.0, errors=errors)
             # Every tab on the first and the last load; the first tab on the others.
             for tab in PLOT_TABS if throttled else PLOT_TABS[:1]:
-                page.get_by_role("tab", name=tab).click()
+                page.get_by_role("tab", name=tab).click(force=True)
                 if not wait_until(functools.partial(plots_filled, page), 15):
                     failures.append((load, tab, f"{time.time() - started:.1f} s after load", plot_state(page)))
             sim_t = served.get("/twin")["sim_time_s"]
@@ -282,26 +286,22 @@ def commands_since(link, count: int, kind: str) -> list[dict]:
 def test_typing_key_by_key_sends_nothing_until_enter_then_exactly_what_was_typed(browser):
     """``0.32`` into i0 and ``17.45`` into z1 at 350 ms per key: while typing, the field is
     pending and nothing reaches the twin (it used to apply 0 A for 1.6 s, and 17.000 then 17.430
-    on the way to 17.45); Enter sends one command with the value typed. The same for Speed.
-    Out of range on the Angstrom (60000 nm): nothing is sent, the field says why."""
+    on the way to 17.45); Enter sends one command with the value typed (Speed's field, in the
+    same kind of form, is tested without a browser). Out of range on the Angstrom (60000 nm): nothing is sent, the field says why."""
     from playwright.sync_api import expect
 
     with live_dashboard("balls", "typing") as (runtime, dashboard):
         page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/")
-        for label, text, kind, name, si in (("i0 [A]", "0.32", "gains", "i0", 0.32), ("z1 [mm]", "17.45", "setpoint", "z1", 0.01745),
-                                            ("Speed [x]", "0.5", "run", "speed", 0.5)):
+        for label, text, kind, name, si in (("i0 [A]", "0.32", "gains", "i0", 0.32), ("z1 [mm]", "17.45", "setpoint", "z1", 0.01745)):
             count, _ = dashboard.link.events_since(0)
             type_slowly(page, label, text)
             expect(page.get_by_text(re.compile(rf"pending {re.escape(text)}"))).to_be_visible(timeout=30_000)
             time.sleep(1.0)  # longer than the old settle time: still nothing sent
             assert commands_since(dashboard.link, count, kind) == []
             page.get_by_label(label, exact=True).press("Enter")
-            if kind == "run":
-                assert wait_until(lambda si=si: runtime.status()["speed"] == pytest.approx(si), 30), runtime.status()
-            else:
-                assert wait_until(lambda count=count, kind=kind: commands_since(dashboard.link, count, kind), 30)
-                time.sleep(1.0)  # nothing else follows
-                assert commands_since(dashboard.link, count, kind) == [{name: pytest.approx(si)}]
+            assert wait_until(lambda count=count, kind=kind: commands_since(dashboard.link, count, kind), 30)
+            time.sleep(1.0)  # nothing else follows
+            assert commands_since(dashboard.link, count, kind) == [{name: pytest.approx(si)}]
             expect(page.get_by_text(re.compile(r"pending "))).to_have_count(0, timeout=30_000)
         page.close()
     with live_dashboard("angstrom", "typing-nm") as (runtime, dashboard):

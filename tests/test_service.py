@@ -333,7 +333,10 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             warned = re.findall(r"resource_tracker: '(/mp-[^']+)': \[Errno 2\] No such file", service.stderr)
             leaked = re.findall(r"There appear to be (\d+) leaked", service.stderr)
             assert sum(map(int, leaked)) == len(warned), service.stderr
-            other = [line for line in service.stderr.splitlines() if "resource_tracker" in line and "leaked" not in line and "No such file" not in line]
+            # (a warning is printed with its source line, "  warnings.warn('resource_tracker: ...",
+            # which is not another message)
+            other = [line for line in service.stderr.splitlines()
+                     if "resource_tracker" in line and "leaked" not in line and "No such file" not in line and not line.strip().startswith("warnings.warn(")]
             assert not other, service.stderr
             wait_for(lambda: any("DELETE" in t for t in tokens), timeout=10)
         finally:
