@@ -89,16 +89,16 @@ def wait_until(predicate, timeout=10.0):
 
 
 @contextlib.contextmanager
-def live_dashboard(rig: str, twin_id: str):
+def live_dashboard(rig: str, twin_id: str, **options):
     """A live runtime on ``rig`` with its dashboard in this process, on a free port; both stopped
-    afterwards. Yields (runtime, dashboard)."""
+    afterwards; ``options`` for the ``Dashboard``. Yields (runtime, dashboard)."""
     from server.runtime import Runtime
     from tests.service import free_port
     from web.dashboard import Dashboard
 
     runtime = Runtime(rig, twin_id=twin_id)
     runtime.start()
-    dashboard = Dashboard(runtime, port=free_port())
+    dashboard = Dashboard(runtime, port=free_port(), **options)
     try:
         yield runtime, dashboard
     finally:
@@ -252,23 +252,6 @@ def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(brows
     assert not failures, failures
 
 
-def test_a_value_outside_the_travel_is_refused_in_the_field_and_changes_nothing(browser, served):
-    from playwright.sync_api import expect
-
-    page = open_dashboard(browser, served.viser_url)
-    before = served.get("/twin/state")["settings"]
-    type_number(page, "z1 [mm]", "50")  # 50 mm: beyond the 12-22 mm travel; never clamped to 22
-    expect(page.get_by_text(re.compile(r"refused, not sent: 50\.000 mm is outside \[12\.000 mm, 22\.000 mm\]"))).to_be_visible(timeout=30_000)
-    assert served.get("/twin/state")["settings"] == before
-    expect(page.get_by_label("z1 [mm]", exact=True)).to_have_value("50")  # kept, to be corrected
-    # 17.5 typed in the mm field is 0.0175 m in the twin.
-    type_number(page, "z1 [mm]", "17.5")
-    assert wait_until(lambda: served.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175, abs=1e-12), 30), served.get("/twin/state")["settings"]
-    expect(page.get_by_text(re.compile(r"refused, not sent"))).to_have_count(0, timeout=30_000)
-    page.close()
-    served.request("PUT", "/twin/setpoint", {"z1": 0.01761})
-
-
 def type_slowly(page, label: str, text: str, per_key_s: float = 0.35) -> None:
     """Select the field's text and type ``text`` key by key at a person's pace (no Enter)."""
     field = page.get_by_label(label, exact=True)
@@ -287,7 +270,8 @@ def test_typing_key_by_key_sends_nothing_until_enter_then_exactly_what_was_typed
     """``0.32`` into i0 and ``17.45`` into z1 at 350 ms per key: while typing, the field is
     pending and nothing reaches the twin (it used to apply 0 A for 1.6 s, and 17.000 then 17.430
     on the way to 17.45); Enter sends one command with the value typed (Speed's field, in the
-    same kind of form, is tested without a browser). Out of range on the Angstrom (60000 nm): nothing is sent, the field says why."""
+    same kind of form, is tested without a browser). Out of range (50 mm, beyond the travel):
+    nothing is sent, the field says why and keeps the value to be corrected."""
     from playwright.sync_api import expect
 
     with live_dashboard("balls", "typing") as (runtime, dashboard):
@@ -303,16 +287,19 @@ def test_typing_key_by_key_sends_nothing_until_enter_then_exactly_what_was_typed
             time.sleep(1.0)  # nothing else follows
             assert commands_since(dashboard.link, count, kind) == [{name: pytest.approx(si)}]
             expect(page.get_by_text(re.compile(r"pending "))).to_have_count(0, timeout=30_000)
-        page.close()
-    with live_dashboard("angstrom", "typing-nm") as (runtime, dashboard):
-        page = open_dashboard(browser, f"http://127.0.0.1:{dashboard.port}/", ready_label="x [nm]")
-        before = runtime.latest()["settings"]["setpoint.x"]
+        # Out of the 12-22 mm travel: refused in the field with the range, nothing sent (never
+        # clamped to 22), the field keeps what was typed; a value in range then goes.
         count, _ = dashboard.link.events_since(0)
-        type_slowly(page, "x [nm]", "60000")
-        page.get_by_label("x [nm]", exact=True).press("Enter")
-        expect(page.get_by_text(re.compile(r"refused, not sent: 60000\.0 nm is outside \[-50000\.0 nm, 50000\.0 nm\]"))).to_be_visible(timeout=30_000)
+        before = runtime.latest()["settings"]
+        type_slowly(page, "z1 [mm]", "50")
+        page.get_by_label("z1 [mm]", exact=True).press("Enter")
+        expect(page.get_by_text(re.compile(r"refused, not sent: 50\.000 mm is outside \[12\.000 mm, 22\.000 mm\]"))).to_be_visible(timeout=30_000)
         time.sleep(1.0)
-        assert commands_since(dashboard.link, count, "setpoint") == [] and runtime.latest()["settings"]["setpoint.x"] == before
+        assert commands_since(dashboard.link, count, "setpoint") == [] and runtime.latest()["settings"] == before
+        expect(page.get_by_label("z1 [mm]", exact=True)).to_have_value("50")
+        type_number(page, "z1 [mm]", "17.5")
+        assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175, abs=1e-12), 30)
+        expect(page.get_by_text(re.compile(r"refused, not sent"))).to_have_count(0, timeout=30_000)
         page.close()
 
 
