@@ -184,10 +184,12 @@ def check_named_plot_draws_and_its_legend_reads(page, tab: str, title: str) -> N
 
     assert wait_until(drawn, 30), plots_drawn(page)
     chart = f"Array.from(document.querySelectorAll('.uplot')).find(u => u.offsetParent !== null && u.querySelector('.u-title').textContent.startsWith({title!r}))"
-    over = page.evaluate(f"() => {chart}.querySelector('.u-over').getBoundingClientRect().toJSON()")
-    page.mouse.move(over["x"] + 0.5 * over["width"], over["y"] + 0.5 * over["height"])
-
-    def legend() -> str:
+    def legend(moves: list = [0]) -> str:  # noqa: B006 (a counter across calls)
+        """The legend's text with the cursor over the plot, moved a little each time (a chart
+        rebuilt for a new range knows the cursor again at its next move, as for a user)."""
+        over = page.evaluate(f"() => {chart}.querySelector('.u-over').getBoundingClientRect().toJSON()")
+        moves[0] += 1
+        page.mouse.move(over["x"] + (0.4 + 0.02 * (moves[0] % 10)) * over["width"], over["y"] + 0.5 * over["height"])
         return page.evaluate(f"() => {chart}.querySelector('.u-legend').innerText").replace("\n", " ").strip()
 
     assert wait_until(lambda: re.search(r"\d$", legend()) is not None, 30), legend()

@@ -181,12 +181,16 @@ def nice_step(raw: float) -> float:
 def y_range_for(lo: float, hi: float, current: tuple[float, float] | None) -> tuple[float, float]:
     """The y range to draw values in [lo, hi] (display units): ``current`` while it holds them
     and they fill at least a quarter of it, else [lo, hi] widened to the ticks around it (about
-    four) with a margin, so that a noisy trace does not rebuild its chart every frame."""
+    four) with a margin, and by a quarter of the span on each side when the data has just left
+    ``current`` (a drifting trace), so that a trace does not rebuild its chart every frame."""
     if current is not None and current[0] <= lo and hi <= current[1] and (hi - lo) >= 0.25 * (current[1] - current[0]):
         return current
     span = hi - lo
     if span <= 0.0:  # a constant: 1 (in the display unit) around zero, 0.1 % around another value
         span = 2.0 if hi == 0.0 else abs(hi) * 2e-3
+    if current is not None and (lo < current[0] or hi > current[1]):  # the data left the range: room to move on
+        lo, hi = lo - 0.25 * span, hi + 0.25 * span
+        span *= 1.5
     step = nice_step(span * 1.1 / 4.0)
     low, high = np.floor(lo / step - 0.05) * step, np.ceil(hi / step + 0.05) * step
     return float(low), float(high)
