@@ -313,15 +313,10 @@ class StatusPanel:
             where = f"at t = {float(event.get('t', 0.0)):.3f} s (tick {event.get('tick', '?')})"
             if kind == "fault" and data.get("raised"):
                 self._notify_fault("Fault: " + ", ".join(data["raised"]), f"{data.get('text') or data.get('fault', '')} {where}. Reset clears it.")
-            elif kind == "alarm" and data.get("raised"):
-                fresh_alarms.extend(name for name in data["raised"] if name not in fresh_alarms)
-                for name in data["raised"]:  # raised since the last status: active until the status says otherwise
-                    if name not in self._alarms:
-                        self._alarms.append(name)
-                for name in data.get("cleared", ()):
-                    if name in self._alarms:
-                        self._alarms.remove(name)
-            elif kind == "alarm":
+            elif kind == "alarm":  # raised since the last status: active until the status says otherwise
+                raised = data.get("raised", ())
+                fresh_alarms.extend(name for name in raised if name not in fresh_alarms)
+                self._alarms.extend(name for name in raised if name not in self._alarms)
                 self._alarms = [a for a in self._alarms if a not in data.get("cleared", ())]
             elif kind == "reset":
                 self.clear_notifications()
