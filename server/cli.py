@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from server.envflags import apply_environment, mirror_flags
-from server.logger import add_log_parser
+from server.tools.logger import add_log_parser
 from twin.errors import TwinError, ValidationError
 from twin.rigs import DEFAULT_RIG, RIGS
 
@@ -80,14 +80,14 @@ def _load_schedule(args: argparse.Namespace) -> Any:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from server.records import write_csv
+    from server.wire.records import write_csv
     from twin.rigs import make_rig
     from twin.schedule import run_schedule
 
     schedule = _load_schedule(args)
     external = None
     if args.controller:
-        from server.external_io import LockstepLink
+        from server.tools.lockstep import LockstepLink
 
         def waiting(key: str) -> None:
             if not args.quiet:
@@ -172,7 +172,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from server.sweeps import heat_map, run_sweep, write_csv
+    from server.tools.sweeps import heat_map, run_sweep, write_csv
     from twin.sweep import SweepSpec, parse_axis
 
     data: dict[str, Any] = json.loads(Path(args.spec).read_text()) if args.spec else {}
@@ -209,7 +209,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from server.reproduce import reproduce, summary_table
+    from server.tools.reproduce import reproduce, summary_table
 
     items = reproduce(Path(args.out), args.rig, args.quick)
     print(summary_table(items))
@@ -246,10 +246,10 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from server.network import discover
     from server.service import TOKEN_ENV, resolve_token
-    from server.telemetry import zenoh_message
-    from server.threads import exit_now, stop_on_signals
+    from server.wire.discovery import discover
+    from server.wire.session import zenoh_message
+    from server.wire.threads import exit_now, stop_on_signals
     from web.dashboard import Dashboard
     from web.link import RemoteLink
 
@@ -309,13 +309,13 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
 
 def cmd_router(args: argparse.Namespace) -> int:
-    from server.network import cmd_router
+    from server.tools.network import cmd_router
 
     return cmd_router(args)
 
 
 def cmd_ls(args: argparse.Namespace) -> int:
-    from server.network import cmd_ls
+    from server.tools.network import cmd_ls
 
     return cmd_ls(args)
 
@@ -324,7 +324,7 @@ DASHBOARD_ORIGIN_HELP = "another browser origin allowed to open the dashboard's 
 
 
 def origin_arg(text: str) -> str:
-    from server.origins import normalize_origin
+    from server.wire.origins import normalize_origin
 
     try:
         return normalize_origin(text)

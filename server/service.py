@@ -22,21 +22,16 @@ from urllib.parse import quote
 import uvicorn
 from fastapi import FastAPI
 
-from server.api import create_app
-from server.experiments import ExperimentManager
-from server.external_io import ZenohIO
-from server.network import announcement, api_base, discover
-from server.runtime import Runtime
-from server.telemetry import (
-    TWIN_ID,
-    ZenohTelemetry,
-    config_mode,
-    open_session,
-    unreachable,
-    zenoh_config,
-    zenoh_message,
-)
-from server.threads import exit_now
+from server.live.api import create_app
+from server.live.external_io import ZenohIO
+from server.live.runtime import Runtime
+from server.live.telemetry import ZenohTelemetry
+from server.tools.experiments import ExperimentManager
+from server.wire.discovery import api_base, discover
+from server.wire.keys import TWIN_ID
+from server.wire.messages import announcement
+from server.wire.session import config_mode, open_session, unreachable, zenoh_config, zenoh_message
+from server.wire.threads import exit_now
 from twin.errors import ValidationError
 from twin.external import ExternalTiming
 
@@ -175,7 +170,7 @@ class Service:
         return "connecting" if self._connector is not None and self._connector.is_alive() else "off"
 
     def announcement(self) -> dict[str, Any]:
-        """What this twin announces on ``maglev/<twin-id>/info`` (``server.network``)."""
+        """What this twin announces on ``maglev/<twin-id>/info`` (``server.wire.discovery``)."""
         s = self.settings
         api = api_base(s.api_url) if s.api_url else f"http://{advertised_host(s.host)}:{s.api_port}/api"
         dashboard = None
@@ -204,10 +199,11 @@ class Service:
         if s.zenoh:
             self.open_telemetry(self._zenoh_config())
         if s.dashboard:
+            from server.live.link import LocalLink
             from web.dashboard import Dashboard
 
             self.dashboard = Dashboard(
-                self.runtime, host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins, token=self.token,
+                LocalLink(self.runtime), host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins, token=self.token,
             )
         self.experiments.start()
         self.runtime.start()  # last: the first samples already reach the publisher

@@ -92,13 +92,14 @@ def wait_until(predicate, timeout=10.0):
 def live_dashboard(rig: str, twin_id: str, **options):
     """A live runtime on ``rig`` with its dashboard in this process, on a free port; both stopped
     afterwards; ``options`` for the ``Dashboard``. Yields (runtime, dashboard)."""
-    from server.runtime import Runtime
+    from server.live.link import LocalLink
+    from server.live.runtime import Runtime
     from tests.service import free_port
     from web.dashboard import Dashboard
 
     runtime = Runtime(rig, twin_id=twin_id)
     runtime.start()
-    dashboard = Dashboard(runtime, port=free_port(), **options)
+    dashboard = Dashboard(LocalLink(runtime), port=free_port(), **options)
     try:
         yield runtime, dashboard
     finally:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import viser
 
-from server.origins import normalize_origin
+from server.wire.origins import normalize_origin
 from tests.service import ServiceProcess, free_port, port_is_free
 from tests.test_dashboard import open_dashboard, type_number, wait_until
 from web.guard import Guard, dashboard_url

@@ -18,9 +18,9 @@ import orjson
 import pytest
 import zenoh
 
-from server.controller import Controller
-from server.external_io import ZenohIO, spec_of
-from server.telemetry import zenoh_config
+from server.live.external_io import ZenohIO, spec_of
+from server.tools.controller import Controller
+from server.wire.session import zenoh_config
 from tests.service import REPO, free_port, interrupt
 from twin import Reset, Simulator, make_rig
 from twin.external import LOST, REALTIME, ExternalLoop, ExternalTiming
@@ -37,7 +37,7 @@ def test_lockstep_with_the_example_pd_reproduces_the_built_in_controller_bit_for
     simulate = [sys.executable, "-m", "server", "simulate", "--rig", "balls", "--duration", "3", "--seed", "7",
                 "--set", "setpoint.z1=0.0172", "--quiet"]
     subprocess.run([*simulate, "--out", str(tmp_path / "own.csv")], check=True, cwd=REPO, timeout=120)
-    controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--listen", endpoint, "--twin-id", "pd"],
+    controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--listen", endpoint, "--twin-id", "pd"],
                                   cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         run = subprocess.run([*simulate, "--set", "mode=external", "--controller", endpoint, "--twin-id", "pd",
@@ -113,7 +113,7 @@ def test_a_lost_controller_hands_the_pm_to_the_built_in_pd_bumplessly_and_reset_
 
 def _pd_from(sim: Simulator):
     """The example PD fed from a running twin's settings and state (its filter memory)."""
-    from server.examples.balls_pd import BallsPD
+    from server.tools.examples.balls_pd import BallsPD
 
     pd = BallsPD()
     pd.on_spec(spec_of(sim))
@@ -127,7 +127,7 @@ class Sleepy(Controller):
     """The example PD that sleeps ``sleep_s`` on every ``every``-th tick."""
 
     def __init__(self, sleep_s: float = 0.0, every: int = 0) -> None:
-        from server.examples.balls_pd import BallsPD
+        from server.tools.examples.balls_pd import BallsPD
 
         self.pd = BallsPD()
         self.sleep_s, self.every, self.ticks = sleep_s, every, 0
@@ -208,7 +208,7 @@ def test_the_live_service_in_external_mode_a_controller_joins_leaves_and_the_pd_
         time.sleep(0.5)
         status = twin.get("/twin")
         assert status["mode"] == "external" and status["faults"] == [] and status["external"]["engaged"] is False
-        controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--connect", twin.zenoh_endpoint, "--twin-id", "ext"],
+        controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--connect", twin.zenoh_endpoint, "--twin-id", "ext"],
                                       cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.time() + 20
@@ -258,7 +258,7 @@ def test_an_experiment_runs_in_lockstep_with_an_external_controller_and_equals_t
         assert refused[0] == 422 and refused[1]["field"] == "controller", refused  # not in mode external
         bad = twin.request("POST", "/experiments", {**schedule, "settings": {"mode": "external", **schedule["settings"]}, "controller": {"connect": "nowhere"}})
         assert bad[0] == 422 and bad[1]["field"] == "controller.connect", bad
-        controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--listen", endpoint, "--twin-id", "exp"],
+        controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--listen", endpoint, "--twin-id", "exp"],
                                       cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
             ids = [twin.request("POST", "/experiments", body)[1]["id"] for body in (

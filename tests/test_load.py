@@ -16,7 +16,7 @@ import orjson
 import pytest
 import zenoh
 
-from server.telemetry import zenoh_config
+from server.wire.session import zenoh_config
 from tests.service import ServiceProcess
 
 LOAD_S = {"angstrom": 30.0, "balls": 10.0, "lamstf": 10.0}

@@ -21,9 +21,10 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from server.cli import build_parser
-from server.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, record, scan_csv, scan_mcap
-from server.records import csv_header
-from server.telemetry import parse_frame, zenoh_config
+from server.tools.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, record, scan_csv, scan_mcap
+from server.wire.messages import parse_frame
+from server.wire.records import csv_header
+from server.wire.session import zenoh_config
 from tests.service import LoggerProcess, ServiceProcess, free_port
 from twin import Simulator, make_rig
 
@@ -450,7 +451,7 @@ def test_the_logger_loads_nothing_heavy_before_or_at_its_first_sample() -> None:
     file at all, against "flushed every frame"."""
     import subprocess
 
-    probe = "import sys, server.logger, server.records; print(sorted(m for m in ('scipy', 'twin', 'numba') if m in sys.modules))"
+    probe = "import sys, server.tools.logger, server.wire.records; print(sorted(m for m in ('scipy', 'twin', 'numba') if m in sys.modules))"
     loaded = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
     assert loaded == "[]"
 

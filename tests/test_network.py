@@ -17,7 +17,7 @@ from typing import Any
 
 import zenoh
 
-from server.telemetry import zenoh_config
+from server.wire.session import zenoh_config
 from tests.service import REPO, LoggerProcess, RouterProcess, ServiceProcess, free_port
 
 RIGS = ("angstrom", "balls", "lamstf")
@@ -187,8 +187,9 @@ def test_network_without_zenoh_is_the_twin_alone() -> None:
 def test_discover_lists_silent_and_duplicate_twins() -> None:
     """A token without an announcement is listed as not answering; one id used by two twins is
     flagged on both; the table says so."""
-    from server.network import Announcer, discover, table
-    from server.telemetry import liveliness_key
+    from server.live.telemetry import Announcer
+    from server.wire.discovery import discover, table
+    from server.wire.keys import liveliness_key
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sessions = [zenoh.open(zenoh_config(listen=[endpoint])), zenoh.open(zenoh_config(connect=[endpoint]))]

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from server.reproduce import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, reproduce, summary_table
+from server.tools.reproduce import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, reproduce, summary_table
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

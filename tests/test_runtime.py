@@ -8,7 +8,9 @@ import time
 import numpy as np
 import pytest
 
-from server.runtime import Runtime, SampleRing, batch_rows
+from server.live.runtime import Runtime
+from server.wire.messages import batch_rows
+from server.wire.ring import SampleRing
 from twin import ConflictError, SampleBlock, SetSetpoint, Simulator, ValidationError, make_rig
 
 
@@ -180,7 +182,7 @@ def test_a_slow_listener_never_blocks_commands_or_reads(runtime):
 
 
 def test_stored_experiment_results_are_bounded_by_bytes_oldest_first():
-    from server.experiments import ExperimentManager
+    from server.tools.experiments import ExperimentManager
 
     manager = ExperimentManager(max_stored_bytes=1)  # every result is bigger: only the newest stays
     try:

@@ -14,10 +14,11 @@ import pytest
 from fastapi.testclient import TestClient
 
 import twin.errors
-from server.api import create_app
-from server.experiments import ExperimentManager
-from server.runtime import MAX_BATCH_BYTES, Batch, Runtime, SampleRing, _split, batch_rows
-from server.telemetry import encode_state
+from server.live.api import create_app
+from server.live.runtime import Runtime
+from server.tools.experiments import ExperimentManager
+from server.wire.messages import MAX_BATCH_BYTES, Batch, batch_rows, encode_state, split_batch
+from server.wire.ring import SampleRing
 from twin import ConflictError, RigInfo, SampleBlock, SetSetpoint, ValidationError, command_from_dict
 from twin.rigs import RIGS
 from twin.rigs.balls import BallsRig
@@ -389,7 +390,7 @@ def test_a_wide_batch_is_split_by_bytes():
     block = SampleBlock(0, np.arange(1000) / 1000.0, rng.normal(size=(1000, 65)) * 1e-3, channels)
     batch = Batch("wide", "wide", "run", 0, block, dict.fromkeys(channels, "m"), 1000.0, 1.0)
     assert len(encode_state(batch)) > 1_000_000  # 1.5 MB in one message before
-    pieces = _split(batch, rows)
+    pieces = split_batch(batch, rows)
     assert len(pieces) == -(-1000 // rows) and all(len(p.block) <= rows for p in pieces)
     assert all(len(encode_state(p)) < MAX_BATCH_BYTES for p in pieces)
     assert contiguous(pieces) and pieces[1].wall_t0 == pytest.approx(1000.0 + rows / 1000.0)

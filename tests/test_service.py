@@ -16,7 +16,7 @@ import orjson
 import pytest
 import zenoh
 
-from server.telemetry import zenoh_config
+from server.wire.session import zenoh_config
 from tests.service import ServiceProcess, free_port, port_is_free
 
 
@@ -347,7 +347,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
 STALLED_SUBSCRIBER = r"""
 import sys, time, zenoh
 sys.path.insert(0, sys.argv[2])
-from server.telemetry import zenoh_config
+from server.wire.session import zenoh_config
 session = zenoh.open(zenoh_config(mode="client", connect=[sys.argv[1]]))
 sub = session.declare_subscriber("maglev/svc/state", zenoh.handlers.FifoChannel(4))
 print("ready", flush=True)

@@ -15,7 +15,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
-from server.examples.state_feedback import lqr_weights
+from server.tools.examples.state_feedback import lqr_weights
 from tests.service import REPO, free_port, interrupt
 from twin import make_rig
 from twin.analysis import finite_difference_jacobian
@@ -63,7 +63,7 @@ def test_the_linearization_in_analyze_json_is_the_plants_finite_difference_at_th
 def test_lockstep_the_state_feedback_controller_settles_the_pm_at_the_setpoint_with_its_designed_poles(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     design_file, out = tmp_path / "design.json", tmp_path / "run.csv"
-    controller = subprocess.Popen([sys.executable, "-m", "server.examples.state_feedback", "--listen", endpoint, "--twin-id", "sf",
+    controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.state_feedback", "--listen", endpoint, "--twin-id", "sf",
                                    "--design-out", str(design_file)],
                                   cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from server.sweeps import run_sweep
+from server.tools.sweeps import run_sweep
 from twin import ValidationError
 from twin.sweep import SweepSpec, run_point
 

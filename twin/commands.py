@@ -383,6 +383,45 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
     return commands
 
 
+@dataclass(frozen=True)
+class CommandKind:
+    """One kind of command a user sends a live twin: how REST carries it and who checks it.
+
+    Attributes:
+        kind: the name (``command_from_dict``'s key, the dashboard's and ``LocalLink``'s kind).
+        method: REST method of its route.
+        path: REST path under ``/api``.
+        body_key: the JSON body is ``{body_key: value}``; None: the value is the body itself
+            (an object of names), or there is no body (``reset``).
+        twin: checked and applied by the simulator (``command_from_dict``); False: a runtime
+            command (run state, stepping, the rig).
+    """
+
+    kind: str
+    method: str
+    path: str
+    body_key: str | None
+    twin: bool = True
+
+
+COMMAND_KINDS: dict[str, CommandKind] = {kind.kind: kind for kind in (
+    CommandKind("setpoint", "PUT", "/twin/setpoint", None),
+    CommandKind("mode", "PUT", "/twin/mode", "mode"),
+    CommandKind("gains", "PATCH", "/twin/gains", None),
+    CommandKind("params", "PATCH", "/twin/params", None),
+    CommandKind("inject", "PATCH", "/twin/inject", None),
+    CommandKind("disturbance", "POST", "/twin/disturbance", None),
+    CommandKind("reset", "POST", "/twin/reset", None),
+    CommandKind("run", "PUT", "/twin/run", None, twin=False),
+    CommandKind("step", "POST", "/twin/step", "ticks", twin=False),
+    CommandKind("rig", "PUT", "/twin/rig", "rig", twin=False),
+)}
+"""The one table of command kinds: the REST API's write routes, the dashboard's links and the
+schedule parser (``command_from_dict``) all follow it."""
+TWIN_COMMAND_KINDS = tuple(k for k, spec in COMMAND_KINDS.items() if spec.twin)
+"""The kinds ``command_from_dict`` parses, in the table's order."""
+
+
 def command_from_dict(data: Mapping[str, Any]) -> Command:
     """Parse one command of a schedule / API body: ``{"setpoint": {...}}``, ``{"mode": "x"}``,
     ``{"gains": {...}}``, ``{"params": {...}}``, ``{"inject": {"coil_open": true}}``,
@@ -393,7 +432,7 @@ def command_from_dict(data: Mapping[str, Any]) -> Command:
     """
     keys = [k for k in data if k != "t"]
     if len(keys) != 1:
-        raise ValidationError("command", f"expected exactly one of setpoint, mode, gains, params, inject, disturbance, reset; got {keys}")
+        raise ValidationError("command", f"expected exactly one of {', '.join(TWIN_COMMAND_KINDS)}; got {keys}")
     kind = keys[0]
     value = data[kind]
     if kind == "setpoint":
@@ -413,7 +452,7 @@ def command_from_dict(data: Mapping[str, Any]) -> Command:
         return Disturb(forces, value.get("duration_s", 0.0))
     if kind == "reset":
         return Reset()
-    raise ValidationError(kind, "unknown command; expected setpoint, mode, gains, params, inject, disturbance or reset")
+    raise ValidationError(kind, f"unknown command; expected {', '.join(TWIN_COMMAND_KINDS[:-1])} or {TWIN_COMMAND_KINDS[-1]}")
 
 
 def command_to_dict(command: Command) -> dict[str, Any]:

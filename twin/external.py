@@ -37,7 +37,7 @@ from twin.catalog import FlagSpec, SettingSpec
 
 EXTERNAL_MODE = "external"
 LOCKSTEP, REALTIME = "lockstep", "realtime"
-"""The transport's timings: wait for every reply, or a deadline per tick (``server.external_io``)."""
+"""The transport's timings: wait for every reply, or a deadline per tick (``server.live.external_io``)."""
 CONTROLLER_LOST = FlagSpec("controller_lost", "the external controller stopped answering: the rig's own controller took over")
 CONTROLLER_LATE = FlagSpec("controller_late", "the external controller misses its deadline on many ticks: its previous output is held")
 MISS_WINDOW = 100

@@ -14,7 +14,7 @@ A grid axis is ``"lo:hi:n"`` (n values, ends included) or a list. The points are
 product, then the list, then the random samples (uniform in each range, from their own seed).
 Everything is validated against the rig's catalog before anything runs (errors name the field,
 ``grid.gains.k1``); a point the rig refuses at run time (no equilibrium) gives a row that says so.
-This module is pure (no processes): ``server.sweeps`` runs the points on a pool or a cluster.
+This module is pure (no processes): ``server.tools.sweeps`` runs the points on a pool or a cluster.
 """
 
 from __future__ import annotations

@@ -32,12 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from server.records import csv_text
-from server.threads import name_os_thread
+from server.wire.records import csv_text
+from server.wire.threads import name_os_thread
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
 from web.guard import dashboard_url, serve_viser
-from web.link import LocalLink, TwinLink, api_base
+from web.link import TwinLink, api_base
 from web.picker import TwinPicker
 from web.plots import PlotPanel
 from web.scenes import scene_for
@@ -52,7 +52,8 @@ class Dashboard:
     """A viser server showing one twin at a time (with ``picker``, any twin of the network).
 
     Args:
-        twin: a ``Runtime`` (in-process) or any ``TwinLink`` (e.g. ``RemoteLink``).
+        link: how to reach the twin: a ``TwinLink`` (``server.live.link.LocalLink`` in ``serve``,
+            ``RemoteLink`` for a twin elsewhere), handed over by the composition root.
         host: bind address of the viser server.
         port: its port (0: any free one; see ``port``).
         pose_hz: scene update rate, Hz.
@@ -66,10 +67,10 @@ class Dashboard:
     """
 
     def __init__(
-        self, twin: Any, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 10.0, sync_hz: float = 5.0,
+        self, link: TwinLink, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 10.0, sync_hz: float = 5.0,
         allowed_origins: Sequence[str] = (), token: str | None = None, picker: bool = False, want: str | None = None,
     ) -> None:
-        self.link: TwinLink = twin if hasattr(twin, "command") else LocalLink(twin)
+        self.link = link
         self.token = token
         self.server = serve_viser(host, port, allowed_origins=allowed_origins, token=token)
         self.pose_hz, self.plot_hz, self.sync_hz = pose_hz, plot_hz, sync_hz

@@ -53,7 +53,7 @@ from hashlib import sha256
 from typing import TYPE_CHECKING, Any
 from urllib.parse import parse_qsl, quote, urlencode, urlsplit
 
-from server.origins import WILDCARDS, OriginPolicy
+from server.wire.origins import WILDCARDS, OriginPolicy
 
 if TYPE_CHECKING:  # viser is imported when a server starts: the CLI parses --dashboard-origin without it
     import viser

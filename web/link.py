@@ -1,4 +1,5 @@
-"""How the dashboard reaches a twin: in-process (a Runtime) or remote (REST + zenoh).
+"""How the dashboard reaches a twin: the ``TwinLink`` it is handed, and the remote one (REST + zenoh);
+the in-process link is ``server.live.link.LocalLink``.
 
 Both links offer the same small surface, and both send every command through the twin's own
 command path and validation: a refused command raises ``TwinError`` naming the field.
@@ -6,7 +7,6 @@ command path and validation: a refused command raises ``TwinError`` naming the f
 
 from __future__ import annotations
 
-import collections
 import contextlib
 import functools
 import json
@@ -16,46 +16,18 @@ import urllib.error
 import urllib.request
 from typing import Any, Protocol
 
-from server.network import api_base
-from server.runtime import SampleRing
-from server.telemetry import decode_state, events_key, parse_frame, state_key, zenoh_config
-from twin import ConflictError, SampleBlock, TwinError, ValidationError, command_from_dict
-from twin.rigs import make_rig
+from server.wire.discovery import api_base
+from server.wire.events import EventLog
+from server.wire.keys import events_key, state_key
+from server.wire.messages import decode_state, parse_frame
+from server.wire.ring import SampleRing
+from server.wire.session import zenoh_config
+from twin import ConflictError, SampleBlock, TwinError, ValidationError
+from twin.commands import COMMAND_KINDS
 
 log = logging.getLogger(__name__)
-TWIN_COMMANDS = ("setpoint", "gains", "params", "mode", "inject", "disturbance", "reset")
-"""Commands the twin itself validates (``twin.commands.command_from_dict``); the rest
-(run, step, rig) belong to the runtime."""
-
-
-EVENTS_KEPT = 500
-"""Events a link remembers for the dashboard's list (the newest)."""
-
-
-class EventLog:
-    """The newest events, numbered from 0 in the order they arrived (thread-safe)."""
-
-    def __init__(self, kept: int = EVENTS_KEPT) -> None:
-        self._events: collections.deque[dict[str, Any]] = collections.deque(maxlen=kept)
-        self._count = 0
-        self._lock = threading.Lock()
-
-    def append(self, event: dict[str, Any]) -> None:
-        with self._lock:
-            self._events.append(event)
-            self._count += 1
-
-    def since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
-        """(events ever received, those after the first ``count`` of them that are still kept)."""
-        with self._lock:
-            new = min(self._count - count, len(self._events))
-            return self._count, list(self._events)[len(self._events) - new:] if new > 0 else []
-
-
-@functools.cache
-def _catalog(rig: str) -> Any:
-    """A rig's catalog by name (built once: the remote link asks at 30 Hz)."""
-    return make_rig(rig).info
+RING_RATE_HZ = 1000.0
+"""Samples per second a ring is sized for while the twin's catalog is not known."""
 
 
 class TwinLink(Protocol):
@@ -72,53 +44,6 @@ class TwinLink(Protocol):
     def command(self, kind: str, payload: Any = None) -> Any: ...
 
     def close(self) -> None: ...
-
-
-class LocalLink:
-    """The dashboard inside ``serve``: calls the Runtime directly."""
-
-    def __init__(self, runtime: Any) -> None:
-        self.runtime = runtime
-        self._events = EventLog()
-        runtime.add_listener(self)
-
-    # Runtime listener: events only (samples are read from the runtime's own ring).
-    def on_samples(self, batch: Any) -> None:
-        pass
-
-    def on_event(self, event: dict[str, Any]) -> None:
-        self._events.append(event)
-
-    def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
-        return self._events.since(count)
-
-    def rig_info(self) -> dict[str, Any]:
-        return self.runtime.info.as_dict()
-
-    def status(self) -> dict[str, Any]:
-        return self.runtime.status()
-
-    def latest(self) -> dict[str, Any]:
-        return self.runtime.latest()
-
-    def samples(self, seconds: float) -> SampleBlock:
-        seq, t, data, channels = self.runtime.recent(seconds)
-        return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, channels)
-
-    def command(self, kind: str, payload: Any = None) -> Any:
-        r = self.runtime
-        if kind in TWIN_COMMANDS:
-            return r.submit(command_from_dict({kind: payload}))
-        if kind == "run":
-            return r.set_run(payload.get("running"), payload.get("speed"))
-        if kind == "step":
-            return r.step(payload)
-        if kind == "rig":
-            return r.switch_rig(payload)
-        raise ValidationError("command", f"unknown command {kind!r}")
-
-    def close(self) -> None:
-        self.runtime.remove_listener(self)
 
 
 class RemoteLink:
@@ -140,12 +65,6 @@ class RemoteLink:
             not known: the token, if any, is sent on every write, as before.
     """
 
-    ROUTES = {
-        "setpoint": ("PUT", "/twin/setpoint"), "gains": ("PATCH", "/twin/gains"), "params": ("PATCH", "/twin/params"),
-        "inject": ("PATCH", "/twin/inject"), "mode": ("PUT", "/twin/mode"), "disturbance": ("POST", "/twin/disturbance"), "reset": ("POST", "/twin/reset"),
-        "run": ("PUT", "/twin/run"), "step": ("POST", "/twin/step"), "rig": ("PUT", "/twin/rig"),
-    }
-
     def __init__(
         self, api: str | None, zenoh_connect: list[str], *, token: str | None = None, buffer_s: float = 60.0,
         session: Any = None, token_required: bool | None = None,
@@ -163,10 +82,13 @@ class RemoteLink:
         self._send_token = True
         self._rig = ""
         self._run = ""  # the run id of the samples held
+        self._catalogs: dict[str, dict[str, Any]] = {}  # rig -> its catalog, as the followed twin serves it
         self._ring = self._new_ring("")
         self._latest_seq = -1
         self._events = EventLog()
         twin = self._http("GET", "/twin", api=api_base(api)) if api is not None else None  # an unreachable API fails before zenoh opens
+        if api is not None:
+            self._load_catalogs(api_base(api))
         self._own_session = session is None
         self.session = session if session is not None else zenoh.open(zenoh_config(mode="client", connect=zenoh_connect))
         if twin is not None:
@@ -178,6 +100,7 @@ class RemoteLink:
         Raises (and keeps following the previous twin) if that API does not answer."""
         base = api_base(api)
         twin = self._http("GET", "/twin", api=base)
+        self._load_catalogs(base)
         self._switch(base, twin, token_required)
         return twin
 
@@ -224,11 +147,11 @@ class RemoteLink:
     def _new_ring(self, rig: str, channels: tuple[str, ...] | None = None) -> Any:
         """A ring for ``rig``'s samples; ``channels`` as the messages name them (default: the
         rig's catalog)."""
-        try:
-            info = _catalog(rig)
-            rate, names = info.tick_rate_hz, info.channel_names
-        except TwinError:  # a rig this version does not know: size the ring for 1 kHz
-            rate, names = 1000.0, ()
+        info = self._catalogs.get(rig)
+        if info is None:  # not asked yet, or a rig the twin does not list: size the ring for 1 kHz
+            rate, names = RING_RATE_HZ, ()
+        else:
+            rate, names = float(info["tick_rate_hz"]), tuple(c["name"] for c in info["channels"])
         return SampleRing(int(self.buffer_s * rate), channels or names)
 
     def _on_state(self, generation: int, sample: Any) -> None:
@@ -267,7 +190,17 @@ class RemoteLink:
             raise kind(detail.get("field", "http"), detail.get("message", str(detail))) from None
 
     def rig_info(self) -> dict[str, Any]:
-        return _catalog(self.status()["rig"]).as_dict()
+        rig = self.status()["rig"]
+        if rig not in self._catalogs:
+            self._load_catalogs()
+        try:
+            return self._catalogs[rig]
+        except KeyError:
+            raise ValidationError("rig", f"the twin runs rig {rig!r}, which its GET /api/rigs does not list") from None
+
+    def _load_catalogs(self, api: str | None = None) -> None:
+        """The rigs' catalogs as the twin serves them (``GET /api/rigs``), by name."""
+        self._catalogs = {info["name"]: info for info in self._http("GET", "/rigs", api=api)}
 
     @property
     def targeted(self) -> bool:
@@ -287,13 +220,11 @@ class RemoteLink:
             return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, self._ring.channels)
 
     def command(self, kind: str, payload: Any = None) -> Any:
-        if kind not in self.ROUTES:
+        spec = COMMAND_KINDS.get(kind)
+        if spec is None:
             raise ValidationError("command", f"unknown command {kind!r}")
-        method, path = self.ROUTES[kind]
-        body = {
-            "mode": {"mode": payload}, "rig": {"rig": payload}, "step": {"ticks": payload}, "reset": None,
-        }.get(kind, payload)
-        return self._http(method, path, body)
+        body = None if kind == "reset" else {spec.body_key: payload} if spec.body_key else payload
+        return self._http(spec.method, spec.path, body)
 
     def close(self) -> None:
         try:
@@ -311,4 +242,4 @@ class NoTwin(TwinError):
         super().__init__("twin", "no twin found")
 
 
-__all__ = ["TwinLink", "LocalLink", "NoTwin", "RemoteLink", "TwinError", "api_base"]
+__all__ = ["TwinLink", "NoTwin", "RemoteLink", "TwinError", "api_base"]

@@ -1,6 +1,6 @@
 """The dashboard's Twin picker: the twins seen on the zenoh network, and which one is shown.
 
-Discovery (``server.network.discover``: liveliness tokens and announcements) runs every
+Discovery (``server.wire.discovery.discover``: liveliness tokens and announcements) runs every
 ``REFRESH_S`` in a thread of its own, ``Discovery``: a zenoh ``get`` waits up to its timeout
 for a twin that does not answer, which must never hold up the scene or the plots. The
 dashboard's thread reads the newest answer and brings the dropdown in line with it
@@ -45,7 +45,7 @@ class Discovery:
 
     Args:
         session: an open zenoh session on the network (the dashboard link's).
-        discover: the discovery function (``server.network.discover``; replaceable in tests).
+        discover: the discovery function (``server.wire.discovery.discover``; replaceable in tests).
     """
 
     def __init__(
@@ -53,7 +53,7 @@ class Discovery:
         discover: Callable[..., list[dict[str, Any]]] | None = None,
     ) -> None:
         if discover is None:
-            from server.network import discover
+            from server.wire.discovery import discover
         self._discover = discover
         self.session = session
         self.refresh_s, self.timeout_s = refresh_s, timeout_s
@@ -65,7 +65,7 @@ class Discovery:
         self._thread.start()
 
     def _run(self) -> None:
-        from server.threads import name_os_thread
+        from server.wire.threads import name_os_thread
 
         name_os_thread()
         while not self._stop.is_set():

@@ -1,5 +1,5 @@
 """Mode external (issue 14): an external controller in the loop over zenoh on loopback, the
-example PD of eq. (2) (``server.examples.balls_pd``) in its own process.
+example PD of eq. (2) (``server.tools.examples.balls_pd``) in its own process.
 
 - lock-step: ``maglev-twin simulate --set mode=external --controller EP`` for ``LOCKSTEP_S`` of
   balls: ticks per second of wall time, and the round trip (sensors out -> actuators in) p50/p99;
@@ -31,7 +31,7 @@ REALTIME_S = float(os.environ.get("BENCH_REALTIME_S", 20.0))
 
 def lockstep() -> dict:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--listen", endpoint, "--twin-id", "bench"],
+    controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--listen", endpoint, "--twin-id", "bench"],
                                   cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -56,7 +56,7 @@ def realtime() -> dict:
         twin.wait_ready()
         time.sleep(1.0)
         twin.request("PUT", "/twin/mode", {"mode": "external"})
-        controller = subprocess.Popen([sys.executable, "-m", "server.examples.balls_pd", "--connect", twin.zenoh_endpoint, "--twin-id", "bench"],
+        controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--connect", twin.zenoh_endpoint, "--twin-id", "bench"],
                                       cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             while not twin.get("/twin")["external"]["engaged"]:

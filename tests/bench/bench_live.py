@@ -23,7 +23,7 @@ Per rig, one service, two phases after a 2 s settle:
    - meanwhile the loop's lag and CPU and zenoh, as in the quiet phase.
 
 zenoh: a subscriber in its own process (``client`` mode, connected to the service's loopback
-endpoint, multicast scouting off: ``server.telemetry.zenoh_config``) on ``maglev/<id>/state``
+endpoint, multicast scouting off: ``server.wire.session.zenoh_config``) on ``maglev/<id>/state``
 records for each message its receipt time (``time.time()``), ``seq``, the number of samples,
 ``wall_t0`` (the Unix time the first sample was due), the span of ``t`` and ``speed``.
 - latency of a message: receipt minus the due time of its oldest sample (``wall_t0``; the 20 ms
@@ -69,7 +69,7 @@ TICK = os.sysconf("SC_CLK_TCK")
 SUBSCRIBER = r"""
 import json, sys, time, orjson, zenoh
 sys.path.insert(0, sys.argv[3])
-from server.telemetry import zenoh_config
+from server.wire.session import zenoh_config
 session = zenoh.open(zenoh_config(mode="client", connect=[sys.argv[1]]))
 rows = []
 def on(sample):

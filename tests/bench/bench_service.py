@@ -31,7 +31,7 @@ import orjson
 import zenoh
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
-from server.telemetry import zenoh_config  # noqa: E402
+from server.wire.session import zenoh_config
 from tests.service import ServiceProcess  # noqa: E402
 
 WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 60.0))
@@ -39,7 +39,7 @@ WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 60.0))
 SUBSCRIBER = r"""
 import sys, time, json, orjson, zenoh
 sys.path.insert(0, sys.argv[3])
-from server.telemetry import zenoh_config
+from server.wire.session import zenoh_config
 session = zenoh.open(zenoh_config(mode="client", connect=[sys.argv[1]]))
 spans, lat, newest, sizes = [], [], [], []
 def on(sample):

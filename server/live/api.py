@@ -18,12 +18,12 @@ from fastapi_offline import FastAPIOffline
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from server import schemas
-from server.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S, ExperimentManager
-from server.http_guard import RestGuard
-from server.origins import OriginPolicy
-from server.runtime import Runtime
-from server.sweeps import MAX_REST_POINTS, SweepManager
+from server.live import schemas
+from server.live.http_guard import RestGuard
+from server.live.runtime import Runtime
+from server.tools.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S, ExperimentManager
+from server.tools.sweeps import MAX_REST_POINTS, SweepManager
+from server.wire.origins import OriginPolicy
 from twin import (
     ConflictError,
     Reset,
@@ -228,7 +228,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         sweeps: where ``POST /sweeps`` runs (default: a new manager).
         token: if set, every write endpoint requires ``Authorization: Bearer <token>``.
         lifespan: the service's lifespan (owns everything long-lived).
-        host: the address the API is bound to (the Host headers it answers, ``server.origins``).
+        host: the address the API is bound to (the Host headers it answers, ``server.wire.origins``).
         allowed_origins: web origins besides its own allowed to write (``--dashboard-origin``).
         network: answers ``GET /network`` (``Service.network``); none: 409.
     """
@@ -238,7 +238,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         description="Digital twin of magnetic-levitation rigs. Units are SI (m, A, N, s, rad).",
         lifespan=lifespan,
     )
-    # Host, Origin, token, content type, size and duplicate keys: before any route (server.http_guard).
+    # Host, Origin, token, content type, size and duplicate keys: before any route (server.live.http_guard).
     app.add_middleware(RestGuard, policy=OriginPolicy(host, allowed_origins), token=token)
 
     @app.exception_handler(TwinError)
@@ -280,7 +280,7 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     @api.get("/network", response_model=Network, responses={409: {"model": ErrorBody, "description": "no zenoh network here"}})
     def get_network() -> Any:
         """The twins reachable on this twin's zenoh network, with their rig, sim time, real-time
-        factor and URLs (``server.network``; about a millisecond, at most 1 s when a twin does
+        factor and URLs (``server.wire.discovery``; about a millisecond, at most 1 s when a twin does
         not answer)."""
         if network is None:
             return _error(409, "network", "this twin has no zenoh network (an embedded app)")

@@ -289,7 +289,7 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
     """Fig. 7 (reference 18.1 mm): where eq. (3) has no root and where a simulation started next
     to its stable root fails; and Figs. 5-7 as one map over (K1, reference) from a sweep of
     releases at 17 mm, against what eq. (3) predicts for such a release."""
-    from server.sweeps import run_sweep
+    from server.tools.sweeps import run_sweep
     from twin.rigs.balls import BallsParams, single_equilibria
     from twin.sweep import SweepSpec
 
@@ -342,7 +342,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
     """Figs. 5-7 as one map over the ranges where the paper says eq. (3) holds (30..150 A/m,
     16..19 mm): per point a run started between eq. (3)'s two roots, 0.3 mm from the stable one
     (at the reference where there is no root); held or not, and where held, at what position."""
-    from server.sweeps import run_sweep
+    from server.tools.sweeps import run_sweep
     from twin.sweep import SweepSpec
 
     n_k1, n_ref = (25, 13) if quick else (121, 61)
@@ -497,7 +497,7 @@ def _balls_indirect(out: Path) -> list[Item]:
 def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
     """Figs. 5-6: the PM's equilibrium against the reference (K1 = 125 A/m) and against K1
     (reference 17.35 mm), from eq. (3) and from a sweep of simulations started near it."""
-    from server.sweeps import run_sweep
+    from server.tools.sweeps import run_sweep
     from twin.rigs.balls import BallsParams, single_equilibria
     from twin.sweep import SweepSpec
 

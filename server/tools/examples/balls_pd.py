@@ -3,8 +3,8 @@ I = I0 + K1 (z1 - Z~10) + K2 dz1/dt, the velocity a backward difference through 
 low-pass the twin's own controller uses. Gains, reference and filter come from the twin's
 settings (``io/spec``), so its trace equals the built-in ``single`` mode's, bit for bit.
 
-    python -m server.examples.balls_pd --connect tcp/127.0.0.1:7447 --twin-id twin     # a live twin
-    python -m server.examples.balls_pd --listen tcp/127.0.0.1:7450 --twin-id sim &      # a batch run:
+    python -m server.tools.examples.balls_pd --connect tcp/127.0.0.1:7447 --twin-id twin     # a live twin
+    python -m server.tools.examples.balls_pd --listen tcp/127.0.0.1:7450 --twin-id sim &      # a batch run:
     maglev-twin simulate --set mode=external --controller tcp/127.0.0.1:7450 --duration 5 --out run.csv
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from server.controller import Controller, command_line
+from server.tools.controller import Controller, command_line
 from twin.blocks import lowpass_alpha
 
 

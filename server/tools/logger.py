@@ -1,7 +1,7 @@
 """``maglev-twin log``: a zenoh subscriber that records every sample it receives.
 
 It subscribes to ``<key>`` (default ``maglev/**``) and keeps the messages whose key ends in
-``/state`` (a frame of samples, column-wise, see ``server.telemetry.encode_state``) or
+``/state`` (a frame of samples, column-wise, see ``server.wire.messages.encode_state``) or
 ``/events``. The zenoh callback only decodes and queues; the main thread writes files.
 
 Streams. Samples are written per stream: one twin run with one column set. A new stream starts
@@ -11,7 +11,7 @@ same stream: ``seq`` goes on without a break while ``t`` (the new twin's sim tim
 
 - CSV: the first stream writes ``--out``; later ones write ``--out`` with ``.<twin>`` (and
   ``.<n>`` from a twin's second stream on) before the extension: ``run.csv``, ``run.b.csv``,
-  ``run.a.2.csv``. Header ``seq,t [s],<channel> [<unit>],...`` as ``server.records``; floats
+  ``run.a.2.csv``. Header ``seq,t [s],<channel> [<unit>],...`` as ``server.wire.records``; floats
   written ``%.17g`` (exact), ``nan`` where a value was null. Events go to
   ``<stem>.events.jsonl``, one JSON object a line, once the first event arrives;
   ``<stem>.streams.jsonl`` names each file's twin, run, rig and columns (for ``--resume``).
@@ -63,9 +63,9 @@ from typing import IO, Any, NoReturn
 
 import orjson
 
-from server.records import csv_header, write_csv_rows
-from server.telemetry import Frame, parse_frame
-from server.threads import exit_now, stop_on_signals
+from server.wire.messages import Frame, parse_frame
+from server.wire.records import csv_header, write_csv_rows
+from server.wire.threads import exit_now, stop_on_signals
 
 FLUSH_S = 0.02  # CSV files are flushed this often while samples arrive: every frame
 # An MCAP is flushed by closing its chunk: every frame would cost ~400 bytes of chunk index a
@@ -385,7 +385,7 @@ def scan_mcap(parts: Sequence[Path]) -> Earlier:
     from mcap.records import Channel, Footer, Message
     from mcap.stream_reader import StreamReader
 
-    from server.telemetry import twin_from_key
+    from server.wire.keys import twin_from_key
 
     earlier = Earlier()
     for path in parts:
@@ -757,7 +757,7 @@ class Logger:
 
 # ------------------------------------------------------------------------------------ zenoh
 def _mode_and_config(args: argparse.Namespace) -> Any:
-    from server.telemetry import config_mode, zenoh_config
+    from server.wire.session import config_mode, zenoh_config
 
     connect = list(args.connect or [])
     listen = [args.listen] if args.listen else []
@@ -780,7 +780,7 @@ def record(args: argparse.Namespace) -> int:
     """Log until Ctrl-C, SIGTERM or ``args.duration``; return the exit code (see the module docstring)."""
     import zenoh
 
-    from server.telemetry import open_session
+    from server.wire.session import open_session
 
     out = Path(args.out)
     fmt = args.format or ("mcap" if out.suffix.lower() == ".mcap" else "csv")
@@ -852,7 +852,7 @@ def record(args: argparse.Namespace) -> int:
                 return
             logger.on_state(frame)
         elif kind == "events":
-            from server.telemetry import twin_from_key
+            from server.wire.keys import twin_from_key
 
             if isinstance(data, dict):
                 logger.on_event(str(data.get("twin") or twin_from_key(key)), data, received_ns)

@@ -37,15 +37,12 @@ import numpy as np
 import orjson
 import zenoh
 
-from server.telemetry import PREFIX
+from server.wire.keys import io_key
+from server.wire.messages import message_schemas
 from twin.external import LOCKSTEP, LOST
 
 RTT_KEPT = 2000
 """Round trips kept for the latency percentiles."""
-
-
-def io_key(twin_id: str, leaf: str) -> str:
-    return f"{PREFIX}/{twin_id}/io/{leaf}"
 
 
 class ZenohIO:
@@ -163,86 +160,9 @@ class ZenohIO:
                 pass
 
 
-def message_schemas(n_sensors: int, n_actuators: int) -> dict[str, Any]:
-    """JSON Schemas (draft 2020-12) of the two io messages, for a client in any language."""
-    number = {"type": "number"}
-    return {
-        "sensors": {
-            "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "maglev io/sensors", "type": "object",
-            "required": ["twin", "tick", "t", "sensors"],
-            "properties": {
-                "twin": {"type": "string"}, "tick": {"type": "integer", "minimum": 0, "description": "controller tick, answer it"},
-                "t": {**number, "description": "simulated time of the reading, s"},
-                "sensors": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": n_sensors, "maxItems": n_sensors,
-                            "description": "in io/spec's order and SI units; null: a body the mode does not have"},
-            },
-        },
-        "actuators": {
-            "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "maglev io/actuators", "type": "object",
-            "required": ["tick", "actuators"],
-            "properties": {
-                "tick": {"type": "integer", "description": "the tick answered"},
-                "actuators": {"type": "array", "items": number, "minItems": n_actuators, "maxItems": n_actuators,
-                              "description": "finite, each inside its io/spec range, SI units"},
-                "controller": {"type": "string", "maxLength": 64, "description": "a name shown as who controls the twin"},
-            },
-        },
-    }
-
-
 def spec_of(sim: Any) -> dict[str, Any]:
     """The ``io/spec`` answer of a simulator: its rig's ``ExternalSpec``, the message schemas and
     its settings as they will be at the next tick (a mode switch just submitted included)."""
     info, spec = sim.info, sim.rig.external
     return {"rig": info.name, "tick_rate_hz": info.tick_rate_hz, "dt_s": info.dt_s, **spec.as_dict(info.units),
             "schemas": message_schemas(len(spec.sensors), len(spec.actuators)), "settings": sim.pending_settings.as_dict()}
-
-
-class LockstepLink:
-    """A batch run's twin in lock-step with a controller reached at a zenoh endpoint (``simulate
-    --controller EP``, an experiment's ``controller``): ``attach`` is ``run_schedule``'s
-    ``exchange_for``.
-
-    Raises:
-        ValidationError: the endpoint cannot be reached (field ``field``).
-    """
-
-    def __init__(self, connect: str, twin_id: str, *, lost_after_s: float = 2.0, wait_s: float = 60.0,
-                 field: str = "--controller", on_wait: Any = None) -> None:
-        from server.telemetry import open_session, zenoh_config, zenoh_message
-        from twin.errors import ValidationError
-
-        self.twin_id, self.lost_after_s, self.wait_s, self.field, self.on_wait = twin_id, lost_after_s, wait_s, field, on_wait
-        gave_up = threading.Event()  # the controller may still be starting: retried for wait_s
-        timer = threading.Timer(wait_s, gave_up.set)
-        timer.start()
-        try:
-            session = open_session(zenoh_config(mode="client", connect=[connect]), gave_up)
-        except zenoh.ZError as error:
-            raise ValidationError(field, f"cannot reach {connect}: {zenoh_message(error)}") from None
-        finally:
-            timer.cancel()
-        if session is None:
-            raise ValidationError(field, f"cannot reach {connect} within {wait_s:g} s")
-        self.session = session
-        self.io: ZenohIO | None = None
-
-    def attach(self, sim: Any) -> Any:
-        from twin.errors import ValidationError
-        from twin.external import EXTERNAL_MODE
-
-        if sim.rig.external is None:
-            raise ValidationError(self.field, f"rig {sim.info.name} has no mode external")
-        if sim.settings.mode != EXTERNAL_MODE:
-            raise ValidationError(self.field, "the run must be in mode external (settings mode=external)")
-        self.io = ZenohIO(self.session, self.twin_id, lambda: spec_of(sim), timing=LOCKSTEP, lost_after_s=self.lost_after_s)
-        if self.on_wait is not None:
-            self.on_wait(io_key(self.twin_id, "sensors"))
-        if not self.io.wait_for_controller(self.wait_s):
-            raise ValidationError(self.field, f"no controller subscribed to {io_key(self.twin_id, 'sensors')} within {self.wait_s:g} s")
-        return self.io.exchange
-
-    def close(self) -> None:
-        if self.io is not None:
-            self.io.close()
-        self.session.close()

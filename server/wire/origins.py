@@ -1,5 +1,5 @@
 """Which ``Host`` headers and ``Origin`` s are the service's own: one policy for the REST API
-(``server.http_guard``) and the dashboard's websocket (``web.guard``).
+(``server.live.http_guard``) and the dashboard's websocket (``web.guard``).
 
 - **Host** (DNS rebinding): a page on ``evil.example`` whose DNS is rebound to 127.0.0.1 reaches
   us with ``Host: evil.example``. The names we answer to are the ones we are bound to,

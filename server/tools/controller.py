@@ -11,7 +11,7 @@ the twin's ``io/spec``), and ``run`` it against a twin by zenoh endpoint and twi
 
 ``on_spec(spec)`` is called once first with the twin's ``io/spec`` (rates, units, ranges, the
 twin's current settings). ``control`` runs on zenoh's receive thread: a reply per tick, as soon
-as the reading arrives. The wire format is in ``server.external_io``.
+as the reading arrives. The wire format is in ``server.live.external_io``.
 """
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ import numpy as np
 import orjson
 import zenoh
 
-from server.external_io import io_key
-from server.telemetry import zenoh_config
+from server.wire.keys import io_key
+from server.wire.session import zenoh_config
 
 log = logging.getLogger(__name__)
 

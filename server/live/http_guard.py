@@ -5,7 +5,7 @@ a "simple" cross-origin request (``POST`` with ``Content-Type: text/plain``, no 
 reaches the route, and a DNS name rebound to 127.0.0.1 even makes the page same-origin with us.
 So, in this order (each refusal is ``{"detail", "field", "message"}`` like every other error):
 
-1. **Host** (every request): one ``Host`` header naming us (``server.origins``), else 400 ``host``.
+1. **Host** (every request): one ``Host`` header naming us (``server.wire.origins``), else 400 ``host``.
 2. **Writes** (POST, PUT, PATCH, DELETE):
    - **Origin**: absent (a script) or the service's own / allowed (``--dashboard-origin``), else
      403 ``origin``.
@@ -28,7 +28,7 @@ import hmac
 import json
 from typing import Any
 
-from server.origins import OriginPolicy
+from server.wire.origins import OriginPolicy
 
 MAX_BODY_BYTES = 1 << 20
 """1 MiB: a schedule of ~20,000 commands; the largest body the API takes."""

@@ -24,19 +24,21 @@ import secrets
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from typing import Any, Protocol
 
 import numpy as np
 
-from server.threads import name_os_thread
+from server.live.external_io import spec_of
+from server.wire.messages import Batch, batch_rows, split_batch
+from server.wire.ring import SampleRing
+from server.wire.threads import name_os_thread
 from twin import (
     Command,
     ConflictError,
     Event,
     Reset,
     RigInfo,
-    SampleBlock,
     Simulator,
     TwinError,
     ValidationError,
@@ -63,32 +65,6 @@ def speed_spec(info: RigInfo) -> SettingSpec:
     return replace(SPEED, maximum=float(getattr(info, "max_speed", SPEED.maximum)))
 
 
-@dataclass(frozen=True)
-class Batch:
-    """One frame's samples as handed to listeners.
-
-    Attributes:
-        twin_id: the twin's name (zenoh key segment).
-        rig: rig name.
-        run_id: random id of this runtime's life; a new id means the twin restarted.
-        seq: runtime-wide number of the first sample (no gaps across rig switches and resets).
-        block: the samples (``block.seq`` is the simulator's own tick number).
-        units: channel -> SI unit.
-        wall_t0: Unix time at which the first sample was due in real time, s.
-        speed: simulated s per wall-clock s while these samples were paced; 0 when they were
-            not paced (stepped while paused): then every sample carries ``wall_t0``.
-    """
-
-    twin_id: str
-    rig: str
-    run_id: str
-    seq: int
-    block: SampleBlock
-    units: dict[str, str]
-    wall_t0: float
-    speed: float = 1.0
-
-
 class Listener(Protocol):
     """Receives every batch and every event, in seq order, on the thread that computed them:
     must return quickly and must not call back into the runtime."""
@@ -98,105 +74,9 @@ class Listener(Protocol):
     def on_event(self, event: dict[str, Any]) -> None: ...
 
 
-MAX_BATCH_SAMPLES = 1000
-"""Most samples in one batch handed to listeners (a long step or a catch-up frame is cut)."""
-MAX_BATCH_BYTES = 200_000
-"""Budget of one batch as JSON: a wide rig (65 channels x 1000 samples is 1.5 MB) is cut into
-more, smaller pieces, so that no zenoh message grows beyond ~200 kB."""
-JSON_NUMBER_BYTES = 24
-"""Bytes of one float in the state message's JSON (orjson: up to 17 digits, sign, exponent, comma)."""
-
-
-def batch_rows(n_channels: int) -> int:
-    """Samples per piece for ``n_channels`` channels (plus ``t``) within ``MAX_BATCH_BYTES``."""
-    return max(1, min(MAX_BATCH_SAMPLES, MAX_BATCH_BYTES // (JSON_NUMBER_BYTES * (n_channels + 1))))
-
-
-def _split(batch: Batch, size: int) -> list[Batch]:
-    n = len(batch.block)
-    if n <= size:
-        return [batch]
-    t = batch.block.t_s
-    return [
-        replace(
-            batch,
-            seq=batch.seq + start,
-            block=SampleBlock(batch.block.seq + start, batch.block.t_s[start:start + size], batch.block.data[start:start + size], batch.block.channels),
-            wall_t0=batch.wall_t0 + ((t[start] - t[0]) / batch.speed if batch.speed else 0.0),
-        )
-        for start in range(0, n, size)
-    ]
-
-
 def _pending_params(settings: Any) -> dict[str, float]:
     """Params set since the last reset (they take effect at the next one), dotted names."""
     return {f"params.{k}": v for k, v in settings.params.items() if settings.active_params.get(k) != v}
-
-
-class SampleRing:
-    """Bounded store of the most recent samples (fixed memory: capacity x channels floats).
-
-    Thread-safe on its own small lock, so that readers need no runtime lock: ``latest`` copies
-    in pieces, newest first, holding the lock for one piece at a time, so that a 60 s history
-    read never holds up the writer (the live loop) for the whole copy.
-    """
-
-    PIECE = 8192
-    """Rows copied per lock hold (8192 x 65 channels: ~4 MB, about a millisecond)."""
-
-    def __init__(self, capacity: int, channels: tuple[str, ...]) -> None:
-        self.channels = channels
-        self.capacity = capacity
-        self._lock = threading.Lock()
-        self._seq = np.zeros(capacity, dtype=np.int64)
-        self._t = np.zeros(capacity)
-        self._data = np.zeros((capacity, len(channels)))
-        self._count = 0  # total samples ever appended
-
-    def append(self, seq0: int, block: SampleBlock) -> None:
-        n = len(block)
-        if n >= self.capacity:
-            block = SampleBlock(block.seq + n - self.capacity, block.t_s[-self.capacity:], block.data[-self.capacity:], block.channels)
-            seq0 += n - self.capacity
-            n = self.capacity
-        with self._lock:
-            index = (self._count + np.arange(n)) % self.capacity
-            self._seq[index] = seq0 + np.arange(n)
-            self._t[index] = block.t_s
-            self._data[index] = block.data
-            self._count += n
-
-    def __len__(self) -> int:
-        return min(self._count, self.capacity)
-
-    def latest(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The last ``n`` samples (fewer if fewer are held): (seq, t in s, data).
-
-        Consecutive samples always: if appends overwrite the oldest part of the window while
-        it is being copied, the result starts after them.
-        """
-        with self._lock:
-            end = self._count
-        start = end - min(n, end, self.capacity)
-        pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        while end > start:
-            lo = max(start, end - self.PIECE)
-            with self._lock:
-                oldest = self._count - self.capacity  # rows before this one are overwritten
-                trimmed = lo < oldest
-                lo = max(lo, oldest)
-                if lo < end:
-                    index = np.arange(lo, end) % self.capacity
-                    pieces.append((self._seq[index], self._t[index], self._data[index]))
-            if trimmed:
-                break
-            end = lo
-        if not pieces:
-            return self._seq[:0].copy(), self._t[:0].copy(), self._data[:0].copy()
-        if len(pieces) == 1:
-            return pieces[0]
-        pieces.reverse()
-        return tuple(np.concatenate(part) for part in zip(*pieces))  # type: ignore[return-value]
 
 
 class Runtime:
@@ -239,7 +119,7 @@ class Runtime:
         self.frame_budget_s = 0.5 * frame_s if frame_budget_s is None else frame_budget_s
         self.step_chunk_s = step_chunk_s
         self.run_id = secrets.token_hex(4)
-        # Mode external (twin.external): the transport to the controller (server.external_io's
+        # Mode external (twin.external): the transport to the controller (server.live.external_io's
         # ZenohIO, set by the service once zenoh is up) and the twin-side timeout.
         self.external_io: Any = None
         self.external_timing = ExternalTiming()
@@ -652,8 +532,6 @@ class Runtime:
 
     def external_spec(self) -> dict[str, Any]:
         """The ``io/spec`` answer for the rig running now."""
-        from server.external_io import spec_of
-
         with self._lock:
             if self._sim.rig.external is None:
                 raise ConflictError("mode", f"rig {self._sim.info.name} has no mode external")
@@ -714,7 +592,7 @@ class Runtime:
             self._turn.wait_for(lambda: self._serving == ticket)
         try:
             listeners = list(self._listeners)
-            parts = _split(batch, batch_rows(len(batch.block.channels))) if batch is not None else []
+            parts = split_batch(batch, batch_rows(len(batch.block.channels))) if batch is not None else []
             for listener in listeners:
                 try:
                     for event in events:

@@ -43,13 +43,13 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     Everything that costs CPU happens here, not on the service's threads: the CSV of a 120 s
     Angstrom run is 73 MB and took 2.5 s of the live loop's GIL when it was made per request.
     """
-    from server.records import csv_text
+    from server.wire.records import csv_text
 
     controller = check_controller(schedule_data.get("controller"))
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
     link = None
-    if controller is not None:  # lock-step with an external controller (mode external, server.external_io)
-        from server.external_io import LockstepLink
+    if controller is not None:  # lock-step with an external controller (mode external, server.live.external_io)
+        from server.tools.lockstep import LockstepLink
 
         link = LockstepLink(controller["connect"], controller["twin_id"], lost_after_s=controller["timeout_s"],
                             wait_s=controller["wait_s"], field="controller")
@@ -83,7 +83,8 @@ def check_controller(data: Any) -> dict[str, Any] | None:
     """
     if data is None:
         return None
-    from server.telemetry import TWIN_ID, zenoh_config, zenoh_message
+    from server.wire.keys import TWIN_ID
+    from server.wire.session import zenoh_config, zenoh_message
 
     if not isinstance(data, dict):
         raise ValidationError("controller", "expected an object {connect, twin_id}")
@@ -283,7 +284,7 @@ class ExperimentManager:
     def stop(self) -> None:
         """Stop the worker and the validator at once: they are terminated, not asked
         (experiments live only in memory; an idle worker took 0.2-0.5 s to see the pool's
-        sentinel, of a Ctrl-C that must end within a second). ``server.threads.exit_now`` then
+        sentinel, of a Ctrl-C that must end within a second). ``server.wire.threads.exit_now`` then
         unlinks the pools' semaphores."""
         pools = [p for p in (self._pool, self._validator) if p is not None]
         self._pool = self._validator = None

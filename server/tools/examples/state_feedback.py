@@ -2,8 +2,8 @@
 a discrete LQR gain on the PM's position and velocity, the velocity from a steady-state Kalman
 filter on the noisy laser reading, as an external controller of a twin in mode ``external``.
 
-    python -m server.examples.state_feedback --connect tcp/127.0.0.1:7447 --twin-id twin     # a live twin
-    python -m server.examples.state_feedback --listen tcp/127.0.0.1:7450 --twin-id sim &      # a batch run:
+    python -m server.tools.examples.state_feedback --connect tcp/127.0.0.1:7447 --twin-id twin     # a live twin
+    python -m server.tools.examples.state_feedback --listen tcp/127.0.0.1:7450 --twin-id sim &      # a batch run:
     maglev-twin simulate --set mode=external --set setpoint.z1=0.0172 --controller tcp/127.0.0.1:7450 \\
         --twin-id sim --duration 3 --out run.csv
 
@@ -57,7 +57,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.signal import cont2discrete
 
-from server.controller import Controller, command_line
+from server.tools.controller import Controller, command_line
 
 Z_MAX_M, V_MAX_M_S, I_MAX_A = 0.2e-3, 20e-3, 0.05
 """Bryson's rule: the excursions that each cost one unit (see the module doc, 3)."""

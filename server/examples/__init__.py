@@ -1,1 +1,0 @@
-"""Example external controllers (``python -m server.examples.<name> --help``)."""

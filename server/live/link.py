@@ -1,0 +1,60 @@
+"""The dashboard inside ``serve``: a link (``web.link.TwinLink``) that calls the Runtime directly."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from server.live.runtime import Runtime
+from server.wire.events import EventLog
+from twin import SampleBlock, ValidationError, command_from_dict
+from twin.commands import COMMAND_KINDS
+
+
+class LocalLink:
+    """The dashboard inside ``serve``: calls the Runtime directly."""
+
+    def __init__(self, runtime: Runtime) -> None:
+        self.runtime = runtime
+        self._events = EventLog()
+        runtime.add_listener(self)
+
+    # Runtime listener: events only (samples are read from the runtime's own ring).
+    def on_samples(self, batch: Any) -> None:
+        pass
+
+    def on_event(self, event: dict[str, Any]) -> None:
+        self._events.append(event)
+
+    def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
+        return self._events.since(count)
+
+    def rig_info(self) -> dict[str, Any]:
+        return self.runtime.info.as_dict()
+
+    def status(self) -> dict[str, Any]:
+        return self.runtime.status()
+
+    def latest(self) -> dict[str, Any]:
+        return self.runtime.latest()
+
+    def samples(self, seconds: float) -> SampleBlock:
+        seq, t, data, channels = self.runtime.recent(seconds)
+        return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, channels)
+
+    def command(self, kind: str, payload: Any = None) -> Any:
+        r = self.runtime
+        spec = COMMAND_KINDS.get(kind)
+        if spec is None:
+            raise ValidationError("command", f"unknown command {kind!r}")
+        if spec.twin:
+            return r.submit(command_from_dict({kind: payload}))
+        if kind == "run":
+            return r.set_run(payload.get("running"), payload.get("speed"))
+        if kind == "step":
+            return r.step(payload)
+        if kind == "rig":
+            return r.switch_rig(payload)
+        raise AssertionError(f"runtime command {kind!r} not handled")
+
+    def close(self) -> None:
+        self.runtime.remove_listener(self)

@@ -1,0 +1,1 @@
+"""Example external controllers (``python -m server.tools.examples.<name> --help``)."""
