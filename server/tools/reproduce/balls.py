@@ -1,250 +1,17 @@
-"""``maglev-twin reproduce``: the papers' tables and figures rebuilt from the twin's own analysis
-and simulations, set beside the paper's numbers, with a verdict each (issue 11).
-
-Each item returns the paper's value (or a description where the paper gives a curve), the
-twin's, the difference, the tolerance and a verdict: ``reproduces`` (within the tolerance),
-``differs`` (with the reason, where known) or ``not reproducible`` (the paper's data are not in
-its text). The report is Markdown, with a PNG per figure (matplotlib) and the data behind it as
-CSV. ``--quick`` (for CI, under a minute on two cores) runs the same items on coarser sweeps
-and shorter records: the balls' Figs. 5-7 on fewer points and the Angstrom's noise over 60 s
-instead of 300 s; its verdicts are checked by tests/test_reproduce.py.
-"""
+"""The indirect-suspension (balls) paper, reproduced: its items for ``maglev-twin reproduce``."""
 
 from __future__ import annotations
 
-import csv
 import math
-import os
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-REPRODUCES, DIFFERS, NOT_REPRODUCIBLE = "reproduces", "differs", "not reproducible"
+from server.tools.reproduce.items import DIFFERS, REPRODUCES, Item, save_figure, verdict_of
 
 
-@dataclass
-class Item:
-    """One table or figure of a paper, as the twin gives it."""
-
-    rig: str
-    key: str
-    title: str
-    paper: str
-    twin: str
-    difference: str
-    tolerance: str
-    verdict: str
-    reason: str = ""
-    figure: str = ""
-    checks: list[tuple[float, float, float]] = field(default_factory=list)
-    """(twin value, paper value, relative tolerance) behind a ``reproduces`` verdict."""
-
-
-def _verdict(checks: list[tuple[float, float, float]]) -> str:
-    return REPRODUCES if all(abs(t - p) <= r * abs(p) for t, p, r in checks) else DIFFERS
-
-
-def _figure(out: Path, name: str, draw: Callable[[Any], None], columns: dict[str, np.ndarray]) -> str:
-    """A PNG (matplotlib, Agg) and the CSV of the data behind it; returns the PNG's name."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    (out / "figures").mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    draw(ax)
-    ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out / "figures" / f"{name}.png")
-    plt.close(fig)
-    with open(out / "figures" / f"{name}.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(list(columns))
-        writer.writerows(np.column_stack([np.asarray(v, float) for v in columns.values()]).tolist())
-    return f"figures/{name}.png"
-
-
-# ----------------------------------------------------------------------------------------- LAMSTF
-def lamstf_items(out: Path, quick: bool) -> list[Item]:
-    from twin import Simulator, make_rig
-    from twin.analysis import linearize
-    from twin.commands import command_from_dict
-    from twin.rigs.lamstf import frequency_damping
-    from twin.rigs.lamstf_model import LamstfParams, bias_currents, fields_at
-
-    items = []
-    a2 = {"x": -8.1863e-03, "xz": 9.6504e-02, "xxx": 4.9139e-01, "xzx": -2.4689e-04, "xyy": 9.4051e-01, "xzz": -8.9865e-03}
-    fields = fields_at(bias_currents(LamstfParams()))
-    checks = [(fields[k], v, 1e-3) for k, v in a2.items()]
-    items.append(Item("lamstf", "table-a2", "Table A2: bias fields and gradients", ", ".join(f"B_{k} {v:.5g}" for k, v in a2.items()),
-                      ", ".join(f"{fields[k]:.5g}" for k in a2), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.1 %",
-                      _verdict(checks), "standard gravity: Table A2 fits g = 9.8137", checks=checks))
-    rig = make_rig("lamstf")
-    lin = linearize(rig, Simulator(rig, settings={"mode": "analog"}).settings)
-    table1 = [58.7793, 57.8061, 9.7764, 7.9697, 0.9556]
-    magnitudes = sorted({round(abs(p), 4) for p in lin.open_loop_poles}, reverse=True)
-    checks = [(min(magnitudes, key=lambda m: abs(m - v)), v, 1e-3) for v in table1]
-    items.append(Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (magnitudes, 1/s)", ", ".join(f"{v:g}" for v in table1),
-                      ", ".join(f"{t:.4f}" for t, _, _ in checks), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.3%}",
-                      "0.1 %", _verdict(checks), checks=checks))
-    table4 = [(85.39, 0.648), (76.91, 0.730), (81.48, 0.703), (81.09, 0.669), (81.50, 0.703), (635.2, 1.0), (641.4, 1.0)]
-    got = frequency_damping(lin.closed_loop_poles)
-    checks = []
-    for f, z in table4:
-        near = min(got, key=lambda fz: abs(fz[0] - f) / f + abs(fz[1] - z))
-        checks += [(near[0], f, 5e-3), (near[1], z, 5e-3)]
-    items.append(Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
-                      ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
-                      f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.5 %", _verdict(checks), checks=checks))
-    from twin.rigs.lamstf import AXES
-    from twin.rigs.lamstf_model import closed_loop_matrix, design_gains
-
-    p_gain, r_gain = design_gains(LamstfParams(), 75.0, 0.707)
-    items.append(Item("lamstf", "table-3", "Table 3: position and rate gains of the example design (75 rad/s, 0.707)",
-                      "the table's values are not in the text",
-                      "; ".join(f"{a}: P {p:.4g}, R {r:.4g}" for a, p, r in zip(AXES, p_gain, r_gain)) + " (N/m and N s/m; N m/rad and N m s/rad for the angles)",
-                      "-", "-", NOT_REPRODUCIBLE, "the twin's gains from eqs. (30)-(34); Table 4's poles, which follow from them, reproduce"))
-    table2 = [(10.0, 0.707, 19.402, 22.117), (30.0, 0.707, 34.299, 24.971), (75.0, 0.707, 76.820, 73.133), (100.0, 0.707, 101.372, 98.608),
-              (150.0, 0.707, 150.918, 149.075), (75.0, 0.1, 76.820, 73.133), (75.0, 0.5, 76.820, 73.133), (75.0, 0.9, 76.820, 73.133)]
-    twin_pairs = []
-    for omega, zeta, _, _ in table2:  # the coupled pitch/x pairs: the ones the design does not place exactly
-        fz = frequency_damping(np.linalg.eigvals(closed_loop_matrix(LamstfParams(), *design_gains(LamstfParams(), omega, zeta), roll_off_rad_s=None)))
-        coupled = sorted((f for f, z in fz if abs(f - omega) > 1e-6 * omega or abs(z - zeta) > 1e-6), reverse=True)
-        twin_pairs.append(coupled[:2] if len(coupled) >= 2 else coupled + [omega])
-    with open(out / "lamstf-table2.csv", "w", newline="") as handle:
-        writer = csv.writer(handle)
-        writer.writerow(["omega_rad_s", "zeta", "paper_1", "paper_2", "twin_1", "twin_2"])
-        for (omega, zeta, p1, p2), pair in zip(table2, twin_pairs):
-            writer.writerow([omega, zeta, p1, p2, *pair])
-    at75 = twin_pairs[2]
-    items.append(Item("lamstf", "table-2", "Table 2: coupled pitch/x poles (frequencies, rad/s)",
-                      "; ".join(f"{o:g}/{z:g}: {a}, {b}" for o, z, a, b in table2[:5]),
-                      "; ".join(f"{o:g}/{z:g}: {p[0]:.3f}, {p[1]:.3f}" for (o, z, _, _), p in zip(table2[:5], twin_pairs[:5])),
-                      f"at 75 rad/s {at75[0] / 76.82 - 1:+.1%}, {at75[1] / 73.133 - 1:+.1%}", "0.5 %", DIFFERS,
-                      "eq. (27) with the paper's own K B_xz = v M B_xz gives these; the printed values follow with v M left out of "
-                      "the coupling term (tests/test_lamstf_model.py). The trend holds: coupling matters below 75 rad/s. All rows: "
-                      "lamstf-table2.csv"))
-    responses = {}
-    for mode in ("digital", "analog"):
-        sim = Simulator(make_rig("lamstf"), settings={"mode": mode, "params.sensor_noise": False})
-        sim._state = sim.rig.steady_state(sim.rig.operating_point(sim.settings), sim.settings)
-        sim.run_for(0.1)
-        sim.submit(command_from_dict({"disturbance": {"force/z": 0.02, "duration_s": 0.3}}))
-        block = sim.run_for(0.6)
-        responses[mode] = block.column("position/z")
-    t = np.arange(len(responses["digital"])) * 1e-3
-    shapes = {}
-    for mode, z in responses.items():
-        held = z[299]
-        shapes[mode] = (int(np.argmax(np.abs(z[:300]) >= 0.9 * abs(held))), float(np.max(np.abs(z[:300])) / abs(held) - 1))
-    figure = _figure(out, "lamstf-fig5", lambda ax: (
-        ax.plot(t, responses["digital"] * 1e6, ":", label="digital (1 kHz, 0.43 ms)"), ax.plot(t, responses["analog"] * 1e6, "-.", label="analog"),
-        ax.set_xlabel("time [s]"), ax.set_ylabel("z [um]"), ax.set_title("LAMSTF: response to a 20 mN, 0.3 s force pulse in z"), ax.legend()),
-        {"t_s": t, "z_digital_m": responses["digital"], "z_analog_m": responses["analog"]})
-    faster = shapes["analog"][0] < shapes["digital"][0] and shapes["analog"][1] > shapes["digital"][1]
-    items.append(Item("lamstf", "fig-5", "Fig. 5: digital vs analog pulse response",
-                      "the analog simulation predicts a faster rise time and more overshoot", f"rise {shapes['analog'][0]} vs {shapes['digital'][0]} ms, "
-                      f"overshoot {shapes['analog'][1]:.1%} vs {shapes['digital'][1]:.1%}", "as described" if faster else "not as described",
-                      "qualitative", REPRODUCES if faster else DIFFERS, figure=figure))
-    return items
-
-
-# --------------------------------------------------------------------------------------- Angstrom
-def angstrom_items(out: Path, quick: bool) -> list[Item]:
-    from twin import Simulator, make_rig
-    from twin.rigs import angstrom_model as model
-
-    items = []
-    values = [(model.probe_damping_constant(), 6.2e-8, "b_c [N s m^2]"), (model.pad_damping_constant(), 9.1e-7, "b_a [N s m^2]"),
-              (model.probe_damping_constant() / 1e-12, 6.2e4, "B_c at 100 um [N s/m]"), (model.pad_damping_constant() / 2.7e-11, 3.4e4, "B_a at 300 um [N s/m]")]
-    checks = [(t, p, 1e-2) for t, p, _ in values]
-    items.append(Item("angstrom", "dampers", "Eqs. (2)-(5): damping constants", ", ".join(f"{n} {p:.2g}" for _, p, n in values),
-                      ", ".join(f"{t:.4g}" for t, _, _ in values), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "1 %",
-                      _verdict(checks), "the paper rounds to two digits", checks=checks))
-    from twin.rigs.angstrom import TRAVEL_M, TRAVEL_RAD
-
-    # Figs. 4-5: each diagonal entry as the stage moves from plus to minus full scale in its axis.
-    for key, first, travel, scale, unit, label in (("fig-4", 0, TRAVEL_M, 1e6, "um", "translational"),
-                                                   ("fig-5", 3, TRAVEL_RAD, 1e6, "urad", "rotational")):
-        displacement = np.linspace(-travel, travel, 41)
-        curves = {}
-        for k, axis in zip(range(first, first + 3), ("x", "y", "z")):
-            pose = np.zeros(6)
-            column = []
-            for q in displacement:
-                pose[:] = 0.0
-                pose[k] = q
-                column.append(model.damping_matrix(pose)[k, k])
-            curves[axis if first == 0 else f"th{axis}"] = np.array(column)
-        units = "N s/m" if first == 0 else "N m s/rad"
-        figure = _figure(out, f"angstrom-{key.replace('-', '')}", lambda ax, d=displacement, c=curves, sc=scale, un=unit, lb=label, uu=units, fk=key: (
-                         [ax.semilogy(d * sc, c[a], label=f"b_{a}{a}") for a in c], ax.set_xlabel(f"displacement along the axis [{un}]"),
-                         ax.set_ylabel(f"damping [{uu}]"), ax.set_title(f"Angstrom Stage: damping as the stage moves, {lb} (Fig. {fk[-1]})"), ax.legend()),
-                         {f"displacement_{'m' if first == 0 else 'rad'}": displacement, **{f"b_{a}{a}": v for a, v in curves.items()}})
-        ranges = ", ".join(f"b_{a}{a} {v.min():.3g}..{v.max():.3g}" for a, v in curves.items())
-        items.append(Item("angstrom", key, f"Fig. {key[-1]}: damping over the {label} travel", "curves (not in the text)",
-                          f"{ranges} {units} over +-{travel * scale:g} {unit}", "-", "-", NOT_REPRODUCIBLE,
-                          "the figure's curves are not in the text; the twin's are drawn"
-                          + ("; the rotational travel (+-300 urad) is the twin's choice (twin.rigs.angstrom.TRAVEL_RAD)" if first else ""),
-                          figure=figure))
-    duration = 22.5
-    sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": 25e-6})
-    sim.run_for(3.0)
-    sim.submit_settings({"mode": "velocity", "setpoint.v_x": -2e-6})
-    block = sim.run_for(duration)
-    t, x = block.t_s - block.t_s[0], block.column("position/x")
-    slope, offset = np.polyfit(t, x, 1)
-    deviation = x - (slope * t + offset)
-    start, end = (model.damping_matrix(np.array([v, 0, 0, 0, 0, 0.0]))[0, 0] for v in (x[0], x[-1]))
-    figure = _figure(out, "angstrom-fig7-8", lambda ax: (ax.plot(t, deviation * 1e9), ax.set_xlabel("time [s]"),
-                     ax.set_ylabel("deviation from the best-fit line [nm]"), ax.set_title("Angstrom Stage: -2 um/s scan, +25 to -20 um (Figs. 7-8)")),
-                     {"t_s": t, "x_m": x, "deviation_m": deviation})
-    checks = [(-slope, 2e-6, 1e-2)]
-    items.append(Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan", "-2 um/s; the error from the best-fit line < 20 nm",
-                      f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / 2e-6 - 1):+.2%}", "1 %, 20 nm",
-                      _verdict(checks) if np.abs(deviation).max() < 20e-9 else DIFFERS, figure=figure, checks=checks))
-    items.append(_angstrom_fig9(out, 60.0 if quick else 300.0))
-    checks = [(start, 135_300, 1e-2)]
-    items.append(Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", "135,300 -> 369,200 N s/m", f"{start:,.0f} -> {end:,.0f} N s/m",
-                      f"{start / 135_300 - 1:+.1%}, {end / 369_200 - 1:+.1%}", "1 %", DIFFERS,
-                      "the start matches; the end does not follow from the nominal gaps with b_c and b_a: the paper says its gaps "
-                      "differed from nominal (Fig. 8)", checks=checks))
-    return items
-
-
-def _angstrom_fig9(out: Path, record_s: float) -> Item:
-    """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter over a
-    ``record_s`` record at rest."""
-    from twin import Simulator, make_rig
-    from twin.rigs.angstrom import through_1_hz as one_hz
-
-    sim = Simulator(make_rig("angstrom"), seed=3, settings={"mode": "position"})
-    sim.run_for(1.0)
-    quiet = sim.run_for(record_s)
-    sigma = float(one_hz(quiet.column("position/y"))[3 * 743:].std())
-    blocks = []
-    for k in range(1, 5):
-        sim.submit_settings({"setpoint.x": 0.5e-9 * k})
-        blocks.append(sim.run_for(2.0))
-    t = np.concatenate([b.t_s for b in blocks]) - blocks[0].t_s[0]
-    x = one_hz(np.concatenate([b.column("position/x") for b in blocks]))
-    levels = [x[(k + 1) * len(blocks[0]) - 370:(k + 1) * len(blocks[0])].mean() for k in range(4)]
-    steps = np.diff(levels)
-    figure = _figure(out, "angstrom-fig9", lambda ax: (ax.plot(t, x * 1e9), ax.set_xlabel("time [s]"), ax.set_ylabel("x through 1 Hz [nm]"),
-                     ax.set_title("Angstrom Stage: 0.5 nm steps at 5 Hz bandwidth (Fig. 9)")), {"t_s": t, "x_1hz_m": x})
-    checks = [(sigma, 0.05e-9, 0.25)] + [(float(s), 0.5e-9, 0.3) for s in steps]
-    return Item("angstrom", "fig-9", "Fig. 9: 0.5 nm steps and the noise through 1 Hz", "0.5 nm steps; about 0.05 nm",
-                f"steps {', '.join(f'{v * 1e9:.2f}' for v in steps)} nm; {sigma * 1e9:.3f} nm (y, one probe)", "-",
-                "steps 30 %, noise 25 % ('about')", _verdict(checks), "the probe noise (4.2 nm per sample) is derived from the paper's 0.05 nm",
-                figure=figure, checks=checks)
-
-
-# ------------------------------------------------------------------------------------------ balls
 def balls_items(out: Path, quick: bool) -> list[Item]:
     from twin import Simulator, make_rig
     from twin.rigs.balls import BallsParams, indirect_equilibrium
@@ -254,7 +21,7 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     block = sim.run_for(0.5)
     t, z = block.t_s, block.column("position/z1")
     settled = bool(np.all(np.abs(z[t >= 0.1] - 0.01761) < 30e-6))
-    figure = _figure(out, "balls-fig3", lambda ax: (ax.plot(t, z * 1e3), ax.axhline(17.61, color="k", ls="--"), ax.set_xlabel("time [s]"),
+    figure = save_figure(out, "balls-fig3", lambda ax: (ax.plot(t, z * 1e3), ax.axhline(17.61, color="k", ls="--"), ax.set_xlabel("time [s]"),
                      ax.set_ylabel("z1 [mm]"), ax.set_title("Balls: the PM released near the EM settles at 17.61 mm (Fig. 3)")),
                      {"t_s": t, "z1_m": z})
     items.append(Item("balls", "fig-3", "Fig. 3: release and settling", "settles at 17.61 mm within ~0.1 s",
@@ -265,7 +32,7 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     checks = [(z1, 17.41e-3, 1e-3), (current, 0.40, 1e-3)]
     items.append(Item("balls", "table-2-alpha", "Table 2 row alpha: the equilibrium holding the target at 35.89 mm",
                       "z1 = 17.41 mm, I0 = 0.40 A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A", f"{z1 / 17.41e-3 - 1:+.2%}, {current / 0.4 - 1:+.2%}",
-                      "0.1 %", _verdict(checks), checks=checks))
+                      "0.1 %", verdict_of(checks), checks=checks))
     items += _balls_fig7(out, quick)
     items += _balls_indirect(out)
     return items
@@ -326,7 +93,7 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
         ax.set_title("Balls: equilibria against K1 at the reference 18.1 mm (Fig. 7)")
         ax.legend(fontsize=8)
 
-    figure = _figure(out, "balls-fig7", draw, {"k1_a_m": k1, "stable_z1_m": stable, "unstable_z1_m": unstable, "simulated_z1_m": simulated,
+    figure = save_figure(out, "balls-fig7", draw, {"k1_a_m": k1, "stable_z1_m": stable, "unstable_z1_m": unstable, "simulated_z1_m": simulated,
                                                "held": held.astype(float)})
     agree = len(failed) and abs(failed.min() - no_root.min()) <= step and abs(failed.max() - no_root.max()) <= step
     items = [Item("balls", "fig-7", "Fig. 7: no suspension at 18.1 mm", "31 < K1 < 67 A/m (experiment)",
@@ -388,7 +155,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
         ax.set_ylabel("K1 [A/m]")
         ax.set_title("Balls: Figs. 5-7 as one map; black: eq. (3)'s fold; magenta: 1 kHz loop's edge", fontsize=9)
 
-    figure = _figure(out, "balls-fig5-7-map", draw, {"k1_a_m": k1, "reference_m": reference, "eq3_stable_z1_m": stable,
+    figure = save_figure(out, "balls-fig5-7-map", draw, {"k1_a_m": k1, "reference_m": reference, "eq3_stable_z1_m": stable,
                                                       "sampled_loop_stable": digital.astype(float), "held": held.astype(float),
                                                       "simulated_z1_m": simulated})
     lost = int(np.sum(root & ~digital))
@@ -399,7 +166,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
                 f"{int(np.sum(predicted))}: a root, a stable 1 kHz loop, and a decay fast enough for the 2 s run. They disagree at "
                 f"{int(np.sum(disagree))} points, {off_edge} of them off the predicted region's edge. At {lost} points with a root the "
                 f"sampled loop is unstable ({int(np.sum(root & ~digital & continuous))} of them stable as the continuous loop the paper analyses)",
-                f"{off_edge} points off the edge", "every disagreement within 2 grid steps of the predicted edge", _verdict(checks),
+                f"{off_edge} points off the edge", "every disagreement within 2 grid steps of the predicted edge", verdict_of(checks),
                 "at a root that needs only milliamperes the force per ampere is large, and the sampled loop with its velocity filter "
                 "is unstable there: eq. (3)'s statics do not see it", figure=figure, checks=checks)
 
@@ -419,11 +186,11 @@ def _balls_indirect(out: Path) -> list[Item]:
     lift = int(np.flatnonzero(z2 < z2[0] - 1e-6)[0])
     z10, i0 = sim.settings.setpoint["z1"], sim.settings.gain["i0"]
     shown = t <= 1.0
-    fig8 = _figure(out, "balls-fig8", lambda ax: (ax.plot(t[shown], z1[shown] * 1e3, label="PM z1"), ax.plot(t[shown], z2[shown] * 1e3, label="target z2"),
+    fig8 = save_figure(out, "balls-fig8", lambda ax: (ax.plot(t[shown], z1[shown] * 1e3, label="PM z1"), ax.plot(t[shown], z2[shown] * 1e3, label="target z2"),
                    ax.axvline(t[lift], color="k", ls=":", label="target leaves its stand"), ax.set_xlabel("time [s]"), ax.set_ylabel("position [mm]"),
                    ax.set_title("Balls: indirect suspension, row alpha (Fig. 8, the simulation)"), ax.legend(fontsize=8)),
                    {"t_s": t, "z1_m": z1, "z2_m": z2})
-    fig9 = _figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown]), ax.axhline(i0, color="k", ls="--"), ax.set_xlabel("time [s]"),
+    fig9 = save_figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown]), ax.axhline(i0, color="k", ls="--"), ax.set_xlabel("time [s]"),
                    ax.set_ylabel("control output I [A]"), ax.set_title("Balls: control output, row alpha (Fig. 9)")), {"t_s": t, "current_a": current})
     approach = float(np.max(z1[:lift]) - z1[0])
     checks = [(z1[-1], z10, 1e-4), (z2[-1], 35.89e-3, 1e-4)]
@@ -431,10 +198,10 @@ def _balls_indirect(out: Path) -> list[Item]:
                       "the PM moves to the target, the target lifts, both end at their references",
                       f"the PM moves {approach * 1e3:.2f} mm toward the target before it lifts at {t[lift]:.3f} s; at 3 s z1 = {z1[-1] * 1e3:.4f} mm, "
                       f"z2 = {z2[-1] * 1e3:.4f} mm", f"{(z1[-1] - z10) * 1e6:+.2f} um, {(z2[-1] - 35.89e-3) * 1e6:+.2f} um", "0.01 %",
-                      _verdict(checks) if approach > 0.5e-3 else DIFFERS, figure=fig8, checks=checks))
+                      verdict_of(checks) if approach > 0.5e-3 else DIFFERS, figure=fig8, checks=checks))
     checks = [(current[-1], i0, 1e-4)]
     items.append(Item("balls", "fig-9", "Fig. 9: the control output returns to I0 (row alpha)", f"I converges to I0 = {i0:.4f} A",
-                      f"I = {current[-1]:.5f} A at 3 s, peak {current.max():.3f} A", f"{current[-1] - i0:+.2e} A", "0.01 %", _verdict(checks),
+                      f"I = {current[-1]:.5f} A at 3 s, peak {current.max():.3f} A", f"{current[-1] - i0:+.2e} A", "0.01 %", verdict_of(checks),
                       figure=fig9, checks=checks))
 
     def rest_point(row: str, params: BallsParams) -> np.ndarray:
@@ -472,11 +239,11 @@ def _balls_indirect(out: Path) -> list[Item]:
     spread = np.max(np.abs(corners - nominal), axis=0)
     t = gamma.t_s
     e1, e2, current = gamma.column("error/z1"), gamma.column("error/z2"), gamma.column("current/coil")
-    fig13 = _figure(out, "balls-fig13", lambda ax: (ax.plot(t, e1 * 1e3, label="PM z1^eps"), ax.plot(t, e2 * 1e3, label="target z2^eps"),
+    fig13 = save_figure(out, "balls-fig13", lambda ax: (ax.plot(t, e1 * 1e3, label="PM z1^eps"), ax.plot(t, e2 * 1e3, label="target z2^eps"),
                     ax.axhline(-1.07, color="C0", ls=":"), ax.axhline(-1.08, color="C1", ls=":"), ax.set_xlabel("time [s]"),
                     ax.set_ylabel("deflection from the reference [mm]"), ax.set_title("Balls: row gamma (Fig. 13; dotted: the paper's end values)"),
                     ax.legend(fontsize=8)), {"t_s": t, "z1_eps_m": e1, "z2_eps_m": e2})
-    fig14 = _figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0), ax.axhline(0.337 - i0, color="k", ls=":"), ax.set_xlabel("time [s]"),
+    fig14 = save_figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0), ax.axhline(0.337 - i0, color="k", ls=":"), ax.set_xlabel("time [s]"),
                     ax.set_ylabel("I - I0 [A]"), ax.set_title("Balls: row gamma's control output (Fig. 14; dotted: the experiment's 0.337 A)")),
                     {"t_s": t, "current_deflection_a": current - i0})
     end = np.array([z10 + e1[-1], z20 + e2[-1], current[-1]])
@@ -486,11 +253,11 @@ def _balls_indirect(out: Path) -> list[Item]:
                       f"eqs. (4)-(6) at rest: {(nominal[0] - z10) * 1e3:.3f}, {(nominal[1] - z20) * 1e3:.3f} mm)",
                       f"{(e1[-1] + 1.07e-3) * 1e3:+.3f} mm, {(e2[-1] + 1.08e-3) * 1e3:+.3f} mm",
                       f"+-{spread[0] * 1e3:.2f} mm, +-{spread[1] * 1e3:.2f} mm: what rounding the printed values the masses come from moves it",
-                      _verdict(checks), figure=fig13, checks=checks))
+                      verdict_of(checks), figure=fig13, checks=checks))
     checks = [(end[2], 0.337, spread[2] / 0.337)]
     items.append(Item("balls", "fig-14", "Tables 2-3 row gamma, Fig. 14: the control output near the experiment's",
                       "gamma was computed so that I matches the experiment's 0.337 A", f"I = {end[2]:.4f} A at 3 s", f"{end[2] - 0.337:+.4f} A",
-                      f"+-{spread[2]:.3f} A (the masses' rounding)", _verdict(checks), figure=fig14, checks=checks))
+                      f"+-{spread[2]:.3f} A (the masses' rounding)", verdict_of(checks), figure=fig14, checks=checks))
     return items
 
 
@@ -518,7 +285,7 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
         rows = run_sweep(spec, workers=1)
         simulated = np.array([r["steady_error/z1"] + (r.get("setpoint.z1") or 17.35e-3) for r in rows])
         worst = float(np.max(np.abs(simulated - roots)))
-        figure = _figure(out, f"balls-{key}", lambda ax, v=values, r=roots, sm=simulated, sc=scale, lb=label: (
+        figure = save_figure(out, f"balls-{key}", lambda ax, v=values, r=roots, sm=simulated, sc=scale, lb=label: (
             ax.plot(v * sc, r * 1e3, "-", label="eq. (3), stable root"), ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"),
             ax.set_xlabel(lb), ax.set_ylabel("equilibrium z1 [mm]"), ax.legend()), {name: values, "eq3_z1_m": roots, "simulated_z1_m": simulated})
         verdict = REPRODUCES if worst < 0.1e-6 else DIFFERS
@@ -532,33 +299,3 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
         items.append(Item("balls", key, title, "curves (not in the text)", f"simulation within {worst * 1e9:.1f} nm of eq. (3)", "-",
                           "0.1 um", verdict, note, figure=figure))
     return items
-
-
-RIGS = {"balls": balls_items, "lamstf": lamstf_items, "angstrom": angstrom_items}
-
-
-def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> list[Item]:
-    """Every item of the chosen rigs' papers; writes ``out/report.md`` and its figures."""
-    out.mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter()
-    items = [item for rig in (rigs or list(RIGS)) for item in RIGS[rig](out, quick)]
-    wall = time.perf_counter() - started
-    lines = ["# The papers, reproduced by the twin", "", f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s on {os.cpu_count()} cores.", "",
-             summary_table(items), ""]
-    for item in items:
-        lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}", f"- difference: {item.difference} (tolerance {item.tolerance})",
-                  f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
-        if item.figure:
-            lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]
-        lines.append("")
-    (out / "report.md").write_text("\n".join(lines))
-    return items
-
-
-def summary_table(items: list[Item]) -> str:
-    rows = ["| rig | item | verdict |", "|---|---|---|"]
-    rows += [f"| {i.rig} | {i.title} | {i.verdict} |" for i in items]
-    return "\n".join(rows)
-
-
-__all__ = ["Item", "reproduce", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE"]

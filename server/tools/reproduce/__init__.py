@@ -1,0 +1,51 @@
+"""``maglev-twin reproduce``: the papers' tables and figures rebuilt from the twin's own analysis
+and simulations, set beside the paper's numbers, with a verdict each (issue 11).
+
+Each item returns the paper's value (or a description where the paper gives a curve), the
+twin's, the difference, the tolerance and a verdict: ``reproduces`` (within the tolerance),
+``differs`` (with the reason, where known) or ``not reproducible`` (the paper's data are not in
+its text). The report is Markdown, with a PNG per figure (matplotlib) and the data behind it as
+CSV. ``--quick`` (for CI, under a minute on two cores) runs the same items on coarser sweeps
+and shorter records: the balls' Figs. 5-7 on fewer points and the Angstrom's noise over 60 s
+instead of 300 s; its verdicts are checked by tests/test_reproduce.py.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from server.tools.reproduce.angstrom import angstrom_items
+from server.tools.reproduce.balls import balls_items
+from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, Item
+from server.tools.reproduce.lamstf import lamstf_items
+
+RIGS = {"balls": balls_items, "lamstf": lamstf_items, "angstrom": angstrom_items}
+
+
+def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> list[Item]:
+    """Every item of the chosen rigs' papers; writes ``out/report.md`` and its figures."""
+    out.mkdir(parents=True, exist_ok=True)
+    started = time.perf_counter()
+    items = [item for rig in (rigs or list(RIGS)) for item in RIGS[rig](out, quick)]
+    wall = time.perf_counter() - started
+    lines = ["# The papers, reproduced by the twin", "", f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s on {os.cpu_count()} cores.", "",
+             summary_table(items), ""]
+    for item in items:
+        lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}", f"- difference: {item.difference} (tolerance {item.tolerance})",
+                  f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
+        if item.figure:
+            lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]
+        lines.append("")
+    (out / "report.md").write_text("\n".join(lines))
+    return items
+
+
+def summary_table(items: list[Item]) -> str:
+    rows = ["| rig | item | verdict |", "|---|---|---|"]
+    rows += [f"| {i.rig} | {i.title} | {i.verdict} |" for i in items]
+    return "\n".join(rows)
+
+
+__all__ = ["Item", "reproduce", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE"]
