@@ -224,6 +224,10 @@ class RigInfo:
         faults: latching faults, bit k of the ``fault`` channel is ``faults[k]``.
         alarms: non-latching alarms, bit k of the ``alarm`` channel is ``alarms[k]``.
         max_speed: largest real-time speed factor the live twin accepts for this rig.
+        version: the rig's model version: raised whenever a change to its physics, its
+            controller or a default would change its samples. Recorded in every batch result,
+            CSV header, MCAP file, state message and announcement, so that a log says which
+            physics produced it.
     """
 
     name: str
@@ -240,6 +244,7 @@ class RigInfo:
     faults: tuple[FlagSpec, ...] = ()
     alarms: tuple[FlagSpec, ...] = ()
     max_speed: float = 100.0
+    version: str = "1"
     _index: dict[str, int] = field(default_factory=dict, init=False, repr=False, compare=False)
     _units: dict[str, str] = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -305,6 +310,7 @@ class RigInfo:
             "title": self.title,
             "description": self.description,
             "source": self.source,
+            "version": self.version,
             "tick_rate_hz": self.tick_rate_hz,
             "channels": [c.as_dict() for c in self.channels],
             "modes": [m.as_dict() for m in self.modes],

@@ -79,6 +79,7 @@ class TwinStatus(_Open):
     twin_id: str
     run: str = Field(description="random id of this service's life; a new one means it restarted")
     rig: str
+    rig_version: str = Field(description="the rig's model version (RigInfo.version): which physics produced the samples")
     mode: str
     sim_time_s: float = Field(description="simulated time, s")
     tick: int
@@ -97,6 +98,7 @@ class NetworkTwin(_Open):
     twin_id: str
     answered: bool = Field(description="false: its liveliness token is seen but its announcement did not come in time")
     rig: str | None = None
+    rig_version: str | None = None
     mode: str | None = None
     sim_time_s: float | None = Field(None, description="simulated time, s")
     realtime_factor: float | None = None
@@ -134,6 +136,7 @@ class RigCatalog(_Open):
     title: str
     description: str
     source: str = Field(description="the paper it reproduces")
+    version: str = Field(description="the rig's model version (RigInfo.version): which physics produced the samples")
     tick_rate_hz: float
     channels: list[dict[str, Any]]
     modes: list[dict[str, Any]]

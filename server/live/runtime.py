@@ -459,7 +459,8 @@ class Runtime:
                 rtf = (frames[-1][1] - frames[0][1]) / (frames[-1][0] - frames[0][0])
             sim = self._sim
             return {
-                "twin_id": self.twin_id, "run": self.run_id, "rig": sim.info.name, "mode": sim.settings.mode,
+                "twin_id": self.twin_id, "run": self.run_id, "rig": sim.info.name, "rig_version": sim.info.version,
+                "mode": sim.settings.mode,
                 "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
                 "speed": self._speed, "max_speed": speed_spec(sim.info).maximum, "realtime_factor": rtf, **self._flags(),
                 "frame_s": self.frame_s, "frames": self.frames, "overruns": self.overruns, "slips": self.slips,
@@ -495,7 +496,7 @@ class Runtime:
             self._latch(text, events, recorded)
         wall_t0 = time.time() - (now - self._due(first_tick)) if self._running else time.time()
         speed = self._speed if self._running else 0.0
-        return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0, speed), events
+        return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0, speed, sim.info.version), events
 
     def _exchange(self, tick: int, t: float, sensors: np.ndarray) -> Any:
         """Mode external: tick ``tick``'s reading out, its reply back (``twin.simulator.Exchange``).

@@ -29,6 +29,7 @@ class Batch:
         wall_t0: Unix time at which the first sample was due in real time, s.
         speed: simulated s per wall-clock s while these samples were paced; 0 when they were
             not paced (stepped while paused): then every sample carries ``wall_t0``.
+        rig_version: the rig's model version (``RigInfo.version``).
     """
 
     twin_id: str
@@ -39,6 +40,7 @@ class Batch:
     units: dict[str, str]
     wall_t0: float
     speed: float = 1.0
+    rig_version: str = ""
 
 
 MAX_BATCH_SAMPLES = 1000
@@ -79,7 +81,7 @@ def encode_state(batch: Batch) -> bytes:
         {
             "twin": batch.twin_id, "rig": batch.rig, "run": batch.run_id, "seq": batch.seq,
             "t": batch.block.t_s, "channels": dict(zip(batch.block.channels, columns)),
-            "units": batch.units, "wall_t0": batch.wall_t0, "speed": batch.speed,
+            "units": batch.units, "wall_t0": batch.wall_t0, "speed": batch.speed, "version": batch.rig_version,
         },
         option=orjson.OPT_SERIALIZE_NUMPY,
     )
@@ -105,6 +107,7 @@ class Frame:
     wall_t0: float | None
     received_ns: int
     speed: float = 1.0  # pacing of these samples; 0: stepped while paused (all due at wall_t0)
+    version: str = ""  # the rig's model version; "" from a twin older than the field
 
     def __len__(self) -> int:
         return len(self.t)
@@ -144,7 +147,7 @@ def parse_frame(data: dict[str, Any], key: str, received_ns: int) -> Frame:
         twin=str(data.get("twin") or twin_from_key(key)), run=str(data.get("run") or ""), rig=str(data.get("rig") or ""),
         seq=seq, t=times, names=tuple(columns), data=values, units=dict(data.get("units") or {}),
         wall_t0=float(wall_t0) if isinstance(wall_t0, int | float) and not isinstance(wall_t0, bool) else None,
-        received_ns=received_ns,
+        received_ns=received_ns, version=str(data.get("version") or ""),
         speed=float(speed) if isinstance(speed, int | float) and not isinstance(speed, bool) and speed >= 0 else 1.0,
     )
 
@@ -154,7 +157,7 @@ def encode(data: Any) -> bytes:
     return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
-ANNOUNCED = ("twin_id", "run", "rig", "mode", "sim_time_s", "running", "speed", "realtime_factor", "fault", "faults", "alarms")
+ANNOUNCED = ("twin_id", "run", "rig", "rig_version", "mode", "sim_time_s", "running", "speed", "realtime_factor", "fault", "faults", "alarms")
 """The ``GET /api/twin`` fields a twin announces, besides its URLs."""
 
 

@@ -16,6 +16,12 @@ if TYPE_CHECKING:
     from twin.simulator import SampleBlock
 
 
+def csv_comment(rig: str, version: str) -> str:
+    """The CSV's first line, ``# rig balls, model 1``: which physics produced the rows (read
+    past it with ``comment="#"`` in pandas and numpy, as a ``#`` line with ``csv``)."""
+    return f"# rig {rig}, model {version}"
+
+
 def csv_header(channels: tuple[str, ...], units: Mapping[str, str]) -> str:
     """``seq,t [s],position/z1 [m],...``: one column per channel, unit in brackets."""
     return ",".join(["seq", "t [s]"] + [f"{name} [{units[name]}]" for name in channels])
