@@ -14,9 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from server.envflags import apply_environment, mirror_flags
+from server.settings import ServiceSettings
 from server.tools.logger import add_log_parser
 from twin.errors import TwinError, ValidationError
 from twin.rigs import DEFAULT_RIG, RIGS
+
+SERVE = ServiceSettings()
+"""``serve``'s defaults: its flags read them from the one settings object."""
 
 
 def parse_assignments(items: Sequence[str]) -> dict[str, Any]:
@@ -218,7 +222,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    from server.service import ServiceSettings, serve
+    from server.service import serve
 
     return serve(
         ServiceSettings(
@@ -246,7 +250,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
 
     import zenoh
 
-    from server.service import TOKEN_ENV, resolve_token
+    from server.settings import TOKEN_ENV, resolve_token
     from server.wire.discovery import discover
     from server.wire.session import zenoh_message
     from server.wire.threads import exit_now, stop_on_signals
@@ -332,16 +336,13 @@ def origin_arg(text: str) -> str:
         raise argparse.ArgumentTypeError(str(error)) from None
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_serve(sub: Any) -> None:
     serve = sub.add_parser("serve", help="the live twin: REST API, zenoh telemetry, dashboard")
-    serve.add_argument("--rig", choices=sorted(RIGS), default=DEFAULT_RIG)
-    serve.add_argument("--host", default="127.0.0.1", help="bind address (non-loopback requires a token for writes)")
-    serve.add_argument("--api-port", type=int, default=8000)
-    serve.add_argument("--viser-port", type=int, default=8080)
-    serve.add_argument("--twin-id", default="twin", help="zenoh key segment: maglev/<twin-id>/...")
+    serve.add_argument("--rig", choices=sorted(RIGS), default=SERVE.rig)
+    serve.add_argument("--host", default=SERVE.host, help="bind address (non-loopback requires a token for writes)")
+    serve.add_argument("--api-port", type=int, default=SERVE.api_port)
+    serve.add_argument("--viser-port", type=int, default=SERVE.viser_port)
+    serve.add_argument("--twin-id", default=SERVE.twin_id, help="zenoh key segment: maglev/<twin-id>/...")
     serve.add_argument("--zenoh-listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/127.0.0.1:7447)")
     serve.add_argument("--zenoh-connect", action="append", metavar="EP", help="router/peer endpoint to join")
     serve.add_argument("--zenoh-mode", choices=("peer", "client"), help="zenoh session mode (default: client when it only connects, else peer)")
@@ -350,20 +351,22 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--no-dashboard", action="store_true", help="do not start the viser dashboard")
     serve.add_argument("--dashboard-host", help="bind address of the dashboard (default: --host on loopback, else 127.0.0.1; off loopback it needs the token)")
     serve.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
-    serve.add_argument("--speed", type=float, default=1.0, help="speed factor 0.1..100")
-    serve.add_argument("--seed", type=int, default=0)
+    serve.add_argument("--speed", type=float, default=SERVE.speed, help="speed factor 0.1..100")
+    serve.add_argument("--seed", type=int, default=SERVE.seed)
     serve.add_argument("--token", help="bearer token for write endpoints")
     serve.add_argument("--api-url", metavar="URL", help="the API's URL announced on the network (default http://<host>:<api-port>/api; "
                                                         "set it behind NAT, a container or a proxy)")
     serve.add_argument("--dashboard-url", metavar="URL", help="the dashboard's URL announced on the network (likewise)")
-    serve.add_argument("--external-timing", choices=("realtime", "lockstep"), default="realtime",
+    serve.add_argument("--external-timing", choices=("realtime", "lockstep"), default=SERVE.external_timing,
                        help="mode external: realtime (each tick at its time, a reply deadline; late: the output held) or lockstep (wait for every reply)")
-    serve.add_argument("--external-deadline", type=float, default=0.8, metavar="F", help="realtime: a reply's deadline as a fraction of the tick period (default 0.8)")
+    serve.add_argument("--external-deadline", type=float, default=SERVE.external_deadline, metavar="F",
+                       help=f"realtime: a reply's deadline as a fraction of the tick period (default {SERVE.external_deadline:g})")
     serve.add_argument("--external-timeout", type=float, default=None, metavar="S",
                        help="no reply accepted for S s: controller lost, the rig's own controller takes over (default: the rig's, balls 0.02 s)")
     serve.set_defaults(func=cmd_serve)
     mirror_flags(serve)
 
+def _add_dashboard(sub: Any) -> None:
     dashboard = sub.add_parser("dashboard", help="the browser dashboard for a twin running elsewhere")
     dashboard.add_argument("--connect", action="append", required=True, metavar="EP", help="a zenoh endpoint of the network: a router or a twin (repeatable)")
     dashboard.add_argument("--api", help="the REST API of the twin to show, e.g. http://127.0.0.1:8000 (default: the twins on the network are discovered, the first by id is shown; the Twin picker lists them all)")
@@ -375,6 +378,7 @@ def build_parser() -> argparse.ArgumentParser:
     dashboard.set_defaults(func=cmd_dashboard)
     mirror_flags(dashboard)
 
+def _add_simulate(sub: Any) -> None:
     simulate = sub.add_parser("simulate", help="batch run, faster than real time, to CSV")
     simulate.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")
     simulate.add_argument("--duration", type=float, default=None, help="simulated seconds")
@@ -390,12 +394,14 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--controller-wait", type=float, default=60.0, metavar="S", help="wait up to S seconds for the controller to subscribe (default 60)")
     simulate.set_defaults(func=cmd_simulate)
 
+def _add_analyze(sub: Any) -> None:
     analyze = sub.add_parser("analyze", help="linearization, open- and closed-loop poles")
     analyze.add_argument("--rig", choices=sorted(RIGS), default=DEFAULT_RIG)
     analyze.add_argument("--set", action="append", metavar="NAME=VALUE", help="setting, e.g. mode=indirect")
     analyze.add_argument("--json", action="store_true", help="machine-readable output")
     analyze.set_defaults(func=cmd_analyze)
 
+def _add_sweep(sub: Any) -> None:
     sweep = sub.add_parser("sweep", help="a grid (or list, or random samples) of batch runs, one row of metrics each, on every core or a Dask cluster")
     sweep.add_argument("--spec", help="JSON sweep spec (twin/sweep.py documents it); the flags below add to it")
     sweep.add_argument("--rig", choices=sorted(RIGS), default=None, help=f"rig (default {DEFAULT_RIG})")
@@ -413,20 +419,21 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     sweep.set_defaults(func=cmd_sweep)
 
+def _add_reproduce(sub: Any) -> None:
     reproduce = sub.add_parser("reproduce", help="the papers' tables and figures rebuilt by the twin, beside the papers' (a Markdown report)")
     reproduce.add_argument("--rig", action="append", choices=sorted(RIGS), help="only this rig (repeatable; default all)")
     reproduce.add_argument("--out", default="reproduce", help="report directory (default ./reproduce)")
     reproduce.add_argument("--quick", action="store_true", help="short runs, for CI")
     reproduce.set_defaults(func=cmd_reproduce)
 
-    mirror_flags(add_log_parser(sub))
-
+def _add_router(sub: Any) -> None:
     router = sub.add_parser("router", help="a zenoh router in this process, joining twins, loggers and dashboards across machines")
     router.add_argument("--listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
     router.add_argument("--config", metavar="FILE", help="zenoh JSON5 router config: user/password, access control, TLS (docker/zenoh/)")
     router.set_defaults(func=cmd_router)
     mirror_flags(router)
 
+def _add_ls(sub: Any) -> None:
     ls = sub.add_parser("ls", help="the twins on the zenoh network: rig, sim time, real-time factor, URLs")
     ls.add_argument("--connect", action="append", metavar="EP", help="a router or twin of the network (default tcp/127.0.0.1:7447; repeatable)")
     ls.add_argument("--zenoh-config", metavar="FILE", help="zenoh JSON5 client config (user/password, TLS)")
@@ -434,6 +441,20 @@ def build_parser() -> argparse.ArgumentParser:
     ls.add_argument("--json", action="store_true", help="machine-readable output")
     ls.set_defaults(func=cmd_ls)
     mirror_flags(ls)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    _add_serve(sub)
+    _add_dashboard(sub)
+    _add_simulate(sub)
+    _add_analyze(sub)
+    _add_sweep(sub)
+    _add_reproduce(sub)
+    mirror_flags(add_log_parser(sub))
+    _add_router(sub)
+    _add_ls(sub)
     return parser
 
 

@@ -6,16 +6,12 @@ shutdown."""
 
 from __future__ import annotations
 
-import ipaddress
 import logging
 import os
-import re
-import secrets
 import signal
 import socket
 import sys
 import threading
-from dataclasses import dataclass, field
 from typing import Any
 from urllib.parse import quote
 
@@ -24,11 +20,12 @@ from fastapi import FastAPI
 
 from server.live.api import create_app
 from server.live.external_io import ZenohIO
+from server.live.external_port import ExternalPort
 from server.live.runtime import Runtime
 from server.live.telemetry import ZenohTelemetry
+from server.settings import DEFAULT_ZENOH_LISTEN, ServiceSettings
 from server.tools.experiments import ExperimentManager
 from server.wire.discovery import api_base, discover
-from server.wire.keys import TWIN_ID
 from server.wire.messages import announcement
 from server.wire.session import config_mode, open_session, unreachable, zenoh_config, zenoh_message
 from server.wire.threads import exit_now
@@ -36,117 +33,15 @@ from twin.errors import ValidationError
 from twin.external import ExternalTiming
 
 log = logging.getLogger(__name__)
-TOKEN_ENV = "MAGLEV_TWIN_TOKEN"
-DEFAULT_ZENOH_LISTEN = "tcp/127.0.0.1:7447"
-
-
-@dataclass
-class ServiceSettings:
-    """Everything ``serve`` is configured with (one object, passed in; no globals)."""
-
-    rig: str = "balls"
-    host: str = "127.0.0.1"
-    api_port: int = 8000
-    viser_port: int = 8080
-    twin_id: str = "twin"
-    zenoh_listen: list[str] = field(default_factory=list)
-    zenoh_connect: list[str] = field(default_factory=list)
-    zenoh_config_file: str | None = None
-    zenoh_mode: str | None = None  # peer or client; None: client when it only connects, else the file's or peer
-    zenoh: bool = True
-    dashboard: bool = True
-    speed: float = 1.0
-    seed: int = 0
-    frame_s: float = 0.02
-    token: str | None = None
-    dashboard_host: str | None = None
-    dashboard_origins: list[str] = field(default_factory=list)
-    external_timing: str = "realtime"  # mode external: realtime (a deadline per tick) or lockstep
-    external_deadline: float = 0.8  # realtime: the reply's deadline, a fraction of the tick period
-    external_timeout_s: float | None = None  # no accepted reply for this long (simulated s): lost; None: the rig's
-    api_url: str | None = None  # announced on the network instead of http://<host>:<api-port>/api
-    dashboard_url: str | None = None  # likewise for the dashboard
-
-    @property
-    def effective_zenoh_mode(self) -> str | None:
-        """``--zenoh-mode``; else client when the twin joins routers without listening itself
-        (a star around routers: no peer-to-peer links, nothing to gossip); else the config
-        file's mode (None), else peer."""
-        if self.zenoh_mode:
-            return self.zenoh_mode
-        if self.zenoh_connect and not self.zenoh_listen:
-            return "client"
-        return None if self.zenoh_config_file else "peer"
-
-    def validate(self) -> None:
-        """Refuse, naming the flag, what would fail later or do harm: a port outside 1..65535, a
-        twin id that is not one zenoh key segment (``/`` would publish under another twin's
-        keys, ``*``/``**`` on a wildcard key every subscriber of ``maglev/**`` matches).
-
-        Raises:
-            ValidationError: the field is the command-line flag.
-        """
-        for flag, port in (("--api-port", self.api_port), ("--viser-port", self.viser_port)):
-            if not 1 <= port <= 65535:
-                raise ValidationError(flag, f"{port} is not a TCP port (1..65535)")
-        if not TWIN_ID.fullmatch(self.twin_id):
-            raise ValidationError("--twin-id", f"{self.twin_id!r} is not one key segment: use letters, digits, '_', '-' or '.' "
-                                               "(no '/', '*', '$', '?', '#'), at most 64 characters, starting with a letter or digit")
-        if self.zenoh_mode == "client" and self.zenoh_listen:
-            raise ValidationError("--zenoh-listen", "a zenoh client does not listen: give --zenoh-mode peer, or connect only")
-        if self.effective_zenoh_mode == "client" and not self.zenoh_connect and not self.zenoh_config_file:
-            raise ValidationError("--zenoh-connect", "a zenoh client needs a router to connect to (--zenoh-connect tcp/HOST:7447)")
-        if not 0.05 <= self.external_deadline <= 1.0:
-            raise ValidationError("--external-deadline", f"{self.external_deadline:g} is not a fraction of the tick period in 0.05..1")
-        if self.external_timeout_s is not None and not 0.001 <= self.external_timeout_s <= 60.0:
-            raise ValidationError("--external-timeout", f"{self.external_timeout_s:g} s is outside 0.001..60 s")
-        for flag, url in (("--api-url", self.api_url), ("--dashboard-url", self.dashboard_url)):
-            if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
-                raise ValidationError(flag, f"{url!r} is not an http(s) URL")
-
-    @property
-    def effective_dashboard_host(self) -> str:
-        """The dashboard follows ``host`` only on loopback, and is exposed elsewhere only when
-        asked for explicitly (``--dashboard-host``; it then needs the token, see ``web.guard``)."""
-        if self.dashboard_host:
-            return self.dashboard_host
-        return self.host if self.loopback_only else "127.0.0.1"
-
-    @property
-    def loopback_only(self) -> bool:
-        return is_loopback(self.host)
-
-    def resolved_token(self) -> str | None:
-        """The token write endpoints and the dashboard require: --token or the environment,
-        else none when everything is bound to loopback, else a fresh random one."""
-        hosts = [self.host, self.effective_dashboard_host] if self.dashboard else [self.host]
-        return resolve_token(self.token, hosts)
-
-
-def is_loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return host == "localhost"
-
-
-def resolve_token(given: str | None, hosts: list[str]) -> str | None:
-    """``given``, else ``$MAGLEV_TWIN_TOKEN``, else none if every host is loopback, else a
-    fresh random token (the rule for ``serve`` and ``dashboard``)."""
-    given = given or os.environ.get(TOKEN_ENV) or None
-    return given if given or all(is_loopback(h) for h in hosts) else secrets.token_urlsafe(18)
-
-
 class Service:
     """The long-lived parts of ``serve``."""
 
     def __init__(self, settings: ServiceSettings) -> None:
         self.settings = settings
         self.token = settings.resolved_token()
-        self.runtime = Runtime(settings.rig, twin_id=settings.twin_id, seed=settings.seed, frame_s=settings.frame_s, speed=settings.speed)
-        self.runtime.external_timing = ExternalTiming(timeout_s=settings.external_timeout_s)
-        self.runtime.external_deadline_fraction = settings.external_deadline
-        self.runtime._sim.external_timing = self.runtime.external_timing
+        external = ExternalPort(ExternalTiming(timeout_s=settings.external_timeout_s), settings.external_deadline)
+        self.runtime = Runtime(settings.rig, twin_id=settings.twin_id, seed=settings.seed, frame_s=settings.frame_s, speed=settings.speed,
+                               external=external)
         self.experiments = ExperimentManager()
         self.telemetry: ZenohTelemetry | None = None
         self.dashboard: Any = None
@@ -250,8 +145,8 @@ class Service:
     def _publish_on(self, session: Any) -> None:
         """Telemetry, the announcement and mode external's io keys on an open session."""
         s = self.settings
-        self.runtime.external_io = ZenohIO(session, s.twin_id, self.runtime.external_spec, timing=s.external_timing,
-                                           lost_after_s=max(s.external_timeout_s or 0.0, 0.5))
+        self.runtime.external.attach(ZenohIO(session, s.twin_id, self.runtime.external_spec, timing=s.external_timing,
+                                             lost_after_s=max(s.external_timeout_s or 0.0, 0.5)))
         self.telemetry = ZenohTelemetry(self.runtime, session, describe=self.announcement)
 
     def _connect_later(self, config: Any) -> None:
@@ -274,9 +169,7 @@ class Service:
         if self.dashboard is not None:
             self.dashboard.close()
             self.dashboard = None
-        if self.runtime.external_io is not None:
-            self.runtime.external_io.close()
-            self.runtime.external_io = None
+        self.runtime.external.detach()
         if self.telemetry is not None:
             self.telemetry.close()
             self.telemetry = None

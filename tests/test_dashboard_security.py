@@ -179,7 +179,7 @@ def test_own_origin_means_same_host_and_port_as_the_request_on_a_name_nobody_els
 
 
 def test_a_dashboard_bound_off_loopback_gets_a_token():
-    from server.service import ServiceSettings, resolve_token
+    from server.settings import ServiceSettings, resolve_token
 
     assert ServiceSettings(host="127.0.0.1").resolved_token() is None
     assert len(ServiceSettings(host="127.0.0.1", dashboard_host="0.0.0.0").resolved_token()) > 16

@@ -29,7 +29,7 @@ import zenoh
 
 from server.cli import build_parser
 from server.envflags import ENV_PREFIX, apply_environment, environment_of
-from server.service import ServiceSettings
+from server.settings import ServiceSettings
 from tests.service import ServiceProcess, free_port, interrupt
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -261,7 +261,7 @@ def test_a_token_guards_write_endpoints():
 
 
 def test_non_loopback_host_requires_a_token():
-    from server.service import ServiceSettings
+    from server.settings import ServiceSettings
 
     assert ServiceSettings(host="127.0.0.1").resolved_token() is None
     # Loopback is 127.0.0.0/8, ::1 and localhost, as the README says: reachable from this machine only.

@@ -17,20 +17,23 @@ and commands keep answering, and a reset recovers (resuming the twin if the faul
 
 from __future__ import annotations
 
-import copy
 import logging
 import math
 import secrets
 import threading
 import time
-from collections import deque
 from dataclasses import replace
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
 from server.live.external_io import spec_of
-from server.wire.messages import Batch, batch_rows, split_batch
+from server.live.external_port import ExternalPort
+from server.live.faults import FailureLatch, is_internal, warm_up
+from server.live.locks import YieldableLock
+from server.live.pacing import LoopHealth, Pacer
+from server.live.publishing import Listener, OrderedPublisher
+from server.wire.messages import Batch, batch_rows
 from server.wire.ring import SampleRing
 from server.wire.threads import name_os_thread
 from twin import (
@@ -46,7 +49,7 @@ from twin import (
 )
 from twin.catalog import SettingSpec
 from twin.commands import check_value
-from twin.external import EXTERNAL_MODE, LOST, REALTIME, ExternalTiming
+from twin.external import EXTERNAL_MODE, LOST, REALTIME
 
 log = logging.getLogger(__name__)
 
@@ -56,22 +59,11 @@ STEP_TICKS = SettingSpec("ticks", "1", 1, 100_000, 1, "ticks to advance while pa
 STEP_CHUNK_TICKS = 1000
 """A step runs in chunks of at most this many ticks (and ``step_chunk_s`` of CPU), releasing the
 runtime lock between them: a 100000-tick step of a heavy rig must not block REST for seconds."""
-COST_EWMA = 0.2
-"""Weight of the newest measurement in the cost-per-tick estimate behind the frame budget."""
 
 
 def speed_spec(info: RigInfo) -> SettingSpec:
     """The speed range of a rig: 0.1 up to its ``max_speed`` (100 where it declares none)."""
     return replace(SPEED, maximum=float(getattr(info, "max_speed", SPEED.maximum)))
-
-
-class Listener(Protocol):
-    """Receives every batch and every event, in seq order, on the thread that computed them:
-    must return quickly and must not call back into the runtime."""
-
-    def on_samples(self, batch: Batch) -> None: ...
-
-    def on_event(self, event: dict[str, Any]) -> None: ...
 
 
 def _pending_params(settings: Any) -> dict[str, float]:
@@ -93,6 +85,8 @@ class Runtime:
         frame_budget_s: most computing time of one frame, s (default half a frame): the rest
             of the frame is for REST, the listeners and the dashboard.
         step_chunk_s: most computing time a step holds the lock for, s.
+        external: mode external's port to a controller (its transport attached later, once
+            zenoh is up); default: a port with the default timeout and no transport.
 
     Raises:
         ValidationError: unknown rig, speed out of the rig's range.
@@ -110,6 +104,7 @@ class Runtime:
         max_catch_up_s: float = 1.0,
         frame_budget_s: float | None = None,
         step_chunk_s: float = 0.05,
+        external: ExternalPort | None = None,
     ) -> None:
         self.twin_id = twin_id
         self.seed = seed
@@ -119,63 +114,37 @@ class Runtime:
         self.frame_budget_s = 0.5 * frame_s if frame_budget_s is None else frame_budget_s
         self.step_chunk_s = step_chunk_s
         self.run_id = secrets.token_hex(4)
-        # Mode external (twin.external): the transport to the controller (server.live.external_io's
-        # ZenohIO, set by the service once zenoh is up) and the twin-side timeout.
-        self.external_io: Any = None
-        self.external_timing = ExternalTiming()
-        self.external_deadline_fraction = 0.8  # of the tick period, real time
-        self._lock = threading.RLock()
-        # Batches computed in order (loop thread, step from a REST thread) reach the listeners
-        # in that order: each takes a ticket under _lock and publishes when its turn comes,
-        # waiting outside _lock so that commands and reads never wait for a listener.
-        self._turn = threading.Condition()
-        self._next_ticket = 0
-        self._serving = 0
+        self.external = external or ExternalPort()
+        self._lock = YieldableLock()
+        self.publisher = OrderedPublisher()
+        self.pacer = Pacer(1.0, 1.0)
+        self.health = LoopHealth()
         self._step_lock = threading.Lock()  # one step at a time: its chunks stay consecutive
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self._listeners: list[Listener] = []
         self._running = True
         self._seq = 0  # runtime-wide sample counter
         self._pending_events: list[dict[str, Any]] = []
-        # A rig failure latches here until a reset: the text, and whether it paused the twin
-        # (then the reset resumes it; a pause the user asked for stays).
-        self._failure = ""
-        self._failure_paused = False
+        self.failure = FailureLatch()
         self._warm = False
         self.warm_up_s = 0.0
         self._install(Simulator(make_rig(rig), seed=seed))
-        self._speed = check_value("speed", speed, speed_spec(self._sim.info))
-        # metrics
-        self._frames: deque[tuple[float, float]] = deque(maxlen=200)  # (wall perf time, sim time total)
-        self._sim_total_s = 0.0
-        self._lags: deque[float] = deque(maxlen=5000)
-        self._cpu: deque[float] = deque(maxlen=500)
-        self.overruns = 0
-        self.slips = 0
-        self.frames = 0
+        self.pacer.speed = check_value("speed", speed, speed_spec(self._sim.info))
 
     # ------------------------------------------------------------------------------ lifecycle
     def _install(self, sim: Simulator) -> None:
-        sim.external_timing = self.external_timing
+        sim.external_timing = self.external.timing
         self._sim = sim
         self._ring = SampleRing(max(1, int(self.buffer_s * sim.info.tick_rate_hz)), sim.info.channel_names)
         self._view = (self._ring, sim.info.tick_rate_hz)  # one attribute: read without the lock
-        self._cost_per_tick: float | None = None  # CPU s per tick, EWMA; a new rig is measured afresh
+        self.health.forget_cost()
+        self.pacer.tick_rate_hz = sim.info.tick_rate_hz
         self._anchor(time.perf_counter())
 
     def _anchor(self, now: float) -> None:
-        self._anchor_wall = now
-        self._anchor_tick = self._sim.tick
-
-    def _position(self, now: float) -> float:
-        """Where simulated time should be at wall time ``now`` (perf_counter), in ticks."""
-        return self._anchor_tick + (now - self._anchor_wall) * self._speed * self._sim.info.tick_rate_hz
-
-    def _due(self, tick: float) -> float:
-        """Wall time (perf_counter) at which ``tick`` falls due."""
-        return self._anchor_wall + (tick - self._anchor_tick) / (self._sim.info.tick_rate_hz * self._speed)
+        """The current tick is due at ``now``."""
+        self.pacer.anchor(now, self._sim.tick)
 
     def start(self) -> None:
         """Compile the rig's kernels, then start the real-time loop on its own thread.
@@ -187,7 +156,7 @@ class Runtime:
             return
         started = time.perf_counter()
         try:
-            _warm_up(self._sim)
+            warm_up(self._sim)
         except Exception as error:
             with self._lock:
                 self._pending_events.extend(self._fail(error, "warm-up"))
@@ -216,13 +185,10 @@ class Runtime:
         return self._warm and self.alive
 
     def add_listener(self, listener: Listener) -> None:
-        with self._lock:
-            self._listeners.append(listener)
+        self.publisher.add(listener)
 
     def remove_listener(self, listener: Listener) -> None:
-        with self._lock:
-            if listener in self._listeners:
-                self._listeners.remove(listener)
+        self.publisher.remove(listener)
 
     # ------------------------------------------------------------------------------- commands
     def submit(self, command: Command) -> dict[str, Any]:
@@ -257,11 +223,7 @@ class Runtime:
 
     def _recover(self) -> None:
         """Under the lock, a reset queued: the simulator clears its failure when it applies it."""
-        if not self._failure:
-            return
-        self._failure = ""
-        if self._failure_paused:
-            self._failure_paused = False
+        if self.failure.clear():
             self._running = True
             self._anchor(time.perf_counter())
             self._queue_event("run", {"running": True, "reason": "reset after a fault"})
@@ -281,28 +243,26 @@ class Runtime:
             raise ValidationError("running", f"must be true or false, got {running!r}")
         with self._lock:
             new_speed = check_value("speed", speed, speed_spec(self._sim.info)) if speed is not None else None
-            if running is True and self._failure:
-                raise ConflictError("running", f"the rig failed ({self._failure}); reset first (POST /api/twin/reset)")
+            if running is True and self.failure:
+                raise ConflictError("running", f"the rig failed ({self.failure.text}); reset first (POST /api/twin/reset)")
             if running is False:
-                self._failure_paused = False  # the user owns this pause now: a reset keeps it
+                self.failure.paused = False  # the user owns this pause now: a reset keeps it
             now = time.perf_counter()
             changes: dict[str, Any] = {}
-            if new_speed is not None and new_speed != self._speed:
+            if new_speed is not None and new_speed != self.pacer.speed:
                 changes["speed"] = new_speed
             if running is not None and running != self._running:
                 changes["running"] = running
             if changes:  # a request that changes nothing must not disturb the pacing
                 if self._running:
-                    # Rebase at the current (fractional) position: ticks already due stay due.
-                    self._anchor_tick = self._position(now)
-                    self._anchor_wall = now
-                self._speed = changes.get("speed", self._speed)
+                    self.pacer.rebase(now)
+                self.pacer.speed = changes.get("speed", self.pacer.speed)
                 if changes.get("running") is True:
                     self._anchor(now)
                 self._running = changes.get("running", self._running)
                 self._queue_event("run", changes)
         self._wake.set()
-        return {"running": self._running, "speed": self._speed}
+        return {"running": self._running, "speed": self.pacer.speed}
 
     def step(self, ticks: int = 1) -> dict[str, Any]:
         """Advance ``ticks`` ticks now; only while paused.
@@ -326,13 +286,13 @@ class Runtime:
         with self._step_lock:
             while done < ticks:
                 with self._lock:
-                    if self._running or self._failure:
+                    if self._running or self.failure:
                         if done:
                             break  # resumed or failed meanwhile: what was stepped stands
                         if self._running:
                             raise ConflictError("running", "the twin is running; pause it (PUT /api/twin/run) before stepping")
-                        raise ConflictError("fault", f"the rig failed ({self._failure}); reset first (POST /api/twin/reset)")
-                    n = min(ticks - done, self._chunk_ticks(self.step_chunk_s, STEP_CHUNK_TICKS))
+                        raise ConflictError("fault", f"the rig failed ({self.failure.text}); reset first (POST /api/twin/reset)")
+                    n = min(ticks - done, self.health.chunk_ticks(self.step_chunk_s, STEP_CHUNK_TICKS))
                     rows = batch_rows(len(self._sim.info.channel_names))
                     n -= n % rows if n > rows else 0  # whole pieces: no ragged message per chunk
                     try:
@@ -341,12 +301,12 @@ class Runtime:
                         batch, events = None, self._fail(error, "step")
                     done += len(batch.block) if batch is not None else 0
                     self._anchor(time.perf_counter())
-                    ticket = self._take_ticket()
-                self._publish(ticket, batch, events)
+                    ticket = self.publisher.take_ticket()
+                self.publisher.publish(ticket, batch, events)
                 if batch is None:
                     break
         with self._lock:
-            return {"tick": self._sim.tick, "t": self._sim.t_s, "ticks": done, "fault": self._failure}
+            return {"tick": self._sim.tick, "t": self._sim.t_s, "ticks": done, "fault": self.failure.text}
 
     def switch_rig(self, name: str) -> dict[str, Any]:
         """Replace the live twin by a new one of rig ``name``, from its initial state.
@@ -361,7 +321,7 @@ class Runtime:
         """
         sim = Simulator(make_rig(name), seed=self.seed)
         try:
-            _warm_up(sim)
+            warm_up(sim)
         except Exception as error:
             log.exception("rig %r failed to warm up", name)
             raise ConflictError("rig", f"rig {name!r} failed to warm up: {type(error).__name__}: {error}") from error
@@ -369,19 +329,16 @@ class Runtime:
             old = self._sim.info.name
             self._install(sim)
             self._queue_event("rig", {"from": old, "to": name})
-            if self._failure:
-                self._failure = ""
-                if self._failure_paused:
-                    self._failure_paused = False
-                    self._running = True
-                    self._queue_event("run", {"running": True, "reason": "rig switched after a fault"})
+            if self.failure.clear():
+                self._running = True
+                self._queue_event("run", {"running": True, "reason": "rig switched after a fault"})
             limit = speed_spec(sim.info).maximum
-            if self._speed > limit:
-                self._queue_event("run", {"speed": limit, "reason": f"rig {name!r} runs at most {limit:g}x (was {self._speed:g}x)"})
-                self._speed = limit
+            if self.pacer.speed > limit:
+                self._queue_event("run", {"speed": limit, "reason": f"rig {name!r} runs at most {limit:g}x (was {self.pacer.speed:g}x)"})
+                self.pacer.speed = limit
             self._anchor(time.perf_counter())
         self._wake.set()
-        return {"rig": name, "speed": self._speed}
+        return {"rig": name, "speed": self.pacer.speed}
 
     def _queue_event(self, kind: str, data: dict[str, Any]) -> None:
         self._pending_events.append(self._event_dict(kind, self._sim.tick, self._sim.t_s, data))
@@ -403,24 +360,12 @@ class Runtime:
 
     @property
     def speed(self) -> float:
-        return self._speed
+        return self.pacer.speed
 
     @property
     def fault(self) -> str:
         """The rig's failure or its latched fault, as text; '' when none."""
-        return self._fault_text()
-
-    def simulator_settings(self) -> dict[str, Any]:
-        with self._lock:
-            return self._sim.settings.as_dict()
-
-    def _flags(self) -> dict[str, Any]:
-        """Under the lock: fault text and the named faults and alarms."""
-        sim = self._sim
-        faults = list(getattr(sim, "faults", []))
-        if self._failure and "internal" not in faults:
-            faults.append("internal")
-        return {"fault": self._fault_text(), "faults": faults, "alarms": list(getattr(sim, "alarms", []))}
+        return self.failure.fault_text(self._sim)
 
     def latest(self) -> dict[str, Any]:
         """The latest sample with its context: ``{twin, rig, run, seq, t, channels, units,
@@ -434,7 +379,7 @@ class Runtime:
                 "twin": self.twin_id, "rig": sim.info.name, "run": self.run_id,
                 "seq": int(seq[0]) if len(seq) else -1, "t": float(t[0]) if len(seq) else 0.0,
                 "channels": channels, "units": sim.info.units,
-                "settings": sim.settings.as_dict(), "pending_params": _pending_params(sim.pending_settings), **self._flags(),
+                "settings": sim.settings.as_dict(), "pending_params": _pending_params(sim.pending_settings), **self.failure.flags(sim),
             }
 
     def recent(self, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
@@ -451,23 +396,13 @@ class Runtime:
         """Sim time, run state, faults and the loop's health (real-time factor, lag, overruns,
         CPU, the frame budget and the cost per tick it is planned with)."""
         with self._lock:
-            frames = list(self._frames)
-            lag_p50, lag_p99 = np.percentile(np.array(self._lags) if self._lags else np.zeros(1), [50, 99])
-            cpu = np.array(self._cpu) if self._cpu else np.zeros(1)
-            rtf = 0.0
-            if len(frames) >= 2 and frames[-1][0] > frames[0][0]:
-                rtf = (frames[-1][1] - frames[0][1]) / (frames[-1][0] - frames[0][0])
             sim = self._sim
             return {
                 "twin_id": self.twin_id, "run": self.run_id, "rig": sim.info.name, "rig_version": sim.info.version,
-                "mode": sim.settings.mode,
-                "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
-                "speed": self._speed, "max_speed": speed_spec(sim.info).maximum, "realtime_factor": rtf, **self._flags(),
-                "frame_s": self.frame_s, "frames": self.frames, "overruns": self.overruns, "slips": self.slips,
-                "lag_p50_s": float(lag_p50), "lag_p99_s": float(lag_p99),
-                "cpu_per_frame_s": float(np.mean(cpu)), "frame_budget_s": self.frame_budget_s,
-                "cost_per_tick_s": self._cost_per_tick or 0.0, "alive": self.alive, "ready": self.ready,
-                "external": self.external_status(),
+                "mode": sim.settings.mode, "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
+                "speed": self.pacer.speed, "max_speed": speed_spec(sim.info).maximum, **self.failure.flags(sim),
+                "frame_s": self.frame_s, "frame_budget_s": self.frame_budget_s, **self.health.report(),
+                "alive": self.alive, "ready": self.ready, "external": self.external_status(),
             }
 
     # ----------------------------------------------------------------------------------- loop
@@ -484,18 +419,17 @@ class Runtime:
         if self._sim is not sim:  # switched to another rig while an external controller was awaited
             return None, []
         ran = len(block)  # fewer than n: the rig failed part-way, the simulator kept the rows before
-        cost = (time.thread_time() - cpu0) / ran
-        self._cost_per_tick = cost if self._cost_per_tick is None else self._cost_per_tick + COST_EWMA * (cost - self._cost_per_tick)
+        self.health.add_cost((time.thread_time() - cpu0) / ran)
         seq0 = self._seq
         self._ring.append(seq0, block)
         self._seq += ran
         events, recorded = self._drain_events()
         if ran < n:
-            text = next((e.data.get("fault", "") for e in recorded if _internal(e)), "") or sim.fault
+            text = next((e.data.get("fault", "") for e in recorded if is_internal(e)), "") or sim.fault
             log.error("twin %s: %s; paused until a reset", self.twin_id, text)
             self._latch(text, events, recorded)
-        wall_t0 = time.time() - (now - self._due(first_tick)) if self._running else time.time()
-        speed = self._speed if self._running else 0.0
+        wall_t0 = time.time() - (now - self.pacer.due(first_tick)) if self._running else time.time()
+        speed = self.pacer.speed if self._running else 0.0
         return Batch(self.twin_id, sim.info.name, self.run_id, seq0, block, sim.info.units, wall_t0, speed, sim.info.version), events
 
     def _exchange(self, tick: int, t: float, sensors: np.ndarray) -> Any:
@@ -505,19 +439,16 @@ class Runtime:
         frame's ticks, each paced to the wall clock) and the reply has its deadline. The lock is
         released while waiting: reads and commands go on (a command applies at the next tick).
         """
-        io, sim = self.external_io, self._sim
+        io, sim = self.external.io, self._sim
         if io is None:
             return None
-        io.deadline_s = self.external_deadline_fraction * sim.info.dt_s / self._speed
-        saved = self._lock._release_save()  # every level this thread holds
-        try:
+        io.deadline_s = self.external.deadline_s(sim.info.dt_s, self.pacer.speed)
+        with self._lock.released():  # every level this thread holds
             if self._running and io.timing == REALTIME:
-                wait = self._due(tick) - time.perf_counter()
+                wait = self.pacer.due(tick) - time.perf_counter()
                 if wait > 0.0:
                     time.sleep(wait)
             return io.exchange(tick, t, sensors) if self._sim is sim else LOST
-        finally:
-            self._lock._acquire_restore(saved)
 
     def external_status(self) -> dict[str, Any] | None:
         """Who controls the twin in mode external, the replies counted and the round trip; None
@@ -527,9 +458,7 @@ class Runtime:
             if loop is None and self._sim.settings.mode != EXTERNAL_MODE:
                 return None
             stats = loop.stats() if loop is not None else {}
-        io = self.external_io
-        return {"controller": io.controller if io is not None else "", "timing": io.timing if io is not None else "none",
-                **stats, **(io.latency() if io is not None else {}), "stale": io.stale if io is not None else 0}
+        return self.external.status(stats)
 
     def external_spec(self) -> dict[str, Any]:
         """The ``io/spec`` answer for the rig running now."""
@@ -561,51 +490,14 @@ class Runtime:
         """Under the lock: hold the failure until a reset, pause, and add to ``events`` a
         ``fault`` event (unless the simulator recorded one) and the pause."""
         sim = self._sim
-        self._failure = text
-        if not any(_internal(e) for e in recorded):
+        self.failure.text = text
+        if not any(is_internal(e) for e in recorded):
             events.append(self._event_dict("fault", sim.tick, sim.t_s, {"fault": text, "raised": ["internal"], "flags": ["internal"]}))
         if self._running:
             self._running = False
-            self._failure_paused = True
+            self.failure.paused = True
             events.append(self._event_dict("run", sim.tick, sim.t_s, {"running": False, "reason": "fault"}))
         return events
-
-    def _fault_text(self) -> str:
-        text = self._sim.fault  # holds the simulator's failure text once it latched one
-        if self._failure and self._failure not in text:  # a failure outside the simulator
-            text = "; ".join(filter(None, (text, self._failure)))
-        return text
-
-    def _chunk_ticks(self, budget_s: float, most: int) -> int:
-        """Ticks that fit in ``budget_s`` of CPU at the estimated cost per tick, at most ``most``."""
-        cost = self._cost_per_tick
-        return most if not cost else max(1, min(most, int(budget_s / cost)))
-
-    def _take_ticket(self) -> int:
-        """Call under ``_lock``: the publishing turn of what was just computed."""
-        ticket = self._next_ticket
-        self._next_ticket += 1
-        return ticket
-
-    def _publish(self, ticket: int, batch: Batch | None, events: list[dict[str, Any]]) -> None:
-        """Hand a batch and events to the listeners, in ticket (= seq) order."""
-        with self._turn:
-            self._turn.wait_for(lambda: self._serving == ticket)
-        try:
-            listeners = list(self._listeners)
-            parts = split_batch(batch, batch_rows(len(batch.block.channels))) if batch is not None else []
-            for listener in listeners:
-                try:
-                    for event in events:
-                        listener.on_event(event)
-                    for part in parts:
-                        listener.on_samples(part)
-                except Exception:  # a broken listener must never stop the twin
-                    log.exception("listener %r failed", listener)
-        finally:
-            with self._turn:
-                self._serving += 1
-                self._turn.notify_all()
 
     def _loop(self) -> None:
         name_os_thread()
@@ -629,11 +521,7 @@ class Runtime:
                     late = True
                     next_frame = now + self.frame_s
             if capped or late:  # a frame that could not run all its due ticks, or ran late
-                self.overruns += 1
-
-    def _paced_external(self) -> bool:
-        io = self.external_io
-        return io is not None and io.timing == REALTIME and self._sim.settings.mode == EXTERNAL_MODE
+                self.health.overruns += 1
 
     def _frame(self) -> bool:
         """One frame: run the due ticks within the budget and publish; True if the budget cut it."""
@@ -645,46 +533,29 @@ class Runtime:
             events: list[dict[str, Any]] = []
             rate = self._sim.info.tick_rate_hz
             if self._running:
-                ahead = self.frame_s if self._paced_external() else 0.0  # those ticks wait for their time in _exchange
-                target = math.floor(self._position(now + ahead) + 1e-9)
+                ahead = self.frame_s if self.external.paced(self._sim.settings.mode) else 0.0  # those ticks wait for their time in _exchange
+                target = math.floor(self.pacer.position(now + ahead) + 1e-9)
                 due = target - self._sim.tick
                 # Within the budget: a rig too heavy for the speed falls behind instead of
                 # taking the machine (first frame of a rig: one frame's worth, to measure it).
-                unmeasured = max(1, math.ceil(self.frame_s * self._speed * rate))
-                cap = self._chunk_ticks(self.frame_budget_s, due if self._cost_per_tick is not None else unmeasured)
+                unmeasured = max(1, math.ceil(self.frame_s * self.pacer.speed * rate))
+                cap = self.health.chunk_ticks(self.frame_budget_s, due if self.health.cost_per_tick is not None else unmeasured)
                 capped = due > cap
                 run = min(due, cap)
-                limit = max(1, int(self.max_catch_up_s * self._speed * rate))
+                limit = max(1, int(self.max_catch_up_s * self.pacer.speed * rate))
                 if due > limit:  # hopelessly behind: run what we can, re-anchor, report
-                    self.slips += 1
+                    self.health.slips += 1
                     run = min(limit, cap)
-                    self._anchor_wall = now
-                    self._anchor_tick = self._sim.tick + run
+                    self.pacer.anchor(now, self._sim.tick + run)
                 if run > 0:
                     batch, events = self._advance(run, now)
                     if batch is not None:
-                        self._sim_total_s += len(batch.block) / rate
-                        self._lags.append(max(0.0, time.perf_counter() - self._due(self._sim.tick - 1)))
+                        self.health.sim_total_s += len(batch.block) / rate
+                        self.health.lags.append(max(0.0, time.perf_counter() - self.pacer.due(self._sim.tick - 1)))
             if self._pending_events and batch is None:
                 events, self._pending_events = events + self._pending_events, []
-            self.frames += 1
-            self._frames.append((now, self._sim_total_s))
-            ticket = self._take_ticket()
-        self._publish(ticket, batch, events)
-        work = time.thread_time() - cpu0
-        self._cpu.append(work)
+            self.health.frame(now)
+            ticket = self.publisher.take_ticket()
+        self.publisher.publish(ticket, batch, events)
+        self.health.cpu.append(time.thread_time() - cpu0)
         return capped
-
-
-def _internal(event: Event) -> bool:
-    """A simulator event that records the rig raising (fault flag ``internal``)."""
-    return event.kind == "fault" and "internal" in (*event.data.get("raised", ()), *event.data.get("flags", ()))
-
-
-def _warm_up(sim: Simulator) -> None:
-    """Compile or load the rig's kernels without touching ``sim``'s state or random stream."""
-    warm_up = getattr(sim, "warm_up", None)
-    if warm_up is not None:
-        warm_up()
-    else:  # until every simulator has warm_up: a throwaway copy runs the same kernels
-        copy.deepcopy(sim).run(1)
