@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from server.envflags import apply_environment, mirror_flags
-from server.tools.logger import add_log_parser
+from server.tools.logger import RecorderSettings, add_log_parser, run_log
 from twin.errors import TwinError, ValidationError
 from twin.rigs import DEFAULT_RIG, RIGS
 
@@ -419,7 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--quick", action="store_true", help="short runs, for CI")
     reproduce.set_defaults(func=cmd_reproduce)
 
-    mirror_flags(add_log_parser(sub))
+    log = add_log_parser(sub)
+    log.set_defaults(func=lambda args: run_log(RecorderSettings.from_args(args)))  # after apply_environment
+    mirror_flags(log)
 
     router = sub.add_parser("router", help="a zenoh router in this process, joining twins, loggers and dashboards across machines")
     router.add_argument("--listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
