@@ -33,10 +33,14 @@ RECORD_S = 10.0
 
 
 def read_csv(path: Path) -> tuple[str, np.ndarray]:
-    with open(path) as handle:
-        header = handle.readline().rstrip("\n")
-        rows = np.loadtxt(handle, delimiter=",", ndmin=2)
-    return header, rows
+    """(header, rows) of a logger's CSV, past its ``#`` comment line (rig, model version)."""
+    header, rows = csv_text(path).split("\n", 1)
+    return header, np.loadtxt(rows.splitlines(), delimiter=",", ndmin=2)
+
+
+def csv_text(path: Path) -> str:
+    """A logger's CSV without its ``#`` lines."""
+    return "".join(line for line in path.read_text().splitlines(keepends=True) if not line.startswith("#"))
 
 
 def read_mcap(path: Path) -> tuple[Any, list[tuple[str, dict[str, Any], Any, Any]]]:
@@ -571,7 +575,7 @@ def test_csv_stream_names(tmp_path: Path) -> None:
         logger.on_state(f)
     sink.close()
     assert [p.name for p in sink.files] == ["run.csv", "run.b_c.csv", "run.a.2.csv", "run.a.3.csv"]
-    assert (tmp_path / "run.b_c.csv").read_text() == "seq,t [s],x [m]\n0,0,1.5\n1,0.001,nan\n2,0,1.5\n3,0.001,nan\n"
+    assert csv_text(tmp_path / "run.b_c.csv") == "seq,t [s],x [m]\n0,0,1.5\n1,0.001,nan\n2,0,1.5\n3,0.001,nan\n"
     assert not any(line.startswith("gap:") for line in said)
 
 

@@ -6,6 +6,11 @@ are written per stream (one twin run with one rig and column set), gaps in ``seq
 at once and in the summary, and a killed logger's recording can be continued (``--resume``).
 CSV files are flushed every frame, an MCAP every 0.1 s.
 
+Both formats name the rig's model version (``Frame.version``, "" from an older twin): a CSV
+file's first line is ``# rig balls, model 1`` (``server.wire.records.csv_comment``) before its
+header, an MCAP state channel has ``rig`` and ``rig_version`` in its metadata; a new version
+mid-run starts a new stream (a new CSV file, a new MCAP channel).
+
 The modules, one concern each:
 
 - ``command``: ``RecorderSettings`` (every option of ``log``), its flags, ``record(settings)``;

@@ -1,7 +1,11 @@
 """The CSV sink: a file per stream, events as JSON lines, an index of the streams.
 
-Each file: the header ``seq,t [s],<channel> [<unit>],...`` as ``server.wire.records`` writes it,
-then a row per sample, floats ``%.17g`` (exact), ``nan`` where a value was null. Files are
+Each file: first the comment line ``csv_comment(rig, version)`` of ``server.wire.records``,
+``# rig balls, model 1`` (the rig and its model version, ``Frame.version``; ``# rig balls, model ``
+from a twin older than the version), then the header ``seq,t [s],<channel> [<unit>],...``
+(``csv_header``), then a row per sample, floats ``%.17g`` (exact), ``nan`` where a value was
+null. Read it with ``comment="#"`` (pandas, numpy). A new model version mid-run starts a new
+file, as a new rig or column set does (``recorder``). Files are
 flushed every frame (``FLUSH_S``), so a killed logger loses at most a frame besides what it never
 received. The names are in ``layout``.
 """
@@ -15,7 +19,7 @@ import orjson
 
 from server.tools.logger.layout import Stream, events_path, safe_name, streams_index
 from server.wire.messages import Frame
-from server.wire.records import csv_header, write_csv_rows
+from server.wire.records import csv_comment, csv_header, write_csv_rows
 
 if TYPE_CHECKING:
     from server.tools.logger.resume import Earlier
@@ -23,9 +27,14 @@ if TYPE_CHECKING:
 FLUSH_S = 0.02  # CSV files are flushed this often while samples arrive: every frame
 
 
+def file_head(stream: Stream) -> tuple[str, str]:
+    """The two lines a stream's file starts with: the comment (rig, model version), the header."""
+    return csv_comment(stream.rig, stream.version), csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set))
+
+
 class CsvSink:
     """One CSV file per stream (see the module docstring for the names), events as JSON lines,
-    and ``<stem>.streams.jsonl``: a line per stream (file, twin, run, rig, columns), written
+    and ``<stem>.streams.jsonl``: a line per stream (file, twin, run, rig, version, columns), written
     when it opens, so that ``--resume`` knows what each file holds.
 
     Args:
@@ -63,11 +72,12 @@ class CsvSink:
         path = self.path_for(stream.twin)
         if self._index is None:
             self._index = open(self._index_path, "ab")
-        entry = {"file": path.name, "twin": stream.twin, "run": stream.run, "rig": stream.rig, "columns": stream.column_set}
+        entry = {"file": path.name, "twin": stream.twin, "run": stream.run, "rig": stream.rig, "version": stream.version,
+                 "columns": stream.column_set}
         self._index.write(orjson.dumps(entry) + b"\n")
         self._index.flush()  # before any row: a file's rows never exist without its line here
         handle = open(path, "w", newline="")
-        handle.write(csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set)) + "\n")
+        handle.write("".join(line + "\n" for line in file_head(stream)))
         self.files.append(path)
         self._open.append(handle)
         stream.handle = handle
@@ -76,9 +86,14 @@ class CsvSink:
     def reopen_stream(self, stream: Stream) -> None:
         """Append to a stream of the recording resumed (its torn last row already cut)."""
         path = Path(stream.target)
+        with open(path, "rb") as existing:
+            first = existing.readline()
+        comment, header = file_head(stream)
         handle = open(path, "a", newline="")
-        if handle.tell() == 0:  # killed before even the header reached the file
-            handle.write(csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set)) + "\n")
+        if not first:  # killed before even the comment reached the file
+            handle.write(f"{comment}\n{header}\n")
+        elif first.startswith(b"#") and path.stat().st_size == len(first):  # killed between comment and header
+            handle.write(header + "\n")
         self.files.append(path)
         self._open.append(handle)
         stream.handle = handle

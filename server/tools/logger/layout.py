@@ -3,7 +3,7 @@
 CSV: the first stream writes ``--out``; later ones write ``--out`` with ``.<twin>`` (and
 ``.<n>`` from a twin's second stream on) before the extension (``run.csv``, ``run.b.csv``,
 ``run.a.2.csv``); events go to ``<stem>.events.jsonl`` and ``<stem>.streams.jsonl`` names each
-file's twin, run, rig and columns, a JSON line per stream. MCAP: ``run.mcap``, then one part
+file's twin, run, rig, model version and columns, a JSON line per stream. MCAP: ``run.mcap``, then one part
 per ``--resume``: ``run.1.mcap``, ``run.2.mcap``. The sinks write these names, resume reads them.
 """
 
@@ -19,7 +19,8 @@ import orjson
 
 @dataclass
 class Stream:
-    """A run of consecutive samples of one twin with one column set, and where it goes."""
+    """A run of consecutive samples of one twin with one rig, model version and column set, and
+    where it goes."""
 
     twin: str
     run: str
@@ -29,6 +30,7 @@ class Stream:
     first_seq: int
     last_seq: int = -1
     handle: Any = None  # the sink's own state (open file, channel id)
+    version: str = ""  # the rig's model version (``Frame.version``; "" from an older twin)
 
 
 def safe_name(name: str) -> str:
@@ -37,7 +39,7 @@ def safe_name(name: str) -> str:
 
 
 def streams_index(out: Path) -> Path:
-    """CSV: one JSON line per stream (file, twin, run, rig, columns) beside ``out``."""
+    """CSV: one JSON line per stream (file, twin, run, rig, version, columns) beside ``out``."""
     return out.with_name(out.stem + ".streams.jsonl")
 
 

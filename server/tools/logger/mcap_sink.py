@@ -1,7 +1,9 @@
 """The MCAP sink: one file (one more per ``--resume``) that Foxglove and PlotJuggler open.
 
-A channel per (twin, rig, column set) on topic ``/maglev/<twin>/state`` with a jsonschema
-schema and channel metadata ``twin``, ``rig`` and ``units``; one JSON message per sample
+A channel per (twin, rig, model version, column set) on topic ``/maglev/<twin>/state`` with a
+jsonschema schema and the channel metadata ``twin``, ``rig``, ``rig_version`` (the rig's model
+version, ``Frame.version``: ``"1"``, or ``""`` from an older twin) and ``units`` (a JSON object,
+channel -> unit); a change of version mid-run opens a new channel. One JSON message per sample
 ``{"seq", "t", "run", <channel>: value}`` (null where NaN). ``log_time`` is the receive time,
 ``publish_time`` the sample's due wall time (``wall_t0`` plus its sim-time offset in the frame).
 Events on ``/maglev/<twin>/events``. Flushed every ``MCAP_FLUSH_S`` by closing its chunk; the
@@ -27,7 +29,7 @@ MCAP_CHUNK_BYTES = 256 * 1024  # upper bound of a chunk between flushes
 
 
 class McapSink:
-    """One MCAP file: a JSON channel per (twin, rig, column set), events per twin. ``out`` is
+    """One MCAP file: a JSON channel per (twin, rig, model version, column set), events per twin. ``out`` is
     ``--out`` or, on resume, the next part beside it (``run.1.mcap``)."""
 
     def __init__(self, out: Path) -> None:
@@ -38,13 +40,13 @@ class McapSink:
         self._file = open(out, "wb")
         self._writer = Writer(self._file, chunk_size=MCAP_CHUNK_BYTES)
         self._writer.start(profile="", library="maglev-twin log")
-        self._channels: dict[tuple[str, str, tuple[tuple[str, str], ...]], int] = {}
+        self._channels: dict[tuple[str, str, str, tuple[tuple[str, str], ...]], int] = {}
         self._event_channels: dict[str, int] = {}
         self._event_schema: int | None = None
         self._sequence: dict[int, int] = {}
 
     def _state_channel(self, stream: Stream) -> int:
-        key = (stream.twin, stream.rig, stream.column_set)
+        key = (stream.twin, stream.rig, stream.version, stream.column_set)
         if key not in self._channels:
             properties: dict[str, Any] = {
                 "seq": {"type": "integer", "description": "sample number of the twin run"},
@@ -61,7 +63,7 @@ class McapSink:
                 name=f"maglev.{stream.rig or 'unknown'}.state.{len(self._channels) + 1}", encoding="jsonschema",
                 data=json.dumps(schema).encode(),
             )
-            metadata = {"twin": stream.twin, "rig": stream.rig, "units": json.dumps(dict(stream.column_set))}
+            metadata = {"twin": stream.twin, "rig": stream.rig, "rig_version": stream.version, "units": json.dumps(dict(stream.column_set))}
             self._channels[key] = self._writer.register_channel(
                 topic=f"/maglev/{stream.twin}/state", message_encoding="json", schema_id=schema_id, metadata=metadata,
             )

@@ -1,9 +1,10 @@
 """The recorder: turns decoded messages into sink writes, notices on stderr and a summary.
 
-Samples are written per stream: one twin run with one rig and column set. A new stream starts
-for another twin, for a restart of the twin (a new ``run`` id, where ``seq`` starts again) and
-for a new rig or column set (a rig switch); a reset to the same rig keeps the stream, ``seq``
-going on while ``t`` (the twin's sim time) restarts. Gaps are told at once (``gap: twin T
+Samples are written per stream: one twin run with one rig, model version and column set. A new
+stream starts for another twin, for a restart of the twin (a new ``run`` id, where ``seq``
+starts again), for a new rig or column set (a rig switch) and for a new model version
+(``Frame.version``) of the rig; a reset to the same rig keeps the stream, ``seq`` going on
+while ``t`` (the twin's sim time) restarts. Gaps are told at once (``gap: twin T
 missing seq A-B (n samples)``) and again in the summary.
 """
 
@@ -97,7 +98,7 @@ class Logger:
     def _stream_for(self, frame: Frame) -> Stream:
         key = (frame.twin, frame.run)
         stream = self.current.get(key)
-        if stream is not None and stream.column_set == frame.column_set and stream.rig == frame.rig:
+        if stream is not None and (stream.column_set, stream.rig, stream.version) == (frame.column_set, frame.rig, frame.version):
             if stream.handle is None and isinstance(self.sink, CsvSink):  # of the recording resumed
                 self.sink.reopen_stream(stream)
                 self.streams.append(stream)
@@ -105,7 +106,7 @@ class Logger:
             return stream
         if stream is not None:
             self.sink.close_stream(stream)
-        stream = Stream(frame.twin, frame.run, frame.rig, frame.column_set, target="", first_seq=frame.seq)
+        stream = Stream(frame.twin, frame.run, frame.rig, frame.column_set, target="", first_seq=frame.seq, version=frame.version)
         self.sink.open_stream(stream)
         self.streams.append(stream)
         self.current[key] = stream

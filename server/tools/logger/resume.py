@@ -3,9 +3,11 @@
 ``scan_csv`` and ``scan_mcap`` read where each (twin, run) of the recording stopped, from its
 last complete row or message. CSV files are cut after their last complete line (a killed logger
 may leave half a row) and later appended to, their (twin, run) taken from
-``<stem>.streams.jsonl`` (a line per stream, written when the stream opens). An MCAP is read
-with the streaming reader (no summary or footer needed, a torn last chunk is ignored) and left
-as it is; the new samples go to the next free ``<stem>.<k>.mcap``. The ``Earlier`` they return
+``<stem>.streams.jsonl`` (a line per stream, written when the stream opens); each file must
+start with the comment line (rig, model version) and the header its index line gives (a file
+without the comment, from a logger older than it, is resumed too). An MCAP is read with the
+streaming reader (no summary or footer needed, a torn last chunk is ignored) and left as it
+is; the new samples go to the next free ``<stem>.<k>.mcap``. The ``Earlier`` they return
 seeds the gap tracker: the samples between a run's last recorded seq and its first new one are
 a gap.
 """
@@ -19,8 +21,8 @@ from typing import Any
 
 import orjson
 
+from server.tools.logger.csv_sink import file_head
 from server.tools.logger.layout import Stream, events_path, read_index, streams_index
-from server.wire.records import csv_header
 
 
 class ResumeError(OSError):
@@ -100,7 +102,7 @@ def scan_csv(out: Path) -> Earlier:
     for entry in read_index(index):
         try:
             path = out.with_name(str(entry["file"]))
-            twin, run, rig = str(entry["twin"]), str(entry["run"]), str(entry.get("rig", ""))
+            twin, run, rig, version = str(entry["twin"]), str(entry["run"]), str(entry.get("rig", "")), str(entry.get("version", ""))
             column_set = tuple((str(name), str(unit)) for name, unit in entry["columns"])
         except (KeyError, TypeError, ValueError):
             earlier.notes.append(f"{index.name}: ignored a line that is not a stream: {entry!r:.80}")
@@ -109,7 +111,8 @@ def scan_csv(out: Path) -> Earlier:
         if not path.is_file():
             earlier.notes.append(f"{path.name} (twin {twin} run {run}) is missing")
             continue
-        stream = _scan_csv_file(Stream(twin, run, rig, column_set, target=str(path), first_seq=-1), index.name, earlier)
+        stream = Stream(twin, run, rig, column_set, target=str(path), first_seq=-1, version=version)
+        stream = _scan_csv_file(stream, index.name, earlier)
         # the last stream of a (twin, run) is the one its next samples continue
         earlier.streams = [s for s in earlier.streams if (s.twin, s.run) != (twin, run)] + [stream]
     events = events_path(out)
@@ -119,14 +122,18 @@ def scan_csv(out: Path) -> Earlier:
 
 
 def _scan_csv_file(stream: Stream, index_name: str, earlier: Earlier) -> Stream:
-    """Cut a stream file's torn last row, check its header, read its first and last seq."""
+    """Cut a stream file's torn last row, check its comment and header, read its first and last seq."""
     path = Path(stream.target)
     cut = _cut_torn_line(path)
     if cut:
         earlier.notes.append(f"{path.name}: cut a torn last row ({cut} bytes)")
-    header = csv_header(tuple(name for name, _ in stream.column_set), dict(stream.column_set)).encode()
+    comment, header = (line.encode() for line in file_head(stream))
     with open(path, "rb") as handle:
         first_line, second_line = handle.readline().rstrip(b"\n"), handle.readline().rstrip(b"\n")
+        if first_line.startswith(b"#"):  # the comment line (a file of a logger older than it has none)
+            if first_line != comment:
+                raise ResumeError(f"--out: {path} does not start with the comment {index_name} gives it ({comment.decode()!r}): cannot --resume it")
+            first_line, second_line = second_line, handle.readline().rstrip(b"\n")
     if first_line and first_line != header:
         raise ResumeError(f"--out: {path} does not start with the header {index_name} gives it: cannot --resume it")
     earlier.files.append(path)
