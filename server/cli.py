@@ -15,7 +15,7 @@ from typing import Any
 
 from server.envflags import apply_environment, mirror_flags
 from server.settings import ServiceSettings
-from server.tools.logger import add_log_parser
+from server.tools.logger import RecorderSettings, add_log_parser, run_log
 from twin.errors import TwinError, ValidationError
 from twin.rigs import DEFAULT_RIG, RIGS
 
@@ -426,6 +426,12 @@ def _add_reproduce(sub: Any) -> None:
     reproduce.add_argument("--quick", action="store_true", help="short runs, for CI")
     reproduce.set_defaults(func=cmd_reproduce)
 
+def _add_log(sub: Any) -> None:
+    log = add_log_parser(sub)
+    log.set_defaults(func=lambda args: run_log(RecorderSettings.from_args(args)))  # after apply_environment
+    mirror_flags(log)
+
+
 def _add_router(sub: Any) -> None:
     router = sub.add_parser("router", help="a zenoh router in this process, joining twins, loggers and dashboards across machines")
     router.add_argument("--listen", action="append", metavar="EP", help="endpoint to listen on (default tcp/0.0.0.0:7447; repeatable)")
@@ -452,7 +458,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_analyze(sub)
     _add_sweep(sub)
     _add_reproduce(sub)
-    mirror_flags(add_log_parser(sub))
+    _add_log(sub)
     _add_router(sub)
     _add_ls(sub)
     return parser

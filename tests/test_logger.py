@@ -21,7 +21,18 @@ from mcap.records import Channel, Message
 from mcap.stream_reader import StreamReader
 
 from server.cli import build_parser
-from server.tools.logger import CsvSink, Frame, GapTracker, Logger, McapSink, mcap_parts, record, scan_csv, scan_mcap
+from server.tools.logger import (
+    CsvSink,
+    Frame,
+    GapTracker,
+    Logger,
+    McapSink,
+    RecorderSettings,
+    mcap_parts,
+    record,
+    scan_csv,
+    scan_mcap,
+)
 from server.wire.messages import parse_frame
 from server.wire.records import csv_header
 from server.wire.session import zenoh_config
@@ -33,10 +44,14 @@ RECORD_S = 10.0
 
 
 def read_csv(path: Path) -> tuple[str, np.ndarray]:
-    with open(path) as handle:
-        header = handle.readline().rstrip("\n")
-        rows = np.loadtxt(handle, delimiter=",", ndmin=2)
-    return header, rows
+    """(header, rows) of a logger's CSV, past its ``#`` comment line (rig, model version)."""
+    header, rows = csv_text(path).split("\n", 1)
+    return header, np.loadtxt(rows.splitlines(), delimiter=",", ndmin=2)
+
+
+def csv_text(path: Path) -> str:
+    """A logger's CSV without its ``#`` lines."""
+    return "".join(line for line in path.read_text().splitlines(keepends=True) if not line.startswith("#"))
 
 
 def read_mcap(path: Path) -> tuple[Any, list[tuple[str, dict[str, Any], Any, Any]]]:
@@ -467,14 +482,14 @@ def test_an_existing_out_is_refused_without_resume_or_overwrite(tmp_path: Path, 
     parser = build_parser()
     for path in (csv_path, mcap_path):
         with pytest.raises(OSError) as refused:
-            record(parser.parse_args(["log", "--out", str(path)]))
+            record(RecorderSettings.from_args(parser.parse_args(["log", "--out", str(path)])))
         assert str(refused.value) == f"--out: {path} exists (an earlier recording): give --resume to continue it or --overwrite to replace it"
     with pytest.raises(SystemExit) as usage:
         parser.parse_args(["log", "--out", str(csv_path), "--resume", "--overwrite"])
     assert usage.value.code == 2 and "--overwrite: not allowed with argument --resume" in capsys.readouterr().err
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
-    assert record(parser.parse_args(["log", "--out", str(csv_path), "--overwrite", "--duration", "0.2"])) == 0
+    assert record(RecorderSettings.from_args(parser.parse_args(["log", "--out", str(csv_path), "--overwrite", "--duration", "0.2"]))) == 0
     assert "log: --overwrite: removed old.csv, old.streams.jsonl" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.glob("old*")) == ["old.mcap"]  # nothing recorded: no new CSV yet
 
@@ -571,7 +586,7 @@ def test_csv_stream_names(tmp_path: Path) -> None:
         logger.on_state(f)
     sink.close()
     assert [p.name for p in sink.files] == ["run.csv", "run.b_c.csv", "run.a.2.csv", "run.a.3.csv"]
-    assert (tmp_path / "run.b_c.csv").read_text() == "seq,t [s],x [m]\n0,0,1.5\n1,0.001,nan\n2,0,1.5\n3,0.001,nan\n"
+    assert csv_text(tmp_path / "run.b_c.csv") == "seq,t [s],x [m]\n0,0,1.5\n1,0.001,nan\n2,0,1.5\n3,0.001,nan\n"
     assert not any(line.startswith("gap:") for line in said)
 
 

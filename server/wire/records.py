@@ -19,7 +19,7 @@ if TYPE_CHECKING:
 def csv_comment(rig: str, version: str) -> str:
     """The CSV's first line, ``# rig balls, model 1``: which physics produced the rows (read
     past it with ``comment="#"`` in pandas and numpy, as a ``#`` line with ``csv``)."""
-    return f"# rig {rig}, model {version}"
+    return f"# rig {rig}, model {version or 'unknown'}"
 
 
 def csv_header(channels: tuple[str, ...], units: Mapping[str, str]) -> str:
