@@ -17,19 +17,14 @@ from typing import IO, TYPE_CHECKING, Any
 
 import orjson
 
-from server.tools.logger.layout import Stream, events_path, safe_name, streams_index
+from server.tools.logger.layout import Stream, events_path, file_head, safe_name, streams_index
 from server.wire.messages import Frame
-from server.wire.records import csv_comment, csv_header, write_csv_rows
+from server.wire.records import write_csv_rows
 
 if TYPE_CHECKING:
     from server.tools.logger.resume import Earlier
 
 FLUSH_S = 0.02  # CSV files are flushed this often while samples arrive: every frame
-
-
-def file_head(stream: Stream) -> tuple[str, str]:
-    """The two lines a stream's file starts with: the comment (rig, model version), the header."""
-    return csv_comment(stream.rig, stream.version), csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set))
 
 
 class CsvSink:

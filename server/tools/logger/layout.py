@@ -16,6 +16,8 @@ from typing import Any
 
 import orjson
 
+from server.wire.records import csv_comment, csv_header
+
 
 @dataclass
 class Stream:
@@ -84,3 +86,8 @@ def recording_files(out: Path, fmt: str) -> list[Path]:
         if path is not None and path.is_file() and path not in files:
             files.append(path)
     return files
+
+
+def file_head(stream: Stream) -> tuple[str, str]:
+    """The two lines a stream's file starts with: the comment (rig, model version), the header."""
+    return csv_comment(stream.rig, stream.version), csv_header(tuple(n for n, _ in stream.column_set), dict(stream.column_set))

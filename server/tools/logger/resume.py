@@ -21,8 +21,7 @@ from typing import Any
 
 import orjson
 
-from server.tools.logger.csv_sink import file_head
-from server.tools.logger.layout import Stream, events_path, read_index, streams_index
+from server.tools.logger.layout import Stream, events_path, file_head, read_index, streams_index
 
 
 class ResumeError(OSError):
