@@ -7,15 +7,8 @@ import numpy as np
 import pytest
 
 from twin import ValidationError, make_rig
-from web.controls import (
-    HOLD_S,
-    Controls,
-    NumberEntry,
-    decimals_for,
-    display_text,
-    injection_groups,
-    range_error,
-)
+from web.controls import HOLD_S, Controls, injection_groups
+from web.fields import NumberEntry, decimals_for, display_text, range_error
 from web.plots import coinciding, decimate, display_unit_for, format_value, plot_specs, shown, y_range_for
 from web.status import EventList, describe_event, status_html
 
