@@ -84,7 +84,7 @@ def _load_schedule(args: argparse.Namespace) -> Any:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from server.wire.records import write_csv
+    from server.wire.records import csv_comment, write_csv
     from twin.rigs import make_rig
     from twin.schedule import run_schedule
 
@@ -103,11 +103,12 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     out = sys.stdout if args.out == "-" else open(args.out, "w", newline="")
     written = 0
     try:
-        units = make_rig(schedule.rig).info.units
+        info = make_rig(schedule.rig).info
+        units, comment = info.units, csv_comment(info.name, info.version)
 
         def write(block: Any) -> None:  # stream to the file: memory stays flat on long runs
             nonlocal written
-            write_csv(out, block, units, header=written == 0)
+            write_csv(out, block, units, header=written == 0, comment=comment)
             written += len(block)
 
         _, events, sim = run_schedule(schedule, progress=bar, sink=write, exchange_for=external.attach if external else None)

@@ -25,7 +25,7 @@ def test_simulate_writes_csv_with_units_and_events(tmp_path):
     out, events = tmp_path / "run.csv", tmp_path / "events.json"
     result = run_cli("simulate", "--rig", "balls", "--schedule", str(schedule), "--set", "params.sensor_noise=false",
                      "--out", str(out), "--events", str(events))
-    rows = list(csv.reader(out.open()))
+    rows = [row for row in csv.reader(out.open()) if not row[0].startswith("#")]
     assert rows[0][:4] == ["seq", "t [s]", "position/z1 [m]", "position/z2 [m]"]
     assert "current/coil [A]" in rows[0]
     assert len(rows) == 1 + 300

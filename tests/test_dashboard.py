@@ -405,7 +405,7 @@ def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser,
     with page.expect_download(timeout=20_000) as caught:
         page.get_by_role("button", name="Download plotted window (CSV)").click()
     text = Path(caught.value.path()).read_text()
-    header, *rows = text.strip().splitlines()
+    header, *rows = [line for line in text.strip().splitlines() if not line.startswith("#")]
     assert header.startswith("seq,t [s],position/z1 [m]") and "current/coil [A]" in header
     t = np.array([float(r.split(",")[1]) for r in rows])
     assert 4.0 < t[-1] - t[0] <= 5.0 and np.all(np.diff(t) > 0)  # the 5 s window, every sample

@@ -28,7 +28,7 @@ from twin.external import LOST, REALTIME, ExternalLoop, ExternalTiming
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
     with open(path) as handle:
-        rows = list(csv.reader(handle))
+        rows = [row for row in csv.reader(handle) if not row[0].startswith("#")]
     return {name: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
 
 
@@ -275,7 +275,7 @@ def test_an_experiment_runs_in_lockstep_with_an_external_controller_and_equals_t
             interrupt(controller)
     (own, own_csv), (external, external_csv) = results
     assert external["metrics"]["external"]["accepted"] == 1000 and external["metrics"]["external"]["missed"] == 0
-    own_rows, external_rows = [line.split(",") for line in own_csv.splitlines()], [line.split(",") for line in external_csv.splitlines()]
+    own_rows, external_rows = ([line.split(",") for line in text.splitlines() if not line.startswith("#")] for text in (own_csv, external_csv))
     mode = own_rows[0].index(next(h for h in own_rows[0] if h.startswith("mode")))
     assert len(own_rows) == len(external_rows) == 1001
     for a, b in zip(own_rows[1:], external_rows[1:]):

@@ -190,7 +190,7 @@ def test_stored_experiment_results_are_bounded_by_bytes_oldest_first():
         for _ in range(3):
             experiment = manager.submit({"rig": "balls", "duration_s": 0.2})
             manager.wait(experiment.id, timeout=60)
-            assert experiment.status == "done" and experiment.csv().startswith(b"seq,t [s],")
+            assert experiment.status == "done" and experiment.csv().split(b"\n", 1)[1].startswith(b"seq,t [s],")
             ids.append(experiment.id)
         assert [e["id"] for e in manager.list()] == ids[-1:]
         assert manager.get(ids[-1]).metrics["samples"] == 200

@@ -33,7 +33,7 @@ def analyze_json(*assignments: str) -> dict:
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
     with open(path) as handle:
-        rows = list(csv.reader(handle))
+        rows = [row for row in csv.reader(handle) if not row[0].startswith("#")]
     return {name.split(" [")[0]: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
 
 

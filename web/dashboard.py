@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from server.wire.records import csv_text
+from server.wire.records import csv_comment, csv_text
 from server.wire.threads import name_os_thread
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
@@ -180,7 +180,8 @@ class Dashboard:
             return
         units = {c["name"]: c["unit"] for c in self._info.get("channels", ())}
         name = f"{self._rig}-t{block.t_s[0]:.3f}-{block.t_s[-1]:.3f}s.csv"
-        client.send_file_download(name, csv_text(block, units).encode(), save_immediately=True)
+        comment = csv_comment(self._rig, str(self._info.get("version", "")))
+        client.send_file_download(name, csv_text(block, units, comment).encode(), save_immediately=True)
 
     # -------------------------------------------------------------------------------- network
     def _targeted(self) -> bool:

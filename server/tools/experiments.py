@@ -43,7 +43,7 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     Everything that costs CPU happens here, not on the service's threads: the CSV of a 120 s
     Angstrom run is 73 MB and took 2.5 s of the live loop's GIL when it was made per request.
     """
-    from server.wire.records import csv_text
+    from server.wire.records import csv_comment, csv_text
 
     controller = check_controller(schedule_data.get("controller"))
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
@@ -61,7 +61,8 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
             link.close()
     wall = time.perf_counter() - started
     result = {
-        "csv": csv_text(block, sim.info.units).encode(), "metrics": metrics(block, sim.info.units, wall, sim.fault),
+        "csv": csv_text(block, sim.info.units, csv_comment(sim.info.name, sim.info.version)).encode(),
+        "metrics": metrics(block, sim.info.units, wall, sim.fault), "rig_version": sim.info.version,
         "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
     }
     if link is not None and sim.external is not None and link.io is not None:
@@ -169,6 +170,7 @@ class Experiment:
         if self.error:
             out["error"] = self.error
         if self.result is not None:
+            out["rig_version"] = self.result["rig_version"]
             out["metrics"] = self.metrics
             out["events"] = self.result["events"]
         return out

@@ -35,15 +35,16 @@ def write_csv_rows(out: TextIO, seq: int, t_s: np.ndarray, data: np.ndarray) -> 
     np.savetxt(out, table, delimiter=",", fmt=["%d", "%.17g"] + ["%.17g"] * data.shape[1])
 
 
-def write_csv(out: TextIO, block: SampleBlock, units: Mapping[str, str], *, header: bool = True) -> None:
-    """Write ``block`` as CSV rows, after its header unless ``header`` is false."""
+def write_csv(out: TextIO, block: SampleBlock, units: Mapping[str, str], *, header: bool = True, comment: str = "") -> None:
+    """Write ``block`` as CSV rows, after its header unless ``header`` is false (and before the
+    header, ``comment``: ``csv_comment``'s line, if given)."""
     if header:
-        out.write(csv_header(block.channels, units) + "\n")
+        out.write((comment + "\n" if comment else "") + csv_header(block.channels, units) + "\n")
     write_csv_rows(out, block.seq, block.t_s, block.data)
 
 
-def csv_text(block: SampleBlock, units: Mapping[str, str]) -> str:
-    """The CSV of ``block`` as one string."""
+def csv_text(block: SampleBlock, units: Mapping[str, str], comment: str = "") -> str:
+    """The CSV of ``block`` as one string (``comment``: see ``write_csv``)."""
     buffer = io.StringIO()
-    write_csv(buffer, block, units)
+    write_csv(buffer, block, units, comment=comment)
     return buffer.getvalue()
