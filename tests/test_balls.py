@@ -200,7 +200,7 @@ def test_noise_switch_and_level_are_params_applied_at_reset():
 
 
 def test_a_pm_pressed_by_the_target_against_the_em_face_stays_out_of_it():
-    from twin.rigs.balls import _resolve_contacts
+    from twin.rigs.balls.kernel import _resolve_contacts
 
     rig = make_rig("balls")
     k, _ = rig.prepared(Simulator(rig, settings={"mode": "indirect"}).settings)
