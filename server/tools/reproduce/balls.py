@@ -10,6 +10,8 @@ from typing import Any
 import numpy as np
 
 from server.tools.reproduce.items import DIFFERS, REPRODUCES, Item, save_figure, verdict_of
+from twin.rigs.balls import paper
+from twin.rigs.balls.paper import FIG3_SETTLE_S, FIG3_Z1_M, SENSOR_ERROR_M, SINGLE_I0_A
 
 
 def balls_items(out: Path, quick: bool) -> list[Item]:
@@ -20,18 +22,21 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     sim = Simulator(make_rig("balls"), settings={"mode": "single"})
     block = sim.run_for(0.5)
     t, z = block.t_s, block.column("position/z1")
-    settled = bool(np.all(np.abs(z[t >= 0.1] - 0.01761) < 30e-6))
-    figure = save_figure(out, "balls-fig3", lambda ax: (ax.plot(t, z * 1e3), ax.axhline(17.61, color="k", ls="--"), ax.set_xlabel("time [s]"),
-                     ax.set_ylabel("z1 [mm]"), ax.set_title("Balls: the PM released near the EM settles at 17.61 mm (Fig. 3)")),
+    settled = bool(np.all(np.abs(z[t >= FIG3_SETTLE_S] - FIG3_Z1_M) < SENSOR_ERROR_M))
+    mm, um = f"{FIG3_Z1_M * 1e3:.2f} mm", f"{SENSOR_ERROR_M * 1e6:.0f} um"
+    figure = save_figure(out, "balls-fig3", lambda ax: (ax.plot(t, z * 1e3), ax.axhline(FIG3_Z1_M * 1e3, color="k", ls="--"), ax.set_xlabel("time [s]"),
+                     ax.set_ylabel("z1 [mm]"), ax.set_title(f"Balls: the PM released near the EM settles at {mm} (Fig. 3)")),
                      {"t_s": t, "z1_m": z})
-    items.append(Item("balls", "fig-3", "Fig. 3: release and settling", "settles at 17.61 mm within ~0.1 s",
-                      f"within +-30 um of 17.61 mm from 0.1 s: {settled}", "-", "+-30 um (the sensor's detection error)",
+    items.append(Item("balls", "fig-3", "Fig. 3: release and settling", f"settles at {mm} within ~{FIG3_SETTLE_S:g} s",
+                      f"within +-{um} of {mm} from {FIG3_SETTLE_S:g} s: {settled}", "-", f"+-{um} (the sensor's detection error)",
                       REPRODUCES if settled else DIFFERS, figure=figure))
     items += _balls_equilibria(out, quick)
-    z1, current = indirect_equilibrium(BallsParams(), 35.89e-3)
-    checks = [(z1, 17.41e-3, 1e-3), (current, 0.40, 1e-3)]
-    items.append(Item("balls", "table-2-alpha", "Table 2 row alpha: the equilibrium holding the target at 35.89 mm",
-                      "z1 = 17.41 mm, I0 = 0.40 A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A", f"{z1 / 17.41e-3 - 1:+.2%}, {current / 0.4 - 1:+.2%}",
+    alpha = paper.ROWS["alpha"]
+    z1, current = indirect_equilibrium(BallsParams(), alpha.z20_m)
+    checks = [(z1, alpha.z10_m, 1e-3), (current, alpha.i0_a, 1e-3)]
+    items.append(Item("balls", "table-2-alpha", f"Table 2 row alpha: the equilibrium holding the target at {alpha.z20_m * 1e3:.2f} mm",
+                      f"z1 = {alpha.z10_m * 1e3:.2f} mm, I0 = {alpha.i0_a:.2f} A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A",
+                      f"{z1 / alpha.z10_m - 1:+.2%}, {current / alpha.i0_a - 1:+.2%}",
                       "0.1 %", verdict_of(checks), checks=checks))
     items += _balls_fig7(out, quick)
     items += _balls_indirect(out)
@@ -39,11 +44,7 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
 
 
 # Table 2 (I0 in A, Z~10 and Z~20 in m) and Table 3 (K1 A/m, K2 1, K3 s, K4 A s/m), per row.
-BALLS_ROWS = {
-    "alpha": (0.40, 17.41e-3, 35.89e-3, 70.0, 6.50, 0.13, -2.5),
-    "beta": (0.40, 17.41e-3, 36.37e-3, 48.2, 4.83, 0.13, -2.2),
-    "gamma": (0.40, 17.44e-3, 35.80e-3, 53.0, 5.30, 0.13, -3.3),
-}
+BALLS_ROWS = paper.ROWS
 
 
 def _balls_row_settings(row: str) -> dict[str, Any]:
@@ -64,20 +65,20 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
 
     def roots(reference: float, k1: float) -> tuple[float, float]:
         try:
-            return single_equilibria(p, reference, k1, 0.30)
+            return single_equilibria(p, reference, k1, SINGLE_I0_A)
         except ValueError:
             return math.nan, math.nan
 
     k1 = np.linspace(20.0, 150.0, 27 if quick else 131)
-    stable, unstable = np.array([roots(18.1e-3, float(k)) for k in k1]).T
+    stable, unstable = np.array([roots(paper.FIG7_REFERENCE_M, float(k)) for k in k1]).T
     # Each run starts 0.3 mm nearer the EM than the stable root, at the reference where there is
     # none, and no nearer than the release's 6 mm limit (params.initial_z1_m).
-    points = [{"gains.k1": float(k), "params.initial_z1_m": max(float(s) - 0.3e-3, 6e-3) if math.isfinite(s) else 18.1e-3} for k, s in zip(k1, stable)]
-    spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 3.0, "settings": {"mode": "single", "setpoint.z1": 18.1e-3, "params.sensor_noise": False},
+    points = [{"gains.k1": float(k), "params.initial_z1_m": max(float(s) - 0.3e-3, 6e-3) if math.isfinite(s) else paper.FIG7_REFERENCE_M} for k, s in zip(k1, stable)]
+    spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 3.0, "settings": {"mode": "single", "setpoint.z1": paper.FIG7_REFERENCE_M, "params.sensor_noise": False},
                                 "points": points})
     rows = run_sweep(spec, workers=1 if quick else None)
     held = np.array([r["settled"] for r in rows])
-    simulated = np.where(held, [r["steady_error/z1"] + 18.1e-3 for r in rows], math.nan)
+    simulated = np.where(held, [r["steady_error/z1"] + paper.FIG7_REFERENCE_M for r in rows], math.nan)
     no_root = k1[~np.isfinite(stable)]
     failed = k1[(~held) & (k1 > 30)]  # below 30 A/m the stable root lies inside the EM (z1 < r1): pinned
     step = k1[1] - k1[0]
@@ -86,7 +87,7 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
         ax.plot(k1, stable * 1e3, "-", color="C0", label="Z10^s, eq. (3)")
         ax.plot(k1, unstable * 1e3, ":", color="C0", label="Z10^u, eq. (3)")
         ax.plot(k1, simulated * 1e3, "x", color="C1", label="simulation (sweep), held")
-        ax.axvspan(31, 67, color="C3", alpha=0.12, label="paper: not suspended (experiment)")
+        ax.axvspan(*paper.FIG7_NO_SUSPENSION_K1_A_M, color="C3", alpha=0.12, label="paper: not suspended (experiment)")
         ax.set_xlabel("K1 [A/m]")
         ax.set_ylabel("Z10 [mm]")
         ax.set_ylim(0, 40)
@@ -113,7 +114,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
     from twin.sweep import SweepSpec
 
     n_k1, n_ref = (25, 13) if quick else (121, 61)
-    k1_axis, reference_axis = np.linspace(30.0, 150.0, n_k1), np.linspace(16e-3, 19e-3, n_ref)
+    k1_axis, reference_axis = np.linspace(*paper.EQ3_K1_RANGE_A_M, n_k1), np.linspace(*paper.EQ3_REFERENCE_RANGE_M, n_ref)
     k1, reference = (v.ravel() for v in np.meshgrid(k1_axis, reference_axis, indexing="ij"))
     stable, unstable = np.array([roots(float(z), float(k)) for k, z in zip(k1, reference)]).T
     start = np.where(np.isfinite(stable), stable + np.minimum(0.3e-3, (unstable - stable) / 2), reference)
@@ -193,11 +194,12 @@ def _balls_indirect(out: Path) -> list[Item]:
     fig9 = save_figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown]), ax.axhline(i0, color="k", ls="--"), ax.set_xlabel("time [s]"),
                    ax.set_ylabel("control output I [A]"), ax.set_title("Balls: control output, row alpha (Fig. 9)")), {"t_s": t, "current_a": current})
     approach = float(np.max(z1[:lift]) - z1[0])
-    checks = [(z1[-1], z10, 1e-4), (z2[-1], 35.89e-3, 1e-4)]
+    z20 = BALLS_ROWS["alpha"].z20_m
+    checks = [(z1[-1], z10, 1e-4), (z2[-1], z20, 1e-4)]
     items.append(Item("balls", "fig-8", "Fig. 8: the PM approaches the target first, then the target is levitated (row alpha)",
                       "the PM moves to the target, the target lifts, both end at their references",
                       f"the PM moves {approach * 1e3:.2f} mm toward the target before it lifts at {t[lift]:.3f} s; at 3 s z1 = {z1[-1] * 1e3:.4f} mm, "
-                      f"z2 = {z2[-1] * 1e3:.4f} mm", f"{(z1[-1] - z10) * 1e6:+.2f} um, {(z2[-1] - 35.89e-3) * 1e6:+.2f} um", "0.01 %",
+                      f"z2 = {z2[-1] * 1e3:.4f} mm", f"{(z1[-1] - z10) * 1e6:+.2f} um, {(z2[-1] - z20) * 1e6:+.2f} um", "0.01 %",
                       verdict_of(checks) if approach > 0.5e-3 else DIFFERS, figure=fig8, checks=checks))
     checks = [(current[-1], i0, 1e-4)]
     items.append(Item("balls", "fig-9", "Fig. 9: the control output returns to I0 (row alpha)", f"I converges to I0 = {i0:.4f} A",
@@ -219,44 +221,47 @@ def _balls_indirect(out: Path) -> list[Item]:
     # Row beta: the experiment's references and gains. At t = 0.22 s the PM was at 16.50 mm, the
     # target at 35.40 mm, I = 0.337 A (Sec. IV-D).
     beta_sim, beta = run("beta")
+    beta_z1, beta_z2, beta_i = paper.BETA_AT_0_22_S
     rest = rest_point("beta", BallsParams())
     items.append(Item("balls", "table-2-3-beta", "Tables 2-3 row beta: the experiment's references and gains",
-                      "at 0.22 s: z1 = 16.50 mm, z2 = 35.40 mm, I = 0.337 A (experiment)",
+                      f"at 0.22 s: z1 = {beta_z1 * 1e3:.2f} mm, z2 = {beta_z2 * 1e3:.2f} mm, I = {beta_i:.3f} A (experiment)",
                       f"eqs. (4)-(6) rest at z1 = {rest[0] * 1e3:.2f} mm, z2 = {rest[1] * 1e3:.2f} mm, I = {rest[2]:.3f} A; simulated from the stand: "
                       f"{', '.join(beta_sim.alarms) or beta_sim.fault or 'held'} at 3 s",
-                      f"{(rest[0] - 16.50e-3) * 1e3:+.2f} mm, {(rest[1] - 35.40e-3) * 1e3:+.2f} mm, {rest[2] - 0.337:+.3f} A", "-", DIFFERS,
+                      f"{(rest[0] - beta_z1) * 1e3:+.2f} mm, {(rest[1] - beta_z2) * 1e3:+.2f} mm, {rest[2] - beta_i:+.3f} A", "-", DIFFERS,
                       "the paper's own reason (Sec. IV-E): beta are the experiment's references, not equilibria of the model with its "
                       "estimated p0, m4, m5; that is why the paper computes row gamma"))
     # Row gamma: computed to match the experiment. Sec. IV-E: the PM settles at z1^eps = -1.07 mm and the
     # target at z2^eps = -1.08 mm. The masses come from values printed to two or three digits (17.61 mm,
     # 0.30 A, 17.41 mm, 0.40 A): their rounding spans the tolerance.
     gamma_sim, gamma = run("gamma")
+    eps1, eps2, gamma_i = paper.GAMMA_Z1_EPS_M, paper.GAMMA_Z2_EPS_M, paper.GAMMA_CURRENT_A
     i0, z10, z20 = BALLS_ROWS["gamma"][:3]
     nominal = rest_point("gamma", BallsParams())
-    corners = np.array([rest_point("gamma", dataclasses.replace(BallsParams(), single_i0_a=0.30 + a * 0.005, alpha_i0_a=0.40 + b * 0.005,
-                                                                  single_z10_m=17.61e-3 + c * 5e-6, alpha_z10_m=17.41e-3 + d * 5e-6))
+    di, dz = paper.CURRENT_ROUNDING_A, paper.POSITION_ROUNDING_M
+    corners = np.array([rest_point("gamma", dataclasses.replace(BallsParams(), single_i0_a=SINGLE_I0_A + a * di, alpha_i0_a=i0 + b * di,
+                                                                  single_z10_m=FIG3_Z1_M + c * dz, alpha_z10_m=BALLS_ROWS["alpha"].z10_m + d * dz))
                         for a in (-1, 1) for b in (-1, 1) for c in (-1, 1) for d in (-1, 1)])
     spread = np.max(np.abs(corners - nominal), axis=0)
     t = gamma.t_s
     e1, e2, current = gamma.column("error/z1"), gamma.column("error/z2"), gamma.column("current/coil")
     fig13 = save_figure(out, "balls-fig13", lambda ax: (ax.plot(t, e1 * 1e3, label="PM z1^eps"), ax.plot(t, e2 * 1e3, label="target z2^eps"),
-                    ax.axhline(-1.07, color="C0", ls=":"), ax.axhline(-1.08, color="C1", ls=":"), ax.set_xlabel("time [s]"),
+                    ax.axhline(eps1 * 1e3, color="C0", ls=":"), ax.axhline(eps2 * 1e3, color="C1", ls=":"), ax.set_xlabel("time [s]"),
                     ax.set_ylabel("deflection from the reference [mm]"), ax.set_title("Balls: row gamma (Fig. 13; dotted: the paper's end values)"),
                     ax.legend(fontsize=8)), {"t_s": t, "z1_eps_m": e1, "z2_eps_m": e2})
-    fig14 = save_figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0), ax.axhline(0.337 - i0, color="k", ls=":"), ax.set_xlabel("time [s]"),
+    fig14 = save_figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0), ax.axhline(gamma_i - i0, color="k", ls=":"), ax.set_xlabel("time [s]"),
                     ax.set_ylabel("I - I0 [A]"), ax.set_title("Balls: row gamma's control output (Fig. 14; dotted: the experiment's 0.337 A)")),
                     {"t_s": t, "current_deflection_a": current - i0})
     end = np.array([z10 + e1[-1], z20 + e2[-1], current[-1]])
-    checks = [(end[0] - z10, -1.07e-3, spread[0] / 1.07e-3), (end[1] - z20, -1.08e-3, spread[1] / 1.08e-3)]
+    checks = [(end[0] - z10, eps1, spread[0] / -eps1), (end[1] - z20, eps2, spread[1] / -eps2)]
     items.append(Item("balls", "fig-13", "Tables 2-3 row gamma, Fig. 13: where the bodies settle off their references",
-                      "z1^eps = -1.07 mm, z2^eps = -1.08 mm", f"z1^eps = {e1[-1] * 1e3:.3f} mm, z2^eps = {e2[-1] * 1e3:.3f} mm (simulated 3 s; "
+                      f"z1^eps = {eps1 * 1e3:.2f} mm, z2^eps = {eps2 * 1e3:.2f} mm", f"z1^eps = {e1[-1] * 1e3:.3f} mm, z2^eps = {e2[-1] * 1e3:.3f} mm (simulated 3 s; "
                       f"eqs. (4)-(6) at rest: {(nominal[0] - z10) * 1e3:.3f}, {(nominal[1] - z20) * 1e3:.3f} mm)",
-                      f"{(e1[-1] + 1.07e-3) * 1e3:+.3f} mm, {(e2[-1] + 1.08e-3) * 1e3:+.3f} mm",
+                      f"{(e1[-1] - eps1) * 1e3:+.3f} mm, {(e2[-1] - eps2) * 1e3:+.3f} mm",
                       f"+-{spread[0] * 1e3:.2f} mm, +-{spread[1] * 1e3:.2f} mm: what rounding the printed values the masses come from moves it",
                       verdict_of(checks), figure=fig13, checks=checks))
-    checks = [(end[2], 0.337, spread[2] / 0.337)]
+    checks = [(end[2], gamma_i, spread[2] / gamma_i)]
     items.append(Item("balls", "fig-14", "Tables 2-3 row gamma, Fig. 14: the control output near the experiment's",
-                      "gamma was computed so that I matches the experiment's 0.337 A", f"I = {end[2]:.4f} A at 3 s", f"{end[2] - 0.337:+.4f} A",
+                      f"gamma was computed so that I matches the experiment's {gamma_i:.3f} A", f"I = {end[2]:.4f} A at 3 s", f"{end[2] - gamma_i:+.4f} A",
                       f"+-{spread[2]:.3f} A (the masses' rounding)", verdict_of(checks), figure=fig14, checks=checks))
     return items
 
@@ -269,21 +274,22 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
     from twin.sweep import SweepSpec
 
     p, items = BallsParams(), []
+    k1_fig5, ref_fig6, knee = paper.FIG5_K1_A_M, paper.FIG6_REFERENCE_M, paper.FIG6_K1_KNEE_A_M
     # (key, title, swept setting, values, eq. (3)'s root, fixed settings, axis scale and label, start offset from the
     # root (m), run length (s)): near the band's edge (K1 -> 33 A/m) the PM settles slowly, hence 3 s there.
     cases = (
         ("fig-5", "Fig. 5: equilibrium against the reference (K1 = 125 A/m)", "setpoint.z1", np.linspace(16e-3, 19e-3, 7 if quick else 25),
-         lambda v: single_equilibria(p, v, 125.0, 0.30)[0], {"gains.k1": 125.0}, 1e3, "reference Z~10 [mm]", -0.3e-3, 2.0),
+         lambda v: single_equilibria(p, v, k1_fig5, SINGLE_I0_A)[0], {"gains.k1": k1_fig5}, 1e3, "reference Z~10 [mm]", -0.3e-3, 2.0),
         ("fig-6", "Fig. 6: equilibrium against K1 (reference 17.35 mm)", "gains.k1",
          np.array([33.0, 40.0, 60.0, 80.0, 100.0, 125.0, 150.0]) if quick else np.linspace(33.0, 150.0, 40),
-         lambda v: single_equilibria(p, 17.35e-3, v, 0.30)[0], {"setpoint.z1": 17.35e-3}, 1.0, "K1 [A/m]", 0.3e-3, 3.0),
+         lambda v: single_equilibria(p, ref_fig6, v, SINGLE_I0_A)[0], {"setpoint.z1": ref_fig6}, 1.0, "K1 [A/m]", 0.3e-3, 3.0),
     )
     for key, title, name, values, eq3, fixed, scale, label, start, duration in cases:
         roots = np.array([eq3(float(v)) for v in values])
         points = [{name: float(v), **fixed, "params.initial_z1_m": float(r) + start} for v, r in zip(values, roots)]
         spec = SweepSpec.from_dict({"rig": "balls", "duration_s": duration, "settings": {"mode": "single", "params.sensor_noise": False}, "points": points})
         rows = run_sweep(spec, workers=1)
-        simulated = np.array([r["steady_error/z1"] + (r.get("setpoint.z1") or 17.35e-3) for r in rows])
+        simulated = np.array([r["steady_error/z1"] + (r.get("setpoint.z1") or ref_fig6) for r in rows])
         worst = float(np.max(np.abs(simulated - roots)))
         figure = save_figure(out, f"balls-{key}", lambda ax, v=values, r=roots, sm=simulated, sc=scale, lb=label: (
             ax.plot(v * sc, r * 1e3, "-", label="eq. (3), stable root"), ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"),
@@ -291,8 +297,8 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
         verdict = REPRODUCES if worst < 0.1e-6 else DIFFERS
         note = "the paper's measured points are not in the text: the twin's simulation against the paper's own eq. (3)"
         if key == "fig-6":  # "the change for K1 >= 60 A/m is much smaller than for K1 < 60 A/m"
-            above = roots[values >= 60]
-            below = roots[values <= 60]
+            above = roots[values >= knee]
+            below = roots[values <= knee]
             shape = (above.max() - above.min()) < 0.5 * (below.max() - below.min())
             verdict = verdict if shape else DIFFERS
             note += f"; the change above 60 A/m is {'much smaller' if shape else 'not smaller'} than below, as the paper says"
