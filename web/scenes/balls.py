@@ -294,32 +294,7 @@ class BallsScene:
         """Create the nodes; return their handles by name."""
         p, s = self.p, scene_api
         h: dict[str, Any] = {}
-        floor = self.floor_z_m
-        h["/ground"] = s.add_grid(
-            "/ground", width=0.3, height=0.3, cell_size=0.01, section_size=0.05, plane_color=(246, 246, 244), plane_opacity=1.0,
-            cell_color=(215, 215, 215), section_color=(170, 170, 170), position=(0.0, 0.0, floor - 3.0 * MM), shadow_opacity=0.2,
-        )
-        # Frame: the tray, a column and an arm that hold the EM.
-        h["/rig/frame/tray"] = s.add_box("/rig/frame/tray", color=(215, 208, 192), dimensions=(0.03, 0.03, 3.0 * MM), position=(0.0, 0.0, floor - 1.5 * MM))
-        cx, cy = self.COLUMN_XY_M
-        column_top = self.CORE_HEIGHT_M + 6.0 * MM
-        h["/rig/frame/base"] = s.add_box("/rig/frame/base", color=(120, 120, 128), dimensions=(0.022, 0.022, 3.0 * MM), position=(cx, cy, floor - 1.5 * MM))
-        h["/rig/frame/column"] = s.add_cylinder(
-            "/rig/frame/column", radius=3.5 * MM, height=column_top - floor, color=(150, 150, 158), position=(cx, cy, (column_top + floor) / 2),
-        )
-        arm_length = math.hypot(cx, cy)
-        h["/rig/frame/arm"] = s.add_box(
-            "/rig/frame/arm", color=(150, 150, 158), dimensions=(arm_length, 8.0 * MM, 6.0 * MM),
-            position=(cx / 2, cy / 2, self.CORE_HEIGHT_M + 3.0 * MM), wxyz=quat_from_rotvec((0.0, 0.0, math.atan2(cy, cx))),
-        )
-        # The EM: pole face at world z = 0.
-        h["/rig/em/core"] = s.add_cylinder(
-            "/rig/em/core", radius=self.CORE_RADIUS_M, height=self.CORE_HEIGHT_M, color=(120, 120, 130), position=(0.0, 0.0, self.CORE_HEIGHT_M / 2),
-        )
-        h["/rig/em/coil"] = s.add_cylinder(
-            "/rig/em/coil", radius=self.COIL_RADIUS_M, height=self.COIL_HEIGHT_M, color=current_color(0.0, 1.0),
-            position=(0.0, 0.0, self.COIL_LIFT_M + self.COIL_HEIGHT_M / 2),
-        )
+        self._build_frame(s, h)
         # The bodies and their setpoint rings.
         h["/rig/pm"] = s.add_icosphere("/rig/pm", radius=p.r1_m, color=(200, 60, 60), subdivisions=4)
         h["/rig/target"] = s.add_icosphere("/rig/target", radius=p.r2_m, color=(95, 95, 110), subdivisions=4)
@@ -355,6 +330,40 @@ class BallsScene:
             h[f"/rig/sensors/{name}/beam"] = s.add_line_segments(
                 f"/rig/sensors/{name}/beam", points=beam, colors=(235, 30, 30), thickness=1.5, thickness_units="screen",
             )
+        self._build_forces(s, h)
+        return h
+
+    def _build_frame(self, s: Any, h: dict[str, Any]) -> None:
+        """The ground, the frame (tray, column, arm) and the EM, into handles ``h``."""
+        floor = self.floor_z_m
+        h["/ground"] = s.add_grid(
+            "/ground", width=0.3, height=0.3, cell_size=0.01, section_size=0.05, plane_color=(246, 246, 244), plane_opacity=1.0,
+            cell_color=(215, 215, 215), section_color=(170, 170, 170), position=(0.0, 0.0, floor - 3.0 * MM), shadow_opacity=0.2,
+        )
+        # Frame: the tray, a column and an arm that hold the EM.
+        h["/rig/frame/tray"] = s.add_box("/rig/frame/tray", color=(215, 208, 192), dimensions=(0.03, 0.03, 3.0 * MM), position=(0.0, 0.0, floor - 1.5 * MM))
+        cx, cy = self.COLUMN_XY_M
+        column_top = self.CORE_HEIGHT_M + 6.0 * MM
+        h["/rig/frame/base"] = s.add_box("/rig/frame/base", color=(120, 120, 128), dimensions=(0.022, 0.022, 3.0 * MM), position=(cx, cy, floor - 1.5 * MM))
+        h["/rig/frame/column"] = s.add_cylinder(
+            "/rig/frame/column", radius=3.5 * MM, height=column_top - floor, color=(150, 150, 158), position=(cx, cy, (column_top + floor) / 2),
+        )
+        arm_length = math.hypot(cx, cy)
+        h["/rig/frame/arm"] = s.add_box(
+            "/rig/frame/arm", color=(150, 150, 158), dimensions=(arm_length, 8.0 * MM, 6.0 * MM),
+            position=(cx / 2, cy / 2, self.CORE_HEIGHT_M + 3.0 * MM), wxyz=quat_from_rotvec((0.0, 0.0, math.atan2(cy, cx))),
+        )
+        # The EM: pole face at world z = 0.
+        h["/rig/em/core"] = s.add_cylinder(
+            "/rig/em/core", radius=self.CORE_RADIUS_M, height=self.CORE_HEIGHT_M, color=(120, 120, 130), position=(0.0, 0.0, self.CORE_HEIGHT_M / 2),
+        )
+        h["/rig/em/coil"] = s.add_cylinder(
+            "/rig/em/coil", radius=self.COIL_RADIUS_M, height=self.COIL_HEIGHT_M, color=current_color(0.0, 1.0),
+            position=(0.0, 0.0, self.COIL_LIFT_M + self.COIL_HEIGHT_M / 2),
+        )
+
+    def _build_forces(self, s: Any, h: dict[str, Any]) -> None:
+        """The force arrows, their labels and the magnification note, into handles ``h``."""
         # Force arrows and their labels.
         # Coloured by the body that pulls: the EM (its coil's blue), the PM (its red), gravity (grey).
         colors = {"em_on_pm": (30, 110, 230), "weight_pm": (90, 90, 90), "pm_on_target": (200, 60, 60), "em_on_target": (30, 110, 230), "weight_target": (90, 90, 90)}
@@ -370,7 +379,6 @@ class BallsScene:
         h["/rig/label"] = s.add_label(
             "/rig/label", text="", position=(self.RULER_X_M, 0.0, -self.RULER_LENGTH_M - 3.0 * MM), anchor="top-left", font_screen_scale=0.8, visible=False,
         )
-        return h
 
     def apply(self, handles: dict[str, Any], channels: Mapping[str, float], params: Mapping[str, float], magnification: float) -> None:
         """Move the nodes to one sample (call inside ``server.atomic()``)."""
