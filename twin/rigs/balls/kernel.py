@@ -97,12 +97,13 @@ def accelerations(z1, z2, current, with_target, k, f_dist1, f_dist2):
 
     ``k``: the plant constants (``PLANT``); ``f_dist*`` are disturbance forces, N, downward.
     """
-    g, r1, r2, m1, m2, d_min = k[P_G], k[P_R1], k[P_R2], k[P_M1], k[P_M2], k[P_D_MIN]
-    f1 = coil_force(k[P_C4], current, z1 - r1, d_min)
+    g, c4, c5, c45 = k[P_G], k[P_C4], k[P_C5], k[P_C45]
+    r1, r2, m1, m2, d_min = k[P_R1], k[P_R2], k[P_M1], k[P_M2], k[P_D_MIN]
+    f1 = coil_force(c4, current, z1 - r1, d_min)
     if not with_target:
         return g + (f1 + f_dist1) / m1, 0.0
-    f2 = coil_force(k[P_C5], current, z2 - r2, d_min)
-    f = pm_target_force(z1, z2, r1, r2, k[P_C45], d_min)
+    f2 = coil_force(c5, current, z2 - r2, d_min)
+    f = pm_target_force(z1, z2, r1, r2, c45, d_min)
     return g + (f1 - f + f_dist1) / m1, g + (f2 + f + f_dist2) / m2
 
 
