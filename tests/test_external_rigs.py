@@ -277,7 +277,7 @@ def test_lamstf_the_analysed_controller_reads_the_sensors_external_hands_out():
     same as from the pose."""
     from twin.analysis import analyze, linearize
     from twin.rigs.lamstf import sensor_readings
-    from twin.rigs.lamstf_model import lead_controller
+    from twin.rigs.lamstf.model import lead_controller
 
     sim = Simulator(make_rig("lamstf"), settings={"setpoint.theta_y": 5e-3, "setpoint.x": 0.2e-3})
     report = analyze(sim.rig, sim.settings)["linearization"]

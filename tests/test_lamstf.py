@@ -15,7 +15,7 @@ from twin import ConflictError, Reset, Simulator, ValidationError, make_rig
 from twin.analysis import analyze, linearize
 from twin.commands import command_from_dict
 from twin.rigs.lamstf import AXES, GAIN_UNITS, SENSOR_RANGE_M, SUPPORT_Z_M, frequency_damping
-from twin.rigs.lamstf_model import LamstfParams, b_tilde, bias_currents, fields_at
+from twin.rigs.lamstf.model import LamstfParams, b_tilde, bias_currents, fields_at
 
 QUIET = {"params.sensor_noise": False}
 TABLE_A2 = {"x": -8.1863e-03, "xz": 9.6504e-02, "xxx": 4.9139e-01, "xzx": -2.4689e-04, "xyy": 9.4051e-01, "xzz": -8.9865e-03}

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from twin.rigs.lamstf_model import (
+from twin.rigs.lamstf.model import (
     LamstfParams,
     axis_of,
     b_tilde,

@@ -19,7 +19,7 @@ from twin.rigs.angstrom import ACTUATOR_ERROR_PATTERN, PROBE_ERROR_PATTERN
 from twin.rigs.angstrom import CHANNELS as ANGSTROM_CHANNELS
 from twin.rigs.balls import BallsParams
 from twin.rigs.lamstf import AXIAL_ARM_M, SENSOR_ARM_M, SUPPORT_Z_M
-from twin.rigs.lamstf_model import LamstfParams, axis_of
+from twin.rigs.lamstf.model import LamstfParams, axis_of
 from web.scenes import (
     SCENES,
     AngstromScene,

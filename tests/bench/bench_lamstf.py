@@ -42,7 +42,7 @@ from scipy.integrate import solve_ivp
 from twin import Simulator, make_rig
 from twin.blocks import zoh
 from twin.commands import command_from_dict
-from twin.rigs.lamstf import (
+from twin.rigs.lamstf.kernel import (
     C_ALARM,
     C_FAULT,
     K_DELAY,
@@ -63,7 +63,7 @@ from twin.rigs.lamstf import (
     _rk4,
     pose_from_readings,
 )
-from twin.rigs.lamstf_model import coil_matrix, plant_constants, plant_derivative, plant_jacobian, plant_rhs
+from twin.rigs.lamstf.model import coil_matrix, plant_constants, plant_derivative, plant_jacobian, plant_rhs
 
 QUIET = {"params.sensor_noise": False, "mode": "digital"}
 PULSE_S = 0.02

@@ -1,6 +1,6 @@
 """The LAMSTF rig (a magnetized cylinder over five coils in a planar array) in 3D.
 
-Rig frame (``twin/rigs/lamstf.py``, paper Fig. 1): z up, metres, origin at the suspension
+Rig frame (``twin/rigs/lamstf/``, paper Fig. 1): z up, metres, origin at the suspension
 point, x along the cylinder at rest. That is already the view's world frame: nothing is turned.
 
 What is drawn, and from what (Table A1 for every size, ``LamstfParams``):
@@ -17,7 +17,7 @@ What is drawn, and from what (Table A1 for every size, ``LamstfParams``):
   into each other by 3.4 mm;
 - the coils stand on a base plate, with a ground grid under it;
 - the suspended element: a cylinder of the core's diameter (8.509 mm) and length (50.8 mm) with
-  its axis along u = (cos ty cos tz, cos ty sin tz, -sin ty) (``lamstf_model.axis_of``), its
+  its axis along u = (cos ty cos tz, cos ty sin tz, -sin ty) (``twin.rigs.lamstf.model.axis_of``), its
   attitude R_z(theta_z) R_y(theta_y) (roll is neither a state nor visible on an axisymmetric
   body). The core is magnetized along +u: a red cap on the N end and a short arrow beyond it
   mark the direction;
@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from twin.rigs.lamstf import AXIAL_ARM_M, FAULT_ELEMENT_LOST, SENSOR_ARM_M, SUPPORT_Z_M, sensor_readings
-from twin.rigs.lamstf_model import LamstfParams
+from twin.rigs.lamstf.model import LamstfParams
 from web.scenes.base import (
     Camera,
     NodeState,
@@ -76,7 +76,7 @@ from web.scenes.base import (
 MM = 1e-3
 N_COILS = 5
 POSE_AXES = ("theta_y", "theta_z", "x", "y", "z")
-"""The pose's order, as the rig's (``lamstf_model.AXES``): pitch, yaw (rad), x, y, z (m)."""
+"""The pose's order, as the rig's (``twin.rigs.lamstf.model.AXES``): pitch, yaw (rad), x, y, z (m)."""
 ALARM_ON_SUPPORT = 2
 """``alarm`` bit: the element rests on its support (``twin.rigs.lamstf.ALARMS``)."""
 DEFAULT_CURRENT_LIMIT_A = 30.0

@@ -15,7 +15,7 @@ def lamstf_items(out: Path, quick: bool) -> list[Item]:
     from twin.analysis import linearize
     from twin.commands import command_from_dict
     from twin.rigs.lamstf import frequency_damping
-    from twin.rigs.lamstf_model import LamstfParams, bias_currents, fields_at
+    from twin.rigs.lamstf.model import LamstfParams, bias_currents, fields_at
 
     items = []
     a2 = {"x": -8.1863e-03, "xz": 9.6504e-02, "xxx": 4.9139e-01, "xzx": -2.4689e-04, "xyy": 9.4051e-01, "xzz": -8.9865e-03}
@@ -42,7 +42,7 @@ def lamstf_items(out: Path, quick: bool) -> list[Item]:
                       ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
                       f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.5 %", verdict_of(checks), checks=checks))
     from twin.rigs.lamstf import AXES
-    from twin.rigs.lamstf_model import closed_loop_matrix, design_gains
+    from twin.rigs.lamstf.model import closed_loop_matrix, design_gains
 
     p_gain, r_gain = design_gains(LamstfParams(), 75.0, 0.707)
     items.append(Item("lamstf", "table-3", "Table 3: position and rate gains of the example design (75 rad/s, 0.707)",

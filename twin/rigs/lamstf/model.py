@@ -1,6 +1,6 @@
 """LAMSTF's magnetic model from its paper (Cox & Groom, NASA Langley; seeds/003): the parameter
 tables, the bias currents, the linearized plant, the pole-placement design and the nonlinear
-plant. The rig (``twin.rigs.lamstf``: controller, sensors, catalog) builds on this module.
+plant. The rig (``twin.rigs.lamstf``: catalog, kernel, rig) builds on this module.
 
 Frames (paper Fig. 1): inertial x, y, z with z up; the cylinder's body axis x-bar is along x at
 equilibrium, its core magnetized along x-bar (M_x-bar > 0, aligned 180 degrees from the
@@ -18,6 +18,8 @@ printed, so that Table 1 reproduces.
 
 from __future__ import annotations
 
+from collections import namedtuple
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -220,6 +222,24 @@ energy is then 1/2 m |v|^2 + 1/2 I_c |u'|^2 = ... + 1/2 I_c (theta_y'^2 + cos^2 
 Lagrange's equations give the exact rigid-body motion in these coordinates (singular only at
 theta_y = +-90 degrees, far outside the field model's reach)."""
 
+
+
+def index_tuple(typename: str, names: Iterable[str]) -> tuple:
+    """A namedtuple holding each name's index (``/`` read as ``_``). Bound to a module-level name
+    it is a compile-time constant inside numba kernels (``X.v_z``), where a ``twin.layout.Layout``'s
+    attributes cannot be read."""
+    fields = tuple(n.replace("/", "_") for n in names)
+    return namedtuple(typename, fields)(*range(len(fields)))
+
+
+X = index_tuple("PlantIndex", PLANT_STATE)
+"""Index of each plant state in a (10,) plant vector (``PLANT_STATE``)."""
+N_PLANT = len(PLANT_STATE)
+WRENCH = index_tuple("WrenchIndex", ("torque_y", "torque_z", "force_x", "force_y", "force_z"))
+"""Index of each entry of a wrench: torques about y, z (N m), forces along x, y, z (N); the order of ``AXES``."""
+PLANT_CONSTANTS = ("vm_a_m2", "mass_kg", "inertia_kg_m2", "g_m_s2")
+CONST = index_tuple("ConstantIndex", PLANT_CONSTANTS)
+"""Index of each entry of ``plant_constants``."""
 COMPONENT_INDEX = {name: k for k, name in enumerate(COMPONENTS)}
 (
     _BX, _BY, _BZ, _BXX, _BXY, _BXZ, _BYY, _BYZ, _BZZ, _BXXX, _BXYX, _BXZX, _BXYY, _BXYZ, _BXZZ,
@@ -232,8 +252,8 @@ def coil_matrix() -> np.ndarray:
 
 
 def plant_constants(p: LamstfParams) -> np.ndarray:
-    """The constants ``plant_derivative`` reads: [vM (A m^2), m_c (kg), I_c (kg m^2), g (m/s^2)]."""
-    return np.array([p.vm_a_m2, p.mass_kg, p.inertia_kg_m2, p.g_m_s2])
+    """The constants ``plant_derivative`` reads (``PLANT_CONSTANTS``): [vM (A m^2), m_c (kg), I_c (kg m^2), g (m/s^2)]."""
+    return np.array([getattr(p, name) for name in PLANT_CONSTANTS])
 
 
 @njit(cache=True, nogil=True)
@@ -250,9 +270,9 @@ def plant_derivative(state, currents, coils, constants, wrench, out):
 
     Written on scalars, with no type of its own: it runs in the tick kernels on floats and, for
     the exact Jacobian (``plant_jacobian``), on complex numbers (complex-step derivative)."""
-    vm, mass, inertia, g = constants[0], constants[1], constants[2], constants[3]
-    ty, tz, x, y, z = state[0], state[1], state[2], state[3], state[4]
-    wy, wz = state[5], state[6]
+    vm, mass, inertia, g = constants[CONST.vm_a_m2], constants[CONST.mass_kg], constants[CONST.inertia_kg_m2], constants[CONST.g_m_s2]
+    ty, tz, x, y, z = state[X.theta_y], state[X.theta_z], state[X.x], state[X.y], state[X.z]
+    wy, wz = state[X.omega_y], state[X.omega_z]
     f = np.zeros(coils.shape[0], dtype=out.dtype)
     for j in range(coils.shape[0]):
         for k in range(coils.shape[1]):
@@ -270,25 +290,25 @@ def plant_derivative(state, currents, coils, constants, wrench, out):
     cy, sy, cz, sz = np.cos(ty), np.sin(ty), np.cos(tz), np.sin(tz)
     ux, uy, uz = cy * cz, cy * sz, -sy
     mx, my, mz = vm * ux, vm * uy, vm * uz
-    fx = mx * jxx + my * f[_BXY] + mz * f[_BXZ] + wrench[2]
-    fy = mx * jxy + my * f[_BYY] + mz * f[_BYZ] + wrench[3]
-    fz = mx * jxz + my * f[_BYZ] + mz * f[_BZZ] + wrench[4] - mass * g
+    fx = mx * jxx + my * f[_BXY] + mz * f[_BXZ] + wrench[WRENCH.force_x]
+    fy = mx * jxy + my * f[_BYY] + mz * f[_BYZ] + wrench[WRENCH.force_y]
+    fz = mx * jxz + my * f[_BYZ] + mz * f[_BZZ] + wrench[WRENCH.force_z] - mass * g
     tx = my * bz - mz * by
-    t_y = mz * bx - mx * bz + wrench[0]
-    t_z = mx * by - my * bx + wrench[1]
+    t_y = mz * bx - mx * bz + wrench[WRENCH.torque_y]
+    t_z = mx * by - my * bx + wrench[WRENCH.torque_z]
     # u x du/dtheta_y = (-sz, cz, 0) and u x du/dtheta_z = (sy cy cz, sy cy sz, cy^2).
     q_y = -sz * tx + cz * t_y
     q_z = cy * (sy * (cz * tx + sz * t_y) + cy * t_z)
-    out[0] = wy
-    out[1] = wz
-    out[2] = state[7]
-    out[3] = state[8]
-    out[4] = state[9]
-    out[5] = q_y / inertia - sy * cy * wz * wz
-    out[6] = (q_z / inertia + 2.0 * sy * cy * wy * wz) / (cy * cy)
-    out[7] = fx / mass
-    out[8] = fy / mass
-    out[9] = fz / mass
+    out[X.theta_y] = wy
+    out[X.theta_z] = wz
+    out[X.x] = state[X.v_x]
+    out[X.y] = state[X.v_y]
+    out[X.z] = state[X.v_z]
+    out[X.omega_y] = q_y / inertia - sy * cy * wz * wz
+    out[X.omega_z] = (q_z / inertia + 2.0 * sy * cy * wy * wz) / (cy * cy)
+    out[X.v_x] = fx / mass
+    out[X.v_y] = fy / mass
+    out[X.v_z] = fz / mass
 
 
 def plant_rhs(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray, wrench_n: np.ndarray | None = None) -> np.ndarray:
@@ -298,7 +318,7 @@ def plant_rhs(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray, wrench
     currents = np.asarray(currents_a)
     dtype = np.result_type(state.dtype, currents.dtype, float)
     wrench = np.zeros(5, dtype) if wrench_n is None else np.asarray(wrench_n, dtype)
-    out = np.empty(10, dtype)
+    out = np.empty(N_PLANT, dtype)
     plant_derivative(state.astype(dtype), currents.astype(dtype), coil_matrix(), plant_constants(p), wrench, out)
     return out
 
