@@ -1,4 +1,8 @@
-"""The LAMSTF paper, reproduced: its items for ``maglev-twin reproduce``."""
+"""The LAMSTF paper, reproduced: its items for ``maglev-twin reproduce``.
+
+The paper's numbers are ``twin.rigs.lamstf.paper``'s; the tolerances and the Fig. 5 run here
+that are not the paper's are this tool's choices, named below.
+"""
 
 from __future__ import annotations
 
@@ -9,86 +13,147 @@ import numpy as np
 
 from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, Item, save_figure, verdict_of
 
+TABLE_4_RTOL = 5e-3
+"""Choice: Table 4's poles within 0.5 % (frequency and damping), to allow for the paper's unstated
+details of its coupled model."""
+TABLE_2_SHOWN_ROWS = 5
+"""Table 2's rows listed in the report (the damping 0.707 ones); all go to lamstf-table2.csv."""
+FIG_5_PULSE_N, FIG_5_PULSE_S = 0.02, 0.3
+"""Choice: a 20 mN force pulse in z for 0.3 s (Fig. 3's sizes are not in the text)."""
+FIG_5_SETTLE_S, FIG_5_RUN_S = 0.1, 0.6
+"""Choice: 0.1 s levitated before the pulse, then 0.6 s recorded (the pulse and its decay)."""
+FIG_5_RISE_FRACTION = 0.9
+"""Rise time: to 90 % of the deflection held at the end of the pulse."""
 
-def lamstf_items(out: Path, quick: bool) -> list[Item]:
-    from twin import Simulator, make_rig
-    from twin.analysis import linearize
-    from twin.commands import command_from_dict
-    from twin.rigs.lamstf import frequency_damping
+
+def _percent(rtol: float) -> str:
+    return f"{rtol * 100:g} %"
+
+
+def _largest(checks: list[tuple[float, float, float]], digits: int) -> str:
+    return f"largest {max(abs(t / p - 1) for t, p, _ in checks):.{digits}%}"
+
+
+def _table_a2() -> Item:
     from twin.rigs.lamstf.model import LamstfParams, bias_currents, fields_at
+    from twin.rigs.lamstf.paper import TABLE_A2_BIAS_FIELDS, TABLES_A2_1_RTOL
 
-    items = []
-    a2 = {"x": -8.1863e-03, "xz": 9.6504e-02, "xxx": 4.9139e-01, "xzx": -2.4689e-04, "xyy": 9.4051e-01, "xzz": -8.9865e-03}
+    a2 = TABLE_A2_BIAS_FIELDS
     fields = fields_at(bias_currents(LamstfParams()))
-    checks = [(fields[k], v, 1e-3) for k, v in a2.items()]
-    items.append(Item("lamstf", "table-a2", "Table A2: bias fields and gradients", ", ".join(f"B_{k} {v:.5g}" for k, v in a2.items()),
-                      ", ".join(f"{fields[k]:.5g}" for k in a2), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.1 %",
-                      verdict_of(checks), "standard gravity: Table A2 fits g = 9.8137", checks=checks))
-    rig = make_rig("lamstf")
-    lin = linearize(rig, Simulator(rig, settings={"mode": "analog"}).settings)
-    table1 = [58.7793, 57.8061, 9.7764, 7.9697, 0.9556]
-    magnitudes = sorted({round(abs(p), 4) for p in lin.open_loop_poles}, reverse=True)
-    checks = [(min(magnitudes, key=lambda m: abs(m - v)), v, 1e-3) for v in table1]
-    items.append(Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (magnitudes, 1/s)", ", ".join(f"{v:g}" for v in table1),
-                      ", ".join(f"{t:.4f}" for t, _, _ in checks), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.3%}",
-                      "0.1 %", verdict_of(checks), checks=checks))
-    table4 = [(85.39, 0.648), (76.91, 0.730), (81.48, 0.703), (81.09, 0.669), (81.50, 0.703), (635.2, 1.0), (641.4, 1.0)]
-    got = frequency_damping(lin.closed_loop_poles)
+    checks = [(fields[k], v, TABLES_A2_1_RTOL) for k, v in a2.items()]
+    return Item("lamstf", "table-a2", "Table A2: bias fields and gradients", ", ".join(f"B_{k} {v:.5g}" for k, v in a2.items()),
+                ", ".join(f"{fields[k]:.5g}" for k in a2), _largest(checks, 2), _percent(TABLES_A2_1_RTOL),
+                verdict_of(checks), "standard gravity: Table A2 fits g = 9.8137", checks=checks)
+
+
+def _table_1(open_loop_poles: np.ndarray) -> Item:
+    from twin.rigs.lamstf.paper import TABLE_1_EIGENVALUE_MAGNITUDES_1_S, TABLES_A2_1_RTOL
+
+    table1 = TABLE_1_EIGENVALUE_MAGNITUDES_1_S
+    magnitudes = sorted({round(abs(p), 4) for p in open_loop_poles}, reverse=True)
+    checks = [(min(magnitudes, key=lambda m: abs(m - v)), v, TABLES_A2_1_RTOL) for v in table1]
+    return Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (magnitudes, 1/s)", ", ".join(f"{v:g}" for v in table1),
+                ", ".join(f"{t:.4f}" for t, _, _ in checks), _largest(checks, 3),
+                _percent(TABLES_A2_1_RTOL), verdict_of(checks), checks=checks)
+
+
+def _table_4(closed_loop_poles: np.ndarray) -> Item:
+    from twin.rigs.lamstf import frequency_damping
+    from twin.rigs.lamstf.paper import TABLE_4_FREQUENCY_DAMPING
+
+    table4 = TABLE_4_FREQUENCY_DAMPING
+    got = frequency_damping(closed_loop_poles)
     checks = []
     for f, z in table4:
         near = min(got, key=lambda fz: abs(fz[0] - f) / f + abs(fz[1] - z))
-        checks += [(near[0], f, 5e-3), (near[1], z, 5e-3)]
-    items.append(Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
-                      ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
-                      f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "0.5 %", verdict_of(checks), checks=checks))
-    from twin.rigs.lamstf import AXES
-    from twin.rigs.lamstf.model import closed_loop_matrix, design_gains
+        checks += [(near[0], f, TABLE_4_RTOL), (near[1], z, TABLE_4_RTOL)]
+    return Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
+                ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
+                _largest(checks, 2), _percent(TABLE_4_RTOL), verdict_of(checks), checks=checks)
 
-    p_gain, r_gain = design_gains(LamstfParams(), 75.0, 0.707)
-    items.append(Item("lamstf", "table-3", "Table 3: position and rate gains of the example design (75 rad/s, 0.707)",
-                      "the table's values are not in the text",
-                      "; ".join(f"{a}: P {p:.4g}, R {r:.4g}" for a, p, r in zip(AXES, p_gain, r_gain)) + " (N/m and N s/m; N m/rad and N m s/rad for the angles)",
-                      "-", "-", NOT_REPRODUCIBLE, "the twin's gains from eqs. (30)-(34); Table 4's poles, which follow from them, reproduce"))
-    table2 = [(10.0, 0.707, 19.402, 22.117), (30.0, 0.707, 34.299, 24.971), (75.0, 0.707, 76.820, 73.133), (100.0, 0.707, 101.372, 98.608),
-              (150.0, 0.707, 150.918, 149.075), (75.0, 0.1, 76.820, 73.133), (75.0, 0.5, 76.820, 73.133), (75.0, 0.9, 76.820, 73.133)]
-    twin_pairs = []
-    for omega, zeta, _, _ in table2:  # the coupled pitch/x pairs: the ones the design does not place exactly
-        fz = frequency_damping(np.linalg.eigvals(closed_loop_matrix(LamstfParams(), *design_gains(LamstfParams(), omega, zeta), roll_off_rad_s=None)))
-        coupled = sorted((f for f, z in fz if abs(f - omega) > 1e-6 * omega or abs(z - zeta) > 1e-6), reverse=True)
-        twin_pairs.append(coupled[:2] if len(coupled) >= 2 else coupled + [omega])
+
+def _table_3() -> Item:
+    from twin.rigs.lamstf import AXES
+    from twin.rigs.lamstf.model import LamstfParams, design_gains
+    from twin.rigs.lamstf.paper import DESIGN_OMEGA_RAD_S, DESIGN_ZETA
+
+    p_gain, r_gain = design_gains(LamstfParams(), DESIGN_OMEGA_RAD_S, DESIGN_ZETA)
+    return Item("lamstf", "table-3", "Table 3: position and rate gains of the example design (75 rad/s, 0.707)",
+                "the table's values are not in the text",
+                "; ".join(f"{a}: P {p:.4g}, R {r:.4g}" for a, p, r in zip(AXES, p_gain, r_gain)) + " (N/m and N s/m; N m/rad and N m s/rad for the angles)",
+                "-", "-", NOT_REPRODUCIBLE, "the twin's gains from eqs. (30)-(34); Table 4's poles, which follow from them, reproduce")
+
+
+def _coupled_pairs(omega: float, zeta: float) -> list[float]:
+    """The twin's coupled pitch/x pole frequencies (rad/s) for one row of Table 2: the ones the design does not place exactly."""
+    from twin.rigs.lamstf import frequency_damping
+    from twin.rigs.lamstf.model import LamstfParams, closed_loop_matrix, design_gains
+
+    fz = frequency_damping(np.linalg.eigvals(closed_loop_matrix(LamstfParams(), *design_gains(LamstfParams(), omega, zeta), roll_off_rad_s=None)))
+    coupled = sorted((f for f, z in fz if abs(f - omega) > 1e-6 * omega or abs(z - zeta) > 1e-6), reverse=True)
+    return coupled[:2] if len(coupled) >= 2 else coupled + [omega]
+
+
+def _table_2(out: Path) -> Item:
+    from twin.rigs.lamstf.paper import DESIGN_OMEGA_RAD_S, DESIGN_ZETA, TABLE_2_COUPLED_POLES
+
+    table2 = TABLE_2_COUPLED_POLES
+    twin_pairs = [_coupled_pairs(omega, zeta) for omega, zeta, _, _ in table2]
     with open(out / "lamstf-table2.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
         writer.writerow(["omega_rad_s", "zeta", "paper_1", "paper_2", "twin_1", "twin_2"])
         for (omega, zeta, p1, p2), pair in zip(table2, twin_pairs):
             writer.writerow([omega, zeta, p1, p2, *pair])
-    at75 = twin_pairs[2]
-    items.append(Item("lamstf", "table-2", "Table 2: coupled pitch/x poles (frequencies, rad/s)",
-                      "; ".join(f"{o:g}/{z:g}: {a}, {b}" for o, z, a, b in table2[:5]),
-                      "; ".join(f"{o:g}/{z:g}: {p[0]:.3f}, {p[1]:.3f}" for (o, z, _, _), p in zip(table2[:5], twin_pairs[:5])),
-                      f"at 75 rad/s {at75[0] / 76.82 - 1:+.1%}, {at75[1] / 73.133 - 1:+.1%}", "0.5 %", DIFFERS,
-                      "eq. (27) with the paper's own K B_xz = v M B_xz gives these; the printed values follow with v M left out of "
-                      "the coupling term (tests/test_lamstf_model.py). The trend holds: coupling matters below 75 rad/s. All rows: "
-                      "lamstf-table2.csv"))
-    responses = {}
-    for mode in ("digital", "analog"):
-        sim = Simulator(make_rig("lamstf"), settings={"mode": mode, "params.sensor_noise": False})
-        sim._state = sim.rig.steady_state(sim.rig.operating_point(sim.settings), sim.settings)
-        sim.run_for(0.1)
-        sim.submit(command_from_dict({"disturbance": {"force/z": 0.02, "duration_s": 0.3}}))
-        block = sim.run_for(0.6)
-        responses[mode] = block.column("position/z")
+    design = next(i for i, row in enumerate(table2) if (row.design_omega_rad_s, row.design_zeta) == (DESIGN_OMEGA_RAD_S, DESIGN_ZETA))
+    paper, twin = table2[design], twin_pairs[design]
+    shown = TABLE_2_SHOWN_ROWS
+    return Item("lamstf", "table-2", "Table 2: coupled pitch/x poles (frequencies, rad/s)",
+                "; ".join(f"{o:g}/{z:g}: {a}, {b}" for o, z, a, b in table2[:shown]),
+                "; ".join(f"{o:g}/{z:g}: {p[0]:.3f}, {p[1]:.3f}" for (o, z, _, _), p in zip(table2[:shown], twin_pairs[:shown])),
+                f"at 75 rad/s {twin[0] / paper.coupled_1_rad_s - 1:+.1%}, {twin[1] / paper.coupled_2_rad_s - 1:+.1%}", "0.5 %", DIFFERS,
+                "eq. (27) with the paper's own K B_xz = v M B_xz gives these; the printed values follow with v M left out of "
+                "the coupling term (tests/test_lamstf_model.py). The trend holds: coupling matters below 75 rad/s. All rows: "
+                "lamstf-table2.csv")
+
+
+def _pulse_response(mode: str) -> np.ndarray:
+    """z (m) per 1 ms sample from the levitated operating point through Fig. 5's pulse, in ``mode``."""
+    from twin import Simulator, make_rig
+    from twin.commands import command_from_dict
+
+    sim = Simulator(make_rig("lamstf"), settings={"mode": mode, "params.sensor_noise": False})
+    sim._state = sim.rig.steady_state(sim.rig.operating_point(sim.settings), sim.settings)
+    sim.run_for(FIG_5_SETTLE_S)
+    sim.submit(command_from_dict({"disturbance": {"force/z": FIG_5_PULSE_N, "duration_s": FIG_5_PULSE_S}}))
+    return sim.run_for(FIG_5_RUN_S).column("position/z")
+
+
+def _fig_5(out: Path) -> Item:
+    from twin.rigs.lamstf.paper import FIG_5_CLAIM
+
+    responses = {mode: _pulse_response(mode) for mode in ("digital", "analog")}
     t = np.arange(len(responses["digital"])) * 1e-3
+    pulse_ticks = round(FIG_5_PULSE_S * 1e3)
     shapes = {}
-    for mode, z in responses.items():
-        held = z[299]
-        shapes[mode] = (int(np.argmax(np.abs(z[:300]) >= 0.9 * abs(held))), float(np.max(np.abs(z[:300])) / abs(held) - 1))
+    for mode, z in responses.items():  # (rise time in ms, overshoot) over the pulse
+        held = z[pulse_ticks - 1]
+        shapes[mode] = (int(np.argmax(np.abs(z[:pulse_ticks]) >= FIG_5_RISE_FRACTION * abs(held))), float(np.max(np.abs(z[:pulse_ticks])) / abs(held) - 1))
     figure = save_figure(out, "lamstf-fig5", lambda ax: (
         ax.plot(t, responses["digital"] * 1e6, ":", label="digital (1 kHz, 0.43 ms)"), ax.plot(t, responses["analog"] * 1e6, "-.", label="analog"),
         ax.set_xlabel("time [s]"), ax.set_ylabel("z [um]"), ax.set_title("LAMSTF: response to a 20 mN, 0.3 s force pulse in z"), ax.legend()),
         {"t_s": t, "z_digital_m": responses["digital"], "z_analog_m": responses["analog"]})
     faster = shapes["analog"][0] < shapes["digital"][0] and shapes["analog"][1] > shapes["digital"][1]
-    items.append(Item("lamstf", "fig-5", "Fig. 5: digital vs analog pulse response",
-                      "the analog simulation predicts a faster rise time and more overshoot", f"rise {shapes['analog'][0]} vs {shapes['digital'][0]} ms, "
-                      f"overshoot {shapes['analog'][1]:.1%} vs {shapes['digital'][1]:.1%}", "as described" if faster else "not as described",
-                      "qualitative", REPRODUCES if faster else DIFFERS, figure=figure))
-    return items
+    return Item("lamstf", "fig-5", "Fig. 5: digital vs analog pulse response",
+                FIG_5_CLAIM, f"rise {shapes['analog'][0]} vs {shapes['digital'][0]} ms, "
+                f"overshoot {shapes['analog'][1]:.1%} vs {shapes['digital'][1]:.1%}", "as described" if faster else "not as described",
+                "qualitative", REPRODUCES if faster else DIFFERS, figure=figure)
+
+
+def lamstf_items(out: Path, quick: bool) -> list[Item]:
+    """The paper's items in report order: Tables A2, 1, 4, 3, 2, then Fig. 5 (``quick`` changes nothing here)."""
+    from twin import Simulator, make_rig
+    from twin.analysis import linearize
+
+    rig = make_rig("lamstf")
+    lin = linearize(rig, Simulator(rig, settings={"mode": "analog"}).settings)
+    return [_table_a2(), _table_1(lin.open_loop_poles), _table_4(lin.closed_loop_poles), _table_3(), _table_2(out), _fig_5(out)]

@@ -4,14 +4,15 @@ amplifiers and the plant's integration over each 1 ms tick.
 Every vector the kernel reads has named entries: the rig's state (``S``), the channel columns
 (``C``), the scalars of ``LamstfRig.prepare`` (``K``), the controller table's rows (``R``), and,
 through namedtuples of indices that numba folds to constants, the plant state (``X``), the pose
-(``POSE``) and the sensors (``SENSOR``). The arrays the kernel shares between its parts travel as
-namedtuples (``Coils``: the rig's fixed arrays; ``Work``: one tick's scratch vectors).
+(``POSE``) and the sensors (``SENSOR``).
+
+``_advance`` stays one function (92 lines, over the project's 80): split into njit parts (the
+sample, the record, the period) it ran ~40 % slower per digital tick (tests/bench; the report).
 """
 
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -75,19 +76,6 @@ SENSOR = index_tuple("SensorIndex", ("vertical_front", "vertical_rear", "horizon
 """Index of each shadow sensor in a reading vector (sensors 1..5)."""
 XA_PLANT, XA_LEAD, N_ANALOG = 0, N_PLANT, N_PLANT + N_AXES
 """Analog's augmented state: the plant, then the five continuous lead networks."""
-
-Coils = namedtuple("Coils", "to_currents bias coils constants")
-"""The rig's fixed arrays: B-tilde^-1 (wrench -> A), the bias currents (A), Table A3 (``coil_matrix``)
-and ``plant_constants``."""
-Work = namedtuple("Work", "k1 k2 k3 k4 stage xa scratch reading pose wrench currents no_wrench")
-"""One tick's scratch vectors, allocated once per ``_advance`` call."""
-
-
-@njit(cache=True, nogil=True)
-def _work() -> Work:
-    return Work(np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG),
-                np.empty(N_SENSORS), np.empty(N_SENSORS), np.empty(N_AXES), np.empty(N_AXES), np.empty(N_COILS), np.zeros(N_AXES))
-
 
 # ------------------------------------------------------------------------------------ sensors
 @njit(cache=True, nogil=True)
@@ -193,64 +181,6 @@ def _lead_output(table, lead, pose, wrench):
         wrench[j] = -(table[R_C, j] * lead[j] + table[R_D, j] * (pose[j] - table[R_SETPOINT, j]))
 
 
-@njit(cache=True, nogil=True)
-def _control(state, x, noise_row, scalars, table, rig, disturbance, command, work):
-    """One sample: read the sensors, run the lead networks (digital: one ZOH step; analog: the
-    output at the sample, for the record), the coil currents into ``work.currents``. Returns
-    (fault word, tripped: amplifiers off, clamped: a demand beyond the limit)."""
-    mode, i_max = scalars[K_MODE], scalars[K_IMAX]
-    external = scalars[K_EXTERNAL] != 0.0
-    sensors_failed = int(scalars[K_SENSORS_FAILED])
-    lead, pose, wrench, currents = state[S_LEAD:S_LEAD + N_AXES], work.pose, work.wrench, work.currents
-    # A dropped-out or saturated sensor is lost from this tick on: _read holds its last valid reading.
-    fault = state[S_FAULT] if sensors_failed == 0 else raise_flag(state[S_FAULT], sensors_failed)
-    fault = _read(x[0:N_AXES], noise_row, scalars[K_NOISE], state[S_HELD_S:S_HELD_S + N_SENSORS], fault, work.scratch, work.reading)
-    pose_from_readings(work.reading, pose)
-    tripped = has_flag(fault, FAULT_ELEMENT_LOST) or mode == MODE_OFF
-    clamped = False
-    if tripped:
-        wrench[:] = 0.0
-        currents[:] = 0.0
-    elif mode == MODE_DIGITAL or external:  # u[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]
-        _lead_output(table, lead, pose, wrench)
-        for j in range(N_AXES):
-            lead[j] = table[R_A, j] * lead[j] + table[R_B, j] * (pose[j] - table[R_SETPOINT, j])
-        if external:
-            clamped = _external_currents(command, disturbance, rig.to_currents, i_max, currents)
-        else:
-            clamped = _currents(wrench, disturbance, rig.to_currents, rig.bias, i_max, currents)
-    else:  # analog: the output at the sample, for the record (integrated continuously below)
-        _lead_output(table, lead, pose, wrench)
-        clamped = _currents(wrench, disturbance, rig.to_currents, rig.bias, i_max, currents)
-    if scalars[K_ANY_COIL] != 0.0 and not tripped:
-        _fail_coils(scalars[K_COIL:K_COIL + N_COILS], i_max, currents)
-    return fault, tripped, clamped
-
-
-@njit(cache=True, nogil=True)
-def _record(row, x, scalars, table, work, fault, tripped, clamped):
-    """One sample's channels (``C``) into ``row``: the plant before the period, the readings, the
-    setpoints and errors, the commanded wrench, the currents, mode, fault and alarm words."""
-    row[C_Q:C_Q + N_PLANT] = x
-    row[C_MEASURED:C_MEASURED + N_SENSORS] = work.reading
-    for j in range(N_AXES):
-        row[C_SETPOINT + j] = table[R_SETPOINT, j]
-        row[C_ERROR + j] = x[j] - table[R_SETPOINT, j]
-    row[C_WRENCH:C_WRENCH + N_AXES] = work.wrench
-    row[C_CURRENT:C_CURRENT + N_COILS] = work.currents
-    row[C_MODE] = scalars[K_MODE]
-    row[C_FAULT] = fault
-    alarm = 0.0
-    if not tripped:
-        if clamped:
-            alarm = raise_flag(alarm, ALARM_COIL_SATURATED)
-        if x[X.z] <= SUPPORT_Z_M + CONTACT_M:
-            alarm = raise_flag(alarm, ALARM_ON_SUPPORT)
-        if scalars[K_ANY_COIL] != 0.0:
-            alarm = raise_flag(alarm, ALARM_COIL_FAILED)
-    row[C_ALARM] = alarm
-
-
 # ---------------------------------------------------------------------------------- the plant
 @njit(cache=True, nogil=True)
 def _rk4(x, h, currents, coils, constants, disturbance_wrench, k1, k2, k3, k4, stage):
@@ -270,67 +200,23 @@ def _rk4(x, h, currents, coils, constants, disturbance_wrench, k1, k2, k3, k4, s
 
 
 @njit(cache=True, nogil=True)
-def _analog_rates(xa, table, reading_tick, noise_row, fault, scalars, rig, disturbance, work, out):
+def _analog_rates(xa, table, reading_tick, noise_row, noise_std, fault, to_currents, bias, i_max, coils, constants,
+                  disturbance, no_wrench, scratch, pose, wrench, currents, out, coil_state, any_coil):
     """d/dt of plant (10) and continuous lead networks (5): the sensors read continuously (their
     noise held over the tick), a lost sensor its held value, failed coils as injected; returns
     whether a coil clamped."""
-    scratch, pose, wrench, currents = work.scratch, work.pose, work.wrench, work.currents
-    i_max, noise_std = scalars[K_IMAX], scalars[K_NOISE]
     sensor_readings(xa, scratch)
     for k in range(N_SENSORS):
         scratch[k] = reading_tick[k] if has_flag(fault, 1 << k) else scratch[k] + noise_std * noise_row[k]
     pose_from_readings(scratch, pose)
     _lead_output(table, xa[XA_LEAD:XA_LEAD + N_AXES], pose, wrench)
-    clamped = _currents(wrench, disturbance, rig.to_currents, rig.bias, i_max, currents)
-    if scalars[K_ANY_COIL] != 0.0:
-        _fail_coils(scalars[K_COIL:K_COIL + N_COILS], i_max, currents)
-    plant_derivative(xa[XA_PLANT:XA_PLANT + N_PLANT], currents, rig.coils, rig.constants, work.no_wrench, out[XA_PLANT:XA_PLANT + N_PLANT])
+    clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
+    if any_coil:
+        _fail_coils(coil_state, i_max, currents)
+    plant_derivative(xa[XA_PLANT:XA_PLANT + N_PLANT], currents, coils, constants, no_wrench, out[XA_PLANT:XA_PLANT + N_PLANT])
     for j in range(N_AXES):
         out[XA_LEAD + j] = table[R_A, j] * xa[XA_LEAD + j] + table[R_B, j] * (pose[j] - table[R_SETPOINT, j])
     return clamped
-
-
-@njit(cache=True, nogil=True)
-def _analog_period(x, lead, table, reading, noise_row, fault, scalars, rig, disturbance, work):
-    """analog: plant and lead networks integrated together over the tick, ANALOG_SUBSTEPS RK4 steps."""
-    xa, stage, k1, k2, k3, k4 = work.xa, work.stage, work.k1, work.k2, work.k3, work.k4
-    h = scalars[K_DT] / ANALOG_SUBSTEPS
-    xa[XA_PLANT:XA_PLANT + N_PLANT] = x
-    xa[XA_LEAD:XA_LEAD + N_AXES] = lead
-    for _ in range(ANALOG_SUBSTEPS):
-        _analog_rates(xa, table, reading, noise_row, fault, scalars, rig, disturbance, work, k1)
-        for m in range(N_ANALOG):
-            stage[m] = xa[m] + 0.5 * h * k1[m]
-        _analog_rates(stage, table, reading, noise_row, fault, scalars, rig, disturbance, work, k2)
-        for m in range(N_ANALOG):
-            stage[m] = xa[m] + 0.5 * h * k2[m]
-        _analog_rates(stage, table, reading, noise_row, fault, scalars, rig, disturbance, work, k3)
-        for m in range(N_ANALOG):
-            stage[m] = xa[m] + h * k3[m]
-        _analog_rates(stage, table, reading, noise_row, fault, scalars, rig, disturbance, work, k4)
-        for m in range(N_ANALOG):
-            xa[m] += h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
-    x[:] = xa[XA_PLANT:XA_PLANT + N_PLANT]
-    lead[:] = xa[XA_LEAD:XA_LEAD + N_AXES]
-
-
-@njit(cache=True, nogil=True)
-def _period(state, x, noise_row, scalars, table, rig, disturbance, work, fault, tripped):
-    """The plant over the period after the sample; the currents held for the next one."""
-    dt, delay = scalars[K_DT], scalars[K_DELAY]
-    held_i, currents = state[S_HELD_I:S_HELD_I + N_COILS], work.currents
-    w = work
-    if tripped:
-        _rk4(x, dt, currents, rig.coils, rig.constants, disturbance, w.k1, w.k2, w.k3, w.k4, w.stage)
-        held_i[:] = 0.0
-    elif scalars[K_MODE] == MODE_DIGITAL or scalars[K_EXTERNAL] != 0.0:  # the previous output until the delay, then the new one
-        if delay > 0.0:
-            _rk4(x, delay, held_i, rig.coils, rig.constants, w.no_wrench, w.k1, w.k2, w.k3, w.k4, w.stage)
-        _rk4(x, dt - delay, currents, rig.coils, rig.constants, w.no_wrench, w.k1, w.k2, w.k3, w.k4, w.stage)
-        held_i[:] = currents
-    else:
-        _analog_period(x, state[S_LEAD:S_LEAD + N_AXES], table, work.reading, noise_row, fault, scalars, rig, disturbance, work)
-        held_i[:] = currents
 
 
 @njit(cache=True, nogil=True)
@@ -354,13 +240,90 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
     Mode external: ``command`` (5 coil currents, A) replaces the lead networks' output, which
     digital's lead networks still compute on the readings (a shadow: their state stays current);
     the wrench channels are then those the shadow commands."""
-    rig = Coils(to_currents, bias, coils, constants)
-    work = _work()
+    mode, dt, delay, noise_std, i_max = scalars[K_MODE], scalars[K_DT], scalars[K_DELAY], scalars[K_NOISE], scalars[K_IMAX]
+    external = scalars[K_EXTERNAL] != 0.0
+    digital = mode == MODE_DIGITAL or external
+    sensors_failed, any_coil, coil_state = int(scalars[K_SENSORS_FAILED]), scalars[K_ANY_COIL] != 0.0, scalars[K_COIL:K_COIL + N_COILS]
     x = state[S_PLANT:S_PLANT + N_PLANT].copy()
+    lead = state[S_LEAD:S_LEAD + N_AXES]
+    held_i = state[S_HELD_I:S_HELD_I + N_COILS]
+    held_s = state[S_HELD_S:S_HELD_S + N_SENSORS]
+    k1, k2, k3, k4, stage = np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG), np.empty(N_ANALOG)
+    scratch, reading, pose, wrench, currents = np.empty(N_SENSORS), np.empty(N_SENSORS), np.empty(N_AXES), np.empty(N_AXES), np.empty(N_COILS)
+    no_wrench = np.zeros(N_AXES)
+    xa = np.empty(N_ANALOG)
+    h = dt / ANALOG_SUBSTEPS
     for i in range(n_ticks):
-        fault, tripped, clamped = _control(state, x, noise[i], scalars, table, rig, disturbance, command, work)
-        _record(out[i], x, scalars, table, work, fault, tripped, clamped)
-        _period(state, x, noise[i], scalars, table, rig, disturbance, work, fault, tripped)
+        # A dropped-out or saturated sensor is lost from this tick on: _read holds its last valid reading.
+        fault = state[S_FAULT] if sensors_failed == 0 else raise_flag(state[S_FAULT], sensors_failed)
+        fault = _read(x[0:N_AXES], noise[i], noise_std, held_s, fault, scratch, reading)
+        pose_from_readings(reading, pose)
+        tripped = has_flag(fault, FAULT_ELEMENT_LOST) or mode == MODE_OFF
+        clamped = False
+        if tripped:
+            wrench[:] = 0.0
+            currents[:] = 0.0
+        elif digital:  # u[k] = C x[k] + D e[k]; x[k+1] = A x[k] + B e[k]
+            _lead_output(table, lead, pose, wrench)
+            for j in range(N_AXES):
+                lead[j] = table[R_A, j] * lead[j] + table[R_B, j] * (pose[j] - table[R_SETPOINT, j])
+            if external:
+                clamped = _external_currents(command, disturbance, to_currents, i_max, currents)
+            else:
+                clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
+        else:  # analog: the output at the sample, for the record (integrated continuously below)
+            _lead_output(table, lead, pose, wrench)
+            clamped = _currents(wrench, disturbance, to_currents, bias, i_max, currents)
+        if any_coil and not tripped:
+            _fail_coils(coil_state, i_max, currents)
+        on_support = x[X.z] <= SUPPORT_Z_M + CONTACT_M
+        row = out[i]
+        row[C_Q:C_Q + N_PLANT] = x
+        row[C_MEASURED:C_MEASURED + N_SENSORS] = reading
+        for j in range(N_AXES):
+            row[C_SETPOINT + j] = table[R_SETPOINT, j]
+            row[C_ERROR + j] = x[j] - table[R_SETPOINT, j]
+        row[C_WRENCH:C_WRENCH + N_AXES] = wrench
+        row[C_CURRENT:C_CURRENT + N_COILS] = currents
+        row[C_MODE] = mode
+        row[C_FAULT] = fault
+        alarm = 0.0
+        if not tripped:
+            if clamped:
+                alarm = raise_flag(alarm, ALARM_COIL_SATURATED)
+            if on_support:
+                alarm = raise_flag(alarm, ALARM_ON_SUPPORT)
+            if any_coil:
+                alarm = raise_flag(alarm, ALARM_COIL_FAILED)
+        row[C_ALARM] = alarm
+        # The plant over the period.
+        if tripped:
+            _rk4(x, dt, currents, coils, constants, disturbance, k1, k2, k3, k4, stage)
+            held_i[:] = 0.0
+        elif digital:  # the previous output until the delay, then the new one
+            if delay > 0.0:
+                _rk4(x, delay, held_i, coils, constants, no_wrench, k1, k2, k3, k4, stage)
+            _rk4(x, dt - delay, currents, coils, constants, no_wrench, k1, k2, k3, k4, stage)
+            held_i[:] = currents
+        else:
+            xa[XA_PLANT:XA_PLANT + N_PLANT] = x
+            xa[XA_LEAD:XA_LEAD + N_AXES] = lead
+            for _ in range(ANALOG_SUBSTEPS):
+                _analog_rates(xa, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k1, coil_state, any_coil)
+                for m in range(N_ANALOG):
+                    stage[m] = xa[m] + 0.5 * h * k1[m]
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k2, coil_state, any_coil)
+                for m in range(N_ANALOG):
+                    stage[m] = xa[m] + 0.5 * h * k2[m]
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k3, coil_state, any_coil)
+                for m in range(N_ANALOG):
+                    stage[m] = xa[m] + h * k3[m]
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k4, coil_state, any_coil)
+                for m in range(N_ANALOG):
+                    xa[m] += h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
+            x[:] = xa[XA_PLANT:XA_PLANT + N_PLANT]
+            lead[:] = xa[XA_LEAD:XA_LEAD + N_AXES]
+            held_i[:] = currents
         state[S_FAULT] = _contact_and_loss(x, fault)
-        state[S_LAST_MODE] = scalars[K_MODE]
+        state[S_LAST_MODE] = mode
     state[S_PLANT:S_PLANT + N_PLANT] = x
