@@ -331,7 +331,14 @@ class LamstfScene:
             "/rig/base", radius=base_radius, height=self.BASE_THICKNESS_M, color=c["base"], radial_segments=64,
             position=(0.0, 0.0, self.coil_bottom_z_m - 0.5 * self.BASE_THICKNESS_M),
         )
-        # The coils: a winding node per coil at its centre, its core, inner ring and label children.
+        self._add_coils(s, h)
+        self._add_element(s, h)
+        self._add_instruments(s, h)
+        return h
+
+    def _add_coils(self, s: Any, h: dict[str, Any]) -> None:
+        """The coils: a winding node per coil at its centre, its core, inner ring and label children."""
+        p, c = self.p, self.COLORS
         half = 0.5 * p.coil_height_m
         inner_ring = np.asarray(ring_segments(p.coil_inner_radius_m, 64), dtype=np.float32)
         for k in range(1, N_COILS + 1):
@@ -354,8 +361,11 @@ class LamstfScene:
                 f"{name}/label", text=f"coil {k}", position=(reach * outward[0], reach * outward[1], half),
                 anchor="center-left" if outward[0] >= -1e-9 else "center-right", font_screen_scale=0.8,
             )
-        # The suspended element: a frame at its pose (body axis x-bar along local x).
-        r, length = self.core_radius_m, p.core_length_m
+
+    def _add_element(self, s: Any, h: dict[str, Any]) -> None:
+        """The suspended element: a frame at its pose (body axis x-bar along local x), and its ghost."""
+        c = self.COLORS
+        r, length = self.core_radius_m, self.p.core_length_m
         h["/rig/element"] = s.add_frame("/rig/element", show_axes=False)
         h["/rig/element/body"] = s.add_cylinder("/rig/element/body", radius=r, height=length, color=c["element"], wxyz=_X_FROM_Z)
         cap = self.CAP_LENGTH_M + self.CAP_PROUD_M
@@ -373,7 +383,11 @@ class LamstfScene:
             "/rig/ghost/outline", points=np.asarray(self.ghost_segments(), dtype=np.float32), colors=c["ghost"], thickness=1.5,
             thickness_units="screen",
         )
-        # The support: a cradle plate on a post down to the base plate between the coils.
+
+    def _add_instruments(self, s: Any, h: dict[str, Any]) -> None:
+        """The support (a cradle plate on a post down to the base plate between the coils), the
+        shadow-sensor beams and the ruler."""
+        c, length = self.COLORS, self.p.core_length_m
         lx, ly, lz = self.CRADLE_SIZE_M
         h["/rig/support"] = s.add_box("/rig/support", color=c["support"], dimensions=(lx, ly, lz))
         rest_bottom = self.support_top_z_m(SUPPORT_Z_M) - lz
@@ -398,7 +412,6 @@ class LamstfScene:
                 f"/rig/ruler/mm{mm}", text=f"{mm:+d} mm" if mm else "0", position=(rx - 3.0 * MM, 0.0, mm * MM), anchor="center-right",
                 font_screen_scale=0.7,
             )
-        return h
 
     def apply(self, handles: dict[str, Any], channels: Mapping[str, float], params: Mapping[str, float], magnification: float) -> None:
         """Move the nodes to one sample (call inside ``server.atomic()``)."""
