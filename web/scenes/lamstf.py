@@ -1,6 +1,6 @@
 """The LAMSTF rig (a magnetized cylinder over five coils in a planar array) in 3D.
 
-Rig frame (``twin/rigs/lamstf.py``, paper Fig. 1): z up, metres, origin at the suspension
+Rig frame (``twin/rigs/lamstf/``, paper Fig. 1): z up, metres, origin at the suspension
 point, x along the cylinder at rest. That is already the view's world frame: nothing is turned.
 
 What is drawn, and from what (Table A1 for every size, ``LamstfParams``):
@@ -17,7 +17,7 @@ What is drawn, and from what (Table A1 for every size, ``LamstfParams``):
   into each other by 3.4 mm;
 - the coils stand on a base plate, with a ground grid under it;
 - the suspended element: a cylinder of the core's diameter (8.509 mm) and length (50.8 mm) with
-  its axis along u = (cos ty cos tz, cos ty sin tz, -sin ty) (``lamstf_model.axis_of``), its
+  its axis along u = (cos ty cos tz, cos ty sin tz, -sin ty) (``twin.rigs.lamstf.model.axis_of``), its
   attitude R_z(theta_z) R_y(theta_y) (roll is neither a state nor visible on an axisymmetric
   body). The core is magnetized along +u: a red cap on the N end and a short arrow beyond it
   mark the direction;
@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 
 from twin.rigs.lamstf import AXIAL_ARM_M, FAULT_ELEMENT_LOST, SENSOR_ARM_M, SUPPORT_Z_M, sensor_readings
-from twin.rigs.lamstf_model import LamstfParams
+from twin.rigs.lamstf.model import LamstfParams
 from web.scenes.base import (
     Camera,
     NodeState,
@@ -76,7 +76,7 @@ from web.scenes.base import (
 MM = 1e-3
 N_COILS = 5
 POSE_AXES = ("theta_y", "theta_z", "x", "y", "z")
-"""The pose's order, as the rig's (``lamstf_model.AXES``): pitch, yaw (rad), x, y, z (m)."""
+"""The pose's order, as the rig's (``twin.rigs.lamstf.model.AXES``): pitch, yaw (rad), x, y, z (m)."""
 ALARM_ON_SUPPORT = 2
 """``alarm`` bit: the element rests on its support (``twin.rigs.lamstf.ALARMS``)."""
 DEFAULT_CURRENT_LIMIT_A = 30.0
@@ -331,7 +331,14 @@ class LamstfScene:
             "/rig/base", radius=base_radius, height=self.BASE_THICKNESS_M, color=c["base"], radial_segments=64,
             position=(0.0, 0.0, self.coil_bottom_z_m - 0.5 * self.BASE_THICKNESS_M),
         )
-        # The coils: a winding node per coil at its centre, its core, inner ring and label children.
+        self._add_coils(s, h)
+        self._add_element(s, h)
+        self._add_instruments(s, h)
+        return h
+
+    def _add_coils(self, s: Any, h: dict[str, Any]) -> None:
+        """The coils: a winding node per coil at its centre, its core, inner ring and label children."""
+        p, c = self.p, self.COLORS
         half = 0.5 * p.coil_height_m
         inner_ring = np.asarray(ring_segments(p.coil_inner_radius_m, 64), dtype=np.float32)
         for k in range(1, N_COILS + 1):
@@ -354,8 +361,11 @@ class LamstfScene:
                 f"{name}/label", text=f"coil {k}", position=(reach * outward[0], reach * outward[1], half),
                 anchor="center-left" if outward[0] >= -1e-9 else "center-right", font_screen_scale=0.8,
             )
-        # The suspended element: a frame at its pose (body axis x-bar along local x).
-        r, length = self.core_radius_m, p.core_length_m
+
+    def _add_element(self, s: Any, h: dict[str, Any]) -> None:
+        """The suspended element: a frame at its pose (body axis x-bar along local x), and its ghost."""
+        c = self.COLORS
+        r, length = self.core_radius_m, self.p.core_length_m
         h["/rig/element"] = s.add_frame("/rig/element", show_axes=False)
         h["/rig/element/body"] = s.add_cylinder("/rig/element/body", radius=r, height=length, color=c["element"], wxyz=_X_FROM_Z)
         cap = self.CAP_LENGTH_M + self.CAP_PROUD_M
@@ -373,7 +383,11 @@ class LamstfScene:
             "/rig/ghost/outline", points=np.asarray(self.ghost_segments(), dtype=np.float32), colors=c["ghost"], thickness=1.5,
             thickness_units="screen",
         )
-        # The support: a cradle plate on a post down to the base plate between the coils.
+
+    def _add_instruments(self, s: Any, h: dict[str, Any]) -> None:
+        """The support (a cradle plate on a post down to the base plate between the coils), the
+        shadow-sensor beams and the ruler."""
+        c, length = self.COLORS, self.p.core_length_m
         lx, ly, lz = self.CRADLE_SIZE_M
         h["/rig/support"] = s.add_box("/rig/support", color=c["support"], dimensions=(lx, ly, lz))
         rest_bottom = self.support_top_z_m(SUPPORT_Z_M) - lz
@@ -398,7 +412,6 @@ class LamstfScene:
                 f"/rig/ruler/mm{mm}", text=f"{mm:+d} mm" if mm else "0", position=(rx - 3.0 * MM, 0.0, mm * MM), anchor="center-right",
                 font_screen_scale=0.7,
             )
-        return h
 
     def apply(self, handles: dict[str, Any], channels: Mapping[str, float], params: Mapping[str, float], magnification: float) -> None:
         """Move the nodes to one sample (call inside ``server.atomic()``)."""
