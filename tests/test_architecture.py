@@ -16,6 +16,8 @@ LONG_ALLOWED = {
     # module or "module:function" -> why it may exceed the limit (keep this list short)
     "server.live.runtime": "the live twin's commands and frames share one lock and its state; pacing, publishing, "
                            "the failure latch, mode external's port and the lock itself are their own modules",
+    "twin.rigs.balls.kernel:_advance": "the numba tick loop: split into njit helpers it ran 25-35 % slower (inline='always' too)",
+    "twin.rigs.lamstf.kernel:_advance": "the numba tick loop: split into njit helpers it ran 40-50 % slower",
 }
 
 

@@ -175,10 +175,12 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
 def _balls_indirect(out: Path) -> list[Item]:
     """Figs. 8-9 (row alpha, the paper's simulation), Table 2-3 row beta (its experiment) and
     Figs. 13-14 (row gamma, the simulation it fitted to the experiment)."""
-    import dataclasses
+    return [*_balls_alpha(out), _balls_beta(), *_balls_gamma(out)]
 
+
+def _balls_alpha(out: Path) -> list[Item]:
+    """Figs. 8-9: row alpha, the paper's simulation of indirect suspension."""
     from twin import Simulator, make_rig
-    from twin.rigs.balls import BallsParams, BallsRig
 
     items = []
     sim = Simulator(make_rig("balls"), settings=_balls_row_settings("alpha"))
@@ -206,39 +208,64 @@ def _balls_indirect(out: Path) -> list[Item]:
                       f"I = {current[-1]:.5f} A at 3 s, peak {current.max():.3f} A", f"{current[-1] - i0:+.2e} A", "0.01 %", verdict_of(checks),
                       figure=fig9, checks=checks))
 
-    def rest_point(row: str, params: BallsParams) -> np.ndarray:
-        """(z1 m, z2 m, I A) where eqs. (4)-(6) come to rest with the row's references and gains."""
-        i0, z10 = BALLS_ROWS[row][:2]
-        rig = BallsRig(params, indirect_references=(z10, i0))
-        point = rig.operating_point(Simulator(rig, settings=_balls_row_settings(row)).settings)
-        return np.array([point.state[0], point.state[1], point.inputs[0]])
+    return items
 
-    def run(row: str) -> tuple[Simulator, Any]:
-        i0, z10 = BALLS_ROWS[row][:2]
-        sim = Simulator(BallsRig(indirect_references=(z10, i0)), settings=_balls_row_settings(row))
-        return sim, sim.run_for(3.0)
+
+def _rest_point(row: str, params: Any) -> np.ndarray:
+    """(z1 m, z2 m, I A) where eqs. (4)-(6) come to rest with the row's references and gains."""
+    from twin import Simulator
+    from twin.rigs.balls import BallsRig
+
+    i0, z10 = BALLS_ROWS[row][:2]
+    rig = BallsRig(params, indirect_references=(z10, i0))
+    point = rig.operating_point(Simulator(rig, settings=_balls_row_settings(row)).settings)
+    return np.array([point.state[0], point.state[1], point.inputs[0]])
+
+
+def _run_row(row: str) -> tuple[Any, Any]:
+    """A row's simulator after 3 s from the stand, and its samples."""
+    from twin import Simulator
+    from twin.rigs.balls import BallsRig
+
+    i0, z10 = BALLS_ROWS[row][:2]
+    sim = Simulator(BallsRig(indirect_references=(z10, i0)), settings=_balls_row_settings(row))
+    return sim, sim.run_for(3.0)
+
+
+def _balls_beta() -> Item:
+    """Tables 2-3 row beta: the experiment's references and gains."""
+    from twin.rigs.balls import BallsParams
 
     # Row beta: the experiment's references and gains. At t = 0.22 s the PM was at 16.50 mm, the
     # target at 35.40 mm, I = 0.337 A (Sec. IV-D).
-    beta_sim, beta = run("beta")
+    beta_sim, beta = _run_row("beta")
     beta_z1, beta_z2, beta_i = paper.BETA_AT_0_22_S
-    rest = rest_point("beta", BallsParams())
-    items.append(Item("balls", "table-2-3-beta", "Tables 2-3 row beta: the experiment's references and gains",
+    rest = _rest_point("beta", BallsParams())
+    return Item("balls", "table-2-3-beta", "Tables 2-3 row beta: the experiment's references and gains",
                       f"at 0.22 s: z1 = {beta_z1 * 1e3:.2f} mm, z2 = {beta_z2 * 1e3:.2f} mm, I = {beta_i:.3f} A (experiment)",
                       f"eqs. (4)-(6) rest at z1 = {rest[0] * 1e3:.2f} mm, z2 = {rest[1] * 1e3:.2f} mm, I = {rest[2]:.3f} A; simulated from the stand: "
                       f"{', '.join(beta_sim.alarms) or beta_sim.fault or 'held'} at 3 s",
                       f"{(rest[0] - beta_z1) * 1e3:+.2f} mm, {(rest[1] - beta_z2) * 1e3:+.2f} mm, {rest[2] - beta_i:+.3f} A", "-", DIFFERS,
                       "the paper's own reason (Sec. IV-E): beta are the experiment's references, not equilibria of the model with its "
-                      "estimated p0, m4, m5; that is why the paper computes row gamma"))
+                      "estimated p0, m4, m5; that is why the paper computes row gamma")
+
+
+def _balls_gamma(out: Path) -> list[Item]:
+    """Tables 2-3 row gamma, Figs. 13-14: the simulation the paper fitted to its experiment."""
+    import dataclasses
+
+    from twin.rigs.balls import BallsParams
+
+    items = []
     # Row gamma: computed to match the experiment. Sec. IV-E: the PM settles at z1^eps = -1.07 mm and the
     # target at z2^eps = -1.08 mm. The masses come from values printed to two or three digits (17.61 mm,
     # 0.30 A, 17.41 mm, 0.40 A): their rounding spans the tolerance.
-    gamma_sim, gamma = run("gamma")
+    gamma_sim, gamma = _run_row("gamma")
     eps1, eps2, gamma_i = paper.GAMMA_Z1_EPS_M, paper.GAMMA_Z2_EPS_M, paper.GAMMA_CURRENT_A
     i0, z10, z20 = BALLS_ROWS["gamma"][:3]
-    nominal = rest_point("gamma", BallsParams())
+    nominal = _rest_point("gamma", BallsParams())
     di, dz = paper.CURRENT_ROUNDING_A, paper.POSITION_ROUNDING_M
-    corners = np.array([rest_point("gamma", dataclasses.replace(BallsParams(), single_i0_a=SINGLE_I0_A + a * di, alpha_i0_a=i0 + b * di,
+    corners = np.array([_rest_point("gamma", dataclasses.replace(BallsParams(), single_i0_a=SINGLE_I0_A + a * di, alpha_i0_a=i0 + b * di,
                                                                   single_z10_m=FIG3_Z1_M + c * dz, alpha_z10_m=BALLS_ROWS["alpha"].z10_m + d * dz))
                         for a in (-1, 1) for b in (-1, 1) for c in (-1, 1) for d in (-1, 1)])
     spread = np.max(np.abs(corners - nominal), axis=0)
