@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from twin.catalog import FlagSpec, SettingSpec
+from twin.errors import ConflictError
 
 EXTERNAL_MODE = "external"
 LOCKSTEP, REALTIME = "lockstep", "realtime"
@@ -70,6 +71,11 @@ class ExternalSpec:
     @property
     def actuator_names(self) -> tuple[str, ...]:
         return tuple(a.name for a in self.actuators)
+
+    def no_operating_point(self) -> ConflictError:
+        """What analysing mode external answers: its controller is not the twin's to model."""
+        return ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
+                                                f"analyse {self.fallback_mode} for the plant and the fallback")
 
     def as_dict(self, units: dict[str, str]) -> dict[str, Any]:
         return {

@@ -15,7 +15,7 @@ from twin.blocks import lowpass_alpha
 from twin.catalog import SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
-from twin.external import ExternalSpec
+from twin.external import EXTERNAL_MODE, ExternalSpec
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
 from twin.rigs.balls.catalog import INDIRECT, INFO, BallsParams
 from twin.rigs.balls.kernel import (
@@ -290,9 +290,8 @@ class BallsRig(Rig):
         return ControllerModel(ad, bd, cd, dd, measured, self.info.dt_s, 0.0, names)
 
     def operating_point(self, settings):
-        if settings.mode == "external":
-            raise ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
-                                                   "analyse single for the plant and the fallback")
+        if settings.mode == EXTERNAL_MODE:
+            raise self.external.no_operating_point()
         sp = settings.setpoint
         if settings.mode == "single":
             try:

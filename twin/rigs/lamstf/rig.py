@@ -16,7 +16,7 @@ from twin.analysis import continuous_closed_loop, sampled_closed_loop, sampled_p
 from twin.catalog import SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
-from twin.external import ExternalSpec
+from twin.external import EXTERNAL_MODE, ExternalSpec
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
 from twin.rigs.lamstf.catalog import (
     CONTACT_M,
@@ -278,9 +278,8 @@ class LamstfRig(Rig):
         bias gradients pull the element a little off it (no integral action)."""
         if settings.mode == "off":
             raise ConflictError("operating_point", "mode off: the amplifiers are off and the element rests on its support; analyse digital or analog")
-        if settings.mode == "external":
-            raise ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
-                                                   "analyse digital for the plant and the fallback")
+        if settings.mode == EXTERNAL_MODE:
+            raise self.external.no_operating_point()
         position, _, _ = self._gains(settings)
         setpoint = self._setpoint(settings)
 
