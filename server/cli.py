@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from server.envflags import apply_environment, mirror_flags
+from server.envflags import FlagParser, apply_environment, mirror_flags
 from server.settings import ServiceSettings
 from server.tools.logger import RecorderSettings, add_log_parser, run_log
 from twin.errors import TwinError, ValidationError
@@ -451,7 +451,7 @@ def _add_ls(sub: Any) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
+    parser = FlagParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
     sub = parser.add_subparsers(dest="command", required=True)
     _add_serve(sub)
     _add_dashboard(sub)

@@ -25,8 +25,50 @@ def env_name(option: str) -> str:
     return ENV_PREFIX + option.lstrip("-").replace("-", "_").upper()
 
 
+class FlagParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` that keeps the actions it adds (``flags``): argparse lists them only
+    privately. Its sub-commands' parsers are ``FlagParser`` too (argparse's default parser class)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        self.flags: list[argparse.Action] = []
+        self.flag_kinds: dict[str, str] = {}  # action dest -> its ``action=`` ("store", "append", "store_true", ...)
+        self.commands: dict[str, argparse.ArgumentParser] = {}  # sub-command -> its parser (``add_subparsers``)
+        super().__init__(*args, **kwargs)
+
+    def add_argument(self, *args: Any, **kwargs: Any) -> argparse.Action:
+        return self._kept(super().add_argument(*args, **kwargs), kwargs)
+
+    def add_argument_group(self, *args: Any, **kwargs: Any) -> Any:
+        return self._keeping(super().add_argument_group(*args, **kwargs))
+
+    def add_mutually_exclusive_group(self, **kwargs: Any) -> Any:
+        return self._keeping(super().add_mutually_exclusive_group(**kwargs))
+
+    def _kept(self, action: argparse.Action, kwargs: dict[str, Any]) -> argparse.Action:
+        kind = str(kwargs.get("action", "store"))
+        if kind != "help":
+            self.flags.append(action)
+            self.flag_kinds[action.dest] = kind
+        return action
+
+    def _keeping(self, group: Any) -> Any:
+        """``group`` (of this parser's flags), its ``add_argument`` keeping them here too."""
+        add = group.add_argument
+        group.add_argument = lambda *args, **kwargs: self._kept(add(*args, **kwargs), kwargs)
+        return group
+
+    def add_subparsers(self, **kwargs: Any) -> Any:
+        commands = super().add_subparsers(**kwargs)
+        self.commands = commands.choices
+        return commands
+
+
 def _options(parser: argparse.ArgumentParser) -> list[argparse.Action]:
-    return [a for a in parser._actions if a.option_strings and not isinstance(a, argparse._HelpAction)]
+    if not isinstance(parser, FlagParser):
+        raise TypeError("mirror_flags needs a FlagParser (server.envflags), which lists its own flags")
+    return [a for a in parser.flags if a.option_strings]
+
+
 
 
 def _long_option(action: argparse.Action) -> str:
@@ -90,11 +132,12 @@ def apply_environment(args: argparse.Namespace, argv: Sequence[str], environ: Ma
             continue
         text = environ[name].strip()
         try:
-            if isinstance(action, argparse._StoreTrueAction | argparse._StoreFalseAction):
+            kind = parser.flag_kinds[action.dest]
+            if kind in ("store_true", "store_false"):
                 if text.lower() not in TRUE + FALSE:
                     raise ValueError(f"expected one of {', '.join(TRUE + FALSE[:-1])}")
-                value = (text.lower() in TRUE) == isinstance(action, argparse._StoreTrueAction)
-            elif isinstance(action, argparse._AppendAction):
+                value = (text.lower() in TRUE) == (kind == "store_true")
+            elif kind == "append":
                 value = [_convert(action, item.strip()) for item in text.split(",") if item.strip()] or None
             else:
                 value = _convert(action, text)

@@ -1,5 +1,5 @@
 """The rig contract in executable form: every rig in the registry passes these, in every mode,
-before its own paper tests (CONVENTIONS.md 15). A new rig gets them for free."""
+before its own paper tests. A new rig gets them for free."""
 
 from __future__ import annotations
 

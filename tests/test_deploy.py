@@ -122,7 +122,7 @@ def service_env(service: dict[str, Any]) -> dict[str, str]:
 
 
 def subparser(command: str) -> argparse.ArgumentParser:
-    return build_parser()._subparsers._group_actions[0].choices[command]
+    return build_parser().commands[command]
 
 
 def cli_args(argv: list[str], env: dict[str, str]) -> argparse.Namespace:

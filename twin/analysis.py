@@ -367,7 +367,7 @@ def linearization_report(rig: Rig, lin: Linearization) -> dict[str, Any]:
 
 
 def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
-    """The ``analyze --json`` report (DESIGN.md): operating point, gains and poles ([re, im],
+    """The ``analyze --json`` report: operating point, gains and poles ([re, im],
     rad/s), plus the sampled loop's poles, the Jacobian check and the open-loop plant itself
     (``linearization``: A, B, C, the operating point and the tick, see ``linearization_report``).
 

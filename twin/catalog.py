@@ -1,7 +1,7 @@
 """What a rig declares about itself: channels, modes, gains, setpoint axes, params, disturbances.
 
 This catalog is the single source for ``GET /rigs``, the CLI's ``--set`` vocabulary and the
-dashboard's plots and controls. Dotted setting names (DESIGN.md "Settings"):
+dashboard's plots and controls. Dotted setting names:
 ``mode``, ``setpoint.<axis>``, ``gains.<name>``, ``params.<name>``, ``inject.<name>``,
 ``disturbance.<input>``.
 """

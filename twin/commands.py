@@ -142,7 +142,7 @@ class Settings:
         return self.gains[self.mode]
 
     def as_dict(self) -> dict[str, Any]:
-        """Current settings in the dotted vocabulary of DESIGN.md."""
+        """Current settings as dotted names (``setpoint.z1``, ``gains.k1``, ``params.m1_kg``, ``mode``)."""
         out: dict[str, Any] = {"mode": self.mode}
         out.update({f"setpoint.{k}": v for k, v in self.setpoint.items()})
         out.update({f"gains.{k}": v for k, v in self.gain.items()})
@@ -343,9 +343,6 @@ def command_fields(command: Command) -> list[tuple[str, str]]:
     groups = {SetSetpoint: "setpoint", SetGains: "gains", SetParams: "params", SetInjections: "inject"}
     group = groups.get(type(command))
     return [(group, k) for k in command.values] if group and isinstance(command.values, Mapping) else []
-
-
-SETTING_GROUPS = ("mode", "setpoint", "gains", "params", "inject")
 
 
 def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:

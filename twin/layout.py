@@ -1,4 +1,4 @@
-"""Named layouts of a rig's state vector and channel columns (CONVENTIONS.md 5).
+"""Named layouts of a rig's state vector and channel columns.
 
 A tick kernel works on flat float arrays; a ``Layout`` gives each entry a name, so that code
 reads ``S.z1`` instead of ``state[0]``. Its indices are plain ints: bound to module-level

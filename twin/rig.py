@@ -1,6 +1,6 @@
 """The rig contract: what every rig module under ``twin/rigs/`` provides.
 
-A rig is frozen parameters plus functions of explicit state (CONVENTIONS.md 1): the simulator
+A rig is frozen parameters plus functions of explicit state (state passed in and returned, never hidden in the rig): the simulator
 owns the state array and hands it in; the rig never keeps mutable state of its own, only a
 cache of data derived from settings (``prepared``). ``advance`` runs whole controller ticks and
 everything inside them (sensor chains faster than the controller, computational delays, plant

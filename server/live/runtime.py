@@ -78,7 +78,7 @@ class Runtime:
         rig: initial rig name.
         twin_id: name of this twin (zenoh keys ``maglev/<twin_id>/...``).
         seed: noise seed of each new simulator.
-        frame_s: pacing frame, s (DESIGN.md: 20 ms).
+        frame_s: pacing frame, s (20 ms: 50 publications a second).
         speed: initial speed factor (up to the rig's ``max_speed``).
         buffer_s: seconds of samples kept in the ring buffer.
         max_catch_up_s: lag beyond which pacing is re-anchored instead of caught up, s.

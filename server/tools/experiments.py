@@ -300,6 +300,13 @@ def _spawn_pool(workers: int) -> ProcessPoolExecutor:
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Terminate ``pool``'s processes and collect it (see ``ExperimentManager.stop``)."""
+    if hasattr(pool, "terminate_workers"):  # Python 3.14+: the public way
+        pool.terminate_workers()
+        pool.shutdown(wait=True, cancel_futures=True)
+        del pool
+        gc.collect()
+        return
+    # Before 3.14 the executor offers no way to stop a worker mid-task but its private list.
     processes = list(getattr(pool, "_processes", {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:

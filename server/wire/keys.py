@@ -1,4 +1,4 @@
-"""Every zenoh key of the project, ``maglev/<twin-id>/...`` (CONVENTIONS.md 11).
+"""Every zenoh key of the project, ``maglev/<twin-id>/...``.
 
 - ``maglev/<twin-id>``: the liveliness token, held while the twin runs;
 - ``state``: one JSON message per frame, column-wise, ``seq`` numbering samples without gaps;

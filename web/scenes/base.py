@@ -33,7 +33,6 @@ Segments = tuple[tuple[Vec3, Vec3], ...]
 Camera = tuple[Vec3, Vec3]
 """(camera position, look-at point) in the world frame, m."""
 
-IDENTITY: Quat = (1.0, 0.0, 0.0, 0.0)
 
 
 # ------------------------------------------------------------------------------------ contract

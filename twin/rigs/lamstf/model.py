@@ -240,7 +240,6 @@ WRENCH = index_tuple("WrenchIndex", ("torque_y", "torque_z", "force_x", "force_y
 PLANT_CONSTANTS = ("vm_a_m2", "mass_kg", "inertia_kg_m2", "g_m_s2")
 CONST = index_tuple("ConstantIndex", PLANT_CONSTANTS)
 """Index of each entry of ``plant_constants``."""
-COMPONENT_INDEX = {name: k for k, name in enumerate(COMPONENTS)}
 (
     _BX, _BY, _BZ, _BXX, _BXY, _BXZ, _BYY, _BYZ, _BZZ, _BXXX, _BXYX, _BXZX, _BXYY, _BXYZ, _BXZZ,
 ) = range(len(COMPONENTS))
