@@ -31,6 +31,7 @@ def test_simulate_writes_csv_with_units_and_events(tmp_path):
     assert len(rows) == 1 + 300
     assert json.loads(events.read_text())[0]["kind"] == "setpoint"
     assert "real time" in result.stderr
+    assert out.read_text().splitlines()[0] == "# rig balls, model 1"  # which physics produced it (RigInfo.version)
 
 
 def test_simulate_refuses_a_bad_setting_naming_it(tmp_path):

@@ -590,6 +590,28 @@ def test_csv_stream_names(tmp_path: Path) -> None:
     assert not any(line.startswith("gap:") for line in said)
 
 
+def test_each_file_says_which_model_version_produced_it_and_a_new_version_is_a_new_file(tmp_path: Path) -> None:
+    """The state message's ``version`` (RigInfo.version) heads every CSV file and sits in the MCAP
+    channel's metadata; a twin whose model changes mid-run starts another file and channel."""
+    def frame(seq: int, version: str) -> Frame:
+        return Frame("a", "1", "balls", seq, np.array([0.0, 0.001]), ("x",), np.array([[1.5], [2.5]]), {"x": "m"}, None, 0,
+                     version=version)
+
+    csv_sink = CsvSink(tmp_path / "run.csv")
+    mcap_sink = McapSink(tmp_path / "run.mcap")
+    for sink in (csv_sink, mcap_sink):
+        logger = Logger(sink, say=lambda _: None)
+        for f in (frame(0, "1"), frame(2, "1"), frame(4, "2")):
+            logger.on_state(f)
+        sink.close()
+    assert [p.name for p in csv_sink.files] == ["run.csv", "run.a.2.csv"]
+    assert (tmp_path / "run.csv").read_text().splitlines()[:2] == ["# rig balls, model 1", "seq,t [s],x [m]"]
+    assert (tmp_path / "run.a.2.csv").read_text().splitlines()[0] == "# rig balls, model 2"
+    with open(tmp_path / "run.mcap", "rb") as handle:
+        channels = make_reader(handle).get_summary().channels.values()
+    assert sorted(c.metadata["rig_version"] for c in channels if c.topic.endswith("/state")) == ["1", "2"]
+
+
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-v", "-s"]))
 

@@ -159,6 +159,20 @@ def test_a_barrage_of_bad_requests_changes_nothing_and_the_twin_keeps_running(sv
     assert svc.get("/twin/state")["settings"] == settings
 
 
+def test_the_model_version_is_in_the_catalog_the_status_the_announcement_and_each_frame(svc, recorder):
+    """A log says which physics produced it: the rig's model version (RigInfo.version) is served
+    with its catalog, in GET /api/twin, in the twin's announcement and in every state message."""
+    versions = {r["name"]: r["version"] for r in svc.get("/rigs")}
+    assert set(versions) == {"balls", "lamstf", "angstrom"} and all(v for v in versions.values())
+    status = svc.get("/twin")
+    assert status["rig_version"] == versions[status["rig"]]
+    announced = {t["twin_id"]: t for t in svc.get("/network")["twins"]}
+    assert announced[status["twin_id"]]["rig_version"] == status["rig_version"]
+    wait_for(lambda: len(recorder.messages) >= 2, timeout=10)
+    with recorder.lock:
+        assert {m["version"] for m in recorder.messages} == {status["rig_version"]}
+
+
 def test_rigs_catalog_lists_channels_modes_gains_and_travel(svc):
     rigs = {r["name"]: r for r in svc.get("/rigs")}
     assert set(rigs) == {"balls", "lamstf", "angstrom"}
