@@ -389,7 +389,7 @@ def _add_simulate(sub: Any) -> None:
     simulate.add_argument("--out", required=True, help="CSV file, or - for stdout")
     simulate.add_argument("--events", help="also write the applied events as JSON here")
     simulate.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-    simulate.add_argument("--controller", metavar="EP", help="lock-step with an external controller reached at this zenoh endpoint (mode external; server/controller.py)")
+    simulate.add_argument("--controller", metavar="EP", help="lock-step with an external controller reached at this zenoh endpoint (mode external; server/tools/controller.py)")
     simulate.add_argument("--twin-id", default="sim", help="the twin id of the io keys with --controller: maglev/<twin-id>/io/... (default sim)")
     simulate.add_argument("--controller-timeout", type=float, default=2.0, metavar="S", help="no reply for S seconds: the controller is lost (default 2)")
     simulate.add_argument("--controller-wait", type=float, default=60.0, metavar="S", help="wait up to S seconds for the controller to subscribe (default 60)")

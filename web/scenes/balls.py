@@ -1,6 +1,6 @@
 """The balls rig (EM - PM ball - target ball) in 3D.
 
-Rig frame (``twin/rigs/balls.py``): one axis z, positive **down**, origin at the EM's charge on
+Rig frame (``twin/rigs/balls/``): one axis z, positive **down**, origin at the EM's charge on
 its pole face. World frame of the view: z up, so a body at rig depth z is drawn at world
 z = -z; x is across the screen in the front view, y away from the viewer.
 
