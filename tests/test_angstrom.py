@@ -11,8 +11,7 @@ from scipy.integrate import solve_ivp
 from twin import Simulator, ValidationError, make_rig
 from twin.analysis import analyze, complex_step_jacobian, linearize
 from twin.commands import command_from_dict
-from twin.rigs import angstrom_model as model
-from twin.rigs.angstrom import AXES, PROBE_RANGE_M, TICK_RATE_HZ, plant_rhs
+from twin.rigs.angstrom import AXES, PROBE_RANGE_M, TICK_RATE_HZ, model, plant_rhs
 from twin.rigs.angstrom import through_1_hz as one_hz
 
 QUIET = {"params.sensor_noise": False}

@@ -7,7 +7,7 @@ import itertools
 import numpy as np
 import pytest
 
-from twin.rigs import angstrom_model as m
+from twin.rigs.angstrom import model as m
 
 TRAVEL_M = 50e-6  # +-50 um per axis (the paper's 100 um cube)
 

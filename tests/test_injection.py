@@ -72,7 +72,7 @@ def assert_clamped(rig_name: str, sim: Simulator, data: np.ndarray) -> None:
         for axis in ("theta_y", "theta_z"):
             assert np.all(np.abs(named[f"angle/{axis}"]) <= LOST_ANGLE_RAD)
     else:
-        from twin.rigs import angstrom_model as model
+        from twin.rigs.angstrom import model
 
         null = sim.rig.true_null_gaps(sim.settings.active_params)
         for row in data[:: max(1, len(data) // 50)]:  # every film open (a touchdown rests at its 5 um)

@@ -14,9 +14,9 @@ import pytest
 from tests.scene_doubles import FakeHandle, FakeSceneApi
 from tests.test_dashboard import ARTIFACTS, wait_until
 from twin import make_rig
-from twin.rigs import angstrom_model
 from twin.rigs.angstrom import ACTUATOR_ERROR_PATTERN, PROBE_ERROR_PATTERN
 from twin.rigs.angstrom import CHANNELS as ANGSTROM_CHANNELS
+from twin.rigs.angstrom import model as angstrom_model
 from twin.rigs.balls import BallsParams
 from twin.rigs.lamstf import AXIAL_ARM_M, SENSOR_ARM_M, SUPPORT_Z_M
 from twin.rigs.lamstf_model import LamstfParams, axis_of

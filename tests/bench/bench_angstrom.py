@@ -54,7 +54,6 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from twin import Simulator  # noqa: E402
 from twin.analysis import complex_step_jacobian  # noqa: E402
 from twin.blocks import fir_push  # noqa: E402
-from twin.rigs import angstrom_model as model  # noqa: E402
 from twin.rigs.angstrom import (  # noqa: E402
     DECIMATION,
     FIR_TAPS,
@@ -63,13 +62,13 @@ from twin.rigs.angstrom import (  # noqa: E402
     PROBE_GAP,
     S_FIR,
     AngstromRig,
-    _geometry,
-    _loads,
     desired_velocities,
     linearizing_currents,
+    model,  # noqa: E402
     plant_rhs,
     probe_filter_outputs,
 )
+from twin.rigs.angstrom.kernel import _geometry, _loads  # noqa: E402
 
 RIG_TARGET = "twin.rigs.angstrom:AngstromRig"
 QUIET = {"params.sensor_noise": False}

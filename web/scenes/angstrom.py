@@ -69,7 +69,6 @@ from typing import Any
 
 import numpy as np
 
-from twin.rigs import angstrom_model as model
 from twin.rigs.angstrom import (
     ACTUATOR_ERROR_PATTERN,
     ALARM_CURRENT_LIMITED,
@@ -78,6 +77,7 @@ from twin.rigs.angstrom import (
     FAULT_TOUCHDOWN,
     PROBE_ERROR_PATTERN,
     PROBE_RANGE_M,
+    model,
 )
 from web.scenes.base import (
     Camera,

@@ -11,7 +11,7 @@ from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, Item, save_f
 
 def angstrom_items(out: Path, quick: bool) -> list[Item]:
     from twin import Simulator, make_rig
-    from twin.rigs import angstrom_model as model
+    from twin.rigs.angstrom import model
 
     items = []
     values = [(model.probe_damping_constant(), 6.2e-8, "b_c [N s m^2]"), (model.pad_damping_constant(), 9.1e-7, "b_a [N s m^2]"),
