@@ -33,6 +33,7 @@ position control runs alongside as a shadow and takes over bumplessly if it is l
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -60,38 +61,92 @@ from twin.rigs.angstrom.catalog import (
     TOUCHDOWN_GAP_M,
 )
 
+N_ACTUATORS, N_PROBES = len(model.ACTUATORS), len(model.PROBES)
+"""12 and 6: the 18 elements' gaps and wrench directions list the actuators first, then the probes."""
+PROBE_GAP = model.PROBE_GAP_M
+
 S = Layout((
-    *AXES, *RATES, *(f"fir_{k}" for k in range(FIR_TAPS * 6)),
+    *AXES, *RATES, *(f"fir_{k}" for k in range(FIR_TAPS * N_PROBES)),
     *(f"integral_{a}" for a in AXES), *(f"submode_{a}" for a in AXES), *(f"vd_{a}" for a in AXES), "last_mode", "fault",
 ))
-S_POSE, S_VEL, S_FIR, S_INT, S_SUB, S_VD, S_LAST_MODE, S_FAULT = 0, 6, 12, S.integral_x, S.submode_x, S.vd_x, S.last_mode, S.fault
+"""The simulator state: pose (m, rad), velocity (m/s, rad/s), each probe's FIR history (m,
+newest first, FIR_TAPS per probe), the integrators (m s, rad s), the sub-modes, the last V_d,
+the last mode and the latched fault bits."""
+S_POSE, S_VEL, S_FIR, S_INT, S_SUB, S_VD, S_LAST_MODE, S_FAULT = (
+    S.x, S.v_x, S.fir_0, S.integral_x, S.submode_x, S.vd_x, S.last_mode, S.fault,
+)
 C = Layout((
     *(f"position/{a}" if a not in ANGULAR else f"angle/{a}" for a in AXES),
     *(f"velocity/{a}" for a in AXES[:3]), *(f"rate/{a}" for a in AXES[3:]),
-    *(f"measured/c{k}" for k in range(1, 7)),
+    *(f"measured/c{k}" for k in range(1, N_PROBES + 1)),
     *(f"setpoint/{a}" for a in AXES), *(f"error/{a}" for a in AXES),
     *(f"setpoint/{v}" for v in RATES), *(f"error/{v}" for v in RATES),
-    *(f"current/a{k}" for k in range(1, 13)),
+    *(f"current/a{k}" for k in range(1, N_ACTUATORS + 1)),
     *(f"submode/{a}" for a in AXES),
     "mode", "fault", "alarm",
 ))
+"""A sample row: the catalog's channels, in order."""
+assert C.names == tuple(channel.name for channel in CHANNELS)
 C_POSE, C_VEL, C_PROBE, C_SP, C_ERR, C_SPV, C_ERRV, C_I, C_SUB = (
-    0, 6, C.measured_c1, C.setpoint_x, C.error_x, C.setpoint_v_x, C.error_v_x, C.current_a1, C.submode_x,
+    C.position_x, C.velocity_x, C.measured_c1, C.setpoint_x, C.error_x, C.setpoint_v_x, C.error_v_x, C.current_a1, C.submode_x,
 )
 C_MODE, C_FAULT, C_ALARM = C.mode, C.fault, C.alarm
-assert len(CHANNELS) == len(C)
-# Scalars (AngstromRig.prepare), then the injections: whether any actuator and any probe failed,
-# each actuator's state (12), each probe's (6); then whether the currents come from outside.
-K_MODE, K_H, K_DT, K_NOISE, K_ADC_LSB, K_DAC_LSB, K_IMAX, K_PRELOAD, K_C_HAT, K_WEIGHT, K_WEIGHT_TRUE, K_ADC_ON = range(12)
-K_ANY_ACTUATOR, K_ANY_PROBE, K_ACTUATOR = 12, 13, 14
-K_PROBE = K_ACTUATOR + 12
-K_EXTERNAL = K_PROBE + 6
-N_SCALARS = K_EXTERNAL + 1
+K = Layout((
+    "mode", "h", "dt", "noise", "adc_lsb", "dac_lsb", "i_max", "preload", "c_hat", "weight", "weight_true", "adc_on",
+    "any_actuator", "any_probe", *(f"actuator_{k}" for k in range(1, N_ACTUATORS + 1)),
+    *(f"probe_{c}" for c in range(1, N_PROBES + 1)), "external",
+))
+"""The kernel's scalars (``AngstromRig.prepare``): the mode's index; the sensor period h and the
+controller's dt (s); the probe noise (m rms per sample); the ADC's code (m) and the DAC's (A);
+the amplifiers' limit (A); the pairs' preload (N); the model's force constant C_hat (N m^2/A^2);
+the net weight the controller assumes and the plant's (N); whether the ADC rounds (1/0). Then the
+injections: whether any actuator and any probe failed, each actuator's state (ACTUATOR_*), each
+probe's (PROBE_*); then whether the currents come from outside (mode external)."""
+K_MODE, K_H, K_DT, K_NOISE, K_ADC_LSB, K_DAC_LSB, K_IMAX, K_PRELOAD = K.mode, K.h, K.dt, K.noise, K.adc_lsb, K.dac_lsb, K.i_max, K.preload
+K_C_HAT, K_WEIGHT, K_WEIGHT_TRUE, K_ADC_ON = K.c_hat, K.weight, K.weight_true, K.adc_on
+K_ANY_ACTUATOR, K_ANY_PROBE, K_ACTUATOR, K_PROBE, K_EXTERNAL = K.any_actuator, K.any_probe, K.actuator_1, K.probe_1, K.external
+N_SCALARS = len(K)
 ACTUATOR_OK, ACTUATOR_OPEN, ACTUATOR_AT_LIMIT = 0.0, 1.0, 2.0
 PROBE_OK, PROBE_DROPOUT, PROBE_SATURATED = 0.0, 1.0, 2.0
-# Per-axis table rows.
-R_SP, R_SPV, R_KP, R_KI, R_ENTER, R_LEAVE, R_SCAN, R_VMAX = range(8)
-PROBE_GAP = model.PROBE_GAP_M
+R = Layout(("setpoint", "setpoint_velocity", "kp", "ki", "enter", "leave", "scan", "vmax"))
+"""The per-axis table's rows (``AngstromRig.prepare``; a column per axis): the position target
+(m, rad), the commanded velocity (m/s, rad/s), the gains 2 pi f_bw and 2 pi f_i (1/s), auto's
+thresholds into and out of position control (m, rad), its scan speed and the V_d limit (m/s,
+rad/s)."""
+R_SP, R_SPV, R_KP, R_KI, R_ENTER, R_LEAVE, R_SCAN, R_VMAX = (
+    R.setpoint, R.setpoint_velocity, R.kp, R.ki, R.enter, R.leave, R.scan, R.vmax,
+)
+
+
+class RigArrays(NamedTuple):
+    """The rig's constant arrays (``AngstromRig.__init__``): the plant's and the controller model's."""
+
+    points: np.ndarray  # (18, 3) element points, platen frame about its centre, m
+    normals: np.ndarray  # (18, 3) unit normals: the platen closes each gap along its normal
+    constants: np.ndarray  # (18,) damping constants b_k, N s m^2
+    model_null: np.ndarray  # (18,) the controller model's null gaps (the nominal ones), m
+    mass: np.ndarray  # (6,) diag(M): kg, kg m^2
+    pose_map: np.ndarray  # (6, 6) W_c^-1: the pose from the probe readings, q = W_c^-1 (g0 - g)
+    probe_offset: np.ndarray  # (6,) m added to the readings before pose_map (zeros)
+    pair_map: np.ndarray  # (6, 6) P^-1: the six pairs' net forces from a wrench
+    pair_elements: np.ndarray  # (6, 2) int64: each pair's actuators (pulls +, pulls -)
+    taps: np.ndarray  # (FIR_TAPS,) the FIR low-pass (symmetric)
+
+
+class Tuning(NamedTuple):
+    """What the kernel needs of the settings (``AngstromRig.prepare``, once per settings)."""
+
+    scalars: np.ndarray  # (len(K),) named by K
+    table: np.ndarray  # (len(R), 6) per-axis rows named by R
+    true_null: np.ndarray  # (18,) the plant's null gaps, m
+
+
+class TickInputs(NamedTuple):
+    """One call's inputs."""
+
+    disturbance: np.ndarray  # (6,) force N and torque N m, held over the call
+    noise: np.ndarray  # (n_ticks, N_PROBES * DECIMATION) standard normal (zeros when ideal)
+    command: np.ndarray  # (12,) A: mode external's currents (unused otherwise)
 
 
 # ------------------------------------------------------------------------------------ plant
@@ -113,8 +168,8 @@ def _rotation(theta, out):
 
 @njit(cache=True, nogil=True)
 def _geometry(pose, points, normals, null_gaps, rot, gaps, w):
-    """Gaps (18) and wrench directions (18, 6) at ``pose`` (as ``angstrom_model.gaps`` and
-    ``wrench_directions``)."""
+    """Gaps (18) and wrench directions (18, 6) at ``pose`` (as ``model.gaps`` and
+    ``model.wrench_directions``)."""
     _rotation(pose[3:6], rot)
     for k in range(points.shape[0]):
         px, py, pz = points[k, 0], points[k, 1], points[k, 2]
@@ -182,7 +237,7 @@ def _loads(pose, currents, disturbance, weight, gaps, w, constants, b, force):
 def actuator_wrench(currents, gaps, w, c_force, out):
     """sum_k C (i_k / g_k)^2 w_k over the 12 actuators (eq. 1), into ``out`` (6)."""
     out[:] = 0.0
-    for k in range(12):
+    for k in range(N_ACTUATORS):
         f = c_force * (currents[k] / gaps[k]) ** 2
         for j in range(6):
             out[j] += f * w[k, j]
@@ -267,26 +322,34 @@ def probe_filter_outputs(state, taps, out):
 
 
 @njit(cache=True, nogil=True)  # nogil: experiments may run beside the live twin
-def _advance(state, n_ticks, scalars, table, true_null, points, normals, constants, model_null, mass, pose_map,
-             probe_offset, pair_map, pair_elements, taps, disturbance, noise, ideal, out, command):
+def _advance(state, n_ticks, arrays, tuning, inputs, ideal, out):
     """Run n_ticks controller ticks in place on ``state``; write one row of ``out`` per tick.
-    Mode external: ``command`` (12 currents, A) goes through the DAC and the amplifiers' 0..limit
-    instead of the linearizing currents, which position control still computes (a shadow: its
-    integrators stay current)."""
+    ``arrays``: RigArrays, ``tuning``: Tuning, ``inputs``: TickInputs. Mode external:
+    ``inputs.command`` (12 currents, A) goes through the DAC and the amplifiers' 0..limit instead
+    of the linearizing currents, which position control still computes (a shadow: its
+    integrators stay current).
+
+    One function of ~120 lines on purpose (an exception to the 80-line limit): split into njit
+    helpers sharing a namedtuple of scratch arrays it ran 5-8 % slower per tick (10.6-11.0 against
+    9.8-10.4 us), inlined or not; whole, the bundled arguments cost nothing measurable."""
+    scalars, table, true_null = tuning.scalars, tuning.table, tuning.true_null
+    points, normals, constants, model_null, mass = arrays.points, arrays.normals, arrays.constants, arrays.model_null, arrays.mass
+    pose_map, probe_offset, pair_map, pair_elements, taps = arrays.pose_map, arrays.probe_offset, arrays.pair_map, arrays.pair_elements, arrays.taps
+    disturbance, noise, command = inputs.disturbance, inputs.noise, inputs.command
     mode, h, noise_std = scalars[K_MODE], scalars[K_H], scalars[K_NOISE]
     external = scalars[K_EXTERNAL] != 0.0
     dac_lsb = 0.0 if ideal else scalars[K_DAC_LSB]
-    shadow = np.empty(12)
+    shadow = np.empty(N_ACTUATORS)
     adc_lsb = 0.0 if ideal or scalars[K_ADC_ON] == 0.0 else scalars[K_ADC_LSB]
     n_taps = taps.shape[0]
     rot = np.empty((3, 3))
     gaps, w = np.empty(18), np.empty((18, 6))
     m_gaps, m_w, b, m_b = np.empty(18), np.empty((18, 6)), np.empty((6, 6)), np.empty((6, 6))
     phi, psi, settle = np.empty((6, 6)), np.empty((6, 6)), np.empty((6, 6))
-    readings, pose_hat, vd, currents, force = np.empty(6), np.empty(6), np.empty(6), np.empty(12), np.empty(6)
+    readings, pose_hat, vd, currents, force = np.empty(6), np.empty(6), np.empty(6), np.empty(N_ACTUATORS), np.empty(6)
     v_inf, dv, q0, q_mid = np.empty(6), np.empty(6), np.empty(6), np.empty(6)
     mid_gaps, mid_w = np.empty(18), np.empty((18, 6))
-    fresh = np.empty((6, DECIMATION))
+    fresh = np.empty((N_PROBES, DECIMATION))
     any_actuator, any_probe, i_max = scalars[K_ANY_ACTUATOR] != 0.0, scalars[K_ANY_PROBE] != 0.0, scalars[K_IMAX]
     q = state[S_POSE:S_POSE + 6]
     v = state[S_VEL:S_VEL + 6]
@@ -311,13 +374,13 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
                                     ideal, own, rot, m_gaps, m_w, m_b) and not external:
                 alarm = raise_flag(alarm, ALARM_CURRENT_LIMITED)
             if external:  # the same DAC and amplifiers; a demand outside 0..limit is clipped
-                for k in range(12):
+                for k in range(N_ACTUATORS):
                     currents[k] = quantize(command[k], dac_lsb, 0.0, i_max)
                     if currents[k] >= i_max or command[k] < 0.0:
                         alarm = raise_flag(alarm, ALARM_CURRENT_LIMITED)
             if any_actuator:  # an open coil carries no current, a stuck amplifier gives its limit
                 alarm = raise_flag(alarm, ALARM_ACTUATOR_FAILED)
-                for k in range(12):
+                for k in range(N_ACTUATORS):
                     failure = scalars[K_ACTUATOR + k]
                     if failure == ACTUATOR_OPEN:
                         currents[k] = 0.0
@@ -326,7 +389,7 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
         row = out[i]
         row[C_POSE:C_POSE + 6] = q
         row[C_VEL:C_VEL + 6] = v
-        for c in range(6):
+        for c in range(N_PROBES):
             row[C_PROBE + c] = PROBE_GAP + readings[c]
         position_mode = mode != MODE_VELOCITY
         for a in range(6):
@@ -335,7 +398,7 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
             row[C_SPV + a] = nan if position_mode else table[R_SPV, a]
             row[C_ERRV + a] = nan if position_mode else v[a] - table[R_SPV, a]
             row[C_SUB + a] = state[S_SUB + a]
-        row[C_I:C_I + 12] = currents
+        row[C_I:C_I + N_ACTUATORS] = currents
         row[C_MODE] = mode
         row[C_FAULT] = fault
         # The plant over the tick: B and the forces frozen at the pose of mid-tick (predicted
@@ -354,11 +417,11 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
                 acc += settle[r, j] * force[j]
             v_inf[r] = acc
         for j in range(DECIMATION):
-            for c in range(6):  # the probes at this sample (their geometry linear within the tick)
-                g = gaps[12 + c]
+            for c in range(N_PROBES):  # the probes at this sample (their geometry linear within the tick)
+                g = gaps[N_ACTUATORS + c]
                 for a in range(6):
-                    g -= w[12 + c, a] * (q[a] - q0[a])
-                value = g - PROBE_GAP + noise_std * noise[i, j * 6 + c]
+                    g -= w[N_ACTUATORS + c, a] * (q[a] - q0[a])
+                value = g - PROBE_GAP + noise_std * noise[i, j * N_PROBES + c]
                 if any_probe and scalars[K_PROBE + c] != PROBE_OK:
                     if scalars[K_PROBE + c] == PROBE_DROPOUT:  # the ADC keeps its last sample
                         alarm = raise_flag(alarm, ALARM_SENSOR_DROPOUT)
@@ -377,7 +440,7 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
                     dvel += phi[r, a] * dv[a]
                 q[r] += h * v_inf[r] + dq
                 v[r] = v_inf[r] + dvel
-        for c in range(6):  # the tick's samples into each probe's history
+        for c in range(N_PROBES):  # the tick's samples into each probe's history
             fir_push(state[S_FIR + c * n_taps:S_FIR + (c + 1) * n_taps], fresh[c])
         _geometry(q, points, normals, true_null, rot, gaps, w)
         if fault == 0.0 and gaps.min() < TOUCHDOWN_GAP_M:
@@ -387,4 +450,3 @@ def _advance(state, n_ticks, scalars, table, true_null, points, normals, constan
         state[S_FAULT] = fault
         state[S_LAST_MODE] = mode
         row[C_ALARM] = alarm
-

@@ -65,6 +65,8 @@ from twin.rigs.angstrom.kernel import (
     K_PROBE,
     K_WEIGHT,
     K_WEIGHT_TRUE,
+    N_ACTUATORS,
+    N_PROBES,
     N_SCALARS,
     PROBE_DROPOUT,
     PROBE_GAP,
@@ -83,14 +85,18 @@ from twin.rigs.angstrom.kernel import (
     S_LAST_MODE,
     S_POSE,
     S_SUB,
+    R,
+    RigArrays,
     S,
+    TickInputs,
+    Tuning,
     _advance,
     desired_velocities,
     linearizing_currents,
     probe_filter_outputs,
 )
 
-NO_COMMAND = np.zeros(12)
+NO_COMMAND = np.zeros(N_ACTUATORS)
 """The external command passed outside mode external (unused there)."""
 
 
@@ -130,10 +136,15 @@ class AngstromRig(Rig):
         self._nominal = model.nominal_gaps()
         self._mass = np.diag(model.mass_matrix()).copy()
         w0 = model.wrench_directions(np.zeros(6))
-        self._pose_map = np.linalg.inv(w0[12:])  # q = W_c^-1 (g0 - g)
+        self._pose_map = np.linalg.inv(w0[N_ACTUATORS:])  # q = W_c^-1 (g0 - g)
         self._pair_elements = np.array(model.ACTUATOR_PAIRS, dtype=np.int64)
         self._pair_map = np.linalg.inv(w0[self._pair_elements[:, 0]].T)  # F = P u, P's columns the pulling sides
         self._taps = fir_decimator_taps(FIR_TAPS, DECIMATION)  # symmetric: newest-first as it is
+        self._arrays = RigArrays(
+            points=self._points, normals=self._normals, constants=self._constants, model_null=self._nominal, mass=self._mass,
+            pose_map=self._pose_map, probe_offset=np.zeros(N_PROBES), pair_map=self._pair_map, pair_elements=self._pair_elements,
+            taps=self._taps,
+        )
 
     # ------------------------------------------------------------------------------ settings
     def true_null_gaps(self, params) -> np.ndarray:
@@ -142,7 +153,7 @@ class AngstromRig(Rig):
             params["actuator_null_gap_error_m"] * ACTUATOR_ERROR_PATTERN, params["probe_null_gap_error_m"] * PROBE_ERROR_PATTERN,
         ])
 
-    def prepare(self, settings: Settings) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def prepare(self, settings: Settings) -> Tuning:
         """(scalars, per-axis table, true null gaps) for the kernel, once per settings."""
         par = settings.active_params
         mode = float(self.info.mode_names.index(settings.mode))
@@ -157,16 +168,16 @@ class AngstromRig(Rig):
         scalars[K_WEIGHT] = scalars[K_WEIGHT_TRUE] = model.net_weight_n()
         scalars[K_ADC_ON] = 1.0
         inject = settings.injected  # an open coil carries no current even if also stuck; a lost signal outranks saturation
-        for k in range(12):
+        for k in range(N_ACTUATORS):
             open_, stuck = inject(f"actuator_{k + 1}_open"), inject(f"actuator_{k + 1}_stuck_at_limit")
             scalars[K_ACTUATOR + k] = ACTUATOR_OPEN if open_ else ACTUATOR_AT_LIMIT if stuck else ACTUATOR_OK
-        for c in range(6):
+        for c in range(N_PROBES):
             dropout, saturated = inject(f"probe_{c + 1}_dropout"), inject(f"probe_{c + 1}_saturated")
             scalars[K_PROBE + c] = PROBE_DROPOUT if dropout else PROBE_SATURATED if saturated else PROBE_OK
-        scalars[K_ANY_ACTUATOR] = float(np.any(scalars[K_ACTUATOR:K_ACTUATOR + 12] != ACTUATOR_OK))
-        scalars[K_ANY_PROBE] = float(np.any(scalars[K_PROBE:K_PROBE + 6] != PROBE_OK))
+        scalars[K_ANY_ACTUATOR] = float(np.any(scalars[K_ACTUATOR:K_ACTUATOR + N_ACTUATORS] != ACTUATOR_OK))
+        scalars[K_ANY_PROBE] = float(np.any(scalars[K_PROBE:K_PROBE + N_PROBES] != PROBE_OK))
         scalars[K_EXTERNAL] = settings.mode == "external"
-        table = np.zeros((8, 6))
+        table = np.zeros((len(R), len(AXES)))
         position, gains = settings.setpoints["position"], settings.gains["position"]
         velocity = settings.setpoints["velocity"]
         for k, a in enumerate(AXES):
@@ -179,12 +190,12 @@ class AngstromRig(Rig):
             table[R_ENTER, k], table[R_LEAVE, k] = AUTO_ENTER_M * scale, AUTO_LEAVE_M * scale
             table[R_SCAN, k] = gains["scan_speed"] * scale
             table[R_VMAX, k] = VMAX_RAD_S if angular else VMAX_M_S
-        return scalars, table, self.true_null_gaps(par)
+        return Tuning(scalars, table, self.true_null_gaps(par))
 
     # ------------------------------------------------------------------------------- running
     def _readings(self, pose: np.ndarray, true_null: np.ndarray) -> np.ndarray:
         """The probes' ideal readings (gap minus nominal, m) at ``pose``."""
-        return model.gaps(pose, true_null)[12:] - PROBE_GAP
+        return model.gaps(pose, true_null)[N_ACTUATORS:] - PROBE_GAP
 
     def _state_at(self, pose: np.ndarray, settings: Settings) -> np.ndarray:
         state = np.zeros(len(S))
@@ -227,12 +238,13 @@ class AngstromRig(Rig):
         return state, replace(settings, setpoints=table)
 
     def advance(self, state, settings, disturbance, n_ticks, rng, ideal=False, command=None):
-        scalars, table, true_null = self.prepared(settings)
-        noise, out = self.tick_buffers(n_ticks, 6 * DECIMATION, rng, ideal)
+        noise, out = self.tick_buffers(n_ticks, N_PROBES * DECIMATION, rng, ideal)
+        inputs = TickInputs(
+            disturbance=np.asarray(disturbance, dtype=float), noise=noise,
+            command=NO_COMMAND if command is None else np.asarray(command, dtype=float),
+        )
         new_state = state.copy()
-        _advance(new_state, n_ticks, scalars, table, true_null, self._points, self._normals, self._constants, self._nominal,
-                 self._mass, self._pose_map, np.zeros(6), self._pair_map, self._pair_elements, self._taps,
-                 np.asarray(disturbance, dtype=float), noise, ideal, out, NO_COMMAND if command is None else np.asarray(command, dtype=float))
+        _advance(new_state, n_ticks, self._arrays, self.prepared(settings), inputs, ideal, out)
         return new_state, out
 
     def fault_scenarios(self) -> dict[str, FaultScenario]:
@@ -256,7 +268,7 @@ class AngstromRig(Rig):
         state[S_INT:S_INT + 6] = integrals
         state[S_SUB:S_SUB + 6] = SUB_POSITION
         pose_hat = self._pose_map @ (-np.asarray(readings, float))
-        vd, currents = np.empty(6), np.empty(12)
+        vd, currents = np.empty(6), np.empty(N_ACTUATORS)
         scalars = scalars.copy()
         scalars[K_MODE] = MODE_POSITION  # auto at its target is in position control
         desired_velocities(pose_hat, scalars, table, state, vd)
@@ -337,7 +349,7 @@ class AngstromRig(Rig):
     def analysis_indices(self, settings: Settings) -> tuple[list[int], list[int]]:
         """The plant, the FIR's history (the controller reads the plant through it) and the
         integrators of the PI axes."""
-        plant = list(range(12))
+        plant = list(range(len(self.plant_state_names)))  # the state's first entries
         return plant, plant + list(range(S_FIR, S_FIR + 6 * FIR_TAPS)) + [S_INT + k for k in self._integrating(settings)]
 
     def controller_model(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
@@ -363,10 +375,10 @@ class AngstromRig(Rig):
             return (self._law(settings, readings + dy, integrals + dxi) - self._law(settings, readings - dy, integrals - dxi)) / (2 * step)
 
         d = np.column_stack([column(step * e, np.zeros(6)) for e in np.eye(6)])
-        c = np.column_stack([column(np.zeros(6), step * np.eye(6)[k]) for k in integrating]) if integrating else np.zeros((12, 0))
+        c = np.column_stack([column(np.zeros(6), step * np.eye(6)[k]) for k in integrating]) if integrating else np.zeros((N_ACTUATORS, 0))
         error_per_reading = self._pose_map[integrating]  # e = r - q_hat = r + W_c^-1 y
         w = model.wrench_directions(pose)
-        measured = np.hstack([-w[12:], np.zeros((6, 6))])
+        measured = np.hstack([-w[N_ACTUATORS:], np.zeros((6, 6))])
         n = len(integrating)
         if dt_s is None:
             return ControllerModel(np.zeros((n, n)), error_per_reading, c, d, measured, state_names=tuple(f"integral_{AXES[k]}" for k in integrating))
@@ -400,8 +412,8 @@ def plant_rhs(x: np.ndarray, currents: np.ndarray, null_gaps: np.ndarray, mass: 
     w = model.wrench_directions(pose)
     b = model.damping_constants() / gaps**3
     damping = (w * b[:, None]).T @ w
-    pull = model.FORCE_CONSTANT_N_M2_A2 * (np.asarray(currents) / gaps[:12]) ** 2
-    force = pull @ w[:12] - damping @ velocity
+    pull = model.FORCE_CONSTANT_N_M2_A2 * (np.asarray(currents) / gaps[:N_ACTUATORS]) ** 2
+    force = pull @ w[:N_ACTUATORS] - damping @ velocity
     force = force - np.array([0, 0, model.net_weight_n(), 0, 0, 0])
     return np.concatenate([velocity, force / mass])
 
