@@ -8,18 +8,36 @@ import numpy as np
 
 from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, Item, save_figure, verdict_of
 
+# The reproduction's own choices. The paper's numbers are twin.rigs.angstrom.paper's, imported where
+# used, as the rig is: importing this module loads no numba.
+SETTLE_S = 3.0
+"""Position control at the scan's start before the scan."""
+SCAN_SPEED_TOLERANCE = 1e-2
+"""Relative, on the scan's fitted speed: the open loop's accuracy (the paper gives no error)."""
+SCAN_DAMPING_TOLERANCE = 1e-2
+"""Relative, on b_xx at the scan's ends."""
+NOISE_TOLERANCE = 0.25
+"""Relative, on the noise: the paper says 'about 0.05 nm'."""
+STEP_TOLERANCE = 0.3
+"""Relative, on each step: what is left of the noise through 1 Hz over the 0.5 s averaged."""
+FILTER_START_TICKS = 3 * 743
+"""~3 s of ticks dropped before the noise's deviation: the 1 Hz filter's start-up."""
+LEVEL_TICKS = 370
+"""~0.5 s of ticks at each step's end averaged into its level."""
+
 
 def angstrom_items(out: Path, quick: bool) -> list[Item]:
-    from twin import Simulator, make_rig
-    from twin.rigs.angstrom import model
+    from twin.rigs.angstrom import model, paper
 
     items = []
-    values = [(model.probe_damping_constant(), 6.2e-8, "b_c [N s m^2]"), (model.pad_damping_constant(), 9.1e-7, "b_a [N s m^2]"),
-              (model.probe_damping_constant() / 1e-12, 6.2e4, "B_c at 100 um [N s/m]"), (model.pad_damping_constant() / 2.7e-11, 3.4e4, "B_a at 300 um [N s/m]")]
-    checks = [(t, p, 1e-2) for t, p, _ in values]
+    b_c, b_a = model.probe_damping_constant(), model.pad_damping_constant()
+    values = [(b_c, paper.PROBE_DAMPING_CONSTANT_N_S_M2, "b_c [N s m^2]"), (b_a, paper.PAD_DAMPING_CONSTANT_N_S_M2, "b_a [N s m^2]"),
+              (b_c / paper.PROBE_GAP_CUBED_M3, paper.PROBE_DAMPING_N_S_M, f"B_c at {paper.PROBE_GAP_M * 1e6:g} um [N s/m]"),
+              (b_a / paper.ACTUATOR_GAP_CUBED_M3, paper.PAD_DAMPING_N_S_M, f"B_a at {paper.ACTUATOR_GAP_M * 1e6:g} um [N s/m]")]
+    checks = [(t, p, paper.TWO_DIGITS_TOLERANCE) for t, p, _ in values]
     items.append(Item("angstrom", "dampers", "Eqs. (2)-(5): damping constants", ", ".join(f"{n} {p:.2g}" for _, p, n in values),
-                      ", ".join(f"{t:.4g}" for t, _, _ in values), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}", "1 %",
-                      verdict_of(checks), "the paper rounds to two digits", checks=checks))
+                      ", ".join(f"{t:.4g}" for t, _, _ in values), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}",
+                      f"{paper.TWO_DIGITS_TOLERANCE * 100:g} %", verdict_of(checks), "the paper rounds to two digits", checks=checks))
     from twin.rigs.angstrom import TRAVEL_M, TRAVEL_RAD
 
     # Figs. 4-5: each diagonal entry as the stage moves from plus to minus full scale in its axis.
@@ -46,53 +64,81 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
                           "the figure's curves are not in the text; the twin's are drawn"
                           + ("; the rotational travel (+-300 urad) is the twin's choice (twin.rigs.angstrom.TRAVEL_RAD)" if first else ""),
                           figure=figure))
-    duration = 22.5
-    sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": 25e-6})
-    sim.run_for(3.0)
-    sim.submit_settings({"mode": "velocity", "setpoint.v_x": -2e-6})
+    scan, ends = _angstrom_fig7(out)
+    items += [scan, _angstrom_fig9(out, 60.0 if quick else 300.0), _angstrom_fig7_damping(*ends)]
+    return items
+
+
+def _angstrom_fig7(out: Path) -> tuple[Item, tuple[float, float]]:
+    """Figs. 7-8: the open-loop scan at -2 um/s from x = +25 to -20 um, its speed and its
+    deviation from the best-fit line; also b_xx (N s/m) at the scan's two ends."""
+    from twin import Simulator, make_rig
+    from twin.rigs.angstrom import model, paper
+
+    duration = round((paper.SCAN_START_M - paper.SCAN_END_M) / -paper.SCAN_VELOCITY_M_S, 6)  # s: 22.5
+    sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": paper.SCAN_START_M})
+    sim.run_for(SETTLE_S)
+    sim.submit_settings({"mode": "velocity", "setpoint.v_x": paper.SCAN_VELOCITY_M_S})
     block = sim.run_for(duration)
     t, x = block.t_s - block.t_s[0], block.column("position/x")
     slope, offset = np.polyfit(t, x, 1)
     deviation = x - (slope * t + offset)
     start, end = (model.damping_matrix(np.array([v, 0, 0, 0, 0, 0.0]))[0, 0] for v in (x[0], x[-1]))
+    um, nm = 1e6, 1e9
+    scan = f"{paper.SCAN_VELOCITY_M_S * um:g} um/s scan, {paper.SCAN_START_M * um:+g} to {paper.SCAN_END_M * um:g} um"
     figure = save_figure(out, "angstrom-fig7-8", lambda ax: (ax.plot(t, deviation * 1e9), ax.set_xlabel("time [s]"),
-                     ax.set_ylabel("deviation from the best-fit line [nm]"), ax.set_title("Angstrom Stage: -2 um/s scan, +25 to -20 um (Figs. 7-8)")),
+                     ax.set_ylabel("deviation from the best-fit line [nm]"), ax.set_title(f"Angstrom Stage: {scan} (Figs. 7-8)")),
                      {"t_s": t, "x_m": x, "deviation_m": deviation})
-    checks = [(-slope, 2e-6, 1e-2)]
-    items.append(Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan", "-2 um/s; the error from the best-fit line < 20 nm",
-                      f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / 2e-6 - 1):+.2%}", "1 %, 20 nm",
-                      verdict_of(checks) if np.abs(deviation).max() < 20e-9 else DIFFERS, figure=figure, checks=checks))
-    items.append(_angstrom_fig9(out, 60.0 if quick else 300.0))
-    checks = [(start, 135_300, 1e-2)]
-    items.append(Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", "135,300 -> 369,200 N s/m", f"{start:,.0f} -> {end:,.0f} N s/m",
-                      f"{start / 135_300 - 1:+.1%}, {end / 369_200 - 1:+.1%}", "1 %", DIFFERS,
-                      "the start matches; the end does not follow from the nominal gaps with b_c and b_a: the paper says its gaps "
-                      "differed from nominal (Fig. 8)", checks=checks))
-    return items
+    speed = -paper.SCAN_VELOCITY_M_S
+    checks = [(-slope, speed, SCAN_SPEED_TOLERANCE)]
+    within = np.abs(deviation).max() < paper.SCAN_MAX_ERROR_M
+    item = Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan",
+                f"{paper.SCAN_VELOCITY_M_S * um:g} um/s; the error from the best-fit line < {paper.SCAN_MAX_ERROR_M * nm:g} nm",
+                f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / speed - 1):+.2%}",
+                f"{SCAN_SPEED_TOLERANCE * 100:g} %, {paper.SCAN_MAX_ERROR_M * nm:g} nm", verdict_of(checks) if within else DIFFERS,
+                figure=figure, checks=checks)
+    return item, (start, end)
+
+
+def _angstrom_fig7_damping(start: float, end: float) -> Item:
+    """Fig. 7's text: b_xx (N s/m) at the scan's start and end, from the nominal gaps."""
+    from twin.rigs.angstrom import paper
+
+    paper_start, paper_end = paper.SCAN_DAMPING_START_N_S_M, paper.SCAN_DAMPING_END_N_S_M
+    checks = [(start, paper_start, SCAN_DAMPING_TOLERANCE)]
+    return Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", f"{paper_start:,.0f} -> {paper_end:,.0f} N s/m",
+                f"{start:,.0f} -> {end:,.0f} N s/m", f"{start / paper_start - 1:+.1%}, {end / paper_end - 1:+.1%}",
+                f"{SCAN_DAMPING_TOLERANCE * 100:g} %", DIFFERS,
+                "the start matches; the end does not follow from the nominal gaps with b_c and b_a: the paper says its gaps "
+                "differed from nominal (Fig. 8)", checks=checks)
 
 
 def _angstrom_fig9(out: Path, record_s: float) -> Item:
     """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter over a
     ``record_s`` record at rest."""
     from twin import Simulator, make_rig
+    from twin.rigs.angstrom import paper
     from twin.rigs.angstrom import through_1_hz as one_hz
 
     sim = Simulator(make_rig("angstrom"), seed=3, settings={"mode": "position"})
     sim.run_for(1.0)
     quiet = sim.run_for(record_s)
-    sigma = float(one_hz(quiet.column("position/y"))[3 * 743:].std())
+    sigma = float(one_hz(quiet.column("position/y"))[FILTER_START_TICKS:].std())
     blocks = []
     for k in range(1, 5):
-        sim.submit_settings({"setpoint.x": 0.5e-9 * k})
+        sim.submit_settings({"setpoint.x": paper.STEP_M * k})
         blocks.append(sim.run_for(2.0))
     t = np.concatenate([b.t_s for b in blocks]) - blocks[0].t_s[0]
     x = one_hz(np.concatenate([b.column("position/x") for b in blocks]))
-    levels = [x[(k + 1) * len(blocks[0]) - 370:(k + 1) * len(blocks[0])].mean() for k in range(4)]
+    levels = [x[(k + 1) * len(blocks[0]) - LEVEL_TICKS:(k + 1) * len(blocks[0])].mean() for k in range(4)]
     steps = np.diff(levels)
+    step_nm, noise_nm = paper.STEP_M * 1e9, paper.NOISE_STD_M * 1e9
     figure = save_figure(out, "angstrom-fig9", lambda ax: (ax.plot(t, x * 1e9), ax.set_xlabel("time [s]"), ax.set_ylabel("x through 1 Hz [nm]"),
-                     ax.set_title("Angstrom Stage: 0.5 nm steps at 5 Hz bandwidth (Fig. 9)")), {"t_s": t, "x_1hz_m": x})
-    checks = [(sigma, 0.05e-9, 0.25)] + [(float(s), 0.5e-9, 0.3) for s in steps]
-    return Item("angstrom", "fig-9", "Fig. 9: 0.5 nm steps and the noise through 1 Hz", "0.5 nm steps; about 0.05 nm",
+                     ax.set_title(f"Angstrom Stage: {step_nm:g} nm steps at {paper.STEP_BANDWIDTH_HZ:g} Hz bandwidth (Fig. 9)")),
+                     {"t_s": t, "x_1hz_m": x})
+    checks = [(sigma, paper.NOISE_STD_M, NOISE_TOLERANCE)] + [(float(s), paper.STEP_M, STEP_TOLERANCE) for s in steps]
+    return Item("angstrom", "fig-9", f"Fig. 9: {step_nm:g} nm steps and the noise through {paper.MEASUREMENT_BANDWIDTH_HZ:g} Hz",
+                f"{step_nm:g} nm steps; about {noise_nm:g} nm",
                 f"steps {', '.join(f'{v * 1e9:.2f}' for v in steps)} nm; {sigma * 1e9:.3f} nm (y, one probe)", "-",
-                "steps 30 %, noise 25 % ('about')", verdict_of(checks), "the probe noise (4.2 nm per sample) is derived from the paper's 0.05 nm",
-                figure=figure, checks=checks)
+                f"steps {STEP_TOLERANCE * 100:g} %, noise {NOISE_TOLERANCE * 100:g} % ('about')", verdict_of(checks),
+                f"the probe noise (4.2 nm per sample) is derived from the paper's {noise_nm:g} nm", figure=figure, checks=checks)

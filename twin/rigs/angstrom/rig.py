@@ -15,7 +15,7 @@ from twin.commands import Settings
 from twin.errors import ConflictError
 from twin.external import ExternalSpec
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
-from twin.rigs.angstrom import model
+from twin.rigs.angstrom import model, paper
 from twin.rigs.angstrom.catalog import (
     ACTUATOR_ERROR_PATTERN,
     ADC_BITS,
@@ -400,7 +400,7 @@ def through_1_hz(x: np.ndarray) -> np.ndarray:
     started at rest on the first sample."""
     from scipy.signal import lfilter
 
-    alpha = 1.0 - math.exp(-2 * math.pi * 1.0 / TICK_RATE_HZ)
+    alpha = 1.0 - math.exp(-2 * math.pi * paper.MEASUREMENT_BANDWIDTH_HZ / TICK_RATE_HZ)
     return lfilter([alpha], [1.0, alpha - 1.0], x, zi=[x[0] * (1 - alpha)])[0]
 
 
