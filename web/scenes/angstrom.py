@@ -1,11 +1,11 @@
 """The Angstrom Stage (a 6-DOF platen floating in oil, 12 actuators, 6 capacitance probes) in 3D.
 
-Rig frame (``twin/rigs/angstrom.py``, ``twin/rigs/angstrom_model.py``): the frame's axes, z up,
+Rig frame (``twin/rigs/angstrom/``: ``kernel.py``, ``model.py``): the frame's axes, z up,
 metres, origin at the platen's nominal centre. That is already the view's world frame: nothing
 is turned. The platen's pose is the channels ``position/x|y|z`` (m) and ``angle/theta_x|y|z``
-(rad), its attitude R = Rz Ry Rx (``angstrom_model.rotation``).
+(rad), its attitude R = Rz Ry Rx (``model.rotation``).
 
-What is drawn, and from what (``angstrom_model`` for every size and place):
+What is drawn, and from what (``twin.rigs.angstrom.model`` for every size and place):
 
 - the frame (``FRAME_SIZE_M``, 30 x 30 x 20 cm exterior) as a wireframe of its exterior and of
   its cavity (the platen's box plus the drawn actuator gap on every side), and its bottom wall as
@@ -79,6 +79,7 @@ from twin.rigs.angstrom import (
     PROBE_RANGE_M,
     model,
 )
+from web.scenes.angstrom_parts import box_edges, element_axes, quat_from_matrix, vec3
 from web.scenes.base import (
     Camera,
     NodeState,
@@ -108,65 +109,9 @@ DEFAULT_CURRENT_LIMIT_A = 1.0
 
 def platen_attitude(theta_x: float, theta_y: float, theta_z: float) -> Quat:
     """The platen's attitude R = Rz(theta_z) Ry(theta_y) Rx(theta_x) (rad) as a quaternion
-    (``angstrom_model.rotation``)."""
+    (``model.rotation``)."""
     qx, qy, qz = (quat_from_rotvec(v) for v in ((theta_x, 0.0, 0.0), (0.0, theta_y, 0.0), (0.0, 0.0, theta_z)))
     return quat_multiply(qz, quat_multiply(qy, qx))
-
-
-def quat_from_matrix(m: Sequence[Sequence[float]] | np.ndarray) -> Quat:
-    """The unit quaternion (wxyz) of a rotation matrix (its columns: the local axes in the world)."""
-    r = np.asarray(m, dtype=float)
-    trace = float(np.trace(r))
-    if trace > 0.0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        q = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s)
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s)
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        q = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        q = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s)
-    norm = math.sqrt(sum(c * c for c in q))
-    return q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm
-
-
-def element_axes(element: model.Element) -> np.ndarray:
-    """(3, 3) an element's local axes as columns: x along the pad's 60 mm side, y across it,
-    z along the normal (towards the frame). The long side is horizontal on the side faces and
-    tangential about z on the top and bottom faces (a choice)."""
-    n = np.asarray(element.normal, dtype=float)
-    if abs(n[2]) > 0.5:
-        radial = np.array([element.point_m[0], element.point_m[1], 0.0])
-        radial /= np.linalg.norm(radial)
-        u = np.array([-radial[1], radial[0], 0.0])  # z x radial
-    else:
-        u = np.array([-n[1], n[0], 0.0])  # z x n
-        u /= np.linalg.norm(u)
-    return np.column_stack([u, np.cross(n, u), n])
-
-
-def box_edges(size: Sequence[float], centre: Sequence[float] = (0.0, 0.0, 0.0)) -> Segments:
-    """The twelve edges of an axis-aligned box of ``size`` (m) about ``centre``."""
-    half = 0.5 * np.asarray(size, dtype=float)
-    c = np.asarray(centre, dtype=float)
-    out: list[tuple[Vec3, Vec3]] = []
-    for axis in range(3):
-        others = [a for a in range(3) if a != axis]
-        for s1 in (-1.0, 1.0):
-            for s2 in (-1.0, 1.0):
-                a, b = np.empty(3), np.empty(3)
-                a[axis], b[axis] = -half[axis], half[axis]
-                a[others[0]] = b[others[0]] = s1 * half[others[0]]
-                a[others[1]] = b[others[1]] = s2 * half[others[1]]
-                out.append((_vec(c + a), _vec(c + b)))
-    return tuple(out)
-
-
-def _vec(v: Sequence[float] | np.ndarray) -> Vec3:
-    return float(v[0]), float(v[1]), float(v[2])
 
 
 def _signed(value: float, digits: int) -> str:
@@ -233,7 +178,7 @@ class AngstromScene:
     ANGLE_PER_GAP_SCALE = 2e-4
     """A drawn rotation is at most this times ``gap_scale`` per axis, rad (10 mrad at x50)."""
 
-    # Drawing choices, m (world frame); the rig's sizes are angstrom_model's.
+    # Drawing choices, m (world frame); the rig's sizes are twin.rigs.angstrom.model's.
     PAD_DEPTH_M = 40.0 * MM  # an E-core's depth behind its face
     BASE_DROP_M = 3.0 * MM  # the bottom plate's top under the drawn cavity's floor: the pads' faces stand proud (no coplanar faces)
     PROBE_LENGTH_M = 40.0 * MM
@@ -287,7 +232,7 @@ class AngstromScene:
     def cavity_size(self, magnification: float) -> Vec3:
         """The drawn cavity: the platen plus the drawn nominal actuator gap on every side, m."""
         g = 2.0 * self.gap_scale(magnification) * model.ACTUATOR_GAP_M
-        return _vec(np.asarray(model.PLATEN_SIZE_M) + g)
+        return vec3(np.asarray(model.PLATEN_SIZE_M) + g)
 
     def gauge_x(self, k: int) -> float:
         """Probe c``k``'s (1..6) gauge bar, world x."""
@@ -355,12 +300,12 @@ class AngstromScene:
             current = finite(channels, f"current/{name}")
             color: Rgb = c["absent"] if current is None else current_color(current, limit)
             centre = faces[i] + 0.5 * self.PAD_DEPTH_M * normals[i]
-            out[f"/rig/actuators/{name}"] = NodeState(position=_vec(centre), color=color)
+            out[f"/rig/actuators/{name}"] = NodeState(position=vec3(centre), color=color)
         for j, name in enumerate(PROBES):
             i = len(ACTUATORS) + j
             at_range = at_range_of(finite(channels, f"measured/{name}"))
             centre = faces[i] + 0.5 * self.PROBE_LENGTH_M * normals[i]
-            out[f"/rig/probes/{name}"] = NodeState(position=_vec(centre), color=c["at_range"] if at_range else c["probe"])
+            out[f"/rig/probes/{name}"] = NodeState(position=vec3(centre), color=c["at_range"] if at_range else c["probe"])
         ends = [k for k, name in enumerate(PROBES, start=1) if at_range_of(finite(channels, f"measured/{name}"))]
         gaps = [finite(channels, f"measured/{name}") for name in PROBES]
         out["/rig/gauges/bars"] = NodeState(points=self.gauge_segments(gaps, [k for k in range(1, 7) if k not in ends]))
@@ -418,10 +363,18 @@ class AngstromScene:
     # ------------------------------------------------------------------------- viser part
     def build(self, scene_api: Any) -> dict[str, Any]:
         """Create the nodes; return their handles by name."""
-        s, c = scene_api, self.COLORS
         h: dict[str, Any] = {}
+        self._build_frame(scene_api, h)
+        self._build_elements(scene_api, h)
+        self._build_gauges(scene_api, h)
+        self._build_ruler(scene_api, h)
+        return h
+
+    def _build_frame(self, s: Any, h: dict[str, Any]) -> None:
+        """The ground grid, the frame (its exterior's and cavity's edges, its bottom plate), the
+        platen and its setpoint outline."""
+        c = self.COLORS
         fx, fy, fz = self.frame_half_m
-        hx, hy, hz = self.platen_half_m
         h["/ground"] = s.add_grid(
             "/ground", width=0.8, height=0.8, cell_size=0.01, section_size=0.05, plane_color=(246, 246, 244), plane_opacity=1.0,
             cell_color=(215, 215, 215), section_color=(170, 170, 170), position=(0.0, 0.0, -fz - 1.0 * MM), shadow_opacity=0.2,
@@ -445,8 +398,11 @@ class AngstromScene:
         h["/rig/ghost"] = s.add_line_segments(
             "/rig/ghost", points=np.asarray(box_edges(ghost), dtype=np.float32), colors=c["ghost"], thickness=1.5, thickness_units="screen",
         )
-        # The actuators and the probes: a node per element at its body's centre, local z along
-        # its normal, a label beyond its outer end.
+
+    def _build_elements(self, s: Any, h: dict[str, Any]) -> None:
+        """The twelve actuators' pads and the six probes: a node per element at its body's centre,
+        local z along its normal, a label beyond its outer end."""
+        c = self.COLORS
         faces = self.face_centres(self.magnifications[0], {})
         for i, element in enumerate(model.ELEMENTS):
             axes = element_axes(element)
@@ -456,19 +412,22 @@ class AngstromScene:
                 name, depth = f"/rig/actuators/{element.name}", self.PAD_DEPTH_M
                 h[name] = s.add_box(
                     name, color=current_color(0.0, DEFAULT_CURRENT_LIMIT_A), dimensions=(model.PAD_WIDTH_M, model.PAD_LENGTH_M, depth),
-                    wxyz=wxyz, position=_vec(faces[i] + 0.5 * depth * n),
+                    wxyz=wxyz, position=vec3(faces[i] + 0.5 * depth * n),
                 )
             else:
                 name, depth = f"/rig/probes/{element.name}", self.PROBE_LENGTH_M
                 h[name] = s.add_cylinder(
                     name, radius=model.PROBE_RADIUS_M, height=depth, color=c["probe"], radial_segments=32, wxyz=wxyz,
-                    position=_vec(faces[i] + 0.5 * depth * n),
+                    position=vec3(faces[i] + 0.5 * depth * n),
                 )
             h[f"{name}/label"] = s.add_label(
                 f"{name}/label", text=element.name, position=(0.0, 0.0, 0.5 * depth + self.LABEL_GAP_M), anchor="center-center",
                 font_screen_scale=0.6, depth_test=True,
             )
-        # The gap gauges: bars, the at-range bars, scale lines and their marks.
+
+    def _build_gauges(self, s: Any, h: dict[str, Any]) -> None:
+        """The six gap gauges beside the frame: bars, the at-range bars, scale lines and marks."""
+        c = self.COLORS
         empty = np.zeros((1, 2, 3), dtype=np.float32)
         h["/rig/gauges/bars"] = s.add_line_segments("/rig/gauges/bars", points=empty, colors=c["gauge"], thickness=7.0, thickness_units="screen")
         h["/rig/gauges/at_range"] = s.add_line_segments(
@@ -500,7 +459,12 @@ class AngstromScene:
         h["/rig/gauges/title"] = s.add_label(
             "/rig/gauges/title", text="probe gaps", position=(x0, y, top + 4.0 * MM), anchor="bottom-left", font_screen_scale=0.7,
         )
-        # The ruler beside the platen's front-left vertical edge, ticks pointing away from it.
+
+    def _build_ruler(self, s: Any, h: dict[str, Any]) -> None:
+        """The ruler beside the platen's front-left vertical edge, its ticks pointing away from it,
+        and its label."""
+        c = self.COLORS
+        hx, hy, _ = self.platen_half_m
         rx, ry = -(hx + self.RULER_CORNER_M), -(hy + self.RULER_CORNER_M)
         half = 0.5 * self.RULER_LENGTH_M
         h["/rig/ruler"] = s.add_line_segments(
@@ -510,7 +474,6 @@ class AngstromScene:
         h["/rig/ruler/label"] = s.add_label(
             "/rig/ruler/label", text="", position=(rx - 3.0 * MM, ry, half), anchor="center-right", font_screen_scale=0.7,
         )
-        return h
 
     def apply(self, handles: dict[str, Any], channels: Mapping[str, float], params: Mapping[str, float], magnification: float) -> None:
         """Move the nodes to one sample (call inside ``server.atomic()``)."""
