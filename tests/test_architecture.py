@@ -18,6 +18,7 @@ LONG_ALLOWED = {
                            "the failure latch, mode external's port and the lock itself are their own modules",
     "twin.rigs.balls.kernel:_advance": "the numba tick loop: split into njit helpers it ran 25-35 % slower (inline='always' too)",
     "twin.rigs.lamstf.kernel:_advance": "the numba tick loop: split into njit helpers it ran 40-50 % slower",
+    "twin.rigs.angstrom.kernel:_advance": "the numba tick loop: split into njit helpers it ran 5-8 % slower (inlined too)",
 }
 
 

@@ -13,7 +13,7 @@ from twin.blocks import fir_decimator_taps
 from twin.catalog import SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
-from twin.external import ExternalSpec
+from twin.external import EXTERNAL_MODE, ExternalSpec
 from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
 from twin.rigs.angstrom import model, paper
 from twin.rigs.angstrom.catalog import (
@@ -320,9 +320,8 @@ class AngstromRig(Rig):
         return result
 
     def operating_point(self, settings: Settings) -> OperatingPoint:
-        if settings.mode == "external":
-            raise ConflictError("operating_point", "mode external: the controller is elsewhere (its model is not the twin's); "
-                                                   "analyse position for the plant and the fallback")
+        if settings.mode == EXTERNAL_MODE:
+            raise self.external.no_operating_point()
         if settings.mode == "velocity":
             raise ConflictError("operating_point", "mode velocity is open loop: every pose at rest is an equilibrium of the integrating plant; analyse position")
         pose, _, currents = self._equilibrium(settings)
