@@ -1,6 +1,6 @@
 """The Angstrom Stage's mechanics from its paper (Ludwick, Trumper, Holmes; seeds/000): the
 platen, the squeeze-film dampers, the actuators and the capacitance probes, and the 6x6 damping
-matrix. Groundwork for the rig (issue 10); not registered yet.
+matrix. The model the rig (``twin.rigs.angstrom.rig``) and its analysis share.
 
 Frames: the frame's axes x, y, z (z up); the platen's pose q = (x, y, z, theta_x, theta_y,
 theta_z) is its centre's displacement from the nominal (m) and its rotation (rad, small: Euler
