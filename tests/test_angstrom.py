@@ -1,4 +1,4 @@
-"""The Angstrom Stage rig against its paper (Ludwick, Trumper, Holmes; seeds/000): Figs. 7-9, the
+"""The Angstrom Stage rig against its paper (Ludwick, Trumper, Holmes): Figs. 7-9, the
 decoupling, the auto mode, the integrator, the analysis. The dampers and the geometry alone are
 tested in tests/test_angstrom_model.py."""
 

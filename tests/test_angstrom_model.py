@@ -1,4 +1,4 @@
-"""The Angstrom Stage's dampers and geometry against its paper (Ludwick, Trumper, Holmes; seeds/000)."""
+"""The Angstrom Stage's dampers and geometry against its paper (Ludwick, Trumper, Holmes)."""
 
 from __future__ import annotations
 

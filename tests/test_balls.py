@@ -1,4 +1,4 @@
-"""The balls rig reproduces Yamamoto, Kimura & Hikihara (seeds/004): numbers from the paper."""
+"""The balls rig reproduces Yamamoto, Kimura & Hikihara: numbers from the paper."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""The LAMSTF rig against its paper (Cox & Groom; seeds/003): the twin's own linearization, its
+"""The LAMSTF rig against its paper (Cox & Groom): the twin's own linearization, its
 design, its digital and analog loops, its sensors, and its refusals. The magnetic model alone is
 tested in tests/test_lamstf_model.py."""
 

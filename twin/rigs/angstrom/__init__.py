@@ -1,8 +1,7 @@
 """The Angstrom Stage: a 6-DOF platen floating in oil, 12 attract-only actuators, 6 capacitance
 probes, squeeze-film damping, feedback linearization.
 
-Ludwick, Trumper, Holmes, "Feedback linearization in a six degree-of-freedom mag-lev stage"
-(``shared/seeds/000_40f858af8409de7c.txt``).
+Ludwick, Trumper, Holmes, "Feedback linearization in a six degree-of-freedom mag-lev stage".
 
 Map of the package
 ------------------

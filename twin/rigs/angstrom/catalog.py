@@ -2,8 +2,7 @@
 injections, faults and alarms, and ``INFO`` (the ``RigInfo``). No numba here: the kernel
 (``kernel.py``) and the rig (``rig.py``) read these.
 
-Ludwick, Trumper, Holmes, "Feedback linearization in a six degree-of-freedom mag-lev stage"
-(``shared/seeds/000_40f858af8409de7c.txt``).
+Ludwick, Trumper, Holmes, "Feedback linearization in a six degree-of-freedom mag-lev stage".
 """
 
 from __future__ import annotations

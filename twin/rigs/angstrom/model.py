@@ -1,4 +1,4 @@
-"""The Angstrom Stage's mechanics from its paper (Ludwick, Trumper, Holmes; seeds/000): the
+"""The Angstrom Stage's mechanics from its paper (Ludwick, Trumper, Holmes): the
 platen, the squeeze-film dampers, the actuators and the capacitance probes, and the 6x6 damping
 matrix. The model the rig (``twin.rigs.angstrom.rig``) and its analysis share.
 

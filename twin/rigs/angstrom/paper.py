@@ -1,8 +1,7 @@
 """The Angstrom Stage paper's published numbers, as ``maglev-twin reproduce`` checks them
 (``server/tools/reproduce/angstrom.py``). Pure Python: no I/O, no numpy.
 
-Ludwick, Trumper, Holmes, "Feedback linearization in a six degree-of-freedom mag-lev stage"
-(``shared/seeds/000_40f858af8409de7c.txt``). SI units throughout.
+Ludwick, Trumper, Holmes, "Feedback linearization in a six degree-of-freedom mag-lev stage". SI units throughout.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Indirect suspension of a magnetic target through an actively controlled permanent magnet.
 
 Yamamoto, Kimura, Hikihara, "A Study on Indirect Suspension of Magnetic Target by Actively
-Controlled Permanent Magnet" (``shared/seeds/004_f12d751fd0561d42.txt``).
+Controlled Permanent Magnet".
 
 Map of the rig
 --------------

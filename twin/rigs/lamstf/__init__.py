@@ -1,7 +1,7 @@
 """LAMSTF: a 5-DOF permanent-magnet cylinder levitated over five coils in a planar array.
 
 Cox & Groom, "Implementation of a decoupled controller for a magnetic suspension system using
-electromagnets mounted in a planar array" (``shared/seeds/003_0a978412362e9e58.txt``). The magnetic
+electromagnets mounted in a planar array". The magnetic
 model, the bias currents, the linear plant and the pole-placement design are in
 ``model``; the paper's published numbers ``paper``; the catalog (modes, channels, settings, flags)
 ``catalog``; the tick kernel (sensors, lead networks, amplifiers, integration) ``kernel``; the

@@ -2,7 +2,7 @@
 disturbances, faults, alarms and injections, and ``INFO`` (the ``RigInfo``).
 
 Cox & Groom, "Implementation of a decoupled controller for a magnetic suspension system using
-electromagnets mounted in a planar array" (``shared/seeds/003_0a978412362e9e58.txt``); the map of
+electromagnets mounted in a planar array"; the map of
 the rig (frame, axes, signs, sensors, modes) is ``twin.rigs.lamstf``'s docstring.
 """
 

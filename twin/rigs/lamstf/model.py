@@ -1,4 +1,4 @@
-"""LAMSTF's magnetic model from its paper (Cox & Groom, NASA Langley; seeds/003): the parameter
+"""LAMSTF's magnetic model from its paper (Cox & Groom, NASA Langley): the parameter
 tables, the bias currents, the linearized plant, the pole-placement design and the nonlinear
 plant. The rig (``twin.rigs.lamstf``: catalog, kernel, rig) builds on this module.
 

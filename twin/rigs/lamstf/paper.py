@@ -1,8 +1,7 @@
 """The LAMSTF paper's published numbers that ``maglev-twin reproduce`` checks, as printed.
 
 D. E. Cox, N. J. Groom, "Implementation of a decoupled controller for a magnetic suspension
-system using electromagnets mounted in a planar array", NASA Langley Research Center
-(``shared/seeds/003_0a978412362e9e58.txt``). Pure data: no I/O, nothing of the twin imported.
+system using electromagnets mounted in a planar array", NASA Langley Research Center. Pure data: no I/O, nothing of the twin imported.
 """
 
 from __future__ import annotations
