@@ -10,14 +10,18 @@ outside that mode's range (narrower than the union a schema can state) gets 422.
 from __future__ import annotations
 
 from collections.abc import Iterable
+from functools import cache
 from typing import Any
 
 from twin.catalog import RigInfo, SettingSpec
 from twin.rigs import RIGS, make_rig
 
 
-def catalogs() -> list[RigInfo]:
-    return [make_rig(name).info for name in RIGS]
+@cache
+def catalogs() -> tuple[RigInfo, ...]:
+    """Every rig's catalog, in registry order; built once (a rig takes tens of ms to make and every
+    schema below reads them all)."""
+    return tuple(make_rig(name).info for name in RIGS)
 
 
 def _union(entries: list[tuple[str, SettingSpec]]) -> dict[str, Any]:
@@ -43,16 +47,16 @@ def _collect(items: Iterable[tuple[str, SettingSpec]]) -> dict[str, list[tuple[s
     return named
 
 
-def group_items(group: str, infos: list[RigInfo] | None = None) -> list[tuple[str, SettingSpec]]:
+def group_items(group: str) -> list[tuple[str, SettingSpec]]:
     """(rig/mode, spec) of every setting of ``group`` (setpoint, gains, params, inject, disturbance)."""
     out = []
-    for info in infos or catalogs():
+    for info in catalogs():
         if group in ("setpoint", "gains"):
             for mode in info.modes:
                 for spec in mode.setpoints if group == "setpoint" else mode.gains:
                     out.append((f"{info.name}/{mode.name}", spec))
         else:
-            specs = {"params": info.params, "inject": getattr(info, "injections", ()), "disturbance": info.disturbances}[group]
+            specs = {"params": info.params, "inject": info.injections, "disturbance": info.disturbances}[group]
             out += [(info.name, spec) for spec in specs]
     return out
 
