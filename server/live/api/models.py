@@ -1,0 +1,217 @@
+"""The REST API's request and response models, its error shape and its request-body examples,
+declared once for every router.
+
+Response models are open (``extra="allow"``): later versions may add fields, and clients ignore
+what they do not know. Catalog-driven request schemas (which names exist on which rig and mode)
+are generated in ``server.live.api.schemas``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import Body
+from fastapi.responses import PlainTextResponse
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
+
+# ------------------------------------------------------------------------------ request bodies
+
+
+class RigBody(BaseModel):
+    rig: StrictStr = Field(description="rig registry name", examples=["balls"])
+
+
+class ModeBody(BaseModel):
+    mode: StrictStr = Field(description="controller mode of the current rig", examples=["indirect"])
+
+
+class RunBody(BaseModel):
+    running: StrictBool | None = Field(None, description="false pauses, true resumes")
+    speed: StrictFloat | StrictInt | None = Field(None, description="simulated s per wall-clock s, 0.1 up to the rig's max_speed (GET /api/rigs)")
+
+
+class StepBody(BaseModel):
+    ticks: StrictInt = Field(1, description="controller ticks to advance while paused, 1..100000")
+
+
+SETPOINT_EXAMPLE = {"z1": 0.0175}
+GAINS_EXAMPLE = {"k1": 125.0}
+DISTURBANCE_EXAMPLE = {"force/pm": 0.005, "duration_s": 0.02}
+SCHEDULE_EXAMPLE = {
+    "rig": "balls", "duration_s": 2.0, "settings": {"params.sensor_noise": False},
+    "commands": [{"t": 0.5, "setpoint": {"z1": 0.0175}}],
+}
+SWEEP_EXAMPLE = {"rig": "balls", "duration_s": 2.0, "grid": {"gains.k1": "20:150:14", "setpoint.z1": "0.016:0.019:7"}}
+
+# Bodies the twin validates itself against the catalogs (their OpenAPI schema comes from
+# ``schemas``): FastAPI passes them through as parsed JSON.
+SetpointValues = Annotated[Any, Body(examples=[SETPOINT_EXAMPLE], description="axis: setpoint (axis unit)")]
+GainValues = Annotated[Any, Body(examples=[GAINS_EXAMPLE], description="gain: value (gain unit)")]
+ParamValues = Annotated[Any, Body(examples=[{"sensor_noise": False}], description="param: value; applies at the next reset")]
+InjectionValues = Annotated[Any, Body(examples=[{"coil_open": True}], description="injection: on/off, from the next tick; a reset clears them")]
+DottedSettings = Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]
+DisturbanceValues = Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]
+ScheduleSpec = Annotated[Any, Body(examples=[SCHEDULE_EXAMPLE], description="schedule (twin/schedule.py format)")]
+SweepSpec = Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spec (twin/sweep.py format)")]
+
+# ------------------------------------------------------------------------------ responses
+
+
+class Receipt(BaseModel):
+    tick: int = Field(description="tick at which the command takes effect")
+    t: float = Field(description="simulated time at which it takes effect, s")
+    settings: dict[str, Any] = Field(description="settings once applied (dotted names)")
+    pending_params: dict[str, Any] = Field(default_factory=dict, description="params that take effect at the next reset")
+
+
+class _Open(BaseModel):
+    model_config = ConfigDict(extra="allow")  # later versions may add fields: clients ignore what they do not know
+
+
+class Health(_Open):
+    status: str = Field(description="ok: the loop runs; stopped: it does not")
+    ready: bool = Field(description="kernels compiled and the loop running")
+    rig: str
+    sim_time_s: float = Field(description="simulated time, s")
+    fault: str = Field(description="the rig's failure or latched fault, '' when none")
+
+
+class TwinStatus(_Open):
+    twin_id: str
+    run: str = Field(description="random id of this service's life; a new one means it restarted")
+    rig: str
+    rig_version: str = Field(description="the rig's model version (RigInfo.version): which physics produced the samples")
+    mode: str
+    sim_time_s: float = Field(description="simulated time, s")
+    tick: int
+    seq: int = Field(description="sequence number of the next sample published")
+    running: bool
+    speed: float = Field(description="simulated s per wall-clock s")
+    max_speed: float
+    realtime_factor: float
+    fault: str
+    faults: list[str]
+    alarms: list[str]
+    lag_p99_s: float = Field(description="99th percentile of the loop's lag behind the wall clock, s")
+
+
+class NetworkTwin(_Open):
+    twin_id: str
+    answered: bool = Field(description="false: its liveliness token is seen but its announcement did not come in time")
+    rig: str | None = None
+    rig_version: str | None = None
+    mode: str | None = None
+    sim_time_s: float | None = Field(None, description="simulated time, s")
+    realtime_factor: float | None = None
+    running: bool | None = None
+    fault: str | None = None
+    api_url: str | None = Field(None, description="base URL of its REST API (…/api)")
+    dashboard_url: str | None = Field(None, description="its dashboard; null without one")
+    token_required: bool | None = Field(None, description="its writes and dashboard need its bearer token (never announced)")
+    duplicate: bool | None = Field(None, description="true: another twin runs under the same id")
+
+
+class Network(_Open):
+    twin_id: str = Field(description="this twin's id")
+    zenoh: str = Field(description="connected, connecting (a client whose router is not up yet) or off (--no-zenoh)")
+    twins: list[NetworkTwin] = Field(description="every twin reachable over zenoh, this one included, by twin id")
+
+
+class TwinState(_Open):
+    twin: str
+    rig: str
+    run: str
+    seq: int = Field(description="sequence number of this sample; -1 before the first tick")
+    t: float = Field(description="its simulated time, s")
+    channels: dict[str, float | None] = Field(description="channel: value in its SI unit; null where the mode has no such body")
+    units: dict[str, str]
+    settings: dict[str, Any] = Field(description="dotted settings in force")
+    pending_params: dict[str, Any] = Field(description="params that take effect at the next reset")
+    fault: str
+    faults: list[str]
+    alarms: list[str]
+
+
+class RigCatalog(_Open):
+    name: str
+    title: str
+    description: str
+    source: str = Field(description="the paper it reproduces")
+    version: str = Field(description="the rig's model version (RigInfo.version): which physics produced the samples")
+    tick_rate_hz: float
+    channels: list[dict[str, Any]]
+    modes: list[dict[str, Any]]
+    params: list[dict[str, Any]]
+    disturbances: list[dict[str, Any]]
+
+
+class RunState(_Open):
+    running: bool
+    speed: float
+
+
+class RigSwitched(_Open):
+    rig: str
+    speed: float
+
+
+class Stepped(_Open):
+    tick: int
+    t: float = Field(description="simulated time after the steps, s")
+    ticks: int = Field(description="ticks advanced")
+    fault: str
+
+
+class Submitted(_Open):
+    id: str
+    status: str = Field(description="queued, running, done or failed")
+
+
+class ExperimentItem(Submitted):
+    submitted_at: float = Field(description="Unix time, s")
+
+
+class ExperimentSummary(ExperimentItem):
+    schedule: dict[str, Any]
+    error: str | None = None
+    metrics: dict[str, Any] | None = Field(None, description="once done: final values, RMS and peak errors per axis, speed")
+    events: list[dict[str, Any]] | None = Field(None, description="once done: the events the run recorded")
+
+
+class SweepItem(Submitted):
+    total: int = Field(description="points in the sweep")
+
+
+class SweepSummary(SweepItem):
+    error: str | None = None
+    progress: float = Field(description="fraction done, 0..1")
+    rows: list[dict[str, float | int | str | bool | None]] | None = Field(None, description="once done: one row of metrics per point, in sweep order")
+
+
+class CsvResponse(PlainTextResponse):
+    media_type = "text/csv"
+
+
+# ------------------------------------------------------------------------------ errors
+
+
+class ErrorBody(BaseModel):
+    detail: str
+    field: str
+    message: str
+
+
+ERRORS = {422: {"model": ErrorBody}, 409: {"model": ErrorBody}}
+"""A body the twin refuses (422: names the field) or a command that does not fit (409)."""
+WRITE_ERRORS = {
+    **ERRORS,
+    400: {"model": ErrorBody, "description": "a Host header that is not this service's (DNS rebinding)"},
+    401: {"model": ErrorBody, "description": "the bearer token is missing or wrong (when the service has one)"},
+    403: {"model": ErrorBody, "description": "a browser page of a foreign origin (CSRF)"},
+    413: {"model": ErrorBody, "description": "a body over 1 MiB"},
+    415: {"model": ErrorBody, "description": "a body or content type that is not application/json"},
+}
+"""Every write route's refusals: the twin's and the guard's (``server.live.http_guard``)."""
+NOT_FOUND = {404: {"model": ErrorBody}}
+JSON_ERROR = {"content": {"application/json": {"schema": {"$ref": "#/components/schemas/ErrorBody"}}}}
+"""An ``ErrorBody`` response of a route whose own response class is not JSON (the CSV)."""
