@@ -8,11 +8,11 @@ from typing import Any
 from fastapi import APIRouter
 
 from server.live.api.models import RigCatalog
-from twin.rigs import RIGS, make_rig
+from server.live.api.schemas import catalogs
 
 router = APIRouter()
 
 
 @router.get("/rigs", response_model=list[RigCatalog])
 def rigs() -> list[dict[str, Any]]:
-    return [make_rig(name).info.as_dict() for name in RIGS]
+    return [info.as_dict() for info in catalogs()]
