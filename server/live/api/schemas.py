@@ -19,8 +19,8 @@ from twin.rigs import RIGS, make_rig
 
 @cache
 def catalogs() -> tuple[RigInfo, ...]:
-    """Every rig's catalog, in registry order; built once (a rig takes tens of ms to make and every
-    schema below reads them all)."""
+    """Every rig's catalog, in registry order; built once: every schema below reads them all, and
+    an app builds a dozen schemas."""
     return tuple(make_rig(name).info for name in RIGS)
 
 
