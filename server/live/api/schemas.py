@@ -124,7 +124,7 @@ def schedule_schema(max_duration_s: float, max_commands: int) -> dict[str, Any]:
             "commands": {"type": "array", "items": command_schema(), "maxItems": max_commands},
             "controller": {
                 "type": "object", "additionalProperties": False, "required": ["connect"],
-                "description": "mode external: run in lock-step with an external controller (server/controller.py) reached at this zenoh endpoint",
+                "description": "mode external: run in lock-step with an external controller (server/tools/controller.py) reached at this zenoh endpoint",
                 "properties": {
                     "connect": {"type": "string", "description": "zenoh endpoint of the controller or a router, e.g. tcp/127.0.0.1:7450"},
                     "twin_id": {"type": "string", "pattern": r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", "description": "the io keys' twin id: maglev/<twin_id>/io/..."},
