@@ -173,6 +173,52 @@ def test_the_model_version_is_in_the_catalog_the_status_the_announcement_and_eac
         assert {m["version"] for m in recorder.messages} == {status["rig_version"]}
 
 
+JSON_TYPES = {"string": str, "integer": int, "number": (int, float), "boolean": bool, "array": list, "object": dict, "null": type(None)}
+
+
+def schema_errors(value, schema, where="$"):
+    """Where ``value`` breaks ``schema`` (the JSON Schema subset server.wire.schemas uses)."""
+    types = schema.get("type", [])
+    types = [types] if isinstance(types, str) else types
+    if types and not any(isinstance(value, JSON_TYPES[t]) and not (t in ("integer", "number") and isinstance(value, bool))
+                         for t in types):
+        return [f"{where}: {value!r} is not {' or '.join(types)}"]
+    errors = []
+    if isinstance(value, dict):
+        errors += [f"{where}: no {name}" for name in schema.get("required", []) if name not in value]
+        for name, item in value.items():
+            sub = schema.get("properties", {}).get(name, schema.get("additionalProperties"))
+            if isinstance(sub, dict):
+                errors += schema_errors(item, sub, f"{where}.{name}")
+    if isinstance(value, list) and "items" in schema:
+        errors += [e for i, item in enumerate(value) for e in schema_errors(item, schema["items"], f"{where}[{i}]")]
+    if isinstance(value, int | float) and "minimum" in schema and value < schema["minimum"]:
+        errors.append(f"{where}: {value} < {schema['minimum']}")
+    return errors
+
+
+def test_every_message_on_the_wire_matches_the_schema_io_spec_serves(svc, recorder):
+    """state, events and info as a twin publishes them, against the JSON Schemas declared once in
+    server.wire.schemas, which io/spec hands to a client in any language."""
+    k1 = svc.get("/twin/state")["settings"]["gains.k1"]
+    assert svc.request("PATCH", "/twin/gains", {"k1": k1})[0] == 200  # an event, and the twin as it was
+    wait_for(lambda: recorder.messages and any(e["kind"] == "gains" for e in recorder.events), timeout=10)
+    session = zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint]))
+    try:
+        spec = orjson.loads(next(iter(session.get("maglev/svc/io/spec", timeout=5))).ok.payload.to_bytes())
+        info = orjson.loads(next(iter(session.get("maglev/svc/info", timeout=5))).ok.payload.to_bytes())
+    finally:
+        session.close()
+    schemas = spec["schemas"]
+    assert set(schemas) == {"state", "events", "info", "sensors", "actuators"}
+    with recorder.lock:
+        messages, events = list(recorder.messages), list(recorder.events)
+    assert [e for m in messages for e in schema_errors(m, schemas["state"])] == []
+    assert [e for m in events for e in schema_errors(m, schemas["events"])] == []
+    assert schema_errors(info, schemas["info"]) == []
+    assert schema_errors({"twin": 3}, schemas["events"])  # the checker does refuse what breaks a schema
+
+
 def test_rigs_catalog_lists_channels_modes_gains_and_travel(svc):
     rigs = {r["name"]: r for r in svc.get("/rigs")}
     assert set(rigs) == {"balls", "lamstf", "angstrom"}

@@ -38,7 +38,7 @@ import orjson
 import zenoh
 
 from server.wire.keys import io_key
-from server.wire.messages import message_schemas
+from server.wire.schemas import wire_schemas
 from twin.external import LOCKSTEP, LOST
 
 RTT_KEPT = 2000
@@ -165,4 +165,4 @@ def spec_of(sim: Any) -> dict[str, Any]:
     its settings as they will be at the next tick (a mode switch just submitted included)."""
     info, spec = sim.info, sim.rig.external
     return {"rig": info.name, "tick_rate_hz": info.tick_rate_hz, "dt_s": info.dt_s, **spec.as_dict(info.units),
-            "schemas": message_schemas(len(spec.sensors), len(spec.actuators)), "settings": sim.pending_settings.as_dict()}
+            "schemas": wire_schemas(len(spec.sensors), len(spec.actuators)), "settings": sim.pending_settings.as_dict()}

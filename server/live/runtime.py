@@ -33,7 +33,7 @@ from server.live.faults import FailureLatch, is_internal, warm_up
 from server.live.locks import YieldableLock
 from server.live.pacing import LoopHealth, Pacer
 from server.live.publishing import Listener, OrderedPublisher
-from server.wire.messages import Batch, batch_rows
+from server.wire.messages import Batch, batch_rows, event_message
 from server.wire.ring import SampleRing
 from server.wire.threads import name_os_thread
 from twin import (
@@ -344,10 +344,8 @@ class Runtime:
         self._pending_events.append(self._event_dict(kind, self._sim.tick, self._sim.t_s, data))
 
     def _event_dict(self, kind: str, tick: int, t: float, data: dict[str, Any]) -> dict[str, Any]:
-        return {
-            "twin": self.twin_id, "rig": self._sim.info.name, "run": self.run_id, "kind": kind,
-            "tick": tick, "t": t, "seq": self._seq + (tick - self._sim.tick), "data": data, "wall_time": time.time(),
-        }
+        return event_message(twin=self.twin_id, rig=self._sim.info.name, run=self.run_id, kind=kind, tick=tick, t_s=t,
+                             seq=self._seq + (tick - self._sim.tick), data=data, wall_time=time.time())
 
     # ---------------------------------------------------------------------------------- reads
     @property

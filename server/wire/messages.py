@@ -152,6 +152,14 @@ def parse_frame(data: dict[str, Any], key: str, received_ns: int) -> Frame:
     )
 
 
+def event_message(*, twin: str, rig: str, run: str, kind: str, tick: int, t_s: float, seq: int, data: dict[str, Any],
+                  wall_time: float) -> dict[str, Any]:
+    """One ``events`` message (``server.wire.schemas.EVENT``): an applied command, a fault or
+    alarm change, a rig switch, a run change. ``seq``: the sample it applies at; ``t``: its
+    simulated time, s; ``wall_time``: Unix time it was published, s."""
+    return {"twin": twin, "rig": rig, "run": run, "kind": kind, "tick": tick, "t": t_s, "seq": seq, "data": data, "wall_time": wall_time}
+
+
 def encode(data: Any) -> bytes:
     """Events and snapshots: JSON with numpy support, NaN as null."""
     return orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY)
@@ -166,30 +174,3 @@ def announcement(status: dict[str, Any], urls: dict[str, Any]) -> dict[str, Any]
     ``api_url``, ``dashboard_url`` (None without a dashboard), ``token_required`` (writes and
     the dashboard need the bearer token, which is never announced), ``hostname`` and ``pid``."""
     return {**{name: status.get(name) for name in ANNOUNCED}, **urls}
-
-
-def message_schemas(n_sensors: int, n_actuators: int) -> dict[str, Any]:
-    """JSON Schemas (draft 2020-12) of the two io messages, for a client in any language."""
-    number = {"type": "number"}
-    return {
-        "sensors": {
-            "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "maglev io/sensors", "type": "object",
-            "required": ["twin", "tick", "t", "sensors"],
-            "properties": {
-                "twin": {"type": "string"}, "tick": {"type": "integer", "minimum": 0, "description": "controller tick, answer it"},
-                "t": {**number, "description": "simulated time of the reading, s"},
-                "sensors": {"type": "array", "items": {"type": ["number", "null"]}, "minItems": n_sensors, "maxItems": n_sensors,
-                            "description": "in io/spec's order and SI units; null: a body the mode does not have"},
-            },
-        },
-        "actuators": {
-            "$schema": "https://json-schema.org/draft/2020-12/schema", "title": "maglev io/actuators", "type": "object",
-            "required": ["tick", "actuators"],
-            "properties": {
-                "tick": {"type": "integer", "description": "the tick answered"},
-                "actuators": {"type": "array", "items": number, "minItems": n_actuators, "maxItems": n_actuators,
-                              "description": "finite, each inside its io/spec range, SI units"},
-                "controller": {"type": "string", "maxLength": 64, "description": "a name shown as who controls the twin"},
-            },
-        },
-    }
