@@ -48,6 +48,8 @@ def io_key(twin_id: str, leaf: str) -> str:
     return f"{PREFIX}/{twin_id}/io/{leaf}"
 
 
+EVERYTHING = f"{PREFIX}/**"
+"""Every key of every twin (the recorder's default)."""
 ALL_TWINS = f"{PREFIX}/*"
 """Every twin's liveliness token (discovery, the router's join/leave lines)."""
 ALL_INFO = f"{PREFIX}/*/info"

@@ -27,6 +27,7 @@ from server.tools.logger.layout import recording_files
 from server.tools.logger.mcap_sink import McapSink
 from server.tools.logger.recorder import Logger, say_stderr
 from server.tools.logger.resume import scan_csv, scan_mcap
+from server.wire.keys import EVERYTHING
 from server.wire.threads import exit_now, stop_on_signals
 
 FORMATS = ("csv", "mcap")
@@ -43,7 +44,7 @@ class RecorderSettings:
     """
 
     out: Path  # the recording: .mcap -> MCAP, else CSV
-    key: str = "maglev/**"  # the zenoh key expression recorded
+    key: str = EVERYTHING  # the zenoh key expression recorded
     format: str | None = None  # "csv" or "mcap"; None: from the extension of out
     connect: tuple[str, ...] = ()  # zenoh endpoints to join (client mode)
     listen: str | None = None  # an endpoint to listen on (peer mode)
