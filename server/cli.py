@@ -370,7 +370,8 @@ def _add_serve(sub: Any) -> None:
 def _add_dashboard(sub: Any) -> None:
     dashboard = sub.add_parser("dashboard", help="the browser dashboard for a twin running elsewhere")
     dashboard.add_argument("--connect", action="append", required=True, metavar="EP", help="a zenoh endpoint of the network: a router or a twin (repeatable)")
-    dashboard.add_argument("--api", help="the REST API of the twin to show, e.g. http://127.0.0.1:8000 (default: the twins on the network are discovered, the first by id is shown; the Twin picker lists them all)")
+    dashboard.add_argument("--api", help="the REST API of the twin to show, e.g. http://127.0.0.1:8000 (default: the twins on the network are discovered, "
+                                         "the first by id is shown; the Twin picker lists them all)")
     dashboard.add_argument("--twin", metavar="ID", help="the twin to show first, by id (default: the first by id)")
     dashboard.add_argument("--host", default="127.0.0.1")
     dashboard.add_argument("--viser-port", type=int, default=8081)
@@ -389,7 +390,8 @@ def _add_simulate(sub: Any) -> None:
     simulate.add_argument("--out", required=True, help="CSV file, or - for stdout")
     simulate.add_argument("--events", help="also write the applied events as JSON here")
     simulate.add_argument("--quiet", action="store_true", help="no progress bar or summary")
-    simulate.add_argument("--controller", metavar="EP", help="lock-step with an external controller reached at this zenoh endpoint (mode external; server/tools/controller.py)")
+    simulate.add_argument("--controller", metavar="EP", help="lock-step with an external controller reached at this zenoh endpoint "
+                                                             "(mode external; server/tools/controller.py)")
     simulate.add_argument("--twin-id", default="sim", help="the twin id of the io keys with --controller: maglev/<twin-id>/io/... (default sim)")
     simulate.add_argument("--controller-timeout", type=float, default=2.0, metavar="S", help="no reply for S seconds: the controller is lost (default 2)")
     simulate.add_argument("--controller-wait", type=float, default=60.0, metavar="S", help="wait up to S seconds for the controller to subscribe (default 60)")

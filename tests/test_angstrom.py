@@ -87,7 +87,8 @@ def test_fig_9_half_nanometre_steps_and_the_noise_through_a_1_hz_filter():
         x = one_hz(sim.run_for(2.0).column("position/x"))
         levels.append(x[-370:].mean())
     steps = np.diff(levels)
-    print(f"noise through 1 Hz: y {sigma * 1e9:.3f} nm, x {sigma_x * 1e9:.3f} nm (paper: about 0.05 nm); steps {np.round(steps * 1e9, 3)} nm; ADC code {2 * PROBE_RANGE_M / 65536 * 1e9:.2f} nm")
+    print(f"noise through 1 Hz: y {sigma * 1e9:.3f} nm, x {sigma_x * 1e9:.3f} nm (paper: about 0.05 nm); "
+          f"steps {np.round(steps * 1e9, 3)} nm; ADC code {2 * PROBE_RANGE_M / 65536 * 1e9:.2f} nm")
     assert 0.035e-9 < sigma < 0.06e-9 and 0.6 < sigma_x / sigma < 0.85
     assert np.all(np.abs(steps - 0.5e-9) < 0.2e-9)
 

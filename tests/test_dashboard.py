@@ -184,7 +184,8 @@ def check_named_plot_draws_and_its_legend_reads(page, tab: str, title: str) -> N
         return bool(named) and all(p["drawn"] > 50 and all(map(math.isfinite, p["y"])) for p in named)
 
     assert wait_until(drawn, 30), plots_drawn(page)
-    chart = f"Array.from(document.querySelectorAll('.uplot')).find(u => u.offsetParent !== null && u.querySelector('.u-title').textContent.startsWith({title!r}))"
+    chart = (f"Array.from(document.querySelectorAll('.uplot'))"
+             f".find(u => u.offsetParent !== null && u.querySelector('.u-title').textContent.startsWith({title!r}))")
     def legend(moves: list = [0]) -> str:  # noqa: B006 (a counter across calls)
         """The legend's text with the cursor over the plot, moved a little each time (a chart
         rebuilt for a new range knows the cursor again at its next move, as for a user)."""
@@ -432,7 +433,8 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
             runtime.switch_rig(rig)
             caption = page.get_by_text(re.compile("No 3D scene for rig"))
             expect(caption).to_be_visible(timeout=30_000) if rig == "sceneless" else expect(caption).to_be_hidden(timeout=30_000)
-            assert wait_until(lambda: plots_filled(page) and len(plot_state(page)) <= plots_per_rig, 30), plot_state(page)  # the hidden panel's plots are not drawn
+            # the hidden panel's plots are not drawn
+            assert wait_until(lambda: plots_filled(page) and len(plot_state(page)) <= plots_per_rig, 30), plot_state(page)
         type_number(page, "z1 [mm]", "17.5")
         assert wait_until(lambda: runtime.latest()["settings"]["setpoint.z1"] == pytest.approx(0.0175), 30)
         assert runtime.info.name == "sceneless"

@@ -711,7 +711,8 @@ def test_angstrom_drawn_platen_never_meets_the_drawn_frame():
     scene = AngstromScene()
     corners = np.array(angstrom_model.PLATEN_SIZE_M) / 2 * np.array(list(itertools.product((-1, 1), repeat=3)))
     rng = np.random.default_rng(3)
-    for params in ({}, {"actuator_null_gap_error_m": 30e-6, "probe_null_gap_error_m": 20e-6}, {"actuator_null_gap_error_m": -30e-6, "probe_null_gap_error_m": -20e-6}):
+    for params in ({}, {"actuator_null_gap_error_m": 30e-6, "probe_null_gap_error_m": 20e-6},
+                   {"actuator_null_gap_error_m": -30e-6, "probe_null_gap_error_m": -20e-6}):
         for magnification in scene.magnifications:
             if magnification == 1.0:
                 continue

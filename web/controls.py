@@ -361,7 +361,8 @@ class Controls:
                 for kind, specs in injection_groups(info.get("injections", ())):
                     with self.gui.add_folder(f"{kind} ({len(specs)})", expand_by_default=False) if kind else contextlib.nullcontext():
                         for spec in specs:
-                            handle = self.gui.add_checkbox(spec.get("label") or spec["name"], initial_value=bool(spec.get("default", False)), hint=injection_hint(spec))
+                            handle = self.gui.add_checkbox(spec.get("label") or spec["name"], initial_value=bool(spec.get("default", False)),
+                                                           hint=injection_hint(spec))
                             entry = entries[spec["name"]] = InjectionEntry(spec, handle)
                             self._on_user(handle, lambda v, entry=entry: self.set_injection(entry, bool(v)))
         return _RigInjections(box, entries)

@@ -126,7 +126,8 @@ class Dashboard:
         with gui.add_folder("View"):
             self._window = gui.add_dropdown("Plot window [s]", options=WINDOWS_S, initial_value="5")
             self._window.on_update(lambda _e: self.plots.set_window(float(self._window.value)))
-            self._magnification = gui.add_dropdown("Displacement x", options=("1",), initial_value="1", hint="displacements (and rotations) from the setpoint, magnified in the 3D view")
+            self._magnification = gui.add_dropdown("Displacement x", options=("1",), initial_value="1",
+                                                   hint="displacements (and rotations) from the setpoint, magnified in the 3D view")
             self._cameras = gui.add_button_group("Camera", options=("-",))
             self._cameras.on_click(lambda event: self._camera_preset(event.client, event.target.value))
             self._caption = gui.add_markdown("")

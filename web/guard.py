@@ -123,7 +123,8 @@ class Guard:
             origins = request.headers.get_all("Origin")
             if len(origins) > 1 or (origins and not self.origin_allowed(origins[0], self._host(request))):
                 self._log_refusal(origins)
-                return connection.respond(http.HTTPStatus.FORBIDDEN, "This origin may not connect to the maglev-twin dashboard (--dashboard-origin allows one).\n")
+                return connection.respond(http.HTTPStatus.FORBIDDEN,
+                                          "This origin may not connect to the maglev-twin dashboard (--dashboard-origin allows one).\n")
             if self.token is not None and not self._presents_token(request):
                 return connection.respond(http.HTTPStatus.UNAUTHORIZED, "The maglev-twin dashboard needs its token.\n")
             return None

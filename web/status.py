@@ -140,7 +140,8 @@ def external_line(external: Mapping[str, Any]) -> str:
     if external.get("lost"):
         return f"<span style='color:{RED}'>external controller {who} lost: the rig's own controller holds it</span>"
     if not external.get("engaged"):
-        return f"<span style='color:{ORANGE}'>external: waiting for a controller ({html.escape(str(external.get('timing', '')))}); the rig's own holds it</span>"
+        return (f"<span style='color:{ORANGE}'>external: waiting for a controller ({html.escape(str(external.get('timing', '')))}); "
+                "the rig's own holds it</span>")
     refused = sum((external.get("refused") or {}).values())
     color = ORANGE if external.get("late") else GREEN
     return (f"<span style='color:{color}'>controlled by <b>{who}</b></span> ({html.escape(str(external.get('timing', '')))}) &middot; "

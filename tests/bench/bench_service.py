@@ -147,7 +147,8 @@ def measure() -> dict:
     for k, r in enumerate(results):
         print(f"zenoh subscriber {k + 1}: {r['samples']} samples in {r['messages']} messages, lost {r['lost']}, "
               f"latency of the oldest sample p50 {r['p50'] * 1e3:.1f} ms, p99 {r['p99'] * 1e3:.1f} ms (goal p99 < 25 ms: ratio {r['p99'] / 0.025:.2f}); "
-              f"of the newest p50 {r['newest_p50'] * 1e3:.1f} ms, p99 {r['newest_p99'] * 1e3:.1f} ms; samples per message p99 {r['size_p99']}, max {r['size_max']}")
+              f"of the newest p50 {r['newest_p50'] * 1e3:.1f} ms, p99 {r['newest_p99'] * 1e3:.1f} ms; "
+              f"samples per message p99 {r['size_p99']}, max {r['size_max']}")
     p99 = np.percentile(step_latency, 99)
     print(f"REST GET /twin during a 100000-tick step ({step_s:.2f} s): {len(step_latency)} requests, p50 "
           f"{np.percentile(step_latency, 50) * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms (goal p99 < 50 ms: ratio {p99 / 0.050:.2f})")

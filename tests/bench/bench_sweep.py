@@ -39,7 +39,8 @@ def measure() -> dict:
         run_point(spec.base, point)
     serial = len(points) / (time.perf_counter() - started)
     print(f"one process, one run after another: {serial:.0f} runs/s; the 10,000 would take {10_000 / serial:.1f} s")
-    print(f"goal: the map end to end under 20 s: {'met' if wall < 20 else 'NOT met'} ({wall:.1f} s); pool speed-up {rows / wall / serial:.2f}x on {cores} cores")
+    print(f"goal: the map end to end under 20 s: {'met' if wall < 20 else 'NOT met'} ({wall:.1f} s); "
+          f"pool speed-up {rows / wall / serial:.2f}x on {cores} cores")
     return {"cores": cores, "runs": rows, "wall_s": wall, "runs_per_s": rows / wall, "serial_runs_per_s": serial, "speedup": rows / wall / serial}
 
 

@@ -142,7 +142,8 @@ def batch_row(rig: str, results: dict) -> tuple[float | None, float | None, str]
             fmt_x(r["modes"]["indirect"]["twin_rtf"]), fmt_x(r["modes"]["indirect"]["speedup"]))
     if rig == "lamstf":
         return r["twin_rtf"], r["speedup"], "digital, kernel RK4; solve_ivp RK45 at its fastest as accurate"
-    return r["twin_rtf"]["position"], r["speedup"], f"position, full 22.3 kHz chain (velocity: {fmt_x(r['twin_rtf']['velocity'])}); solve_ivp at its fastest as accurate"
+    return (r["twin_rtf"]["position"], r["speedup"],
+            f"position, full 22.3 kHz chain (velocity: {fmt_x(r['twin_rtf']['velocity'])}); solve_ivp at its fastest as accurate")
 
 
 HEADERS = ("rig", "batch RTF", "vs solve_ivp", "loop lag p99 ms", "loop CPU", "REST p50 / p99 ms", "REST unanswered / 5xx",
@@ -342,7 +343,8 @@ def main() -> int:
     wall = time.time() - started
     info = {
         "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"), "wall_s": wall, "machine": machine(), "git": git_state(),
-        "git_start": git_start, "only": args.only, "others_cores": max(0.0, (busy_cpu_s() - busy0) - (children_cpu_s() - own0)) / wall, "load": (load0, os.getloadavg()[0]),
+        "git_start": git_start, "only": args.only, "others_cores": max(0.0, (busy_cpu_s() - busy0) - (children_cpu_s() - own0)) / wall,
+        "load": (load0, os.getloadavg()[0]),
     }
     args.out.with_suffix(".json").write_text(json.dumps({"info": info, "results": results}, indent=1, allow_nan=True))
     text, md = render(results, info)

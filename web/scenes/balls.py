@@ -308,7 +308,8 @@ class BallsScene:
         h["/rig/stand/post"] = s.add_cylinder("/rig/stand/post", radius=1.2 * MM, height=post, color=(185, 165, 125), position=(0.0, 0.0, -1.5 * MM - post / 2))
         # Ruler (true scale, mm below the pole face) and the gap bars beside it.
         h["/rig/ruler"] = s.add_line_segments(
-            "/rig/ruler", points=np.asarray(ruler_segments((self.RULER_X_M, 0.0, 0.0), (0, 0, -1), (1, 0, 0), self.RULER_LENGTH_M, 1.0 * MM, 0.8 * MM), dtype=np.float32),
+            "/rig/ruler",
+            points=np.asarray(ruler_segments((self.RULER_X_M, 0.0, 0.0), (0, 0, -1), (1, 0, 0), self.RULER_LENGTH_M, 1.0 * MM, 0.8 * MM), dtype=np.float32),
             colors=(60, 60, 60), thickness=1.2, thickness_units="screen",
         )
         for k in range(0, int(round(self.RULER_LENGTH_M / MM)) + 1, 10):
@@ -366,7 +367,8 @@ class BallsScene:
         """The force arrows, their labels and the magnification note, into handles ``h``."""
         # Force arrows and their labels.
         # Coloured by the body that pulls: the EM (its coil's blue), the PM (its red), gravity (grey).
-        colors = {"em_on_pm": (30, 110, 230), "weight_pm": (90, 90, 90), "pm_on_target": (200, 60, 60), "em_on_target": (30, 110, 230), "weight_target": (90, 90, 90)}
+        colors = {"em_on_pm": (30, 110, 230), "weight_pm": (90, 90, 90), "pm_on_target": (200, 60, 60), "em_on_target": (30, 110, 230),
+                  "weight_target": (90, 90, 90)}
         for name, color in colors.items():
             h[f"/rig/forces/{name}"] = s.add_arrows(
                 f"/rig/forces/{name}", points=np.zeros((1, 2, 3), dtype=np.float32), colors=color,

@@ -404,7 +404,9 @@ class LamstfScene:
         # A ruler beside the element's -x end, true scale, ticks pointing away from the element.
         rx = -(0.5 * length + self.RULER_X_GAP_M)
         h["/rig/ruler"] = s.add_line_segments(
-            "/rig/ruler", points=np.asarray(ruler_segments((rx, 0.0, -self.RULER_HALF_M), (0, 0, 1), (-1, 0, 0), 2 * self.RULER_HALF_M, 1.0 * MM, 0.8 * MM), dtype=np.float32),
+            "/rig/ruler",
+            points=np.asarray(ruler_segments((rx, 0.0, -self.RULER_HALF_M), (0, 0, 1), (-1, 0, 0), 2 * self.RULER_HALF_M, 1.0 * MM, 0.8 * MM),
+                              dtype=np.float32),
             colors=c["ruler"], thickness=1.2, thickness_units="screen",
         )
         for mm in (-10, 0, 10):

@@ -127,7 +127,8 @@ def schedule_schema(max_duration_s: float, max_commands: int) -> dict[str, Any]:
                 "description": "mode external: run in lock-step with an external controller (server/tools/controller.py) reached at this zenoh endpoint",
                 "properties": {
                     "connect": {"type": "string", "description": "zenoh endpoint of the controller or a router, e.g. tcp/127.0.0.1:7450"},
-                    "twin_id": {"type": "string", "pattern": r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$", "description": "the io keys' twin id: maglev/<twin_id>/io/..."},
+                    "twin_id": {"type": "string", "pattern": r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
+                                "description": "the io keys' twin id: maglev/<twin_id>/io/..."},
                     "timeout_s": {"type": "number", "minimum": 0.01, "maximum": 60, "description": "no reply for this long: the controller is lost, s"},
                     "wait_s": {"type": "number", "minimum": 0, "maximum": 60, "description": "how long to wait for the controller to subscribe, s"},
                 },
@@ -166,4 +167,5 @@ def body(schema: dict[str, Any]) -> dict[str, Any]:
     return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
 
 
-__all__ = ["body", "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "injections_schema", "gains_schema", "params_schema", "disturbance_schema", "dotted_settings_schema", "catalogs"]
+__all__ = ["body", "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "injections_schema", "gains_schema", "params_schema",
+           "disturbance_schema", "dotted_settings_schema", "catalogs"]

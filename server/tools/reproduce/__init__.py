@@ -30,10 +30,12 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> 
     started = time.perf_counter()
     items = [item for rig in (rigs or list(RIGS)) for item in RIGS[rig](out, quick)]
     wall = time.perf_counter() - started
-    lines = ["# The papers, reproduced by the twin", "", f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s on {os.cpu_count()} cores.", "",
+    lines = ["# The papers, reproduced by the twin", "",
+             f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s on {os.cpu_count()} cores.", "",
              summary_table(items), ""]
     for item in items:
-        lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}", f"- difference: {item.difference} (tolerance {item.tolerance})",
+        lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}",
+                  f"- difference: {item.difference} (tolerance {item.tolerance})",
                   f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
         if item.figure:
             lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]

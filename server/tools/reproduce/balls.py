@@ -73,8 +73,10 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
     stable, unstable = np.array([roots(paper.FIG7_REFERENCE_M, float(k)) for k in k1]).T
     # Each run starts 0.3 mm nearer the EM than the stable root, at the reference where there is
     # none, and no nearer than the release's 6 mm limit (params.initial_z1_m).
-    points = [{"gains.k1": float(k), "params.initial_z1_m": max(float(s) - 0.3e-3, 6e-3) if math.isfinite(s) else paper.FIG7_REFERENCE_M} for k, s in zip(k1, stable)]
-    spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 3.0, "settings": {"mode": "single", "setpoint.z1": paper.FIG7_REFERENCE_M, "params.sensor_noise": False},
+    points = [{"gains.k1": float(k), "params.initial_z1_m": max(float(s) - 0.3e-3, 6e-3) if math.isfinite(s) else paper.FIG7_REFERENCE_M}
+              for k, s in zip(k1, stable)]
+    spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 3.0,
+                                "settings": {"mode": "single", "setpoint.z1": paper.FIG7_REFERENCE_M, "params.sensor_noise": False},
                                 "points": points})
     rows = run_sweep(spec, workers=1 if quick else None)
     held = np.array([r["settled"] for r in rows])
@@ -281,7 +283,8 @@ def _balls_gamma(out: Path) -> list[Item]:
     end = np.array([z10 + e1[-1], z20 + e2[-1], current[-1]])
     checks = [(end[0] - z10, eps1, spread[0] / -eps1), (end[1] - z20, eps2, spread[1] / -eps2)]
     items.append(Item("balls", "fig-13", "Tables 2-3 row gamma, Fig. 13: where the bodies settle off their references",
-                      f"z1^eps = {eps1 * 1e3:.2f} mm, z2^eps = {eps2 * 1e3:.2f} mm", f"z1^eps = {e1[-1] * 1e3:.3f} mm, z2^eps = {e2[-1] * 1e3:.3f} mm (simulated 3 s; "
+                      f"z1^eps = {eps1 * 1e3:.2f} mm, z2^eps = {eps2 * 1e3:.2f} mm",
+                      f"z1^eps = {e1[-1] * 1e3:.3f} mm, z2^eps = {e2[-1] * 1e3:.3f} mm (simulated 3 s; "
                       f"eqs. (4)-(6) at rest: {(nominal[0] - z10) * 1e3:.3f}, {(nominal[1] - z20) * 1e3:.3f} mm)",
                       f"{(e1[-1] - eps1) * 1e3:+.3f} mm, {(e2[-1] - eps2) * 1e3:+.3f} mm",
                       f"+-{spread[0] * 1e3:.2f} mm, +-{spread[1] * 1e3:.2f} mm: what rounding the printed values the masses come from moves it",

@@ -66,7 +66,8 @@ def _position_setpoints() -> tuple[SettingSpec, ...]:
         limit = TRAVEL_RAD if a in ANGULAR else TRAVEL_M
         unit, _ = _display(a)
         display, step = ("µrad", 1e-9) if a in ANGULAR else ("nm", 0.1 * NM)
-        out.append(SettingSpec(a, unit, -limit, limit, 0.0, f"{a} target; +-{limit * 1e6:g} {'urad' if a in ANGULAR else 'um'} travel", display=display, resolution=step))
+        out.append(SettingSpec(a, unit, -limit, limit, 0.0, f"{a} target; +-{limit * 1e6:g} {'urad' if a in ANGULAR else 'um'} travel",
+                               display=display, resolution=step))
     return tuple(out)
 
 
@@ -76,17 +77,23 @@ def _velocity_setpoints() -> tuple[SettingSpec, ...]:
         angular = v in ANGULAR
         limit = VMAX_RAD_S / 4 if angular else 50e-6
         unit, display = ("rad/s", "µrad/s") if angular else ("m/s", "µm/s")
-        out.append(SettingSpec(v, unit, -limit, limit, 0.0, f"commanded {'rate' if angular else 'velocity'} {v} (open loop: eq. 9 alone)", display=display, resolution=1e-9 if angular else 1e-9))
+        out.append(SettingSpec(v, unit, -limit, limit, 0.0, f"commanded {'rate' if angular else 'velocity'} {v} (open loop: eq. 9 alone)",
+                               display=display, resolution=1e-9 if angular else 1e-9))
     return tuple(out)
 
 
 def _position_gains() -> tuple[SettingSpec, ...]:
     out = []
     for a in AXES:
-        out.append(SettingSpec(f"bandwidth_{a}", "Hz", 0.1, 50.0, 5.0, f"{a} loop bandwidth: V_d = 2 pi f e on the linearized 1/s plant (Fig. 9: 5 Hz)", resolution=0.01))
+        out.append(SettingSpec(f"bandwidth_{a}", "Hz", 0.1, 50.0, 5.0, f"{a} loop bandwidth: V_d = 2 pi f e on the linearized 1/s plant (Fig. 9: 5 Hz)",
+                               resolution=0.01))
     for a in AXES:
-        out.append(SettingSpec(f"integral_{a}", "Hz", 0.0, 5.0, 0.0, f"{a} integral corner: V_d = 2 pi f_bw (e + 2 pi f_i int e); 0: P only ('a proportional controller is sufficient')", resolution=0.01))
-    out.append(SettingSpec("scan_speed", "m/s", 0.1 * UM, VMAX_M_S, 2 * UM, "auto: the constant scan velocity towards the target (Fig. 7: 2 um/s); rotations at its travel-scaled equivalent", display="µm/s", resolution=1e-9))
+        out.append(SettingSpec(f"integral_{a}", "Hz", 0.0, 5.0, 0.0,
+                               f"{a} integral corner: V_d = 2 pi f_bw (e + 2 pi f_i int e); 0: P only ('a proportional controller is sufficient')",
+                               resolution=0.01))
+    out.append(SettingSpec("scan_speed", "m/s", 0.1 * UM, VMAX_M_S, 2 * UM,
+                           "auto: the constant scan velocity towards the target (Fig. 7: 2 um/s); rotations at its travel-scaled equivalent",
+                           display="µm/s", resolution=1e-9))
     return tuple(out)
 
 
@@ -125,8 +132,10 @@ CHANNELS = (
     *(ChannelSpec(f"measured/c{k}", "m", f"probe c{k} gap, decimated (16-bit ADC, FIR, /30), as the controller reads it", display="µm") for k in range(1, 7)),
     *(ChannelSpec(f"setpoint/{a}", _display(a)[0], f"{a} target (position, auto)", display="µrad" if a in ANGULAR else "nm") for a in AXES),
     *(ChannelSpec(f"error/{a}", _display(a)[0], f"{a} minus its target (position, auto)", display="µrad" if a in ANGULAR else "nm") for a in AXES),
-    *(ChannelSpec(f"setpoint/{v}", "rad/s" if v in ANGULAR else "m/s", f"commanded {v} (velocity mode)", display="µrad/s" if v in ANGULAR else "µm/s") for v in RATES),
-    *(ChannelSpec(f"error/{v}", "rad/s" if v in ANGULAR else "m/s", f"{v}: the platen's minus the commanded (velocity mode)", display="µrad/s" if v in ANGULAR else "µm/s") for v in RATES),
+    *(ChannelSpec(f"setpoint/{v}", "rad/s" if v in ANGULAR else "m/s", f"commanded {v} (velocity mode)", display="µrad/s" if v in ANGULAR else "µm/s")
+      for v in RATES),
+    *(ChannelSpec(f"error/{v}", "rad/s" if v in ANGULAR else "m/s", f"{v}: the platen's minus the commanded (velocity mode)",
+                  display="µrad/s" if v in ANGULAR else "µm/s") for v in RATES),
     *(ChannelSpec(f"current/a{k}", "A", f"actuator a{k} coil current (after the 12-bit DAC and the amplifier)", display="mA") for k in range(1, 13)),
     *(ChannelSpec(f"submode/{a}", "1", f"{a}: 0 constant velocity, 1 position control", levels=("velocity", "position")) for a in AXES),
     ChannelSpec("mode", "1", "controller mode index: 0 position, 1 velocity, 2 auto, 3 external"),
@@ -145,9 +154,15 @@ PARAMS = (
         display="nm", resolution=0.1 * NM,
     ),
     SettingSpec("current_limit_a", "A", 0.1, 2.0, 1.0, "Choice: amplifiers of 0..1 A, the low-current region of eq. (1) ('less than about 1 A')"),
-    SettingSpec("preload_n", "N", 0.05, 2.0, 0.25, "Choice: every actuator pair pulls with at least this force, so that eq. (10)'s square root stays smooth ('normal operating forces are less than 1 N')", display="mN", resolution=1e-4),
-    SettingSpec("actuator_null_gap_error_m", "m", -30 * UM, 30 * UM, 0.0, "model mismatch: the true actuator null gaps are 300 um + this x a fixed pattern of +-1, +-0.5 (the model keeps 300 um)", display="µm", resolution=0.01 * UM),
-    SettingSpec("probe_null_gap_error_m", "m", -20 * UM, 20 * UM, 0.0, "model mismatch: the true probe null gaps are 100 um + this x a fixed pattern (the model keeps 100 um)", display="µm", resolution=0.01 * UM),
+    SettingSpec("preload_n", "N", 0.05, 2.0, 0.25,
+                "Choice: every actuator pair pulls with at least this force, so that eq. (10)'s square root stays smooth "
+                "('normal operating forces are less than 1 N')", display="mN", resolution=1e-4),
+    SettingSpec("actuator_null_gap_error_m", "m", -30 * UM, 30 * UM, 0.0,
+                "model mismatch: the true actuator null gaps are 300 um + this x a fixed pattern of +-1, +-0.5 (the model keeps 300 um)",
+                display="µm", resolution=0.01 * UM),
+    SettingSpec("probe_null_gap_error_m", "m", -20 * UM, 20 * UM, 0.0,
+                "model mismatch: the true probe null gaps are 100 um + this x a fixed pattern (the model keeps 100 um)",
+                display="µm", resolution=0.01 * UM),
 )
 
 DISTURBANCES = (
@@ -158,10 +173,15 @@ DISTURBANCES = (
     *(SettingSpec(f"torque/{a}", "N m", -2.5, 2.5, 1e-3, f"external torque about {a[-1]}", display="mN m", resolution=1e-6) for a in AXES[3:]),
 )
 INJECTIONS = (
-    *(injection(f"actuator_{k}_open", f"actuator a{k} open", f"actuator a{k}'s coil open: its current stays at 0 A whatever the demand", "actuator_failed") for k in range(1, 13)),
-    *(injection(f"actuator_{k}_stuck_at_limit", f"actuator a{k} stuck at its limit", f"actuator a{k}'s amplifier stuck at params.current_limit_a", "actuator_failed") for k in range(1, 13)),
-    *(injection(f"probe_{k}_dropout", f"probe c{k} dropout", f"probe c{k} loses its signal: the ADC keeps its last sample", "sensor_dropout") for k in range(1, 7)),
-    *(injection(f"probe_{k}_saturated", f"probe c{k} saturated", f"probe c{k} reads the far end of its +-50 um ADC range", "probe_at_range") for k in range(1, 7)),
+    *(injection(f"actuator_{k}_open", f"actuator a{k} open", f"actuator a{k}'s coil open: its current stays at 0 A whatever the demand", "actuator_failed")
+      for k in range(1, 13)),
+    *(injection(f"actuator_{k}_stuck_at_limit", f"actuator a{k} stuck at its limit", f"actuator a{k}'s amplifier stuck at params.current_limit_a",
+                "actuator_failed")
+      for k in range(1, 13)),
+    *(injection(f"probe_{k}_dropout", f"probe c{k} dropout", f"probe c{k} loses its signal: the ADC keeps its last sample", "sensor_dropout")
+      for k in range(1, 7)),
+    *(injection(f"probe_{k}_saturated", f"probe c{k} saturated", f"probe c{k} reads the far end of its +-50 um ADC range", "probe_at_range")
+      for k in range(1, 7)),
 )
 
 INFO = RigInfo(

@@ -323,7 +323,8 @@ class AngstromRig(Rig):
         if settings.mode == EXTERNAL_MODE:
             raise self.external.no_operating_point()
         if settings.mode == "velocity":
-            raise ConflictError("operating_point", "mode velocity is open loop: every pose at rest is an equilibrium of the integrating plant; analyse position")
+            raise ConflictError("operating_point",
+                                "mode velocity is open loop: every pose at rest is an equilibrium of the integrating plant; analyse position")
         pose, _, currents = self._equilibrium(settings)
         return OperatingPoint(np.concatenate([pose, np.zeros(6)]), currents)
 

@@ -118,8 +118,10 @@ ALARMS = (
 )
 INJECTIONS = (
     injection("coil_open", "EM coil open", "the EM coil open: its current stays at 0 A whatever the demand", "coil_failed"),
-    injection("coil_stuck_at_limit", "amplifier stuck at its limit", "the amplifier stuck at its limit: the coil current stays at params.current_limit_a", "coil_failed"),
-    injection("sensor_z1_dropout", "PM sensor (z1) dropout", "the PM's laser sensor loses its beam: the controller gets its last reading, held", "sensor_dropout"),
+    injection("coil_stuck_at_limit", "amplifier stuck at its limit", "the amplifier stuck at its limit: the coil current stays at params.current_limit_a",
+              "coil_failed"),
+    injection("sensor_z1_dropout", "PM sensor (z1) dropout", "the PM's laser sensor loses its beam: the controller gets its last reading, held",
+              "sensor_dropout"),
     injection("sensor_z2_dropout", "target sensor (z2) dropout", "the target's laser sensor loses its beam: its last reading is held", "sensor_dropout"),
     injection("sensor_z1_saturated", "PM sensor (z1) saturated", "the PM's laser sensor reads the far edge of its window, 30 mm", "sensor_at_range"),
     injection("sensor_z2_saturated", "target sensor (z2) saturated", "the target's laser sensor reads the far edge of its window, 45 mm", "sensor_at_range"),

@@ -315,7 +315,8 @@ class BallsRig(Rig):
         current = float(point.inputs[0])
         problems = []
         if z1 - p.r1_m <= CONTACT_M:
-            problems.append(f"pole face: the PM's centre at {z1 * 1e3:.3f} mm would be {(p.r1_m - z1) * 1e3:.3f} mm inside the EM (z1 > r1 = {p.r1_m * 1e3:g} mm)")
+            problems.append(f"pole face: the PM's centre at {z1 * 1e3:.3f} mm would be {(p.r1_m - z1) * 1e3:.3f} mm inside the EM "
+                            f"(z1 > r1 = {p.r1_m * 1e3:g} mm)")
         if z1 > p.pm_sensor_max_m:
             problems.append(f"sensor window: the PM at {z1 * 1e3:.3f} mm is beyond its sensor's {p.pm_sensor_max_m * 1e3:g} mm")
         if not 0.0 <= current <= par["current_limit_a"]:

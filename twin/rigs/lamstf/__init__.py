@@ -36,8 +36,9 @@ four RK4 steps per millisecond), ``off`` (amplifiers off: the element rests on i
 ``external`` (``twin.external``: an external controller gets the five shadow-sensor readings
 measured/s1..s5 and answers the five coil currents, which reach the coils through the same
 +-limit, 0.43 ms delay and injected coil failures as digital's; digital runs alongside as a shadow
-and takes over bumplessly if the controller is lost). Analog, digital and external share one design: the gains are per-axis omega/zeta or P/R (eqs. 30-34), always in
-agreement, and the roll-off omega_r of eq. (35).
+and takes over bumplessly if the controller is lost). Analog, digital and external share one
+design: the gains are per-axis omega/zeta or P/R (eqs. 30-34), always in agreement, and the
+roll-off omega_r of eq. (35).
 """
 
 from twin.rigs.lamstf.catalog import (

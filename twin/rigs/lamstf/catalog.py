@@ -36,7 +36,8 @@ CONTACT_M = 1e-9
 # ------------------------------------------------------------------------ faults and alarms
 SENSOR_PLACES = ("vertical, front", "vertical, rear", "horizontal, front", "horizontal, rear", "axial")
 FAULTS = (
-    *(FlagSpec(f"sensor_{k}_lost", f"shadow sensor {k} ({where}) lost: beyond its +-1 mm linear range, saturated or dropped out; its last valid reading is held")
+    *(FlagSpec(f"sensor_{k}_lost",
+               f"shadow sensor {k} ({where}) lost: beyond its +-1 mm linear range, saturated or dropped out; its last valid reading is held")
       for k, where in enumerate(SENSOR_PLACES, start=1)),
     FlagSpec("element_lost", "element lost: beyond the field model's reach (5 mm, 0.1 rad); amplifiers off, it fell onto its support"),
 )
@@ -50,10 +51,13 @@ ALARMS = (
 ALARM_COIL_SATURATED, ALARM_ON_SUPPORT, ALARM_COIL_FAILED = 1, 2, 4
 INJECTIONS = (
     *(injection(f"coil_{k}_open", f"coil {k} open", f"coil {k} open: its current stays at 0 A whatever the demand", "coil_failed") for k in range(1, 6)),
-    *(injection(f"coil_{k}_stuck_at_limit", f"coil {k} amplifier stuck at its limit", f"coil {k}'s amplifier stuck at +params.current_limit_a", "coil_failed") for k in range(1, 6)),
-    *(injection(f"sensor_{k}_dropout", f"sensor {k} dropout", f"shadow sensor {k} ({where}) loses its beam: lost at once, its last valid reading held", f"sensor_{k}_lost")
+    *(injection(f"coil_{k}_stuck_at_limit", f"coil {k} amplifier stuck at its limit", f"coil {k}'s amplifier stuck at +params.current_limit_a", "coil_failed")
+      for k in range(1, 6)),
+    *(injection(f"sensor_{k}_dropout", f"sensor {k} dropout", f"shadow sensor {k} ({where}) loses its beam: lost at once, its last valid reading held",
+                f"sensor_{k}_lost")
       for k, where in enumerate(SENSOR_PLACES, start=1)),
-    *(injection(f"sensor_{k}_saturated", f"sensor {k} saturated", f"shadow sensor {k} ({where}) reads the end of its +-1 mm range: out of range, lost, its last valid reading held", f"sensor_{k}_lost")
+    *(injection(f"sensor_{k}_saturated", f"sensor {k} saturated",
+                f"shadow sensor {k} ({where}) reads the end of its +-1 mm range: out of range, lost, its last valid reading held", f"sensor_{k}_lost")
       for k, where in enumerate(SENSOR_PLACES, start=1)),
 )
 
@@ -80,12 +84,18 @@ def _gain_specs() -> tuple[SettingSpec, ...]:
         p_display, r_display = ("mN m/rad", "mN m s/rad") if angular else ("", "")
         eq = "30" if axis == "theta_y" else "32" if axis == "theta_z" else "31" if axis == "x" else "33" if axis == "y" else "34"
         specs += [
-            SettingSpec(f"omega_{axis}", "rad/s", lo_w, hi_w, DESIGN_OMEGA_RAD_S, f"{axis} design natural frequency (eq. {eq}; Sec. 4: 75 rad/s)", resolution=0.01),
+            SettingSpec(f"omega_{axis}", "rad/s", lo_w, hi_w, DESIGN_OMEGA_RAD_S, f"{axis} design natural frequency (eq. {eq}; Sec. 4: 75 rad/s)",
+                        resolution=0.01),
             SettingSpec(f"zeta_{axis}", "1", lo_z, hi_z, DESIGN_ZETA, f"{axis} design damping ratio (eq. {eq}; Sec. 4: 0.707)", resolution=0.001),
-            SettingSpec(f"p_{axis}", p_unit, float(p_lo[k]), float(p_hi[k]), float(p_def[k]), f"{axis} position gain P (eqs. 17-21); set it or omega/zeta: the two always agree", display=p_display, resolution=float(p_def[k]) * 1e-5),
-            SettingSpec(f"r_{axis}", r_unit, float(r_lo[k]), float(r_hi[k]), float(r_def[k]), f"{axis} rate gain R (eqs. 17-21); set it or omega/zeta: the two always agree", display=r_display, resolution=float(r_def[k]) * 1e-5),
+            SettingSpec(f"p_{axis}", p_unit, float(p_lo[k]), float(p_hi[k]), float(p_def[k]),
+                        f"{axis} position gain P (eqs. 17-21); set it or omega/zeta: the two always agree",
+                        display=p_display, resolution=float(p_def[k]) * 1e-5),
+            SettingSpec(f"r_{axis}", r_unit, float(r_lo[k]), float(r_hi[k]), float(r_def[k]),
+                        f"{axis} rate gain R (eqs. 17-21); set it or omega/zeta: the two always agree",
+                        display=r_display, resolution=float(r_def[k]) * 1e-5),
         ]
-    specs.append(SettingSpec("roll_off", "rad/s", 100.0, 5000.0, ROLL_OFF_RAD_S, "roll-off omega_r of each lead network (eq. 35; Sec. 4: 750 rad/s)", resolution=1.0))
+    specs.append(SettingSpec("roll_off", "rad/s", 100.0, 5000.0, ROLL_OFF_RAD_S, "roll-off omega_r of each lead network (eq. 35; Sec. 4: 750 rad/s)",
+                             resolution=1.0))
     return tuple(specs)
 
 
@@ -138,7 +148,8 @@ CHANNELS = (
     ChannelSpec("velocity/y", "m/s", "velocity along y", display="mm/s"),
     ChannelSpec("velocity/z", "m/s", "velocity along z", display="mm/s"),
     *(ChannelSpec(f"measured/s{k}", "m", f"shadow sensor {k} ({where}), with noise; held while lost", display="mm")
-      for k, where in enumerate(("vertical, front: z - a sin theta_y", "vertical, rear: z + a sin theta_y", "horizontal, front", "horizontal, rear", "axial, end face"), start=1)),
+      for k, where in enumerate(("vertical, front: z - a sin theta_y", "vertical, rear: z + a sin theta_y", "horizontal, front", "horizontal, rear",
+                                 "axial, end face"), start=1)),
     *(ChannelSpec(f"setpoint/{a}", _axis_display(a)[0], f"{a} setpoint", display=_axis_display(a)[1]) for a in AXES),
     *(ChannelSpec(f"error/{a}", _axis_display(a)[0], f"{a} minus its setpoint", display="µrad" if a in ANGULAR else "µm") for a in AXES),
     ChannelSpec("torque/theta_y", "N m", "commanded torque about y, T_yc (eq. 17)", display="mN m"),

@@ -309,16 +309,20 @@ def _advance(state, n_ticks, scalars, table, to_currents, bias, coils, constants
             xa[XA_PLANT:XA_PLANT + N_PLANT] = x
             xa[XA_LEAD:XA_LEAD + N_AXES] = lead
             for _ in range(ANALOG_SUBSTEPS):
-                _analog_rates(xa, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k1, coil_state, any_coil)
+                _analog_rates(xa, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench,
+                              scratch, pose, wrench, currents, k1, coil_state, any_coil)
                 for m in range(N_ANALOG):
                     stage[m] = xa[m] + 0.5 * h * k1[m]
-                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k2, coil_state, any_coil)
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench,
+                              scratch, pose, wrench, currents, k2, coil_state, any_coil)
                 for m in range(N_ANALOG):
                     stage[m] = xa[m] + 0.5 * h * k2[m]
-                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k3, coil_state, any_coil)
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench,
+                              scratch, pose, wrench, currents, k3, coil_state, any_coil)
                 for m in range(N_ANALOG):
                     stage[m] = xa[m] + h * k3[m]
-                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench, scratch, pose, wrench, currents, k4, coil_state, any_coil)
+                _analog_rates(stage, table, reading, noise[i], noise_std, fault, to_currents, bias, i_max, coils, constants, disturbance, no_wrench,
+                              scratch, pose, wrench, currents, k4, coil_state, any_coil)
                 for m in range(N_ANALOG):
                     xa[m] += h / 6.0 * (k1[m] + 2.0 * k2[m] + 2.0 * k3[m] + k4[m])
             x[:] = xa[XA_PLANT:XA_PLANT + N_PLANT]
