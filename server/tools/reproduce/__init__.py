@@ -18,7 +18,18 @@ from pathlib import Path
 
 from server.tools.reproduce.angstrom import angstrom_items
 from server.tools.reproduce.balls import balls_items
-from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, Item
+from server.tools.reproduce.items import (
+    CALIBRATED,
+    CONSISTENCY,
+    CONSISTENT,
+    DIFFERS,
+    INCONSISTENT,
+    INDEPENDENT,
+    KINDS,
+    NOT_REPRODUCIBLE,
+    REPRODUCES,
+    Item,
+)
 from server.tools.reproduce.lamstf import lamstf_items
 
 RIGS = {"balls": balls_items, "lamstf": lamstf_items, "angstrom": angstrom_items}
@@ -36,7 +47,7 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> 
     for item in items:
         lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}",
                   f"- difference: {item.difference} (tolerance {item.tolerance})",
-                  f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
+                  f"- kind of check: {item.kind}", f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
         if item.figure:
             lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]
         lines.append("")
@@ -45,9 +56,11 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> 
 
 
 def summary_table(items: list[Item]) -> str:
-    rows = ["| rig | item | verdict |", "|---|---|---|"]
-    rows += [f"| {i.rig} | {i.title} | {i.verdict} |" for i in items]
+    """The README's table: one row per item, with the kind of check it is and its verdict."""
+    rows = ["| rig | item | kind | verdict |", "|---|---|---|---|"]
+    rows += [f"| {i.rig} | {i.title} | {i.kind} | {i.verdict} |" for i in items]
     return "\n".join(rows)
 
 
-__all__ = ["Item", "reproduce", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE"]
+__all__ = ["Item", "reproduce", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE", "CONSISTENT", "INCONSISTENT", "CALIBRATED",
+           "INDEPENDENT", "CONSISTENCY", "KINDS"]

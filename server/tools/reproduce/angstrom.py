@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, Item, save_figure, verdict_of
+from server.tools.reproduce.items import CALIBRATED, CONSISTENCY, DIFFERS, NOT_REPRODUCIBLE, Item, save_figure, verdict_of
 
 # The reproduction's own choices. The paper's numbers are twin.rigs.angstrom.paper's, imported where
 # used, as the rig is: importing this module loads no numba.
@@ -37,7 +37,8 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
     checks = [(t, p, paper.TWO_DIGITS_TOLERANCE) for t, p, _ in values]
     items.append(Item("angstrom", "dampers", "Eqs. (2)-(5): damping constants", ", ".join(f"{n} {p:.2g}" for _, p, n in values),
                       ", ".join(f"{t:.4g}" for t, _, _ in values), f"largest {max(abs(t / p - 1) for t, p, _ in checks):.2%}",
-                      f"{paper.TWO_DIGITS_TOLERANCE * 100:g} %", verdict_of(checks), "the paper rounds to two digits", checks=checks))
+                      f"{paper.TWO_DIGITS_TOLERANCE * 100:g} %", verdict_of(checks), "the paper's own formulas, eqs. (2)-(5), evaluated again; "
+                      "it rounds to two digits", checks=checks, kind=CONSISTENCY))
     from twin.rigs.angstrom import TRAVEL_M, TRAVEL_RAD
 
     # Figs. 4-5: each diagonal entry as the stage moves from plus to minus full scale in its axis.
@@ -65,7 +66,7 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
                           + ("; the rotational travel (+-300 urad) is the twin's choice (twin.rigs.angstrom.TRAVEL_RAD)" if first else ""),
                           figure=figure))
     scan, ends = _angstrom_fig7(out)
-    items += [scan, _angstrom_fig9(out, 60.0 if quick else 300.0), _angstrom_fig7_damping(*ends)]
+    items += [scan, *_angstrom_fig9(out, 60.0 if quick else 300.0), _angstrom_fig7_damping(*ends)]
     return items
 
 
@@ -113,9 +114,10 @@ def _angstrom_fig7_damping(start: float, end: float) -> Item:
                 "differed from nominal (Fig. 8)", checks=checks)
 
 
-def _angstrom_fig9(out: Path, record_s: float) -> Item:
+def _angstrom_fig9(out: Path, record_s: float) -> list[Item]:
     """Fig. 9: 0.5 nm steps at 5 Hz, and the noise through the paper's 1 Hz filter over a
-    ``record_s`` record at rest."""
+    ``record_s`` record at rest: on y, where the probe noise was calibrated (agreement proves
+    nothing), and on x, the axis of the steps, which that calibration predicts."""
     from twin import Simulator, make_rig
     from twin.rigs.angstrom import paper
     from twin.rigs.angstrom import through_1_hz as one_hz
@@ -124,6 +126,7 @@ def _angstrom_fig9(out: Path, record_s: float) -> Item:
     sim.run_for(1.0)
     quiet = sim.run_for(record_s)
     sigma = float(one_hz(quiet.column("position/y"))[FILTER_START_TICKS:].std())
+    sigma_x = float(one_hz(quiet.column("position/x"))[FILTER_START_TICKS:].std())
     blocks = []
     for k in range(1, 5):
         sim.submit_settings({"setpoint.x": paper.STEP_M * k})
@@ -136,9 +139,21 @@ def _angstrom_fig9(out: Path, record_s: float) -> Item:
     figure = save_figure(out, "angstrom-fig9", lambda ax: (ax.plot(t, x * 1e9), ax.set_xlabel("time [s]"), ax.set_ylabel("x through 1 Hz [nm]"),
                      ax.set_title(f"Angstrom Stage: {step_nm:g} nm steps at {paper.STEP_BANDWIDTH_HZ:g} Hz bandwidth (Fig. 9)")),
                      {"t_s": t, "x_1hz_m": x})
-    checks = [(sigma, paper.NOISE_STD_M, NOISE_TOLERANCE)] + [(float(s), paper.STEP_M, STEP_TOLERANCE) for s in steps]
-    return Item("angstrom", "fig-9", f"Fig. 9: {step_nm:g} nm steps and the noise through {paper.MEASUREMENT_BANDWIDTH_HZ:g} Hz",
-                f"{step_nm:g} nm steps; about {noise_nm:g} nm",
-                f"steps {', '.join(f'{v * 1e9:.2f}' for v in steps)} nm; {sigma * 1e9:.3f} nm (y, one probe)", "-",
-                f"steps {STEP_TOLERANCE * 100:g} %, noise {NOISE_TOLERANCE * 100:g} % ('about')", verdict_of(checks),
-                f"the probe noise (4.2 nm per sample) is derived from the paper's {noise_nm:g} nm", figure=figure, checks=checks)
+    steps_checked = [(float(v), paper.STEP_M, STEP_TOLERANCE) for v in steps]
+    noise = f"noise {NOISE_TOLERANCE * 100:g} % ('about')"
+    title = f"Fig. 9: {step_nm:g} nm steps at {paper.STEP_BANDWIDTH_HZ:g} Hz bandwidth"
+    noise_title = f"Fig. 9: the noise through {paper.MEASUREMENT_BANDWIDTH_HZ:g} Hz"
+    return [
+        Item("angstrom", "fig-9", title, f"{step_nm:g} nm steps", f"steps {', '.join(f'{v * 1e9:.2f}' for v in steps)} nm", "-",
+             f"steps {STEP_TOLERANCE * 100:g} %", verdict_of(steps_checked), figure=figure, checks=steps_checked),
+        Item("angstrom", "fig-9-noise-y", f"{noise_title} on y (calibrated there)", f"about {noise_nm:g} nm",
+             f"{sigma * 1e9:.3f} nm (y, read by one probe)", f"{sigma / paper.NOISE_STD_M - 1:+.0%}", noise,
+             verdict_of([(sigma, paper.NOISE_STD_M, NOISE_TOLERANCE)]),
+             f"the probe noise (params.probe_noise_std_m, 4.2 nm per sample) was derived from the paper's {noise_nm:g} nm on this axis",
+             checks=[(sigma, paper.NOISE_STD_M, NOISE_TOLERANCE)], kind=CALIBRATED),
+        Item("angstrom", "fig-9-noise-x", f"{noise_title} on x, the steps' axis (predicted by the calibration on y)", f"about {noise_nm:g} nm",
+             f"{sigma_x * 1e9:.3f} nm (x, read by two probes)", f"{sigma_x / paper.NOISE_STD_M - 1:+.0%}", noise,
+             verdict_of([(sigma_x, paper.NOISE_STD_M, NOISE_TOLERANCE)]),
+             "the noise calibrated on y predicts less on x, which two probes average (1/sqrt(2) in the noise); the paper states one "
+             "number for the stage", checks=[(sigma_x, paper.NOISE_STD_M, NOISE_TOLERANCE)]),
+    ]

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from server.tools.reproduce.items import DIFFERS, REPRODUCES, Item, save_figure, verdict_of
+from server.tools.reproduce.items import CALIBRATED, CONSISTENCY, DIFFERS, REPRODUCES, Item, save_figure, verdict_of
 from twin.rigs.balls import paper
 from twin.rigs.balls.paper import FIG3_SETTLE_S, FIG3_Z1_M, SENSOR_ERROR_M, SINGLE_I0_A
 
@@ -29,7 +29,8 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
                      {"t_s": t, "z1_m": z})
     items.append(Item("balls", "fig-3", "Fig. 3: release and settling", f"settles at {mm} within ~{FIG3_SETTLE_S:g} s",
                       f"within +-{um} of {mm} from {FIG3_SETTLE_S:g} s: {settled}", "-", f"+-{um} (the sensor's detection error)",
-                      REPRODUCES if settled else DIFFERS, figure=figure))
+                      REPRODUCES if settled else DIFFERS, "the PM's mass was derived from this equilibrium (17.61 mm at 0.30 A): "
+                      "the rest point is calibrated; the settling within 0.1 s is the check", figure=figure, kind=CALIBRATED))
     items += _balls_equilibria(out, quick)
     alpha = paper.ROWS["alpha"]
     z1, current = indirect_equilibrium(BallsParams(), alpha.z20_m)
@@ -37,7 +38,8 @@ def balls_items(out: Path, quick: bool) -> list[Item]:
     items.append(Item("balls", "table-2-alpha", f"Table 2 row alpha: the equilibrium holding the target at {alpha.z20_m * 1e3:.2f} mm",
                       f"z1 = {alpha.z10_m * 1e3:.2f} mm, I0 = {alpha.i0_a:.2f} A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A",
                       f"{z1 / alpha.z10_m - 1:+.2%}, {current / alpha.i0_a - 1:+.2%}",
-                      "0.1 %", verdict_of(checks), checks=checks))
+                      "0.1 %", verdict_of(checks), "the target's mass was derived from row alpha's target row: only the PM's row "
+                      "(the other equation) is a check, and it balances to 0.06 % of the PM's weight", checks=checks, kind=CALIBRATED))
     items += _balls_fig7(out, quick)
     items += _balls_indirect(out)
     return items
@@ -171,7 +173,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
                 f"sampled loop is unstable ({int(np.sum(root & ~digital & continuous))} of them stable as the continuous loop the paper analyses)",
                 f"{off_edge} points off the edge", "every disagreement within 2 grid steps of the predicted edge", verdict_of(checks),
                 "at a root that needs only milliamperes the force per ampere is large, and the sampled loop with its velocity filter "
-                "is unstable there: eq. (3)'s statics do not see it", figure=figure, checks=checks)
+                "is unstable there: eq. (3)'s statics do not see it", figure=figure, checks=checks, kind=CONSISTENCY)
 
 
 def _balls_indirect(out: Path) -> list[Item]:
@@ -204,11 +206,13 @@ def _balls_alpha(out: Path) -> list[Item]:
                       "the PM moves to the target, the target lifts, both end at their references",
                       f"the PM moves {approach * 1e3:.2f} mm toward the target before it lifts at {t[lift]:.3f} s; at 3 s z1 = {z1[-1] * 1e3:.4f} mm, "
                       f"z2 = {z2[-1] * 1e3:.4f} mm", f"{(z1[-1] - z10) * 1e6:+.2f} um, {(z2[-1] - z20) * 1e6:+.2f} um", "0.01 %",
-                      verdict_of(checks) if approach > 0.5e-3 else DIFFERS, figure=fig8, checks=checks))
+                      verdict_of(checks) if approach > 0.5e-3 else DIFFERS, "row alpha's references are the model's equilibrium by "
+                      "construction (the target's mass comes from it): that the run ends there checks the simulation, not the paper",
+                      figure=fig8, checks=checks, kind=CONSISTENCY))
     checks = [(current[-1], i0, 1e-4)]
     items.append(Item("balls", "fig-9", "Fig. 9: the control output returns to I0 (row alpha)", f"I converges to I0 = {i0:.4f} A",
                       f"I = {current[-1]:.5f} A at 3 s, peak {current.max():.3f} A", f"{current[-1] - i0:+.2e} A", "0.01 %", verdict_of(checks),
-                      figure=fig9, checks=checks))
+                      "as Fig. 8: I0 is row alpha's equilibrium current by construction", figure=fig9, checks=checks, kind=CONSISTENCY))
 
     return items
 
@@ -333,5 +337,5 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
             verdict = verdict if shape else DIFFERS
             note += f"; the change above 60 A/m is {'much smaller' if shape else 'not smaller'} than below, as the paper says"
         items.append(Item("balls", key, title, "curves (not in the text)", f"simulation within {worst * 1e9:.1f} nm of eq. (3)", "-",
-                          "0.1 um", verdict, note, figure=figure))
+                          "0.1 um", verdict, note, figure=figure, kind=CONSISTENCY))
     return items

@@ -11,11 +11,31 @@ from typing import Any
 import numpy as np
 
 REPRODUCES, DIFFERS, NOT_REPRODUCIBLE = "reproduces", "differs", "not reproducible"
+CONSISTENT, INCONSISTENT, CALIBRATED = "consistent", "inconsistent", "calibrated"
+
+INDEPENDENT, CONSISTENCY = "independent", "consistency"
+"""The kinds of check an item is:
+
+- ``independent``: the paper's number against a twin number computed without using it; the only
+  kind that may say ``reproduces`` (or ``differs``);
+- ``consistency``: the twin against itself or against the paper's own formula (a simulation
+  against eq. 3): ``consistent`` or ``inconsistent``;
+- ``calibrated``: the twin's value was derived from this same paper number, so agreement proves
+  nothing: ``calibrated`` (or ``differs``, if the calibration no longer holds); what the
+  calibration predicts elsewhere is an item of its own.
+"""
+KINDS = (INDEPENDENT, CONSISTENCY, CALIBRATED)
+VERDICT_WORDS = {INDEPENDENT: (REPRODUCES, DIFFERS), CONSISTENCY: (CONSISTENT, INCONSISTENT), CALIBRATED: (CALIBRATED, DIFFERS)}
+"""Per kind, the verdict of an item whose checks hold, and of one whose checks do not."""
 
 
 @dataclass
 class Item:
-    """One table or figure of a paper, as the twin gives it."""
+    """One table or figure of a paper, as the twin gives it.
+
+    ``verdict`` is given in the independent words (``reproduces``, ``differs``, ``not
+    reproducible``); an item of another ``kind`` gets that kind's words (``VERDICT_WORDS``).
+    """
 
     rig: str
     key: str
@@ -29,6 +49,13 @@ class Item:
     figure: str = ""
     checks: list[tuple[float, float, float]] = field(default_factory=list)
     """(twin value, paper value, relative tolerance) behind a ``reproduces`` verdict."""
+    kind: str = INDEPENDENT
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"{self.key}: kind {self.kind!r} is not one of {', '.join(KINDS)}")
+        holds, fails = VERDICT_WORDS[self.kind]
+        self.verdict = {REPRODUCES: holds, DIFFERS: fails}.get(self.verdict, self.verdict)
 
 
 def verdict_of(checks: list[tuple[float, float, float]]) -> str:
