@@ -55,3 +55,47 @@ def test_the_cli_prints_the_summary_table(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "| lamstf | Table 1" in done.stdout and (tmp_path / "report.md").exists()
+
+
+def _lamstf_linearization():
+    from twin import Simulator, make_rig
+    from twin.analysis import linearize
+
+    rig = make_rig("lamstf")
+    return linearize(rig, Simulator(rig, settings={"mode": "analog"}).settings)
+
+
+def test_lamstf_table_1_compares_complex_eigenvalues_so_a_swapped_one_fails():
+    import numpy as np
+
+    from server.tools.reproduce.lamstf import _table_1
+
+    poles = np.asarray(_lamstf_linearization().open_loop_poles, complex)
+    assert _table_1(poles).verdict == REPRODUCES
+    swapped = poles.copy()
+    k = int(np.argmax(np.abs(swapped.imag)))  # the pitch/x coupling, +-7.97i: as if its stiffness had the wrong sign
+    swapped[k] = complex(swapped[k].imag, swapped[k].real)
+    assert _table_1(swapped).verdict == DIFFERS
+
+
+def test_lamstf_table_4_assigns_all_ten_rows_one_to_one():
+    from server.tools.reproduce.lamstf import _table_4, assigned
+    from twin.rigs.lamstf.paper import TABLE_4_FREQUENCY_DAMPING
+
+    item = _table_4(_lamstf_linearization().closed_loop_poles)
+    assert len(TABLE_4_FREQUENCY_DAMPING) == 10 and len(item.checks) == 20 and item.twin.count("/") == 10
+    assert item.verdict == REPRODUCES
+    # One to one: nearest-neighbour matching would give both 641.4 rows the same pole; the assignment cannot.
+    assert assigned([[1.0, 1.0], [2.0, 1.0]], [[1.1, 1.0], [1.2, 1.0]]) == [0, 1]
+
+
+def test_lamstf_table_2_lists_every_pole_with_its_damping_and_the_unstable_one_at_10_rad_s(tmp_path):
+    from server.tools.reproduce.lamstf import _table_2
+
+    item = _table_2(tmp_path)
+    ten = item.twin.split(";")[0]
+    assert ten.startswith("10/0.707:") and "right half plane" in ten and ten.count("/") == 3  # two stable poles and the unstable one
+    assert "10 rad/s the twin's coupled loop is unstable" in item.reason
+    assert item.paper.count(";") == 9  # all ten rows of the paper's table, damping columns included
+    rows = (tmp_path / "lamstf-table2.csv").read_text().splitlines()
+    assert len(rows) == 11 and float(rows[1].split(",")[-1]) > 0  # 10 rad/s: the largest real part is positive

@@ -16,8 +16,6 @@ from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, 
 TABLE_4_RTOL = 5e-3
 """Choice: Table 4's poles within 0.5 % (frequency and damping), to allow for the paper's unstated
 details of its coupled model."""
-TABLE_2_SHOWN_ROWS = 5
-"""Table 2's rows listed in the report (the damping 0.707 ones); all go to lamstf-table2.csv."""
 FIG_5_PULSE_N, FIG_5_PULSE_S = 0.02, 0.3
 """Choice: a 20 mN force pulse in z for 0.3 s (Fig. 3's sizes are not in the text)."""
 FIG_5_SETTLE_S, FIG_5_RUN_S = 0.1, 0.6
@@ -46,30 +44,59 @@ def _table_a2() -> Item:
                 verdict_of(checks), "standard gravity: Table A2 fits g = 9.8137", checks=checks)
 
 
-def _table_1(open_loop_poles: np.ndarray) -> Item:
-    from twin.rigs.lamstf.paper import TABLE_1_EIGENVALUE_MAGNITUDES_1_S, TABLES_A2_1_RTOL
+def assigned(twin: np.ndarray, paper: np.ndarray) -> list[int]:
+    """For each paper row, the twin row it is matched to: all at once, one to one, least total
+    relative distance (``scipy.optimize.linear_sum_assignment``), not each to its nearest."""
+    from scipy.optimize import linear_sum_assignment
 
-    table1 = TABLE_1_EIGENVALUE_MAGNITUDES_1_S
-    magnitudes = sorted({round(abs(p), 4) for p in open_loop_poles}, reverse=True)
-    checks = [(min(magnitudes, key=lambda m: abs(m - v)), v, TABLES_A2_1_RTOL) for v in table1]
-    return Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (magnitudes, 1/s)", ", ".join(f"{v:g}" for v in table1),
-                ", ".join(f"{t:.4f}" for t, _, _ in checks), _largest(checks, 3),
-                _percent(TABLES_A2_1_RTOL), verdict_of(checks), checks=checks)
+    twin, paper = np.asarray(twin), np.asarray(paper)
+    scale = np.maximum(np.abs(paper), 1e-12)
+    cost = np.abs(twin[None, :, ...] - paper[:, None, ...]) / scale[:, None, ...]
+    if cost.ndim == 3:  # rows of several columns (frequency, damping): the sum of their relative distances
+        cost = cost.sum(axis=2)
+    rows, columns = linear_sum_assignment(cost)
+    return [int(c) for _, c in sorted(zip(rows, columns))]
+
+
+def _complex_text(value: complex) -> str:
+    value = complex(value)
+    if abs(value.imag) < 1e-9:
+        return f"{value.real:.4f}"
+    return f"{value.real:.4f}{value.imag:+.4f}i"
+
+
+def _table_1(open_loop_poles: np.ndarray) -> Item:
+    from twin.rigs.lamstf.paper import TABLE_1_EIGENVALUES_1_S, TABLES_A2_1_RTOL
+
+    table1 = np.array(TABLE_1_EIGENVALUES_1_S, complex)
+    poles = np.asarray(open_loop_poles, complex)
+    match = poles[assigned(poles, table1)]
+    checks = [(complex(t), complex(p), TABLES_A2_1_RTOL) for t, p in zip(match, table1)]
+    return Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (1/s, complex)", ", ".join(_complex_text(v) for v in table1),
+                ", ".join(_complex_text(t) for t, _, _ in checks), _largest_complex(checks),
+                _percent(TABLES_A2_1_RTOL) + " of |eigenvalue|, real and imaginary parts both", verdict_of(checks),
+                "each printed eigenvalue matched one to one to the twin's, compared as complex numbers (a stiffness of the "
+                "wrong sign moves a pole from the real to the imaginary axis and fails)", checks=checks)
+
+
+def _largest_complex(checks: list[tuple[complex, complex, float]]) -> str:
+    return f"largest {max(abs(t - p) / abs(p) for t, p, _ in checks):.3%} of |eigenvalue|"
 
 
 def _table_4(closed_loop_poles: np.ndarray) -> Item:
     from twin.rigs.lamstf import frequency_damping
     from twin.rigs.lamstf.paper import TABLE_4_FREQUENCY_DAMPING
 
-    table4 = TABLE_4_FREQUENCY_DAMPING
-    got = frequency_damping(closed_loop_poles)
-    checks = []
-    for f, z in table4:
-        near = min(got, key=lambda fz: abs(fz[0] - f) / f + abs(fz[1] - z))
-        checks += [(near[0], f, TABLE_4_RTOL), (near[1], z, TABLE_4_RTOL)]
+    table4 = np.array(TABLE_4_FREQUENCY_DAMPING)
+    poles = np.asarray(closed_loop_poles, complex)
+    # A pair is two poles of one frequency and damping: Table 4 lists the pairs once and the real poles each.
+    got = np.array(frequency_damping(poles))
+    match = got[assigned(got, table4)]
+    checks = [check for (f, z), (tf, tz) in zip(table4, match) for check in ((tf, f, TABLE_4_RTOL), (tz, z, TABLE_4_RTOL))]
     return Item("lamstf", "table-4", "Table 4: closed-loop poles, 75 rad/s, 0.707, roll-off 750 rad/s (frequency/damping)",
-                ", ".join(f"{f}/{z}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in got),
-                _largest(checks, 2), _percent(TABLE_4_RTOL), verdict_of(checks), checks=checks)
+                ", ".join(f"{f:g}/{z:.3f}" for f, z in table4), ", ".join(f"{f:.2f}/{z:.3f}" for f, z in match),
+                _largest(checks, 2), _percent(TABLE_4_RTOL), verdict_of(checks),
+                f"all {len(table4)} rows, each matched to one twin pole pair or real pole, one to one (linear_sum_assignment)", checks=checks)
 
 
 def _table_3() -> Item:
@@ -84,36 +111,50 @@ def _table_3() -> Item:
                 "-", "-", NOT_REPRODUCIBLE, "the twin's gains from eqs. (30)-(34); Table 4's poles, which follow from them, reproduce")
 
 
-def _coupled_pairs(omega: float, zeta: float) -> list[float]:
-    """The twin's coupled pitch/x pole frequencies (rad/s) for one row of Table 2: the ones the design does not place exactly."""
-    from twin.rigs.lamstf import frequency_damping
+def _coupled_poles(omega: float, zeta: float) -> list[complex]:
+    """The twin's pitch/x poles for one row of Table 2 (the loops closed independently, then the
+    coupled system analysed, pure PD): the closed-loop poles the design does not place exactly,
+    upper half plane, by frequency, highest first. A real pole in the right half plane is among them."""
     from twin.rigs.lamstf.model import LamstfParams, closed_loop_matrix, design_gains
 
-    fz = frequency_damping(np.linalg.eigvals(closed_loop_matrix(LamstfParams(), *design_gains(LamstfParams(), omega, zeta), roll_off_rad_s=None)))
-    coupled = sorted((f for f, z in fz if abs(f - omega) > 1e-6 * omega or abs(z - zeta) > 1e-6), reverse=True)
-    return coupled[:2] if len(coupled) >= 2 else coupled + [omega]
+    params = LamstfParams()
+    poles = np.linalg.eigvals(closed_loop_matrix(params, *design_gains(params, omega, zeta), roll_off_rad_s=None))
+    placed = complex(-zeta * omega, omega * np.sqrt(max(0.0, 1 - zeta**2)))
+    coupled = [p for p in poles if p.imag >= -1e-9 and abs(p - placed) > 1e-6 * omega]
+    return sorted(coupled, key=abs, reverse=True)
+
+
+def _pole_text(pole: complex) -> str:
+    """``76.820/0.690`` (frequency rad/s / damping); an unstable real pole as ``+16.836 (RHP)``."""
+    if pole.real > 0 and abs(pole.imag) < 1e-9:
+        return f"+{pole.real:.3f} (real, right half plane)"
+    return f"{abs(pole):.3f}/{-pole.real / abs(pole):.3f}"
 
 
 def _table_2(out: Path) -> Item:
     from twin.rigs.lamstf.paper import DESIGN_OMEGA_RAD_S, DESIGN_ZETA, TABLE_2_COUPLED_POLES
 
     table2 = TABLE_2_COUPLED_POLES
-    twin_pairs = [_coupled_pairs(omega, zeta) for omega, zeta, _, _ in table2]
+    twin_poles = [_coupled_poles(row.design_omega_rad_s, row.design_zeta) for row in table2]
     with open(out / "lamstf-table2.csv", "w", newline="") as handle:
         writer = csv.writer(handle)
-        writer.writerow(["omega_rad_s", "zeta", "paper_1", "paper_2", "twin_1", "twin_2"])
-        for (omega, zeta, p1, p2), pair in zip(table2, twin_pairs):
-            writer.writerow([omega, zeta, p1, p2, *pair])
+        writer.writerow(["omega_rad_s", "zeta", "paper_1_rad_s", "paper_damping_1", "paper_2_rad_s", "paper_damping_2",
+                         "twin_poles (re+im j, 1/s)", "twin_max_real_1_s"])
+        for row, poles in zip(table2, twin_poles):
+            writer.writerow([*row, " ".join(f"{p.real:.4f}{p.imag:+.4f}j" for p in poles), max(p.real for p in poles)])
     design = next(i for i, row in enumerate(table2) if (row.design_omega_rad_s, row.design_zeta) == (DESIGN_OMEGA_RAD_S, DESIGN_ZETA))
-    paper, twin = table2[design], twin_pairs[design]
-    shown = TABLE_2_SHOWN_ROWS
-    return Item("lamstf", "table-2", "Table 2: coupled pitch/x poles (frequencies, rad/s)",
-                "; ".join(f"{o:g}/{z:g}: {a}, {b}" for o, z, a, b in table2[:shown]),
-                "; ".join(f"{o:g}/{z:g}: {p[0]:.3f}, {p[1]:.3f}" for (o, z, _, _), p in zip(table2[:shown], twin_pairs[:shown])),
-                f"at 75 rad/s {twin[0] / paper.coupled_1_rad_s - 1:+.1%}, {twin[1] / paper.coupled_2_rad_s - 1:+.1%}", "0.5 %", DIFFERS,
+    paper, twin = table2[design], twin_poles[design]
+    unstable = [(row, poles) for row, poles in zip(table2, twin_poles) if max(p.real for p in poles) > 0]
+    return Item("lamstf", "table-2", "Table 2: coupled pitch/x poles (frequency rad/s / damping)",
+                "; ".join(f"{r.design_omega_rad_s:g}/{r.design_zeta:g}: {r.coupled_1_rad_s}/{r.damping_1:.3f}, {r.coupled_2_rad_s}/{r.damping_2:.3f}"
+                          for r in table2),
+                "; ".join(f"{r.design_omega_rad_s:g}/{r.design_zeta:g}: {', '.join(_pole_text(p) for p in poles)}" for r, poles in zip(table2, twin_poles)),
+                f"at 75 rad/s {abs(twin[0]) / paper.coupled_1_rad_s - 1:+.1%}, {abs(twin[-1]) / paper.coupled_2_rad_s - 1:+.1%}", "0.5 %", DIFFERS,
                 "eq. (27) with the paper's own K B_xz = v M B_xz gives these; the printed values follow with v M left out of "
-                "the coupling term (tests/test_lamstf_model.py). The trend holds: coupling matters below 75 rad/s. All rows: "
-                "lamstf-table2.csv")
+                "the coupling term (tests/test_lamstf_model.py). The trend holds: coupling matters below 75 rad/s. "
+                + (f"At {', '.join(f'{r.design_omega_rad_s:g} rad/s' for r, _ in unstable)} the twin's coupled loop is unstable "
+                   "(a real pole in the right half plane), where the paper prints two stable poles. " if unstable else "")
+                + "All rows, every pole: lamstf-table2.csv")
 
 
 def _pulse_response(mode: str) -> np.ndarray:
