@@ -99,3 +99,12 @@ def test_lamstf_table_2_lists_every_pole_with_its_damping_and_the_unstable_one_a
     assert item.paper.count(";") == 9  # all ten rows of the paper's table, damping columns included
     rows = (tmp_path / "lamstf-table2.csv").read_text().splitlines()
     assert len(rows) == 11 and float(rows[1].split(",")[-1]) > 0  # 10 rad/s: the largest real part is positive
+
+
+def test_balls_row_beta_says_whether_its_rest_point_is_stable_and_gamma_rounds_positions_only(tmp_path):
+    from server.tools.reproduce.balls import _balls_beta, _balls_gamma
+
+    beta = _balls_beta()
+    assert "analysed with the stand out of the way it is unstable (a pole at +" in beta.twin and beta.verdict == DIFFERS
+    fig13 = next(i for i in _balls_gamma(tmp_path) if i.key == "fig-13")
+    assert "printed positions" in fig13.tolerance  # the set currents are settings: they add no rounding

@@ -228,6 +228,26 @@ def _rest_point(row: str, params: Any) -> np.ndarray:
     return np.array([point.state[0], point.state[1], point.inputs[0]])
 
 
+STAND_CLEARED_M = 0.05
+"""The target's stand moved to 50 mm (the setting's maximum) for an analysis of a rest point
+below the real stand's 36.89 mm: the model's equilibrium, whether or not the rig could reach it."""
+
+
+def _rest_stability(row: str) -> float:
+    """The largest real part (1/s) of the closed loop's poles at the row's rest point (eqs. 4-6
+    linearized there with the row's gains, the 1 kHz loop as the twin runs it; the stand moved
+    out of the way, ``STAND_CLEARED_M``): < 0, stable."""
+    from twin import Simulator
+    from twin.analysis import linearize
+    from twin.rigs.balls import BallsRig
+
+    i0, z10 = BALLS_ROWS[row][:2]
+    rig = BallsRig(indirect_references=(z10, i0))
+    settings = {**_balls_row_settings(row), "params.target_stand_z_m": STAND_CLEARED_M}
+    lin = linearize(rig, Simulator(rig, settings=settings).settings)
+    return float(max(np.real(lin.closed_loop_poles)))
+
+
 def _run_row(row: str) -> tuple[Any, Any]:
     """A row's simulator after 3 s from the stand, and its samples."""
     from twin import Simulator
@@ -240,17 +260,23 @@ def _run_row(row: str) -> tuple[Any, Any]:
 
 def _balls_beta() -> Item:
     """Tables 2-3 row beta: the experiment's references and gains."""
-    from twin.rigs.balls import BallsParams
+    from twin.rigs.balls import INFO, BallsParams
 
     # Row beta: the experiment's references and gains. At t = 0.22 s the PM was at 16.50 mm, the
     # target at 35.40 mm, I = 0.337 A (Sec. IV-D).
     beta_sim, beta = _run_row("beta")
     beta_z1, beta_z2, beta_i = paper.BETA_AT_0_22_S
     rest = _rest_point("beta", BallsParams())
+    largest = _rest_stability("beta")
+    stand = next(p.default for p in INFO.params if p.name == "target_stand_z_m")
+    below = f"below the stand at {stand * 1e3:.2f} mm, so the rig cannot reach it" if rest[1] >= stand else "above the stand"
+    stability = (f"{below}; analysed with the stand out of the way it is stable (largest real part {largest:.1f} 1/s)" if largest < 0 else
+                 f"{below}; analysed with the stand out of the way it is unstable (a pole at {largest:+.1f} 1/s): the model "
+                 "cannot suspend the target with these references at all")
     return Item("balls", "table-2-3-beta", "Tables 2-3 row beta: the experiment's references and gains",
                       f"at 0.22 s: z1 = {beta_z1 * 1e3:.2f} mm, z2 = {beta_z2 * 1e3:.2f} mm, I = {beta_i:.3f} A (experiment)",
                       f"eqs. (4)-(6) rest at z1 = {rest[0] * 1e3:.2f} mm, z2 = {rest[1] * 1e3:.2f} mm, I = {rest[2]:.3f} A; simulated from the stand: "
-                      f"{', '.join(beta_sim.alarms) or beta_sim.fault or 'held'} at 3 s",
+                      f"{', '.join(beta_sim.alarms) or beta_sim.fault or 'held'} at 3 s; that rest point is {stability}",
                       f"{(rest[0] - beta_z1) * 1e3:+.2f} mm, {(rest[1] - beta_z2) * 1e3:+.2f} mm, {rest[2] - beta_i:+.3f} A", "-", DIFFERS,
                       "the paper's own reason (Sec. IV-E): beta are the experiment's references, not equilibria of the model with its "
                       "estimated p0, m4, m5; that is why the paper computes row gamma")
@@ -264,16 +290,18 @@ def _balls_gamma(out: Path) -> list[Item]:
 
     items = []
     # Row gamma: computed to match the experiment. Sec. IV-E: the PM settles at z1^eps = -1.07 mm and the
-    # target at z2^eps = -1.08 mm. The masses come from values printed to two or three digits (17.61 mm,
-    # 0.30 A, 17.41 mm, 0.40 A): their rounding spans the tolerance.
+    # target at z2^eps = -1.08 mm. The masses come from positions printed to two decimals of a mm
+    # (17.61, 17.41 and 35.89 mm): their rounding is the tolerance. The currents (0.30 A, 0.40 A)
+    # are settings the experimenters chose, not measurements: they carry no rounding.
     gamma_sim, gamma = _run_row("gamma")
     eps1, eps2, gamma_i = paper.GAMMA_Z1_EPS_M, paper.GAMMA_Z2_EPS_M, paper.GAMMA_CURRENT_A
     i0, z10, z20 = BALLS_ROWS["gamma"][:3]
     nominal = _rest_point("gamma", BallsParams())
-    di, dz = paper.CURRENT_ROUNDING_A, paper.POSITION_ROUNDING_M
-    corners = np.array([_rest_point("gamma", dataclasses.replace(BallsParams(), single_i0_a=SINGLE_I0_A + a * di, alpha_i0_a=i0 + b * di,
-                                                                  single_z10_m=FIG3_Z1_M + c * dz, alpha_z10_m=BALLS_ROWS["alpha"].z10_m + d * dz))
-                        for a in (-1, 1) for b in (-1, 1) for c in (-1, 1) for d in (-1, 1)])
+    dz = paper.POSITION_ROUNDING_M
+    alpha = BALLS_ROWS["alpha"]
+    corners = np.array([_rest_point("gamma", dataclasses.replace(BallsParams(), single_z10_m=FIG3_Z1_M + a * dz,
+                                                                  alpha_z10_m=alpha.z10_m + b * dz, alpha_z20_m=alpha.z20_m + c * dz))
+                        for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)])
     spread = np.max(np.abs(corners - nominal), axis=0)
     t = gamma.t_s
     e1, e2, current = gamma.column("error/z1"), gamma.column("error/z2"), gamma.column("current/coil")
@@ -291,7 +319,7 @@ def _balls_gamma(out: Path) -> list[Item]:
                       f"z1^eps = {e1[-1] * 1e3:.3f} mm, z2^eps = {e2[-1] * 1e3:.3f} mm (simulated 3 s; "
                       f"eqs. (4)-(6) at rest: {(nominal[0] - z10) * 1e3:.3f}, {(nominal[1] - z20) * 1e3:.3f} mm)",
                       f"{(e1[-1] - eps1) * 1e3:+.3f} mm, {(e2[-1] - eps2) * 1e3:+.3f} mm",
-                      f"+-{spread[0] * 1e3:.2f} mm, +-{spread[1] * 1e3:.2f} mm: what rounding the printed values the masses come from moves it",
+                      f"+-{spread[0] * 1e3:.2f} mm, +-{spread[1] * 1e3:.2f} mm: what rounding the printed positions the masses come from moves it",
                       verdict_of(checks), figure=fig13, checks=checks))
     checks = [(end[2], gamma_i, spread[2] / gamma_i)]
     items.append(Item("balls", "fig-14", "Tables 2-3 row gamma, Fig. 14: the control output near the experiment's",
