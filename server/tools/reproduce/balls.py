@@ -192,15 +192,18 @@ def _balls_alpha(out: Path) -> list[Item]:
     t, z1, z2, current = block.t_s, block.column("position/z1"), block.column("position/z2"), block.column("current/coil")
     lift = int(np.flatnonzero(z2 < z2[0] - 1e-6)[0])
     z10, i0 = sim.settings.setpoint["z1"], sim.settings.gain["i0"]
+    z20 = BALLS_ROWS["alpha"].z20_m
     shown = t <= 1.0
     fig8 = save_figure(out, "balls-fig8", lambda ax: (ax.plot(t[shown], z1[shown] * 1e3, label="PM z1"), ax.plot(t[shown], z2[shown] * 1e3, label="target z2"),
-                   ax.axvline(t[lift], color="k", ls=":", label="target leaves its stand"), ax.set_xlabel("time [s]"), ax.set_ylabel("position [mm]"),
+                   ax.axvline(t[lift], color="k", ls=":", label="target leaves its stand"),
+                   ax.axhline(z10 * 1e3, color="C0", ls="--", lw=0.8, label=f"reference Z~10 {z10 * 1e3:.2f} mm"),
+                   ax.axhline(z20 * 1e3, color="C1", ls="--", lw=0.8, label=f"reference Z~20 {z20 * 1e3:.2f} mm"),
+                   ax.set_xlabel("time [s]"), ax.set_ylabel("position [mm]"),
                    ax.set_title("Balls: indirect suspension, row alpha (Fig. 8, the simulation)"), ax.legend(fontsize=8)),
                    {"t_s": t, "z1_m": z1, "z2_m": z2})
     fig9 = save_figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown]), ax.axhline(i0, color="k", ls="--"), ax.set_xlabel("time [s]"),
                    ax.set_ylabel("control output I [A]"), ax.set_title("Balls: control output, row alpha (Fig. 9)")), {"t_s": t, "current_a": current})
     approach = float(np.max(z1[:lift]) - z1[0])
-    z20 = BALLS_ROWS["alpha"].z20_m
     checks = [(z1[-1], z10, 1e-4), (z2[-1], z20, 1e-4)]
     items.append(Item("balls", "fig-8", "Fig. 8: the PM approaches the target first, then the target is levitated (row alpha)",
                       "the PM moves to the target, the target lifts, both end at their references",
@@ -328,6 +331,10 @@ def _balls_gamma(out: Path) -> list[Item]:
     return items
 
 
+EQ3_CURVE_POINTS = 200
+"""Points of eq. (3)'s curves in Figs. 5-6 (the simulations are the dots, fewer with --quick)."""
+
+
 def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
     """Figs. 5-6: the PM's equilibrium against the reference (K1 = 125 A/m) and against K1
     (reference 17.35 mm), from eq. (3) and from a sweep of simulations started near it."""
@@ -341,21 +348,27 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
     # root (m), run length (s)): near the band's edge (K1 -> 33 A/m) the PM settles slowly, hence 3 s there.
     cases = (
         ("fig-5", "Fig. 5: equilibrium against the reference (K1 = 125 A/m)", "setpoint.z1", np.linspace(16e-3, 19e-3, 7 if quick else 25),
-         lambda v: single_equilibria(p, v, k1_fig5, SINGLE_I0_A)[0], {"gains.k1": k1_fig5}, 1e3, "reference Z~10 [mm]", -0.3e-3, 2.0),
+         lambda v: single_equilibria(p, v, k1_fig5, SINGLE_I0_A), {"gains.k1": k1_fig5}, 1e3, "reference Z~10 [mm]", -0.3e-3, 2.0),
         ("fig-6", "Fig. 6: equilibrium against K1 (reference 17.35 mm)", "gains.k1",
          np.array([33.0, 40.0, 60.0, 80.0, 100.0, 125.0, 150.0]) if quick else np.linspace(33.0, 150.0, 40),
-         lambda v: single_equilibria(p, ref_fig6, v, SINGLE_I0_A)[0], {"setpoint.z1": ref_fig6}, 1.0, "K1 [A/m]", 0.3e-3, 3.0),
+         lambda v: single_equilibria(p, ref_fig6, v, SINGLE_I0_A), {"setpoint.z1": ref_fig6}, 1.0, "K1 [A/m]", 0.3e-3, 3.0),
     )
     for key, title, name, values, eq3, fixed, scale, label, start, duration in cases:
-        roots = np.array([eq3(float(v)) for v in values])
+        roots = np.array([eq3(float(v))[0] for v in values])
+        curve = np.linspace(values[0], values[-1], EQ3_CURVE_POINTS)  # eq. (3) is cheap: a curve, however few runs
+        both = np.array([eq3(float(v)) for v in curve])
         points = [{name: float(v), **fixed, "params.initial_z1_m": float(r) + start} for v, r in zip(values, roots)]
         spec = SweepSpec.from_dict({"rig": "balls", "duration_s": duration, "settings": {"mode": "single", "params.sensor_noise": False}, "points": points})
         rows = run_sweep(spec, workers=1)
         simulated = np.array([r["steady_error/z1"] + (r.get("setpoint.z1") or ref_fig6) for r in rows])
         worst = float(np.max(np.abs(simulated - roots)))
-        figure = save_figure(out, f"balls-{key}", lambda ax, v=values, r=roots, sm=simulated, sc=scale, lb=label: (
-            ax.plot(v * sc, r * 1e3, "-", label="eq. (3), stable root"), ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"),
-            ax.set_xlabel(lb), ax.set_ylabel("equilibrium z1 [mm]"), ax.legend()), {name: values, "eq3_z1_m": roots, "simulated_z1_m": simulated})
+        marks = [knee] if key == "fig-6" else []
+        figure = save_figure(out, f"balls-{key}", lambda ax, v=values, c=curve, b=both, sm=simulated, sc=scale, lb=label, mk=marks: (
+            ax.plot(c * sc, b[:, 0] * 1e3, "-", label="eq. (3), stable root"), ax.plot(c * sc, b[:, 1] * 1e3, "--", label="eq. (3), unstable root"),
+            ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"),
+            [ax.axvline(m * sc, color="k", ls=":", label=f"the paper's knee, K1 = {m:g} A/m") for m in mk],
+            ax.set_xlabel(lb), ax.set_ylabel("equilibrium z1 [mm]"), ax.legend(fontsize=8)),
+            {name: curve, "eq3_stable_z1_m": both[:, 0], "eq3_unstable_z1_m": both[:, 1]})
         verdict = REPRODUCES if worst < 0.1e-6 else DIFFERS
         note = "the paper's measured points are not in the text: the twin's simulation against the paper's own eq. (3)"
         if key == "fig-6":  # "the change for K1 >= 60 A/m is much smaller than for K1 < 60 A/m"
