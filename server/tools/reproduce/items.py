@@ -62,17 +62,20 @@ def verdict_of(checks: list[tuple[float, float, float]]) -> str:
     return REPRODUCES if all(abs(t - p) <= r * abs(p) for t, p, r in checks) else DIFFERS
 
 
-def save_figure(out: Path, name: str, draw: Callable[[Any], None], columns: dict[str, np.ndarray]) -> str:
-    """A PNG (matplotlib, Agg) and the CSV of the data behind it; returns the PNG's name."""
+def save_figure(out: Path, name: str, draw: Callable[[Any], None], columns: dict[str, np.ndarray], panels: int = 1) -> str:
+    """A PNG (matplotlib, Agg) and the CSV of the data behind it; returns the PNG's name.
+    ``panels`` > 1: that many plots stacked, and ``draw`` gets the list of their axes."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     (out / "figures").mkdir(parents=True, exist_ok=True)
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    draw(ax)
-    ax.grid(True, alpha=0.3)
+    fig, axes = plt.subplots(panels, 1, figsize=(7, 4 if panels == 1 else 1.9 * panels), dpi=110, squeeze=False)
+    axes = list(axes[:, 0])
+    draw(axes[0] if panels == 1 else axes)
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "figures" / f"{name}.png")
     plt.close(fig)

@@ -16,8 +16,15 @@ from server.tools.reproduce.items import DIFFERS, NOT_REPRODUCIBLE, REPRODUCES, 
 TABLE_4_RTOL = 5e-3
 """Choice: Table 4's poles within 0.5 % (frequency and damping), to allow for the paper's unstated
 details of its coupled model."""
-FIG_5_PULSE_N, FIG_5_PULSE_S = 0.02, 0.3
-"""Choice: a 20 mN force pulse in z for 0.3 s (Fig. 3's sizes are not in the text)."""
+FIG_5_PULSES = {
+    "theta_y": ("angle/theta_y", "torque/theta_y", 2e-4, 1e3, "mrad"), "theta_z": ("angle/theta_z", "torque/theta_z", 2e-4, 1e3, "mrad"),
+    "x": ("position/x", "force/x", 0.02, 1e6, "um"), "y": ("position/y", "force/y", 0.02, 1e6, "um"), "z": ("position/z", "force/z", 0.02, 1e6, "um"),
+}
+"""Choice: per axis (its channel, the disturbance, its size in N or N m, plot scale and unit):
+20 mN on each translation and 0.2 mN m on each angle (a few mrad: linear), each alone (Fig. 3's
+sizes are not in the text)."""
+FIG_5_PULSE_S = 0.3
+"""Choice: each pulse lasts 0.3 s (its decay shows the rise and the overshoot)."""
 FIG_5_SETTLE_S, FIG_5_RUN_S = 0.1, 0.6
 """Choice: 0.1 s levitated before the pulse, then 0.6 s recorded (the pulse and its decay)."""
 FIG_5_RISE_FRACTION = 0.9
@@ -157,37 +164,57 @@ def _table_2(out: Path) -> Item:
                 + "All rows, every pole: lamstf-table2.csv")
 
 
-def _pulse_response(mode: str) -> np.ndarray:
-    """z (m) per 1 ms sample from the levitated operating point through Fig. 5's pulse, in ``mode``."""
+def _pulse_response(mode: str, channel: str, disturbance: str, size: float) -> np.ndarray:
+    """``channel`` per 1 ms sample from the levitated operating point through a pulse of
+    ``size`` (N or N m) on ``disturbance``, in ``mode``."""
     from twin import Simulator, make_rig
     from twin.commands import command_from_dict
 
     sim = Simulator(make_rig("lamstf"), settings={"mode": mode, "params.sensor_noise": False})
     sim._state = sim.rig.steady_state(sim.rig.operating_point(sim.settings), sim.settings)
     sim.run_for(FIG_5_SETTLE_S)
-    sim.submit(command_from_dict({"disturbance": {"force/z": FIG_5_PULSE_N, "duration_s": FIG_5_PULSE_S}}))
-    return sim.run_for(FIG_5_RUN_S).column("position/z")
+    sim.submit(command_from_dict({"disturbance": {disturbance: size, "duration_s": FIG_5_PULSE_S}}))
+    return sim.run_for(FIG_5_RUN_S).column(channel)
+
+
+def _rise_and_overshoot(response: np.ndarray, pulse_ticks: int) -> tuple[int, float]:
+    """(rise time in ms to ``FIG_5_RISE_FRACTION`` of the deflection held at the pulse's end,
+    overshoot beyond it as a fraction) over the pulse."""
+    held = response[pulse_ticks - 1]
+    during = np.abs(response[:pulse_ticks])
+    return int(np.argmax(during >= FIG_5_RISE_FRACTION * abs(held))), float(during.max() / abs(held) - 1)
 
 
 def _fig_5(out: Path) -> Item:
     from twin.rigs.lamstf.paper import FIG_5_CLAIM
 
-    responses = {mode: _pulse_response(mode) for mode in ("digital", "analog")}
-    t = np.arange(len(responses["digital"])) * 1e-3
+    modes = ("digital", "analog")
+    responses = {(axis, mode): _pulse_response(mode, channel, disturbance, size)
+                 for axis, (channel, disturbance, size, _, _) in FIG_5_PULSES.items() for mode in modes}
+    t = np.arange(len(responses["z", "digital"])) * 1e-3
     pulse_ticks = round(FIG_5_PULSE_S * 1e3)
-    shapes = {}
-    for mode, z in responses.items():  # (rise time in ms, overshoot) over the pulse
-        held = z[pulse_ticks - 1]
-        shapes[mode] = (int(np.argmax(np.abs(z[:pulse_ticks]) >= FIG_5_RISE_FRACTION * abs(held))), float(np.max(np.abs(z[:pulse_ticks])) / abs(held) - 1))
-    figure = save_figure(out, "lamstf-fig5", lambda ax: (
-        ax.plot(t, responses["digital"] * 1e6, ":", label="digital (1 kHz, 0.43 ms)"), ax.plot(t, responses["analog"] * 1e6, "-.", label="analog"),
-        ax.set_xlabel("time [s]"), ax.set_ylabel("z [um]"), ax.set_title("LAMSTF: response to a 20 mN, 0.3 s force pulse in z"), ax.legend()),
-        {"t_s": t, "z_digital_m": responses["digital"], "z_analog_m": responses["analog"]})
-    faster = shapes["analog"][0] < shapes["digital"][0] and shapes["analog"][1] > shapes["digital"][1]
-    return Item("lamstf", "fig-5", "Fig. 5: digital vs analog pulse response",
-                FIG_5_CLAIM, f"rise {shapes['analog'][0]} vs {shapes['digital'][0]} ms, "
-                f"overshoot {shapes['analog'][1]:.1%} vs {shapes['digital'][1]:.1%}", "as described" if faster else "not as described",
-                "qualitative", REPRODUCES if faster else DIFFERS, figure=figure)
+    shapes = {key: _rise_and_overshoot(r, pulse_ticks) for key, r in responses.items()}
+
+    def draw(axes: list) -> None:
+        for ax, (axis, (_, disturbance, size, scale, unit)) in zip(axes, FIG_5_PULSES.items()):
+            ax.plot(t, responses[axis, "digital"] * scale, ":", label="digital (1 kHz, 0.43 ms)")
+            ax.plot(t, responses[axis, "analog"] * scale, "-.", label="analog")
+            ax.set_ylabel(f"{axis} [{unit}]")
+            ax.set_title(f"{disturbance} pulse of {size:g} {'N m' if disturbance.startswith('torque') else 'N'}, {FIG_5_PULSE_S:g} s",
+                         fontsize=8)
+        axes[0].legend(fontsize=7)
+        axes[-1].set_xlabel("time [s]")
+
+    figure = save_figure(out, "lamstf-fig5", draw, {"t_s": t, **{f"{a}_{m}": r for (a, m), r in responses.items()}}, panels=len(FIG_5_PULSES))
+    faster = {axis: shapes[axis, "analog"][0] <= shapes[axis, "digital"][0] and shapes[axis, "analog"][1] > shapes[axis, "digital"][1]
+              for axis in FIG_5_PULSES}
+    per_axis = "; ".join(f"{a}: rise {shapes[a, 'analog'][0]} vs {shapes[a, 'digital'][0]} ms, overshoot {shapes[a, 'analog'][1]:.1%} vs "
+                         f"{shapes[a, 'digital'][1]:.1%}" for a in FIG_5_PULSES)
+    return Item("lamstf", "fig-5", "Fig. 5: digital vs analog pulse response, all five axes",
+                FIG_5_CLAIM + " in each case", f"analog vs digital: {per_axis}",
+                f"as described on {sum(faster.values())} of {len(faster)} axes", "qualitative",
+                REPRODUCES if all(faster.values()) else DIFFERS,
+                "" if all(faster.values()) else f"not so on {', '.join(a for a, ok in faster.items() if not ok)}", figure=figure)
 
 
 def lamstf_items(out: Path, quick: bool) -> list[Item]:
