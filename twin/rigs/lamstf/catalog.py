@@ -65,7 +65,10 @@ INJECTIONS = (
 P_DEFAULT = LamstfParams()
 OMEGA_RANGE_RAD_S = (10.0, 300.0)
 """Design frequencies accepted, rad/s: Table 2 spans 10 to 150; beyond 300 the roll-off (750 rad/s)
-and the 1 kHz sampling leave no room."""
+and the 1 kHz sampling leave no room. Accepted is not stable: below about 25 rad/s for pitch and x
+together the coupled pitch/x loop has a real pole in the right half plane (Table 2 at 10 rad/s;
+``maglev-twin reproduce``). It is a simulator: such a design may be set, and it falls."""
+COUPLED_WARNING = "; below about 25 rad/s for theta_y and x the coupled pitch/x loop is unstable (Table 2)"
 ZETA_RANGE = (0.05, 2.0)
 ANGULAR = {"theta_y", "theta_z"}
 
@@ -84,7 +87,8 @@ def _gain_specs() -> tuple[SettingSpec, ...]:
         p_display, r_display = ("mN m/rad", "mN m s/rad") if angular else ("", "")
         eq = "30" if axis == "theta_y" else "32" if axis == "theta_z" else "31" if axis == "x" else "33" if axis == "y" else "34"
         specs += [
-            SettingSpec(f"omega_{axis}", "rad/s", lo_w, hi_w, DESIGN_OMEGA_RAD_S, f"{axis} design natural frequency (eq. {eq}; Sec. 4: 75 rad/s)",
+            SettingSpec(f"omega_{axis}", "rad/s", lo_w, hi_w, DESIGN_OMEGA_RAD_S,
+                        f"{axis} design natural frequency (eq. {eq}; Sec. 4: 75 rad/s)" + (COUPLED_WARNING if axis in ("theta_y", "x") else ""),
                         resolution=0.01),
             SettingSpec(f"zeta_{axis}", "1", lo_z, hi_z, DESIGN_ZETA, f"{axis} design damping ratio (eq. {eq}; Sec. 4: 0.707)", resolution=0.001),
             SettingSpec(f"p_{axis}", p_unit, float(p_lo[k]), float(p_hi[k]), float(p_def[k]),
