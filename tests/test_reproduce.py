@@ -108,3 +108,11 @@ def test_balls_row_beta_says_whether_its_rest_point_is_stable_and_gamma_rounds_p
     assert "analysed with the stand out of the way it is unstable (a pole at +" in beta.twin and beta.verdict == DIFFERS
     fig13 = next(i for i in _balls_gamma(tmp_path) if i.key == "fig-13")
     assert "printed positions" in fig13.tolerance  # the set currents are settings: they add no rounding
+
+
+def test_angstrom_b_xx_gives_both_readings_of_the_scans_end_with_their_numbers():
+    from server.tools.reproduce.angstrom import _angstrom_fig7_damping, _b_xx
+
+    item = _angstrom_fig7_damping(_b_xx(25e-6), _b_xx(-20e-6))
+    assert "at the printed end -20 um" in item.twin and "over a symmetric stroke, at -25 um: 366," in item.twin
+    assert "symmetric" in item.reason and "null gaps" in item.reason and item.verdict == DIFFERS

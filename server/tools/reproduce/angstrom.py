@@ -101,17 +101,36 @@ def _angstrom_fig7(out: Path) -> tuple[Item, tuple[float, float]]:
     return item, (start, end)
 
 
+def _b_xx(x_m: float) -> float:
+    """b_xx (N s/m) with the platen at ``x_m`` along x, every gap nominal (Appendix)."""
+    from twin.rigs.angstrom import model
+
+    return float(model.damping_matrix(np.array([x_m, 0, 0, 0, 0, 0.0]))[0, 0])
+
+
 def _angstrom_fig7_damping(start: float, end: float) -> Item:
-    """Fig. 7's text: b_xx (N s/m) at the scan's start and end, from the nominal gaps."""
+    """Fig. 7's text: b_xx (N s/m) at the scan's start and end, from the nominal gaps, and the
+    two readings of the end's value: the same model over a symmetric stroke, or other gaps."""
+    from scipy.optimize import brentq
+
     from twin.rigs.angstrom import paper
 
     paper_start, paper_end = paper.SCAN_DAMPING_START_N_S_M, paper.SCAN_DAMPING_END_N_S_M
+    symmetric_m = -paper.SCAN_START_M
+    symmetric = _b_xx(symmetric_m)
+    reached_m = brentq(lambda x: _b_xx(x) - paper_end, 2 * symmetric_m, paper.SCAN_END_M)
     checks = [(start, paper_start, SCAN_DAMPING_TOLERANCE)]
+    um = 1e6
     return Item("angstrom", "fig-7-damping", "Fig. 7: b_xx at the scan's ends", f"{paper_start:,.0f} -> {paper_end:,.0f} N s/m",
-                f"{start:,.0f} -> {end:,.0f} N s/m", f"{start / paper_start - 1:+.1%}, {end / paper_end - 1:+.1%}",
+                f"nominal gaps: {start:,.0f} at {paper.SCAN_START_M * um:+g} um -> {end:,.0f} at the printed end {paper.SCAN_END_M * um:g} um; "
+                f"over a symmetric stroke, at {symmetric_m * um:g} um: {symmetric:,.0f} ({symmetric / paper_end - 1:+.1%}); "
+                f"the printed {paper_end:,.0f} falls at {reached_m * um:.2f} um",
+                f"{start / paper_start - 1:+.1%}, {end / paper_end - 1:+.1%} at the printed end",
                 f"{SCAN_DAMPING_TOLERANCE * 100:g} %", DIFFERS,
-                "the start matches; the end does not follow from the nominal gaps with b_c and b_a: the paper says its gaps "
-                "differed from nominal (Fig. 8)", checks=checks)
+                "the start matches; the end does not follow from the nominal gaps at -20 um. Two readings: the end value is "
+                f"the same model's at a symmetric +-{paper.SCAN_START_M * um:g} um stroke (within {abs(symmetric / paper_end - 1):.1%}), or "
+                "the gaps differed from nominal (the paper says they did, Fig. 8), which would need fitted probe and actuator null "
+                "gaps (not done here)", checks=checks)
 
 
 def _angstrom_fig9(out: Path, record_s: float) -> list[Item]:
