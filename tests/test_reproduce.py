@@ -116,3 +116,13 @@ def test_angstrom_b_xx_gives_both_readings_of_the_scans_end_with_their_numbers()
     item = _angstrom_fig7_damping(_b_xx(25e-6), _b_xx(-20e-6))
     assert "at the printed end -20 um" in item.twin and "over a symmetric stroke, at -25 um: 366," in item.twin
     assert "symmetric" in item.reason and "null gaps" in item.reason and item.verdict == DIFFERS
+
+
+def test_angstrom_scan_reports_the_nominal_deviation_and_the_one_with_null_gap_errors(tmp_path):
+    from server.tools.reproduce.angstrom import _angstrom_fig7
+
+    item, _ = _angstrom_fig7(tmp_path)
+    assert "with the nominal model (its only error: the 12-bit DAC's quantization)" in item.twin
+    assert "with null gaps off by 1 um (actuators), 0.5 um (probes):" in item.twin and "not the paper's mechanism" in item.reason
+    columns = (tmp_path / "figures" / "angstrom-fig7-8.csv").read_text().splitlines()[0].split(",")
+    assert {"deviation_m", "deviation_gap_errors_m"} <= set(columns)

@@ -70,35 +70,63 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
     return items
 
 
-def _angstrom_fig7(out: Path) -> tuple[Item, tuple[float, float]]:
-    """Figs. 7-8: the open-loop scan at -2 um/s from x = +25 to -20 um, its speed and its
-    deviation from the best-fit line; also b_xx (N s/m) at the scan's two ends."""
+SCAN_GAP_ERRORS = {"params.actuator_null_gap_error_m": 1e-6, "params.probe_null_gap_error_m": 0.5e-6}
+"""Choice: the null-gap errors of the scan run beside the nominal one (1 um on the actuators' 300 um,
+0.5 um on the probes' 100 um: machining tolerances; the paper names the cause, Fig. 8, not the sizes)."""
+
+
+def _scan(settings: dict) -> tuple[np.ndarray, np.ndarray]:
+    """Figs. 7-8's open-loop scan under ``settings``: (t in s from its start, x in m)."""
     from twin import Simulator, make_rig
-    from twin.rigs.angstrom import model, paper
+    from twin.rigs.angstrom import paper
 
     duration = round((paper.SCAN_START_M - paper.SCAN_END_M) / -paper.SCAN_VELOCITY_M_S, 6)  # s: 22.5
-    sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": paper.SCAN_START_M})
+    sim = Simulator(make_rig("angstrom"), settings={"mode": "position", "setpoint.x": paper.SCAN_START_M, **settings})
     sim.run_for(SETTLE_S)
     sim.submit_settings({"mode": "velocity", "setpoint.v_x": paper.SCAN_VELOCITY_M_S})
     block = sim.run_for(duration)
-    t, x = block.t_s - block.t_s[0], block.column("position/x")
+    return block.t_s - block.t_s[0], block.column("position/x")
+
+
+def _angstrom_fig7(out: Path) -> tuple[Item, tuple[float, float]]:
+    """Figs. 7-8: the open-loop scan at -2 um/s from x = +25 to -20 um, its speed and its
+    deviation from the best-fit line, with the nominal model (exact: what is left is the 12-bit
+    DAC's quantization) and with null-gap errors (the paper's cause); also b_xx (N s/m) at the
+    scan's two ends."""
+    from twin.rigs.angstrom import paper
+
+    t, x = _scan({})
     slope, offset = np.polyfit(t, x, 1)
     deviation = x - (slope * t + offset)
-    start, end = (model.damping_matrix(np.array([v, 0, 0, 0, 0, 0.0]))[0, 0] for v in (x[0], x[-1]))
+    t_e, x_e = _scan(SCAN_GAP_ERRORS)
+    deviation_e = x_e - np.polyval(np.polyfit(t_e, x_e, 1), t_e)
     um, nm = 1e6, 1e9
+    errors = f"null gaps off by {SCAN_GAP_ERRORS['params.actuator_null_gap_error_m'] * um:g} um (actuators), " \
+             f"{SCAN_GAP_ERRORS['params.probe_null_gap_error_m'] * um:g} um (probes)"
     scan = f"{paper.SCAN_VELOCITY_M_S * um:g} um/s scan, {paper.SCAN_START_M * um:+g} to {paper.SCAN_END_M * um:g} um"
-    figure = save_figure(out, "angstrom-fig7-8", lambda ax: (ax.plot(t, deviation * 1e9), ax.set_xlabel("time [s]"),
-                     ax.set_ylabel("deviation from the best-fit line [nm]"), ax.set_title(f"Angstrom Stage: {scan} (Figs. 7-8)")),
-                     {"t_s": t, "x_m": x, "deviation_m": deviation})
+    figure = save_figure(out, "angstrom-fig7-8", lambda axes: (
+        axes[0].plot(t, x * um, label="nominal model"), axes[0].plot(t_e, x_e * um, "--", label=errors),
+        axes[0].set_ylabel("x [um]"), axes[0].set_title(f"Angstrom Stage: {scan} (Fig. 7)", fontsize=9), axes[0].legend(fontsize=7),
+        axes[1].plot(t, deviation * nm, label="nominal model: the 12-bit DAC's quantization"),
+        axes[1].plot(t_e, deviation_e * nm, "--", label=errors),
+        [axes[1].axhline(v * paper.SCAN_MAX_ERROR_M * nm, color="k", ls=":", lw=0.8) for v in (-1, 1)],
+        axes[1].set_xlabel("time [s]"), axes[1].set_ylabel("from the best-fit line [nm]"),
+        axes[1].set_title(f"Fig. 8: the deviation (dotted: the paper's {paper.SCAN_MAX_ERROR_M * nm:g} nm)", fontsize=9),
+        axes[1].legend(fontsize=7)),
+        {"t_s": t, "x_m": x, "deviation_m": deviation, "x_gap_errors_m": x_e, "deviation_gap_errors_m": deviation_e}, panels=2)
     speed = -paper.SCAN_VELOCITY_M_S
     checks = [(-slope, speed, SCAN_SPEED_TOLERANCE)]
     within = np.abs(deviation).max() < paper.SCAN_MAX_ERROR_M
     item = Item("angstrom", "fig-7", "Fig. 7-8: constant-velocity scan",
-                f"{paper.SCAN_VELOCITY_M_S * um:g} um/s; the error from the best-fit line < {paper.SCAN_MAX_ERROR_M * nm:g} nm",
-                f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * 1e9:.1f} nm", f"{(-slope / speed - 1):+.2%}",
-                f"{SCAN_SPEED_TOLERANCE * 100:g} %, {paper.SCAN_MAX_ERROR_M * nm:g} nm", verdict_of(checks) if within else DIFFERS,
-                figure=figure, checks=checks)
-    return item, (start, end)
+                f"{paper.SCAN_VELOCITY_M_S * um:g} um/s; the error from the best-fit line < {paper.SCAN_MAX_ERROR_M * nm:g} nm, "
+                "a repeatable pattern from null gaps that differed from nominal",
+                f"{slope * 1e6:.4f} um/s; {np.abs(deviation).max() * nm:.1f} nm with the nominal model (its only error: the 12-bit "
+                f"DAC's quantization); with {errors}: {np.abs(deviation_e).max() * nm:.1f} nm in a smooth pattern",
+                f"{(-slope / speed - 1):+.2%}", f"{SCAN_SPEED_TOLERANCE * 100:g} %, {paper.SCAN_MAX_ERROR_M * nm:g} nm",
+                verdict_of(checks) if within else DIFFERS,
+                "the nominal model's deviation is not the paper's mechanism: the gap errors are; those chosen here give more than "
+                f"{paper.SCAN_MAX_ERROR_M * nm:g} nm, so the paper's fitted gaps were closer than that", figure=figure, checks=checks)
+    return item, (_b_xx(x[0]), _b_xx(x[-1]))
 
 
 def _b_xx(x_m: float) -> float:
