@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import threading
-from collections.abc import Callable
 from typing import Any, Protocol
 
 from server.wire.messages import Batch, batch_rows, split_batch
@@ -62,18 +61,18 @@ class OrderedPublisher:
                 listeners = list(self._listeners)
             parts = split_batch(batch, batch_rows(len(batch.block.channels))) if batch is not None else []
             for listener in listeners:
-                _deliver(listener, events, parts, log.exception)
+                _deliver(listener, events, parts)
         finally:
             with self._turn:
                 self._serving += 1
                 self._turn.notify_all()
 
 
-def _deliver(listener: Listener, events: list[dict[str, Any]], parts: list[Batch], report: Callable[..., None]) -> None:
+def _deliver(listener: Listener, events: list[dict[str, Any]], parts: list[Batch]) -> None:
     try:
         for event in events:
             listener.on_event(event)
         for part in parts:
             listener.on_samples(part)
     except Exception:  # a broken listener must never stop the twin
-        report("listener %r failed", listener)
+        log.exception("listener %r failed", listener)

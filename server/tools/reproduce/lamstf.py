@@ -80,14 +80,10 @@ def _table_1(open_loop_poles: np.ndarray) -> Item:
     match = poles[assigned(poles, table1)]
     checks = [(complex(t), complex(p), TABLES_A2_1_RTOL) for t, p in zip(match, table1)]
     return Item("lamstf", "table-1", "Table 1: open-loop eigenvalues (1/s, complex)", ", ".join(_complex_text(v) for v in table1),
-                ", ".join(_complex_text(t) for t, _, _ in checks), _largest_complex(checks),
+                ", ".join(_complex_text(t) for t, _, _ in checks), _largest(checks, 3) + " of |eigenvalue|",
                 _percent(TABLES_A2_1_RTOL) + " of |eigenvalue|, real and imaginary parts both", verdict_of(checks),
                 "each printed eigenvalue matched one to one to the twin's, compared as complex numbers (a stiffness of the "
                 "wrong sign moves a pole from the real to the imaginary axis and fails)", checks=checks)
-
-
-def _largest_complex(checks: list[tuple[complex, complex, float]]) -> str:
-    return f"largest {max(abs(t - p) / abs(p) for t, p, _ in checks):.3%} of |eigenvalue|"
 
 
 def _table_4(closed_loop_poles: np.ndarray) -> Item:
