@@ -93,3 +93,22 @@ def test_an_amplifier_beyond_its_range_is_refused():
     with pytest.raises(ConflictError) as caught:
         analyze(sim.rig, sim.settings)
     assert "amplifier range" in caught.value.message
+
+
+@pytest.mark.parametrize("rig_name", ["balls", "lamstf", "angstrom"])
+def test_every_default_design_is_stable_and_modes_without_one_say_why(rig_name):
+    """``design_stability``, which answers every design-changing command: each mode's default
+    design holds its plant; a mode with no design of the twin's (external, off, open loop) is
+    not analysed and says why, instead of a verdict."""
+    from twin.analysis import design_stability
+    from twin.commands import SetMode, apply_command, default_settings
+
+    rig = make_rig(rig_name)
+    for mode in rig.info.modes:
+        settings = apply_command(rig, default_settings(rig), SetMode(mode.name))
+        stability = design_stability(rig, settings)
+        if stability["stable"] is None:
+            assert stability["text"].startswith("not analysed: mode") and stability["largest_real_part_1_s"] is None
+        else:
+            assert stability["stable"] is True and stability["largest_real_part_1_s"] < 0, (mode.name, stability)
+            assert stability["loop"] == ("continuous" if rig_name == "angstrom" else "sampled")

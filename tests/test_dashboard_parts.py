@@ -216,6 +216,17 @@ def test_status_line_shows_faults_and_alarms_in_colour():
     assert "FAULT: pm_dropped" in line and "#c92a2a" in line and "ALARM: coil_saturated" in line and "fault: none" not in line
 
 
+def test_status_line_says_when_the_design_cannot_hold_the_plant():
+    status = {"rig": "lamstf", "mode": "digital", "running": True, "speed": 1.0, "sim_time_s": 1.0, "tick": 1000,
+              "realtime_factor": 1.0, "fault": "", "alarms": []}
+    unstable = {"stable": False, "largest_real_part_1_s": 16.84, "loop": "sampled", "text": "", "tick": 0}
+    line = status_html({**status, "stability": unstable}, {})
+    assert "DESIGN UNSTABLE: largest real part +16.8 1/s" in line and "#c92a2a" in line
+    assert "design: stable (largest real part -51.4 1/s" in status_html({**status, "stability": {**unstable, "stable": True, "largest_real_part_1_s": -51.42}}, {})
+    not_analysed = {"stable": None, "largest_real_part_1_s": None, "loop": None, "text": "not analysed: mode off", "tick": 0}
+    assert "design" not in status_html({**status, "stability": not_analysed}, {}) and "design" not in status_html(status, {})
+
+
 def test_events_read_in_display_units():
     setpoint = {"kind": "setpoint", "t": 1.0, "tick": 1000, "data": {"z2": 0.0355, "derived": {"setpoint.z1": 0.0174}}}
     assert describe_event(setpoint, BALLS) == "setpoint z2 = 35.500 mm, (derived: setpoint.z1 = 17.400 mm)"

@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -283,38 +284,67 @@ def test_analyze_on_the_command_line():
 
 
 # ------------------------------------------------------------------------------ over REST
-def test_the_gains_endpoint_takes_either_pair_and_refuses_disagreement_over_http():
-    """A real ``maglev-twin serve --rig lamstf``: omega/zeta or P/R per axis through PATCH
-    /twin/gains, the other pair following; bad gains refused with the field named, nothing
-    changed, the twin levitating throughout."""
-    import time
+def wait_for(condition, timeout=60.0):
+    """``condition()``'s first true value, polled (generous: the machine may be busy)."""
+    deadline = time.monotonic() + timeout
+    while not (value := condition()):
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+    return value
 
+
+@pytest.fixture(scope="module")
+def lamstf_service():
+    """A real ``maglev-twin serve --rig lamstf``, shared by the REST tests below (each puts
+    the design it changes back)."""
     from tests.service import ServiceProcess
 
-    def wait_for(condition, timeout=30.0):
-        deadline = time.monotonic() + timeout
-        while not (value := condition()):
-            assert time.monotonic() < deadline, "timed out"
-            time.sleep(0.05)
-        return value
-
     with ServiceProcess("--rig", "lamstf", twin_id="lamstf-rest") as svc:
-        assert svc.request("PATCH", "/twin/gains", {"omega_z": 100.0})[0] == 200
-        settings = wait_for(lambda: (s := svc.get("/twin/state")["settings"])["gains.omega_z"] == 100.0 and s)
-        p = LamstfParams()
-        assert settings["gains.p_z"] == pytest.approx(100.0**2 * p.mass_kg + p.vm_a_m2 * TABLE_A2["xzz"], rel=1e-3)
-        assert svc.request("PATCH", "/twin/gains", {"p_x": 200.0, "r_x": 3.0})[0] == 200
-        settings = wait_for(lambda: (s := svc.get("/twin/state")["settings"])["gains.p_x"] == 200.0 and s)
-        omega_x = settings["gains.omega_x"]
-        for raw, code, field in (
-            (b'{"omega_z": NaN}', 422, "gains.omega_z"),
-            (b'{"zeta_y": 5}', 422, "gains.zeta_y"),
-            (b'{"omega_z": 80, "p_z": 124.4}', 409, "gains.p_z"),
-            (b'{"omega_q": 80}', 422, "gains.omega_q"),
-        ):
-            status, body = svc.request("PATCH", "/twin/gains", raw=raw)
-            assert (status, body["field"]) == (code, field), body
-        time.sleep(0.5)
-        state = svc.get("/twin/state")
-        assert state["settings"]["gains.omega_x"] == omega_x and state["settings"]["gains.omega_z"] == 100.0
-        assert abs(state["channels"]["position/z"]) < 50e-6 and svc.get("/twin")["fault"] == ""
+        yield svc
+
+
+def test_the_gains_endpoint_takes_either_pair_and_refuses_disagreement_over_http(lamstf_service):
+    """omega/zeta or P/R per axis through PATCH /twin/gains, the other pair following; bad gains
+    refused with the field named, nothing changed, the twin levitating throughout."""
+    svc = lamstf_service
+    assert svc.request("PATCH", "/twin/gains", {"omega_z": 100.0})[0] == 200
+    settings = wait_for(lambda: (s := svc.get("/twin/state")["settings"])["gains.omega_z"] == 100.0 and s)
+    p = LamstfParams()
+    assert settings["gains.p_z"] == pytest.approx(100.0**2 * p.mass_kg + p.vm_a_m2 * TABLE_A2["xzz"], rel=1e-3)
+    assert svc.request("PATCH", "/twin/gains", {"p_x": 200.0, "r_x": 3.0})[0] == 200
+    settings = wait_for(lambda: (s := svc.get("/twin/state")["settings"])["gains.p_x"] == 200.0 and s)
+    omega_x = settings["gains.omega_x"]
+    for raw, code, field in (
+        (b'{"omega_z": NaN}', 422, "gains.omega_z"),
+        (b'{"zeta_y": 5}', 422, "gains.zeta_y"),
+        (b'{"omega_z": 80, "p_z": 124.4}', 409, "gains.p_z"),
+        (b'{"omega_q": 80}', 422, "gains.omega_q"),
+    ):
+        status, body = svc.request("PATCH", "/twin/gains", raw=raw)
+        assert (status, body["field"]) == (code, field), body
+    time.sleep(0.5)
+    state = svc.get("/twin/state")
+    assert state["settings"]["gains.omega_x"] == omega_x and state["settings"]["gains.omega_z"] == 100.0
+    assert abs(state["channels"]["position/z"]) < 50e-6 and svc.get("/twin")["fault"] == ""
+
+
+def test_an_unstable_design_is_accepted_and_said_to_be_unstable_over_http(lamstf_service):
+    """Table 2 at 10 rad/s: the coupled pitch/x loop has a pole at about +16.8 1/s. PATCH
+    answers 200 (a simulator may run it) with the analysis's largest real part, and GET /twin
+    (the dashboard's status line) says so until the design is put back."""
+    svc = lamstf_service
+    design = {"gains.omega_theta_y": 75.0, "gains.omega_x": 75.0}
+    try:
+        status, receipt = svc.request("PATCH", "/twin/settings", {"gains.omega_theta_y": 10.0, "gains.omega_x": 10.0})
+        assert status == 200, receipt
+        stability = receipt["stability"]
+        assert stability["stable"] is False and stability["largest_real_part_1_s"] == pytest.approx(16.8, abs=0.2)
+        assert "UNSTABLE" in stability["text"] and stability["loop"] == "sampled"
+        shown = wait_for(lambda: (s := svc.get("/twin")["stability"]) and s["stable"] is False and s)
+        assert shown["largest_real_part_1_s"] == pytest.approx(stability["largest_real_part_1_s"])
+        status, receipt = svc.request("PATCH", "/twin/gains", {"omega_theta_y": 30.0, "omega_x": 30.0})
+        assert status == 200 and receipt["stability"]["stable"] is True and receipt["stability"]["largest_real_part_1_s"] < 0
+    finally:
+        assert svc.request("PATCH", "/twin/settings", design)[0] == 200
+        assert svc.request("POST", "/twin/reset")[0] == 200
+    assert wait_for(lambda: (s := svc.get("/twin")["stability"]) and s["stable"] is True)

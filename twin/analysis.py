@@ -395,3 +395,38 @@ def analyze(rig: Rig, settings: Settings) -> dict[str, Any]:
         **rig.analysis_extras(settings),
         "linearization": linearization_report(rig, lin),
     }
+
+
+def design_stability(rig: Rig, settings: Settings) -> dict[str, Any]:
+    """Whether the twin's own controller holds the plant at the settings' operating point, cheap
+    enough to answer a command with (about 1 ms for the balls, 10 ms for LAMSTF, 70 ms for the
+    Angstrom: the analytic Jacobian only, no finite-difference check).
+
+    The loop analysed is the one the twin runs, sampled at the tick with its delay, except where
+    the sensors are oversampled through a prefilter (the Angstrom): its sampled loop has hundreds
+    of states and takes seconds, so the continuous loop, as the paper analyses it, stands in
+    (``analyze`` gives both). A simulator may run an unstable design; this says so.
+
+    Returns:
+        ``{"stable": bool, "largest_real_part_1_s": float, "loop": "sampled" | "continuous",
+        "text": ...}``; where there is nothing to analyse (mode external or off, an open-loop
+        mode, no equilibrium inside the limits) ``stable`` and the real part are None and
+        ``text`` says why.
+    """
+    try:
+        point = checked_operating_point(rig, settings)
+    except ConflictError as error:
+        return {"stable": None, "largest_real_part_1_s": None, "loop": None, "text": f"not analysed: {error.message}"}
+    plant_ix, _ = rig.analysis_indices(settings)
+    a_full, b_full = rig.plant_jacobian(point.state, point.inputs, settings)
+    a, b = a_full[np.ix_(plant_ix, plant_ix)], b_full[plant_ix, :]
+    sampled = rig.sampled_controller(settings, point)
+    if sampled.oversampled:
+        loop, poles = "continuous", np.linalg.eigvals(continuous_closed_loop(a, b, rig.controller_model(settings, point)))
+    else:
+        loop, poles = "sampled", sampled_poles(sampled_closed_loop(a, b, sampled, rig.info.dt_s), rig.info.dt_s)
+    largest = float(np.max(poles.real))
+    stable = largest < 0.0
+    verdict = "stable" if stable else "UNSTABLE: the design cannot hold the plant"
+    return {"stable": stable, "largest_real_part_1_s": largest, "loop": loop,
+            "text": f"{verdict} (largest real part of the {loop} closed loop's poles {largest:+.4g} 1/s)"}

@@ -122,12 +122,27 @@ def status_html(status: Mapping[str, Any], info: Mapping[str, Any]) -> str:
         lines.append(f"<span style='color:{ORANGE};font-weight:700'>ALARM: {html.escape(described)}</span>")
     else:
         lines.append("alarms: none")
+    design = stability_line(status.get("stability"))
+    if design:
+        lines.append(design)
     external = status.get("external")
     if external:
         lines.append(external_line(external))
     if not status.get("ready", True):
         lines.append(f"<span style='color:{ORANGE}'>warming up...</span>")
     return "<div style='font-size:0.85em;line-height:1.45'>" + "".join(f"<div>{line}</div>" for line in lines) + "</div>"
+
+
+def stability_line(stability: Mapping[str, Any] | None) -> str:
+    """Whether the design holds the plant (``GET /api/twin``'s ``stability``): red when it cannot,
+    nothing where there is no design of the twin's to analyse (mode external, off)."""
+    if not stability or stability.get("stable") is None:
+        return ""
+    real = float(stability["largest_real_part_1_s"])
+    if stability["stable"]:
+        return f"design: stable (largest real part {real:+.3g} 1/s, {html.escape(str(stability.get('loop')))} loop)"
+    return (f"<span style='color:{RED};font-weight:700'>DESIGN UNSTABLE: largest real part {real:+.3g} 1/s</span> "
+            f"({html.escape(str(stability.get('loop')))} loop: the controller cannot hold the plant at this operating point)")
 
 
 def external_line(external: Mapping[str, Any]) -> str:

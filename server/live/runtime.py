@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from server.live.design import DesignWatch
 from server.live.external_io import spec_of
 from server.live.external_port import ExternalPort
 from server.live.faults import FailureLatch, is_internal, warm_up
@@ -42,6 +43,9 @@ from twin import (
     Event,
     Reset,
     RigInfo,
+    SetGains,
+    SetMode,
+    SetParams,
     Simulator,
     TwinError,
     ValidationError,
@@ -136,6 +140,7 @@ class Runtime:
     def _install(self, sim: Simulator) -> None:
         sim.external_timing = self.external.timing
         self._sim = sim
+        self._design = DesignWatch(sim.rig)
         self._ring = SampleRing(max(1, int(self.buffer_s * sim.info.tick_rate_hz)), sim.info.channel_names)
         self._view = (self._ring, sim.info.tick_rate_hz)  # one attribute: read without the lock
         self.health.forget_cost()
@@ -195,7 +200,9 @@ class Runtime:
         """Validate and queue one command for the next tick boundary.
 
         Returns:
-            ``{"tick": tick at which it applies, "t": its sim time in s, "settings": ...}``.
+            ``{"tick": tick at which it applies, "t": its sim time in s, "settings": ...}``; a
+            command that changes the design (gains, mode, params, reset) adds its ``stability``
+            (``twin.analysis.design_stability``): an unstable design is accepted, and said so.
 
         Raises:
             TwinError: refused by the twin's validation; nothing changed.
@@ -204,16 +211,20 @@ class Runtime:
             self._sim.submit(command)
             if isinstance(command, Reset):
                 self._recover()
-            receipt = self._receipt()
+            receipt, watch, pending = self._receipt(), self._design, self._sim.pending_settings
         self._wake.set()
+        if isinstance(command, (SetGains, SetMode, SetParams, Reset)):
+            receipt["stability"] = watch.of(pending, receipt["tick"])
         return receipt
 
     def submit_settings(self, settings: dict[str, Any]) -> dict[str, Any]:
-        """Validate and queue dotted settings, all or nothing (see ``Simulator.submit_settings``)."""
+        """Validate and queue dotted settings, all or nothing (see ``Simulator.submit_settings``);
+        the receipt carries the design's ``stability`` as ``submit``'s does."""
         with self._lock:
             self._sim.submit_settings(settings)
-            receipt = self._receipt()
+            receipt, watch, pending = self._receipt(), self._design, self._sim.pending_settings
         self._wake.set()
+        receipt["stability"] = watch.of(pending, receipt["tick"])
         return receipt
 
     def reset(self) -> dict[str, Any]:
@@ -392,16 +403,20 @@ class Runtime:
 
     def status(self) -> dict[str, Any]:
         """Sim time, run state, faults and the loop's health (real-time factor, lag, overruns,
-        CPU, the frame budget and the cost per tick it is planned with)."""
+        CPU, the frame budget and the cost per tick it is planned with), and the current
+        design's ``stability`` (see ``DesignWatch.current``; analysed outside the lock)."""
         with self._lock:
             sim = self._sim
-            return {
+            status = {
                 "twin_id": self.twin_id, "run": self.run_id, "rig": sim.info.name, "rig_version": sim.info.version,
                 "mode": sim.settings.mode, "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
                 "speed": self.pacer.speed, "max_speed": speed_spec(sim.info).maximum, **self.failure.flags(sim),
                 "frame_s": self.frame_s, "frame_budget_s": self.frame_budget_s, **self.health.report(),
                 "alive": self.alive, "ready": self.ready, "external": self.external_status(),
             }
+            watch, settings = self._design, sim.settings
+        status["stability"] = watch.current(settings, status["tick"])
+        return status
 
     # ----------------------------------------------------------------------------------- loop
     def _advance(self, n: int, now: float) -> tuple[Batch | None, list[dict[str, Any]]]:

@@ -57,11 +57,22 @@ SweepSpec = Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spe
 # ------------------------------------------------------------------------------ responses
 
 
+class Stability(BaseModel):
+    stable: bool | None = Field(description="whether the twin's own controller holds the plant at this design's operating point; "
+                                            "null: not analysed (text says why: mode external or off, no equilibrium)")
+    largest_real_part_1_s: float | None = Field(description="largest real part of the closed loop's poles, 1/s: above 0 the design is unstable")
+    loop: str | None = Field(description="sampled: the loop as the twin runs it, at the tick with its delay; continuous: as the paper analyses it")
+    text: str = Field(description="the verdict in words")
+    tick: int = Field(description="tick at which this design was analysed")
+
+
 class Receipt(BaseModel):
     tick: int = Field(description="tick at which the command takes effect")
     t: float = Field(description="simulated time at which it takes effect, s")
     settings: dict[str, Any] = Field(description="settings once applied (dotted names)")
     pending_params: dict[str, Any] = Field(default_factory=dict, description="params that take effect at the next reset")
+    stability: Stability | None = Field(None, description="a command that changes the design (gains, mode, params, settings, reset): "
+                                                          "its stability; an unstable design is accepted, and said so")
 
 
 class _Open(BaseModel):
@@ -93,6 +104,8 @@ class TwinStatus(_Open):
     faults: list[str]
     alarms: list[str]
     lag_p99_s: float = Field(description="99th percentile of the loop's lag behind the wall clock, s")
+    stability: Stability | None = Field(None, description="the current design's stability (recomputed at most once a second "
+                                                          "while setpoints alone change: its tick says when)")
 
 
 class NetworkTwin(_Open):
