@@ -222,7 +222,8 @@ def test_status_line_says_when_the_design_cannot_hold_the_plant():
     unstable = {"stable": False, "largest_real_part_1_s": 16.84, "loop": "sampled", "text": "", "tick": 0}
     line = status_html({**status, "stability": unstable}, {})
     assert "DESIGN UNSTABLE: largest real part +16.8 1/s" in line and "#c92a2a" in line
-    assert "design: stable (largest real part -51.4 1/s" in status_html({**status, "stability": {**unstable, "stable": True, "largest_real_part_1_s": -51.42}}, {})
+    stable = {**unstable, "stable": True, "largest_real_part_1_s": -51.42}
+    assert "design: stable (largest real part -51.4 1/s" in status_html({**status, "stability": stable}, {})
     not_analysed = {"stable": None, "largest_real_part_1_s": None, "loop": None, "text": "not analysed: mode off", "tick": 0}
     assert "design" not in status_html({**status, "stability": not_analysed}, {}) and "design" not in status_html(status, {})
 
