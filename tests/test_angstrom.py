@@ -206,3 +206,22 @@ def test_analyze_on_the_command_line_prints_the_damping_matrix():
     text = subprocess.run([sys.executable, "-m", "server.cli", "analyze", "--rig", "angstrom"], capture_output=True, text=True, check=True).stdout
     assert "damping matrix at the operating point" in text and "1.925e+05" in text  # b_xx at the nominal gaps
     assert "sampled closed loop poles" in text
+
+
+def test_dac_quantization_is_a_validated_param_and_off_leaves_the_currents_exact():
+    """params.dac_quantization (default on: the paper's 12-bit DAC) switches the DAC's rounding
+    of the currents off at the next reset; a bad value is refused naming the field."""
+    sim = twin()
+    before = sim.settings
+    for value in (2, 0.5, "maybe", float("nan")):
+        with pytest.raises(ValidationError) as caught:
+            sim.submit(command_from_dict({"params": {"dac_quantization": value}}))
+        assert caught.value.field == "params.dac_quantization"
+    assert sim.settings == before
+    lsb = 2 * 1.0 / 2**12  # A: +-current_limit_a over 4096 codes
+    for on in (True, False):
+        run = Simulator(make_rig("angstrom"), settings={"mode": "velocity", "setpoint.v_x": -2e-6, "params.dac_quantization": on})
+        currents = np.concatenate([run.run_for(0.2).column(f"current/a{k}") for k in range(1, 13)])
+        codes = currents / lsb
+        on_codes = np.allclose(codes, np.round(codes), atol=1e-6)
+        assert on_codes == on, on  # on: every current a whole number of codes; off: not

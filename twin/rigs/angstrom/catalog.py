@@ -153,6 +153,10 @@ PARAMS = (
         "'about 0.05 nm' (x, read by two probes, 0.033 nm; z by three, 0.027 nm)",
         display="nm", resolution=0.1 * NM,
     ),
+    SettingSpec("dac_quantization", "1", 0, 1, 1,
+                "the 12-bit DAC's quantization of the actuator currents on/off (its code: 2 current_limit_a / 4096, "
+                "0.49 mA at 1 A); off, the currents are exact and the ADC and the probe noise stay as they are "
+                "(the paper's rig has the DAC: on)", kind="bool"),
     SettingSpec("current_limit_a", "A", 0.1, 2.0, 1.0, "Choice: amplifiers of 0..1 A, the low-current region of eq. (1) ('less than about 1 A')"),
     SettingSpec("preload_n", "N", 0.05, 2.0, 0.25,
                 "Choice: every actuator pair pulls with at least this force, so that eq. (10)'s square root stays smooth "

@@ -14,7 +14,8 @@ controller's largest speed).
 Chain (Sec. Controller): the six probes sampled at 22.3 kHz by a 16-bit ADC over +-50 um of gap
 about their nominal 100 um (1.53 nm per code) with white noise (``params.probe_noise_std_m``,
 which dithers the ADC); a 100-tap FIR low-pass and decimation by 30 (only the outputs kept are
-computed) to the 743.3 Hz controller; its output one tick later through a 12-bit DAC (+-10 V) to
+computed) to the 743.3 Hz controller; its output one tick later through a 12-bit DAC (+-10 V;
+``params.dac_quantization`` off: exact) to
 transconductance amplifiers of +-``current_limit_a`` (the actuators pull, so only 0..limit is used).
 
 Controller (eqs. 9-10, Fig. 6): the pose estimated from the probes (the model's nominal null
@@ -97,7 +98,8 @@ K = Layout((
     *(f"probe_{c}" for c in range(1, N_PROBES + 1)), "external",
 ))
 """The kernel's scalars (``AngstromRig.prepare``): the mode's index; the sensor period h and the
-controller's dt (s); the probe noise (m rms per sample); the ADC's code (m) and the DAC's (A);
+controller's dt (s); the probe noise (m rms per sample); the ADC's code (m) and the DAC's (A; 0
+with ``params.dac_quantization`` off: the currents exact);
 the amplifiers' limit (A); the pairs' preload (N); the model's force constant C_hat (N m^2/A^2);
 the net weight the controller assumes and the plant's (N); whether the ADC rounds (1/0). Then the
 injections: whether any actuator and any probe failed, each actuator's state (ACTUATOR_*), each

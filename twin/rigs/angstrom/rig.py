@@ -162,7 +162,7 @@ class AngstromRig(Rig):
         scalars[K_MODE], scalars[K_H], scalars[K_DT] = mode, 1.0 / SENSOR_RATE_HZ, 1.0 / TICK_RATE_HZ
         scalars[K_NOISE] = par["probe_noise_std_m"] * par["sensor_noise"]
         scalars[K_ADC_LSB] = 2 * PROBE_RANGE_M / 2**ADC_BITS
-        scalars[K_DAC_LSB] = 2 * i_max / 2**DAC_BITS
+        scalars[K_DAC_LSB] = 2 * i_max / 2**DAC_BITS if par["dac_quantization"] else 0.0  # 0: exact currents
         scalars[K_IMAX], scalars[K_PRELOAD] = i_max, par["preload_n"]
         scalars[K_C_HAT] = model.FORCE_CONSTANT_N_M2_A2
         scalars[K_WEIGHT] = scalars[K_WEIGHT_TRUE] = model.net_weight_n()
