@@ -111,18 +111,35 @@ def test_balls_row_beta_says_whether_its_rest_point_is_stable_and_gamma_rounds_p
 
 
 def test_angstrom_b_xx_gives_both_readings_of_the_scans_end_with_their_numbers():
-    from server.tools.reproduce.angstrom import _angstrom_fig7_damping, _b_xx
+    from server.tools.reproduce.angstrom_scan import angstrom_fig7_damping, b_xx
 
-    item = _angstrom_fig7_damping(_b_xx(25e-6), _b_xx(-20e-6))
+    item = angstrom_fig7_damping(b_xx(25e-6), b_xx(-20e-6))
     assert "at the printed end -20 um" in item.twin and "over a symmetric stroke, at -25 um: 366," in item.twin
     assert "symmetric" in item.reason and "null gaps" in item.reason and item.verdict == DIFFERS
+    assert "the x probes c2, c3 -5.34 um alone give the end but 143,420 at the start" in item.twin  # the fitted-gap reading
+    assert "both ends need c2, c3 -6.10 um and a3, a6 +14.44 um" in item.twin
+    assert round(item.data["b_xx_end_n_s_m"]) == 313136 and round(item.data["b_xx_symmetric_n_s_m"]) == 366208
 
 
-def test_angstrom_scan_reports_the_nominal_deviation_and_the_one_with_null_gap_errors(tmp_path):
-    from server.tools.reproduce.angstrom import _angstrom_fig7
+def test_angstrom_scan_reports_the_deviation_with_and_without_the_dac_and_with_null_gap_errors(tmp_path):
+    from server.tools.reproduce.angstrom_scan import angstrom_fig7
 
-    item, _ = _angstrom_fig7(tmp_path)
-    assert "with the nominal model (its only error: the 12-bit DAC's quantization)" in item.twin
+    item, _ = angstrom_fig7(tmp_path)
+    assert "nm with the nominal model with the 12-bit DAC (its only error: the DAC's quantization)" in item.twin
+    assert "nm with the nominal model without the DAC's quantization" in item.twin
     assert "with null gaps off by 1 um (actuators), 0.5 um (probes):" in item.twin and "not the paper's mechanism" in item.reason
+    data = item.data
+    assert data["deviation_no_dac_m"] < 0.2 * data["deviation_dac_m"] < data["deviation_gap_errors_m"]  # the DAC's is most of it
     columns = (tmp_path / "figures" / "angstrom-fig7-8.csv").read_text().splitlines()[0].split(",")
-    assert {"deviation_m", "deviation_gap_errors_m"} <= set(columns)
+    assert {"deviation_m", "deviation_no_dac_m", "deviation_gap_errors_m"} <= set(columns)
+
+
+def test_angstrom_b_xx_fitted_null_gaps_are_calibrated_and_say_what_else_they_change(tmp_path):
+    from server.tools.reproduce.angstrom_scan import angstrom_fitted_gaps
+
+    item = angstrom_fitted_gaps(tmp_path)
+    assert item.kind == CALIBRATED and item.verdict == CALIBRATED and "derived from these two b_xx values" in item.reason
+    assert abs(item.data["fitted_probes_c2_c3_m"] + 6.10e-6) < 0.01e-6 and abs(item.data["fitted_actuators_a3_a6_m"] - 14.44e-6) < 0.01e-6
+    assert "the x probes c2, c3 -6.10 um and the x actuators a3, a6 +14.44 um" in item.twin
+    assert "b_xx +8.8%, b_thz_thz +9.9%" in item.twin and "from its best-fit line" in item.twin  # what else they change
+    assert item.data["b_yy_change"] == 0.0 and item.data["scan_deviation_m"] > 0

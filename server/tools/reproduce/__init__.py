@@ -48,6 +48,8 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> 
         lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}",
                   f"- difference: {item.difference} (tolerance {item.tolerance})",
                   f"- kind of check: {item.kind}", f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
+        if item.data:
+            lines.append("- data: " + ", ".join(f"{k} = {v:.6g}" for k, v in item.data.items()))
         if item.figure:
             lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]
         lines.append("")

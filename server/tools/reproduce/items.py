@@ -50,6 +50,8 @@ class Item:
     checks: list[tuple[float, float, float]] = field(default_factory=list)
     """(twin value, paper value, relative tolerance) behind a ``reproduces`` verdict."""
     kind: str = INDEPENDENT
+    data: dict[str, float] = field(default_factory=dict)
+    """The numbers behind ``twin``'s text, by name (SI units, the unit in the name: ``_m``, ``_n_s_m``)."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
