@@ -36,7 +36,8 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
                       "it rounds to two digits", checks=checks, kind=CONSISTENCY))
     items += _angstrom_fig4_5(out)
     scan, ends = angstrom_fig7(out)
-    items += [scan, *_angstrom_fig9(out, 60.0 if quick else 300.0), angstrom_fig7_damping(*ends), angstrom_fitted_gaps(out)]
+    items += [scan, *_angstrom_fig9(out, 60.0 if quick else 300.0), angstrom_fig7_damping(*ends),
+              angstrom_fitted_gaps(out, scan.data["i_a6_end_a"])]
     return items
 
 

@@ -82,7 +82,8 @@ def angstrom_fig7(out: Path) -> tuple[Item, tuple[float, float]]:
                 f"the gap errors are the paper's cause; those chosen here give more than {paper.SCAN_MAX_ERROR_M * NM:g} nm, so the "
                 "paper's fitted gaps were closer than that", figure=figure, checks=checks,
                 data={"speed_m_s": slope, "deviation_dac_m": worst["dac"], "deviation_no_dac_m": worst["no_dac"],
-                      "deviation_gap_errors_m": worst["gaps"], "paper_max_deviation_m": paper.SCAN_MAX_ERROR_M})
+                      "deviation_gap_errors_m": worst["gaps"], "paper_max_deviation_m": paper.SCAN_MAX_ERROR_M,
+                      "i_a6_end_a": float(runs["dac"]["i_a6"][-1])})
     x = runs["dac"]["x"]
     return item, (b_xx(x[0]), b_xx(x[-1]))
 
@@ -206,11 +207,12 @@ def _rig_with_null_gaps(errors_m: np.ndarray):
     return FittedGaps()
 
 
-def angstrom_fitted_gaps(out: Path) -> Item:
+def angstrom_fitted_gaps(out: Path, nominal_i_a6_end_a: float | None = None) -> Item:
     """The gap-error reading of b_xx: the x probes' and x actuators' null gaps fitted to the
     paper's two b_xx values (calibrated: they give them back by construction), and what they
     predict elsewhere: the other diagonal entries, the nominal probes' x, a6's current, and
-    the scan itself (its speed and its deviation from the best-fit line against the paper's)."""
+    the scan itself (its speed and its deviation from the best-fit line against the paper's).
+    ``nominal_i_a6_end_a``: a6's current (A) at the nominal scan's end, if already run (``angstrom_fig7``)."""
     from twin.rigs.angstrom import model, paper
 
     fits = fitted_null_gaps()
@@ -227,7 +229,7 @@ def angstrom_fitted_gaps(out: Path) -> Item:
     unchanged = ", ".join(n for n, c in zip(names, change) if abs(c) <= 1e-12)
     # The scan from the true +25 um: the nominal probes read it probe_m lower (x_hat = x + the error).
     scan = _scan({"setpoint.x": paper.SCAN_START_M + probe_m}, _rig_with_null_gaps(both))
-    nominal_scan = _scan({})  # the same run as angstrom_fig7's nominal one: deterministic
+    i_nominal = _scan({})["i_a6"][-1] if nominal_i_a6_end_a is None else nominal_i_a6_end_a  # the same deterministic run
     slope, deviation = _deviation(scan)
     worst = float(np.abs(deviation).max())
     split = ", ".join(f"{k} alone: c2, c3 {fits[k][X_PROBES[0]] * UM:+.2f} um, {k} {fits[k][X_ACTUATORS[k == 'a6']] * UM:+.2f} um" for k in ("a3", "a6"))
@@ -239,7 +241,7 @@ def angstrom_fitted_gaps(out: Path) -> Item:
         {"t_s": scan["t"], "x_m": scan["x"], "deviation_m": deviation})
     data = {"fitted_probes_c2_c3_m": probe_m, "fitted_actuators_a3_a6_m": actuator_m, "fitted_probe_alone_m": fits["probes"][X_PROBES[0]],
             **{f"{n}_change": float(c) for n, c in zip(names, change)}, "scan_speed_m_s": slope, "scan_deviation_m": worst,
-            "i_a6_end_a": scan["i_a6"][-1], "i_a6_end_nominal_a": nominal_scan["i_a6"][-1]}
+            "i_a6_end_a": scan["i_a6"][-1], "i_a6_end_nominal_a": i_nominal}
     return Item("angstrom", "fig-7-fitted-gaps", "Fig. 7: null gaps fitted to b_xx at the scan's ends (calibrated there)",
                 f"{paper.SCAN_DAMPING_START_N_S_M:,.0f} -> {paper.SCAN_DAMPING_END_N_S_M:,.0f} N s/m",
                 f"the x probes c2, c3 {probe_m * UM:+.2f} um and the x actuators a3, a6 {actuator_m * UM:+.2f} um from their 100 and 300 um "
@@ -249,7 +251,7 @@ def angstrom_fitted_gaps(out: Path) -> Item:
                 f"keeping the nominal gaps the scan runs at {slope * UM:.4f} um/s ({slope / paper.SCAN_VELOCITY_M_S - 1:+.1%}) and "
                 f"{worst * NM:.1f} nm from its best-fit line ({worst / paper.SCAN_MAX_ERROR_M:.1f} x the paper's < "
                 f"{paper.SCAN_MAX_ERROR_M * NM:g} nm), a6's current at its end {scan['i_a6'][-1] * 1e3:.1f} mA "
-                f"(nominal {nominal_scan['i_a6'][-1] * 1e3:.1f})",
+                f"(nominal {i_nominal * 1e3:.1f})",
                 "fitted: 0", f"{FIT_TOLERANCE:g} (the fit)", REPRODUCES,
                 "the gaps were derived from these two b_xx values, so agreement proves nothing; two numbers fix two errors but not "
                 "which elements carry them; x is the platen's true pose, as a model with the fitted gaps would give it. The scan's "
