@@ -131,7 +131,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         print(
             f"{schedule.rig}: {written} samples, {schedule.duration_s:g} s simulated and written in {wall:.2f} s "
             f"({schedule.duration_s / wall:.0f}x real time); final: {summary}; "
-            f"fault: {sim.fault or 'none'}; {len(events)} events; wrote {args.out}",
+            f"fault: {sim.fault or 'none'}; " + (f"alarms: {', '.join(sim.alarms)}; " if sim.alarms else "")
+            + f"{len(events)} events; wrote {args.out}",
             file=sys.stderr,
         )
         if external is not None and sim.external is not None:

@@ -118,7 +118,7 @@ def test_indirect_alpha_reaches_references_and_current_returns_to_i0():
     gains, setpoint = dict(sim.settings.gain), dict(sim.settings.setpoint)
     # The user commands the target at Table 2 alpha's 35.89 mm; the PM reference and I0 are the
     # equilibrium of eq. (4) there: Table 2's 17.41 mm and 0.40 A to the digits printed.
-    assert {k: v for k, v in gains.items() if k != "i0"} == {"k1": 70.0, "k2": 6.5, "k3": 0.13, "k4": -2.5}
+    assert {k: v for k, v in gains.items() if k != "i0"} == {"k1": 70.0, "k2": 6.5, "k3": 0.13, "k4": -2.5, "free_references": 0.0}
     assert gains["i0"] == pytest.approx(0.40, abs=0.5e-3) and setpoint["z2"] == 35.89 * MM
     assert setpoint["z1"] == pytest.approx(17.41 * MM, abs=0.005 * MM)
     z1, z2, current = (block.column(n) for n in ("position/z1", "position/z2", "current/coil"))

@@ -9,6 +9,7 @@ dashboard's plots and controls. Dotted setting names:
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -91,7 +92,12 @@ class SettingSpec(_Displayed):
     description: str
     kind: SettingKind = "float"
     derived: bool = False
-    """Computed by the rig from other settings (``Rig.complete_settings``): shown, never set."""
+    """Computed by the rig from other settings (``Rig.complete_settings``): shown, never set,
+    unless ``freed_by`` is on."""
+    freed_by: str = ""
+    """For a derived setting: the dotted name of a boolean setting of the same mode
+    (``gains.free_references``) that, while on, makes it settable instead (the rig then keeps
+    the value set); empty: always derived. ``derived_now`` applies the rule."""
     display: str = ""
     resolution: float = 0.0
 
@@ -103,6 +109,11 @@ class SettingSpec(_Displayed):
         span = self.maximum - self.minimum
         return 10.0 ** math.floor(math.log10(span / 1e4)) if span > 0 else 1.0
 
+    def derived_now(self, values: Mapping[str, Any]) -> bool:
+        """Whether this setting is derived (shown, refused as input) under the dotted settings
+        ``values`` of its mode (``Settings.as_dict()``): ``derived`` unless ``freed_by`` is on there."""
+        return self.derived and not (self.freed_by and bool(values.get(self.freed_by, False)))
+
     def as_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
@@ -113,6 +124,7 @@ class SettingSpec(_Displayed):
             "description": self.description,
             "kind": self.kind,
             "derived": self.derived,
+            "freed_by": self.freed_by,
             "display_unit": self.display_unit,
             "display_scale": self.display_scale,
             "step": self.step,
@@ -185,6 +197,13 @@ class ModeSpec:
     shares: str = ""
     absent: tuple[str, ...] = ()
     absent_inputs: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        named = {**{f"setpoint.{s.name}": s for s in self.setpoints}, **{f"gains.{g.name}": g for g in self.gains}}
+        for dotted, spec in named.items():
+            switch = named.get(spec.freed_by) if spec.freed_by else None
+            if spec.freed_by and not (spec.derived and switch is not None and switch.kind == "bool"):
+                raise ValueError(f"{self.name}: {dotted} is freed by {spec.freed_by!r}: it must be derived and that a boolean of the mode")
 
     @property
     def settings_key(self) -> str:

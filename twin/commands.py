@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from twin.catalog import RigInfo, SettingSpec
-from twin.errors import ConflictError, ValidationError
+from twin.errors import ConflictError, TwinError, ValidationError
 
 
 class FrozenMap(Mapping):
@@ -236,7 +236,6 @@ def _check_values(
     values: Any,
     specs: tuple[SettingSpec, ...],
     elsewhere: Mapping[str, str] | None = None,
-    settable_only: bool = False,
 ) -> dict[str, float]:
     if not isinstance(values, Mapping) or not values:
         raise ValidationError(group, "expected a non-empty object of name: value")
@@ -250,10 +249,37 @@ def _check_values(
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
             known = ", ".join(sorted(by_name)) or "none"
             raise ValidationError(field_name, f"unknown name {short_repr(name)}; known: {known}")
-        if settable_only and spec.derived:
-            raise ConflictError(field_name, f"is derived by the rig, not set: {spec.description}")
         checked[name] = check_value(field_name, value, spec)
     return checked
+
+
+def refuse_derived(field_name: str, spec: SettingSpec, values: Mapping[str, Any], error: type[TwinError] = ConflictError) -> None:
+    """Refuse setting ``spec`` if it is derived under the dotted settings ``values`` of its mode
+    (``SettingSpec.derived_now``: the settings the command leads to, so that a switch set in the
+    same command counts).
+
+    Raises:
+        ConflictError (or ``error``): naming ``field_name``, and the switch that frees it if any.
+    """
+    if spec.derived_now(values):
+        freed = f"; settable while {spec.freed_by} is on" if spec.freed_by else ""
+        raise error(field_name, f"is derived by the rig, not set: {spec.description}{freed}")
+
+
+def _set_mode_group(rig: SettingsRig, settings: Settings, attribute: str, group: str, values: Any) -> tuple[Settings, dict[str, float]]:
+    """``settings`` with the current mode's ``group`` (setpoint, gains) set to ``values``, checked
+    field by field; a setting derived in the settings this leads to is refused."""
+    info = rig.info
+    mode = info.mode(settings.mode)
+    specs = getattr(mode, attribute)
+    checked = _check_values(group, values, specs, _other_modes(info, mode.name, attribute))
+    table = settings.setpoints if attribute == "setpoints" else settings.gains
+    new = replace(settings, **{attribute: _set_group(info, table, mode.name, checked)})
+    after = new.as_dict()
+    by_name = {s.name: s for s in specs}
+    for name in checked:
+        refuse_derived(f"{group}.{name}", by_name[name], after)
+    return new, checked
 
 
 def _other_modes(info: RigInfo, mode: str, attribute: str) -> dict[str, str]:
@@ -283,14 +309,10 @@ def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, che
     """
     info = rig.info
     mode = info.mode(settings.mode)
-    if isinstance(command, SetSetpoint):
-        values = _check_values("setpoint", command.values, mode.setpoints, _other_modes(info, mode.name, "setpoints"), True)
-        new = replace(settings, setpoints=_set_group(info, settings.setpoints, mode.name, values))
-        return rig.complete_settings(new, frozenset(f"setpoint.{k}" for k in values), check)
-    if isinstance(command, SetGains):
-        values = _check_values("gains", command.values, mode.gains, _other_modes(info, mode.name, "gains"), True)
-        new = replace(settings, gains=_set_group(info, settings.gains, mode.name, values))
-        return rig.complete_settings(new, frozenset(f"gains.{k}" for k in values), check)
+    if isinstance(command, (SetSetpoint, SetGains)):
+        attribute, group = ("setpoints", "setpoint") if isinstance(command, SetSetpoint) else ("gains", "gains")
+        new, values = _set_mode_group(rig, settings, attribute, group, command.values)
+        return rig.complete_settings(new, frozenset(f"{group}.{k}" for k in values), check)
     if isinstance(command, SetMode):
         if not isinstance(command.mode, str) or command.mode not in info.mode_names:
             raise ValidationError("mode", f"unknown mode {short_repr(command.mode)}; known: {', '.join(info.mode_names)}")
@@ -348,8 +370,9 @@ def command_fields(command: Command) -> list[tuple[str, str]]:
 def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
     """Turn dotted settings (``{"gains.k1": 125, "mode": "indirect"}``) into commands.
 
-    The order is params, mode, setpoints, gains, injections, so that ``mode`` applies before the
-    setpoints and gains that belong to it.
+    The order is params, mode, gains, setpoints, injections, so that ``mode`` applies before the
+    setpoints and gains that belong to it, and a switch among the gains that frees a derived
+    setpoint (``SettingSpec.freed_by``) applies before that setpoint.
 
     Raises:
         ValidationError: a name outside the vocabulary.
@@ -371,10 +394,10 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
         commands.append(SetParams(groups["params"]))
     if mode is not None:
         commands.append(SetMode(mode))
-    if groups["setpoint"]:
-        commands.append(SetSetpoint(groups["setpoint"]))
     if groups["gains"]:
         commands.append(SetGains(groups["gains"]))
+    if groups["setpoint"]:
+        commands.append(SetSetpoint(groups["setpoint"]))
     if groups["inject"]:
         commands.append(SetInjections(groups["inject"]))
     return commands

@@ -29,7 +29,7 @@ import numpy as np
 
 from twin.analysis import analyze
 from twin.catalog import RigInfo
-from twin.commands import check_value, short_repr
+from twin.commands import check_value, refuse_derived, short_repr
 from twin.errors import TwinError, ValidationError
 from twin.rigs import make_rig
 from twin.schedule import Schedule, run_schedule
@@ -90,15 +90,18 @@ class SweepSpec:
         schedule = Schedule.from_dict(base)  # the base run itself must be valid
         rig = make_rig(schedule.rig)
         mode = schedule.settings.get("mode", rig.info.default_mode)
+        base_values = {**_mode_defaults(rig.info, mode), **schedule.settings}
         axes = []
         grid = data.get("grid") or {}
         if not isinstance(grid, Mapping):
             raise ValidationError("grid", "expected an object of dotted name: values")
         for name, raw in grid.items():
-            values = _axis_values(f"grid.{name}", raw)
+            axes.append((str(name), _axis_values(f"grid.{name}", raw)))
+        # a switch swept on an axis counts as on only if it is on at every point of the axis
+        grid_values = {**base_values, **{name: float(all(values)) for name, values in axes}}
+        for name, values in axes:
             for value in (values[0], values[-1]) if values else ():
-                _check(rig, mode, f"grid.{name}", name, value)
-            axes.append((str(name), values))
+                _check(rig, mode, f"grid.{name}", name, value, grid_values)
         points = data.get("points") or []
         if not isinstance(points, list):
             raise ValidationError("points", "expected a list of objects of dotted settings")
@@ -106,8 +109,8 @@ class SweepSpec:
             if not isinstance(point, Mapping) or not point:
                 raise ValidationError(f"points[{i}]", "expected a non-empty object of dotted settings")
             for name, value in point.items():
-                _check(rig, mode, f"points[{i}].{name}", name, value)
-        samples = _random_points(rig, mode, data.get("random"))
+                _check(rig, mode, f"points[{i}].{name}", name, value, {**base_values, **point})
+        samples = _random_points(rig, mode, data.get("random"), base_values)
         spec = SweepSpec(schedule_data(schedule), tuple(axes), tuple(points), tuple(samples), bool(data.get("analyze", False)))
         if spec.count == 0:
             raise ValidationError("grid", "the sweep has no points: give a grid, points or random samples")
@@ -167,8 +170,18 @@ def _axis_values(field_name: str, raw: Any) -> tuple[float, ...]:
     raise ValidationError(field_name, f"expected LO:HI:N or a list of numbers, got {short_repr(raw)}")
 
 
-def _check(rig: Any, mode: str, field_name: str, name: Any, value: Any) -> None:
-    """``name`` is a setting the sweep may set and ``value`` is in its range."""
+def _mode_defaults(info: RigInfo, mode: str) -> dict[str, float]:
+    """The catalog's defaults of ``mode``'s setpoints and gains, as dotted names."""
+    if mode not in info.mode_names:
+        return {}
+    spec = info.mode(mode)
+    return {**{f"setpoint.{s.name}": s.default for s in spec.setpoints}, **{f"gains.{g.name}": g.default for g in spec.gains}}
+
+
+def _check(rig: Any, mode: str, field_name: str, name: Any, value: Any, values: Mapping[str, Any]) -> None:
+    """``name`` is a setting the sweep may set and ``value`` is in its range; ``values``: the
+    dotted settings the point runs with as far as known before it runs (a derived setting is
+    refused unless its ``freed_by`` switch is on there, as ``twin.commands`` refuses it)."""
     group, _, short = str(name).partition(".")
     if name == "mode":
         if value not in rig.info.mode_names:
@@ -182,15 +195,14 @@ def _check(rig: Any, mode: str, field_name: str, name: Any, value: Any) -> None:
         raise ValidationError(field_name, "unknown setting; expected mode, setpoint.<axis>, gains.<name> or params.<name>")
     if spec is None:
         raise ValidationError(field_name, f"{rig.info.name} in mode {mode} has no such setting")
-    if spec.derived:
-        raise ValidationError(field_name, f"is derived by the rig, not set: {spec.description}")
+    refuse_derived(field_name, spec, values, ValidationError)
     try:
         check_value(field_name, value, spec)
     except ValidationError as error:
         raise ValidationError(field_name, error.message) from None
 
 
-def _random_points(rig: Any, mode: str, raw: Any) -> list[dict[str, float]]:
+def _random_points(rig: Any, mode: str, raw: Any, base_values: Mapping[str, Any]) -> list[dict[str, float]]:
     if not raw:
         return []
     if not isinstance(raw, Mapping):
@@ -211,7 +223,7 @@ def _random_points(rig: Any, mode: str, raw: Any) -> list[dict[str, float]]:
         if len(values) != 2:
             raise ValidationError(where, "expected [lo, hi]")
         for value in values:
-            _check(rig, mode, where, name, value)
+            _check(rig, mode, where, name, value, {**base_values, **{n: float(all(v)) for n, v in bounds.items()}, name: float(all(values))})
         bounds[str(name)] = values
     rng = np.random.default_rng(seed)
     draws = rng.uniform(0.0, 1.0, size=(n, len(bounds)))

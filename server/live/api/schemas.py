@@ -27,7 +27,10 @@ def catalogs() -> tuple[RigInfo, ...]:
 def _union(entries: list[tuple[str, SettingSpec]]) -> dict[str, Any]:
     """One property for a name that several rigs or modes define (``where``: rig/mode)."""
     specs = [s for _, s in entries]
-    where = "; ".join(f"{w}: {s.minimum:g}..{s.maximum:g} {s.unit}" + (" (derived, read-only)" if s.derived else "") for w, s in entries)
+    def derived(s: SettingSpec) -> str:
+        return (f" (derived, read-only unless {s.freed_by} is on)" if s.freed_by else " (derived, read-only)") if s.derived else ""
+
+    where = "; ".join(f"{w}: {s.minimum:g}..{s.maximum:g} {s.unit}{derived(s)}" for w, s in entries)
     description = f"{specs[0].description}. Where: {where}"
     if all(s.kind == "bool" for s in specs):
         return {"type": "boolean", "description": description}

@@ -50,9 +50,11 @@ BALLS_ROWS = paper.ROWS
 
 
 def _balls_row_settings(row: str) -> dict[str, Any]:
+    """A row's settings; beta and gamma's references are not equilibria: set, not derived."""
     i0, z10, z20, k1, k2, k3, k4 = BALLS_ROWS[row]
+    free = {"gains.free_references": True, "setpoint.z1": z10, "gains.i0": i0} if row != "alpha" else {}
     return {"mode": "indirect", "setpoint.z2": z20, "gains.k1": k1, "gains.k2": k2, "gains.k3": k3, "gains.k4": k4,
-            "params.sensor_noise": False}
+            "params.sensor_noise": False, **free}
 
 
 def _balls_fig7(out: Path, quick: bool) -> list[Item]:
@@ -225,8 +227,7 @@ def _rest_point(row: str, params: Any) -> np.ndarray:
     from twin import Simulator
     from twin.rigs.balls import BallsRig
 
-    i0, z10 = BALLS_ROWS[row][:2]
-    rig = BallsRig(params, indirect_references=(z10, i0))
+    rig = BallsRig(params)
     point = rig.operating_point(Simulator(rig, settings=_balls_row_settings(row)).settings)
     return np.array([point.state[0], point.state[1], point.inputs[0]])
 
@@ -244,8 +245,7 @@ def _rest_stability(row: str) -> float:
     from twin.analysis import linearize
     from twin.rigs.balls import BallsRig
 
-    i0, z10 = BALLS_ROWS[row][:2]
-    rig = BallsRig(indirect_references=(z10, i0))
+    rig = BallsRig()
     settings = {**_balls_row_settings(row), "params.target_stand_z_m": STAND_CLEARED_M}
     lin = linearize(rig, Simulator(rig, settings=settings).settings)
     return float(max(np.real(lin.closed_loop_poles)))
@@ -256,8 +256,7 @@ def _run_row(row: str) -> tuple[Any, Any]:
     from twin import Simulator
     from twin.rigs.balls import BallsRig
 
-    i0, z10 = BALLS_ROWS[row][:2]
-    sim = Simulator(BallsRig(indirect_references=(z10, i0)), settings=_balls_row_settings(row))
+    sim = Simulator(BallsRig(), settings=_balls_row_settings(row))
     return sim, sim.run_for(3.0)
 
 

@@ -18,6 +18,7 @@ from twin.rigs.balls.kernel import (
     ALARM_COIL_SATURATED,
     ALARM_PM_AT_FACE,
     ALARM_PM_ON_TARGET,
+    ALARM_REFERENCES_NOT_EQUILIBRIUM,
     ALARM_SENSOR_AT_RANGE,
     ALARM_SENSOR_DROPOUT,
     ALARM_TARGET_ON_STAND,
@@ -116,6 +117,12 @@ ALARMS = (
     FlagSpec("sensor_dropout", "a laser sensor lost its beam: its last reading is held"),
     FlagSpec("sensor_at_range", "a laser sensor reading at the far edge of its window (saturated)"),
 )
+REFERENCES_NOT_EQUILIBRIUM = FlagSpec(
+    "references_not_equilibrium",
+    "free references (gains.free_references) that are not the equilibrium for setpoint.z2: the bodies settle off them, "
+    "as in Table 2 rows beta and gamma; the offset is the model's, not a fault",
+)
+"""After CONTROLLER_LATE, so that the bits of the alarms before it keep their values."""
 INJECTIONS = (
     injection("coil_open", "EM coil open", "the EM coil open: its current stays at 0 A whatever the demand", "coil_failed"),
     injection("coil_stuck_at_limit", "amplifier stuck at its limit", "the amplifier stuck at its limit: the coil current stays at params.current_limit_a",
@@ -161,19 +168,24 @@ EXTERNAL = ModeSpec(
     absent_inputs=SINGLE.absent_inputs,
 )
 
+FREE_REFERENCES = "gains.free_references"
+"""The switch that makes indirect's Z~10 and I0 settable (Table 2 rows beta and gamma)."""
+
 INDIRECT = ModeSpec(
     name="indirect",
     description=(
         "PM holds the target: plant eqs. (4)-(5), control eq. (6), Tables 2-3 row alpha. The user "
         "commands the target's position z2; the PM's reference Z~10 and the current I0 are the "
         "equilibrium that holds the target there (eq. 4 with both bodies at rest), as the paper's "
-        "Table 2 pairs them: z2 = 35.89 mm gives 17.41 mm and 0.40 A."
+        "Table 2 pairs them: z2 = 35.89 mm gives 17.41 mm and 0.40 A. With gains.free_references "
+        "on, Z~10 and I0 are set instead, as in Table 2 rows beta and gamma (not equilibria: the "
+        "bodies settle off their references, Sec. IV-E, and the alarm references_not_equilibrium says so)."
     ),
     setpoints=(
         SettingSpec(
             "z1", "m", _mm(12.0), _mm(22.0), _mm(17.41),
             "PM reference Z~10, derived from setpoint.z2: the PM position of the equilibrium (Table 2)",
-            derived=True, display="mm",
+            derived=True, freed_by=FREE_REFERENCES, display="mm",
         ),
         SettingSpec(
             "z2", "m", _mm(30.5), _mm(36.8), _mm(35.89),
@@ -184,6 +196,14 @@ INDIRECT = ModeSpec(
     gains=(
         SettingSpec(
             "i0", "A", 0.0, 1.0, 0.40, "equilibrium current I0, derived from setpoint.z2 (Table 2)", derived=True,
+            freed_by=FREE_REFERENCES,
+        ),
+        SettingSpec(
+            "free_references", "1", 0.0, 1.0, 0.0,
+            "off: setpoint.z1 and gains.i0 are derived from setpoint.z2 (the equilibrium of eq. 4); on: "
+            "both are set, and keep their values, as Table 2's rows beta and gamma (references that are "
+            "not an equilibrium: the bodies settle off them, Sec. IV-E)",
+            kind="bool", resolution=1.0,
         ),
         SettingSpec("k1", "A/m", 0.0, 400.0, 70.0, "K1 (Table 3 alpha)"),
         # Table 3 prints K2 in A/m and K3 in A s/m, but in eq. (6) z* is a length that K1
@@ -212,7 +232,8 @@ CHANNELS = (
     ChannelSpec("mode", "1", "controller mode index: 0 single, 1 indirect, 2 external"),
     ChannelSpec("fault", "1", "latched fault bits: 1 PM dropped, 2 target dropped (RigInfo.faults)"),
     ChannelSpec("alarm", "1", "alarm bits: 1 PM at the face, 2 PM on the target, 4 target on its stand, 8 coil saturated, "
-                "16 coil failed, 32 sensor dropout, 64 sensor at range (RigInfo.alarms)"),
+                "16 coil failed, 32 sensor dropout, 64 sensor at range, 128 controller late, 256 references not an equilibrium "
+                "(RigInfo.alarms)"),
 )
 # The kernel writes the channels in its layout C and the flag bits by these names.
 assert C.names == tuple(spec.name for spec in CHANNELS)
@@ -271,7 +292,7 @@ INFO = RigInfo(
     disturbances=DISTURBANCES,
     injections=INJECTIONS,
     faults=(*FAULTS, CONTROLLER_LOST),
-    alarms=(*ALARMS, CONTROLLER_LATE),
+    alarms=(*ALARMS, CONTROLLER_LATE, REFERENCES_NOT_EQUILIBRIUM),
     max_speed=100.0,
 )
 
@@ -282,4 +303,5 @@ _KERNEL_FLAGS = (
               "coil_saturated": ALARM_COIL_SATURATED, "coil_failed": ALARM_COIL_FAILED, "sensor_dropout": ALARM_SENSOR_DROPOUT,
               "sensor_at_range": ALARM_SENSOR_AT_RANGE}),
 )
+assert RigInfo.flag_bit(INFO.alarms, REFERENCES_NOT_EQUILIBRIUM.name) == ALARM_REFERENCES_NOT_EQUILIBRIUM
 assert all(RigInfo.flag_bit(flags, name) == bit for flags, bits in _KERNEL_FLAGS for name, bit in bits.items())

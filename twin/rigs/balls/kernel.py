@@ -34,13 +34,16 @@ G_I0, G_K1, G_K2, G_K3, G_K4 = GAINS.i0, GAINS.k1, GAINS.k2, GAINS.k3, GAINS.k4
 
 CONTROLLER = Layout((
     "mode", "dt", "alpha", "sp1", "sp2", "noise", "i_max", *GAINS.names, "coil", "sensor1", "sensor2", "external",
+    "off_equilibrium",
 ))
 """Controller vector ``c`` (``BallsRig.prepare``): mode index, period (s), velocity low-pass
 coefficient, setpoints (m), sensor noise sigma (m), current limit (A), the gains from K_GAINS on,
-then the injected states of the coil and of each sensor, and mode external (1.0)."""
+then the injected states of the coil and of each sensor, mode external (1.0), and 1.0 while
+indirect's free references are not an equilibrium (``BallsRig.references_off_equilibrium``)."""
 K_MODE, K_DT, K_ALPHA, K_SP1, K_SP2 = CONTROLLER.mode, CONTROLLER.dt, CONTROLLER.alpha, CONTROLLER.sp1, CONTROLLER.sp2
 K_NOISE, K_IMAX, K_GAINS = CONTROLLER.noise, CONTROLLER.i_max, CONTROLLER.i0
 K_COIL, K_SENSOR1, K_SENSOR2, K_EXTERNAL = CONTROLLER.coil, CONTROLLER.sensor1, CONTROLLER.sensor2, CONTROLLER.external
+K_OFF_EQUILIBRIUM = CONTROLLER.off_equilibrium
 N_CONTROLLER = len(CONTROLLER)
 N_GAINS = len(GAINS)
 ACTUATORS = Layout(("current/coil",))
@@ -69,6 +72,7 @@ N_CHANNELS = len(C)
 FAULT_PM_DROPPED, FAULT_TARGET_DROPPED = 1, 2
 ALARM_PM_AT_FACE, ALARM_PM_ON_TARGET, ALARM_TARGET_ON_STAND, ALARM_COIL_SATURATED = 1, 2, 4, 8
 ALARM_COIL_FAILED, ALARM_SENSOR_DROPOUT, ALARM_SENSOR_AT_RANGE = 16, 32, 64
+ALARM_REFERENCES_NOT_EQUILIBRIUM = 256  # after the simulator's controller_late (128)
 CONTACT_M = 1e-9
 """A stop is 'touched' within this distance, m (contacts are resolved exactly to the stop)."""
 
@@ -191,7 +195,7 @@ def controller_tick(c, zm1, zm2, memory):
     return pd_current(with_target, gains, zm1 - c[K_SP1], zm2 - c[K_SP2], memory[M_V1], memory[M_V2])
 
 
-# An exception to the 80-line limit (92 lines): split into njit helpers (sensors, amplifier,
+# An exception to the 80-line limit (94 lines): split into njit helpers (sensors, amplifier,
 # alarms, sample row, drops) the tick loop ran 25-35 % slower (CPU time of rig.advance, 20 000
 # ticks: single ~4300x -> ~3000x real time, indirect ~3100x -> ~2200x), also with
 # inline="always" or the constants in a NamedTuple; moving only the sample row out cost ~10 %.
@@ -210,7 +214,7 @@ def _advance(state, n_ticks, substeps, k, c, dist, noise, out, command):
     x = state[S_Z1:S_Z2 + 1].copy()
     v = state[S_V1:S_V2 + 1].copy()
     memory = state[S_MEMORY:S_MEMORY + N_MEMORY]
-    coil, sensor1, sensor2 = c[K_COIL], c[K_SENSOR1], c[K_SENSOR2]
+    coil, sensor1, sensor2, off_equilibrium = c[K_COIL], c[K_SENSOR1], c[K_SENSOR2], c[K_OFF_EQUILIBRIUM] != 0.0
     for i in range(n_ticks):
         fault = state[S_FAULT]
         # Laser sensors (eq. 2, 6 inputs), with seeded detection error (drawn even when a sensor
@@ -246,6 +250,8 @@ def _advance(state, n_ticks, substeps, k, c, dist, noise, out, command):
                 alarm = raise_flag(alarm, ALARM_PM_ON_TARGET)
             if with_target and x[TARGET] >= stand - CONTACT_M:
                 alarm = raise_flag(alarm, ALARM_TARGET_ON_STAND)
+            if with_target and off_equilibrium:
+                alarm = raise_flag(alarm, ALARM_REFERENCES_NOT_EQUILIBRIUM)
         row = out[i]
         row[C_Z1] = x[PM]
         row[C_V1] = v[PM]

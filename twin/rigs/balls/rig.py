@@ -32,6 +32,7 @@ from twin.rigs.balls.kernel import (
     K_IMAX,
     K_MODE,
     K_NOISE,
+    K_OFF_EQUILIBRIUM,
     K_SENSOR1,
     K_SENSOR2,
     K_SP1,
@@ -53,6 +54,18 @@ from twin.rigs.balls.kernel import (
 
 NO_COMMAND = np.zeros(len(ACTUATORS))
 """The external command passed outside mode external (unused there)."""
+REFERENCE_TOLERANCE_M = 5e-6
+"""Free references within this of the equilibrium's Z~10 (m) count as it: half a unit of the last
+digit Table 2 prints (0.01 mm), so that row alpha's printed 17.41 mm (the equilibrium is
+17.4103 mm) raises no alarm, while gamma's 17.44 mm (112 um off) and beta's (441 um) do."""
+REFERENCE_TOLERANCE_A = 5e-3
+"""The same for I0, A: half of Table 2's 0.01 A (alpha's 0.40 A against 0.39987 A raises no
+alarm; gamma's 0.40 A is 5.2 mA off the 0.3948 A its 35.80 mm needs, beta's 27 mA)."""
+
+
+def free_references(settings: Settings) -> bool:
+    """Whether indirect's Z~10 and I0 are set by the user (``gains.free_references`` on)."""
+    return bool(settings.gains["indirect"].get("free_references", 0.0))
 
 
 class BallsRig(Rig):
@@ -76,14 +89,8 @@ class BallsRig(Rig):
     equilibrium_tolerance = 1e-6
     """m/s^2: 1e-7 of g."""
 
-    def __init__(self, params: BallsParams | None = None, indirect_references: tuple[float, float] | None = None) -> None:
-        """``indirect_references``: (Z~10 in m, I0 in A) held fixed in indirect mode instead of the
-        equilibrium derived from the target's setpoint. Table 2's rows beta and gamma are such
-        pairs: the experiment's references (beta) and the ones the paper computed to match it
-        (gamma) are not equilibria of eqs. (4)-(5), so the bodies settle off them (Sec. IV-E).
-        The REST service always derives them; ``maglev-twin reproduce`` uses this."""
+    def __init__(self, params: BallsParams | None = None) -> None:
         self.params = params or BallsParams()
-        self.indirect_references = indirect_references
         p = self.params
         constants = {  # the kernel's plant constants (PLANT); the stand is a param: prepare sets it
             "g": p.g_m_s2, "c4": p.pm_em_coefficient_n_m2_a, "c5": p.target_em_coefficient_n_m2_a,
@@ -98,8 +105,11 @@ class BallsRig(Rig):
         """Indirect: the PM reference and I0 follow the target's setpoint (the equilibrium of
         eq. 4), refused (409) in indirect mode where that equilibrium is not physical with the
         params as they are now and as they will be after the next reset (a switch to indirect
-        with such params is refused too)."""
+        with such params is refused too). With ``gains.free_references`` on, both keep the values
+        set (each checked against its own range) and nothing is derived."""
         sp = settings.setpoints["indirect"]
+        if free_references(settings):
+            return settings
         try:
             z1, current = indirect_equilibrium(self.params, sp["z2"])
         except ValueError as error:
@@ -113,11 +123,22 @@ class BallsRig(Rig):
                     field = next((f for f, _ in problems if f in changed), problems[0][0])
                     texts = "; ".join(text for _, text in problems)
                     raise ConflictError(field, f"no physical equilibrium holds the target at {sp['z2'] * 1e3:.3f} mm: {texts}")
-        if self.indirect_references is not None:
-            z1, current = self.indirect_references
         setpoints = {**settings.setpoints, "indirect": {**sp, "z1": z1}}
         gains = {**settings.gains, "indirect": {**settings.gains["indirect"], "i0": current}}
         return replace(settings, setpoints=setpoints, gains=gains)
+
+    def references_off_equilibrium(self, settings: Settings) -> bool:
+        """Whether indirect's references are free and not the equilibrium for ``setpoint.z2``
+        (the alarm ``references_not_equilibrium``): Z~10 or I0 off that equilibrium by more than
+        ``REFERENCE_TOLERANCE_M`` or ``REFERENCE_TOLERANCE_A``, or no equilibrium at all."""
+        if not free_references(settings):
+            return False
+        sp, gains = settings.setpoints["indirect"], settings.gains["indirect"]
+        try:
+            z1, current = indirect_equilibrium(self.params, sp["z2"])
+        except ValueError:
+            return True
+        return abs(sp["z1"] - z1) > REFERENCE_TOLERANCE_M or abs(gains["i0"] - current) > REFERENCE_TOLERANCE_A
 
     def _indirect_limits(self, z1: float, z2: float, current: float, params: Mapping[str, float]) -> list[tuple[str, str]]:
         """(field responsible, problem) for each limit the indirect equilibrium breaks."""
@@ -144,6 +165,7 @@ class BallsRig(Rig):
         c = np.zeros(N_CONTROLLER)
         c[K_MODE], c[K_DT], c[K_ALPHA] = mode, dt, lowpass_alpha(par["velocity_filter_hz"], dt)
         c[K_EXTERNAL] = settings.mode == "external"
+        c[K_OFF_EQUILIBRIUM] = settings.mode == "indirect" and self.references_off_equilibrium(settings)
         c[K_SP1], c[K_SP2] = sp["z1"], sp.get("z2", 0.0)
         c[K_NOISE], c[K_IMAX] = par["sensor_noise_std_m"] * par["sensor_noise"], par["current_limit_a"]
         c[K_GAINS:K_GAINS + N_GAINS] = [gains["i0"], gains["k1"], gains["k2"], gains.get("k3", 0.0), gains.get("k4", 0.0)]
@@ -208,6 +230,13 @@ class BallsRig(Rig):
         if settings.mode == "single":
             stable, unstable = single_equilibria(self.params, sp["z1"], g["k1"], g["i0"])
             return {"eq3": {"stable_z1_m": stable, "unstable_z1_m": unstable}}
+        if free_references(settings):
+            try:
+                z1, current = indirect_equilibrium(self.params, sp["z2"])
+            except ValueError:
+                z1 = current = math.nan
+            return {"equilibrium": {"setpoint.z1": z1, "gains.i0": current},
+                    "references_not_equilibrium": self.references_off_equilibrium(settings)}
         return {"derived": {"setpoint.z1": sp["z1"], "gains.i0": g["i0"]}}
 
     def current_law(self, x: np.ndarray, settings: Settings) -> float:
