@@ -124,6 +124,7 @@ class FakeGui:
     @staticmethod
     def _add(*args, **kwargs):
         handle = FakeHandle(kwargs.get("initial_value", 0.0))
+        handle.disabled = bool(kwargs.get("disabled", False))
         handle.label = args[0] if args and isinstance(args[0], str) else ""
         handle.hint = kwargs.get("hint") or ""
         return handle
@@ -194,6 +195,24 @@ def test_derived_settings_are_shown_disabled_with_the_twins_value():
     assert z1.handle.value == 17.41 and controls.entry("setpoint.z2", "indirect").handle.value == 35.89
 
 
+def test_free_references_make_the_derived_fields_editable_and_off_again_read_only():
+    sent = []
+    controls = Controls(FakeGui(), lambda kind, payload: sent.append((kind, payload)), ("balls",), "balls")
+    controls.build(BALLS)
+    controls.show_mode("indirect")
+    z1, i0 = controls.entry("setpoint.z1", "indirect"), controls.entry("gains.i0", "indirect")
+    assert z1.handle.disabled and i0.handle.disabled and "gains.free_references" in z1.handle.hint
+    derived = {"setpoint.z1": 0.0174103, "setpoint.z2": 0.03589, "gains.i0": 0.39987, "gains.free_references": 0.0, "mode": "indirect"}
+    controls.sync(derived, "indirect", 1.0, now=1e9)
+    assert z1.handle.disabled and i0.handle.disabled
+    controls.sync({**derived, "gains.free_references": 1.0}, "indirect", 1.0, now=2e9)
+    assert not z1.handle.disabled and not i0.handle.disabled
+    keystrokes(controls, z1, 17.44)
+    assert controls.submit(z1) and sent[-1] == ("setpoint", {"z1": pytest.approx(0.01744)})
+    controls.sync(derived, "indirect", 1.0, now=3e9)
+    assert z1.handle.disabled and i0.handle.disabled
+
+
 def test_the_disturbance_panel_offers_a_pulse_in_its_unit():
     sent = []
     controls = Controls(FakeGui(), lambda kind, payload: sent.append((kind, payload)), ("balls",), "balls")
@@ -214,6 +233,9 @@ def test_status_line_shows_faults_and_alarms_in_colour():
     assert "fault: none" in status_html(status, BALLS)
     line = status_html({**status, "fault": "pm_dropped: the PM fell", "alarms": ["coil_saturated"]}, BALLS)
     assert "FAULT: pm_dropped" in line and "#c92a2a" in line and "ALARM: coil_saturated" in line and "fault: none" not in line
+    # Free references off the equilibrium: said on the status line, with why (not a fault).
+    line = status_html({**status, "mode": "indirect", "alarms": ["references_not_equilibrium"]}, BALLS)
+    assert "ALARM: references_not_equilibrium: free references" in line and "not a fault" in line and "fault: none" in line
 
 
 def test_events_read_in_display_units():

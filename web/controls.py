@@ -38,7 +38,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from twin import TwinError
-from web.fields import NumberEntry, decimals_for, display_text, range_error, range_text
+from web.fields import NumberEntry, decimals_for, derived_now, display_text, range_error, range_text
 
 HOLD_S = 0.6
 """After a value is applied, the sync leaves the field alone this long (the twin applies it at
@@ -276,7 +276,8 @@ class Controls:
         label = f"{spec['name']} [{unit}]" if unit not in ("1", "") else spec["name"]
         hint = f"{spec['description']}. Range {range_text(spec)}. Enter applies a value typed."
         if spec.get("derived"):
-            hint = f"{spec['description']}. Derived by the twin: shown, not set."
+            freed = f" (settable while {spec['freed_by']} is on)" if spec.get("freed_by") else ""
+            hint = f"{spec['description']}. Derived by the twin: shown, not set{freed}. Range {range_text(spec)}."
         return self._add_field(dotted, group, spec, label, hint, visible=False)
 
     def _add_field(self, dotted: str, group: str, spec: dict[str, Any], label: str, hint: str, *, visible: bool = True) -> NumberEntry:
@@ -313,6 +314,10 @@ class Controls:
             for entry in (*self.entries.values(), self._speed_entry):
                 if entry is not self._speed_entry and mode not in entry.modes:
                     continue
+                if entry.spec.get("freed_by"):  # derived or set, as the twin's settings say now
+                    derived = derived_now(entry.spec, settings)
+                    if entry.handle.disabled != derived:
+                        entry.handle.disabled = derived
                 value_si = speed if entry is self._speed_entry else settings.get(entry.dotted)
                 if value_si is None or now - entry.applied_at < HOLD_S:
                     continue

@@ -36,6 +36,14 @@ def range_error(value_si: float, spec: dict[str, Any]) -> str | None:
     return None
 
 
+def derived_now(spec: dict[str, Any], settings: dict[str, Any]) -> bool:
+    """Whether a setting (its catalog entry, ``GET /api/rigs``) is derived, shown read-only, under
+    the twin's dotted ``settings``: ``derived`` unless its ``freed_by`` switch is on there (the
+    twin's own rule: ``twin.catalog.SettingSpec.derived_now``)."""
+    freed_by = spec.get("freed_by") or ""
+    return bool(spec.get("derived")) and not (freed_by and bool(settings.get(freed_by)))
+
+
 PENDING_COLOR, REFUSED_COLOR = "#e8590c", "#c92a2a"
 
 
