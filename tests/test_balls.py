@@ -315,3 +315,122 @@ def test_a_force_on_the_target_in_single_mode_is_refused_as_setpoints_of_another
     assert caught.value.field == "disturbance.force/target" and "single" in caught.value.message
     sim.submit(Disturb({"force/pm": 0.001}, 0.01))  # the PM is there
     assert make_rig("balls").info.mode("single").as_dict()["absent_inputs"] == ["force/target"]
+
+
+# ------------------------------------------ free references: Table 2 rows beta and gamma, runnable by a user
+GAMMA = {"mode": "indirect", "gains.free_references": True, "setpoint.z1": 17.44 * MM, "gains.i0": 0.40, "setpoint.z2": 35.80 * MM,
+         "gains.k1": 53.0, "gains.k2": 5.30, "gains.k3": 0.13, "gains.k4": -3.3, "params.sensor_noise": False}
+"""Table 2-3 row gamma, as a user sets it (dotted settings, SI)."""
+
+
+def test_by_default_the_references_are_derived_and_the_refusal_names_the_switch():
+    from twin import ConflictError, SetSetpoint
+
+    sim = Simulator(make_rig("balls"), settings={"mode": "indirect"})
+    assert sim.settings.gain["free_references"] == 0.0
+    spec = sim.info.setting_spec("indirect", "setpoint", "z1")
+    assert spec.as_dict()["derived"] is True and spec.as_dict()["freed_by"] == "gains.free_references"
+    assert sim.info.setting_spec("indirect", "gains", "i0").as_dict()["freed_by"] == "gains.free_references"
+    with pytest.raises(ConflictError) as caught:
+        sim.submit(SetSetpoint({"z1": 17.44 * MM}))
+    assert caught.value.field == "setpoint.z1" and "gains.free_references" in caught.value.message
+    # A unit that sets the switch and the references is accepted whatever the order of its fields.
+    for settings in (GAMMA, dict(reversed(list(GAMMA.items())))):
+        free = Simulator(make_rig("balls"), settings=settings).settings
+        assert free.setpoint["z1"] == 17.44 * MM and free.gain["i0"] == 0.40 and free.gain["free_references"] == 1.0
+
+
+def test_free_references_are_kept_as_set_and_say_they_are_not_an_equilibrium():
+    from twin import SetGains, SetSetpoint
+    from twin.rigs.balls import indirect_equilibrium
+
+    sim = Simulator(make_rig("balls"), settings=GAMMA)
+    block = sim.run_for(1.0)
+    alarm = block.column("alarm").astype(int)
+    assert np.all(alarm & 256) and "references_not_equilibrium" in sim.alarms
+    sim.submit(SetSetpoint({"z2": 35.5 * MM}))  # a new target reference moves neither Z~10 nor I0
+    sim.run(1)
+    assert sim.settings.setpoint["z1"] == 17.44 * MM and sim.settings.gain["i0"] == 0.40
+    # Switched off, both are derived again and the alarm clears.
+    sim.submit(SetGains({"free_references": False}))
+    sim.run(1)
+    z1, current = indirect_equilibrium(P, 35.5 * MM)
+    assert sim.settings.setpoint["z1"] == z1 and sim.settings.gain["i0"] == current
+    assert "references_not_equilibrium" not in sim.alarms
+
+
+@pytest.mark.parametrize(("settings", "raised"), [
+    ({"mode": "indirect"}, False),  # derived: the equilibrium itself
+    ({"mode": "indirect", "gains.free_references": True}, False),  # switched on, the derived values kept
+    ({"mode": "indirect", "gains.free_references": True, "setpoint.z1": 17.41 * MM, "gains.i0": 0.40}, False),  # alpha as printed
+    ({"mode": "indirect", "gains.free_references": True, "setpoint.z1": 17.41 * MM, "gains.i0": 0.40, "setpoint.z2": 36.37 * MM}, True),  # beta
+    (GAMMA, True),
+])
+def test_the_alarm_is_raised_only_while_free_references_are_off_the_equilibrium(settings, raised):
+    sim = Simulator(make_rig("balls"), settings=settings)
+    alarm = sim.run_for(0.05).column("alarm").astype(int)
+    assert bool(np.any(alarm & 256)) is raised and bool(np.all(alarm & 256)) is raised
+
+
+@pytest.mark.parametrize(("settings", "field"), [
+    ({"gains.free_references": 2}, "gains.free_references"),
+    ({"gains.free_references": "yes"}, "gains.free_references"),
+    ({"gains.free_references": float("nan")}, "gains.free_references"),
+    ({"gains.free_references": True, "setpoint.z1": float("nan")}, "setpoint.z1"),
+    ({"gains.free_references": True, "setpoint.z1": 0.05}, "setpoint.z1"),
+    ({"gains.free_references": True, "setpoint.z1": "17.44 mm"}, "setpoint.z1"),
+    ({"gains.free_references": True, "gains.i0": -0.1}, "gains.i0"),
+    ({"gains.free_references": True, "gains.i0": float("inf")}, "gains.i0"),
+])
+def test_bad_values_with_free_references_are_refused_naming_the_field_and_change_nothing(settings, field):
+    from twin import ValidationError
+
+    sim = Simulator(make_rig("balls"), settings={"mode": "indirect"})
+    before = sim.settings
+    with pytest.raises(ValidationError) as caught:
+        sim.submit_settings(settings)
+    assert caught.value.field == field
+    assert sim.settings == before
+
+
+def test_a_sweep_may_set_the_references_only_with_the_switch_on():
+    from twin import ValidationError
+    from twin.sweep import SweepSpec
+
+    base = {"rig": "balls", "duration_s": 0.1, "settings": {"mode": "indirect"}, "grid": {"setpoint.z1": "0.0172:0.0176:3"}}
+    with pytest.raises(ValidationError) as caught:
+        SweepSpec.from_dict(base)
+    assert caught.value.field == "grid.setpoint.z1" and "gains.free_references" in caught.value.message
+    free = {**base, "settings": {"mode": "indirect", "gains.free_references": True}}
+    assert SweepSpec.from_dict(free).count == 3
+    assert SweepSpec.from_dict({**base, "settings": {"mode": "indirect"}, "grid": {}, "points": [{"gains.free_references": True, "gains.i0": 0.38}]}).count == 1
+    with pytest.raises(ValidationError) as caught:  # swept on an axis, the switch must be on at every point
+        SweepSpec.from_dict({**base, "grid": {"gains.free_references": [0, 1], "gains.i0": [0.38, 0.42]}})
+    assert caught.value.field == "grid.gains.i0"
+
+
+def test_gamma_from_simulate_set_ends_where_reproduce_puts_row_gamma(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from server.tools.reproduce.balls import _rest_point, _run_row
+
+    repo = Path(__file__).resolve().parents[1]
+    sets = [f"--set={name}={str(value).lower() if isinstance(value, (bool, str)) else repr(value)}" for name, value in GAMMA.items()]
+    out = tmp_path / "gamma.csv"
+    done = subprocess.run([sys.executable, "-m", "server.cli", "simulate", "--rig", "balls", "--duration", "3", *sets, "--out", str(out)],
+                          cwd=repo, capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(repo)})
+    assert done.returncode == 0, done.stderr
+    assert "alarms: references_not_equilibrium" in done.stderr
+    header = next(line for line in out.read_text().splitlines() if line.startswith("seq,"))
+    names = [column.split(" [")[0] for column in header.split(",")]
+    last = dict(zip(names, (float(v) for v in out.read_text().splitlines()[-1].split(","))))
+    _, reproduced = _run_row("gamma")  # the rows Figs. 13-14 of `maglev-twin reproduce` are read from
+    for channel in ("position/z1", "position/z2", "error/z1", "error/z2", "current/coil"):
+        assert last[channel] == pytest.approx(reproduced.column(channel)[-1], rel=1e-12, abs=1e-15), channel
+    rest = _rest_point("gamma", P)  # eqs. (4)-(6) at rest with gamma's references: the run has settled there
+    assert last["position/z1"] == pytest.approx(rest[0], abs=1e-6) and last["position/z2"] == pytest.approx(rest[1], abs=1e-6)
+    assert last["error/z1"] == pytest.approx(-1.143e-3, abs=1e-6) and last["error/z2"] == pytest.approx(-1.124e-3, abs=1e-6)
+    assert int(last["alarm"]) & 256
