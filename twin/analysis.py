@@ -219,7 +219,7 @@ class Linearization:
         state_names, input_names: labels of the rows/columns of A and B.
         x0, u0: operating point.
         a, b: analytic plant Jacobians.
-        a_fd, b_fd: the same by finite differences.
+        a_fd, b_fd: the same by finite differences (None: not computed, ``linearize(check=False)``).
         controller: the continuous controller model (the paper's).
         sampled: the controller as the twin samples it.
         dt_s: controller period, s.
@@ -232,8 +232,8 @@ class Linearization:
     u0: np.ndarray
     a: np.ndarray
     b: np.ndarray
-    a_fd: np.ndarray
-    b_fd: np.ndarray
+    a_fd: np.ndarray | None
+    b_fd: np.ndarray | None
     controller: ControllerModel
     sampled: ControllerModel
     dt_s: float
@@ -269,7 +269,10 @@ class Linearization:
 
     @property
     def jacobian_error(self) -> float:
-        """Largest |analytic - finite difference| over A and B, relative to the largest entry."""
+        """Largest |analytic - finite difference| over A and B, relative to the largest entry
+        (NaN: the finite differences were not computed)."""
+        if self.a_fd is None or self.b_fd is None:
+            return float("nan")
         scale = max(np.abs(self.a).max(), np.abs(self.b).max(), 1e-300)
         return float(max(np.abs(self.a - self.a_fd).max(), np.abs(self.b - self.b_fd).max()) / scale)
 
@@ -295,8 +298,10 @@ def checked_operating_point(rig: Rig, settings: Settings) -> OperatingPoint:
     return point
 
 
-def linearize(rig: Rig, settings: Settings) -> Linearization:
+def linearize(rig: Rig, settings: Settings, check: bool = True) -> Linearization:
     """Linearize ``rig`` under ``settings`` (its current mode, gains, setpoints, params).
+    ``check``: also the finite-difference Jacobians that check the analytic ones (a sweep of
+    thousands of points that only wants the poles skips them: they double the cost).
 
     Raises:
         ConflictError: no physical operating point (see ``checked_operating_point``).
@@ -305,9 +310,9 @@ def linearize(rig: Rig, settings: Settings) -> Linearization:
     plant_ix, _ = rig.analysis_indices(settings)
     x0, u0 = point.state, point.inputs
     a_full, b_full = rig.plant_jacobian(x0, u0, settings)
-    a_fd_full = finite_difference_jacobian(lambda x: rig.plant_rhs(x, u0, settings), x0)
-    b_fd_full = finite_difference_jacobian(lambda u: rig.plant_rhs(x0, u, settings), u0)
     sub = np.ix_(plant_ix, plant_ix)
+    a_fd = finite_difference_jacobian(lambda x: rig.plant_rhs(x, u0, settings), x0)[sub] if check else None
+    b_fd = finite_difference_jacobian(lambda u: rig.plant_rhs(x0, u, settings), u0)[plant_ix, :] if check else None
     return Linearization(
         state_names=tuple(rig.plant_state_names[i] for i in plant_ix),
         input_names=rig.input_names,
@@ -315,8 +320,8 @@ def linearize(rig: Rig, settings: Settings) -> Linearization:
         u0=u0,
         a=a_full[sub],
         b=b_full[plant_ix, :],
-        a_fd=a_fd_full[sub],
-        b_fd=b_fd_full[plant_ix, :],
+        a_fd=a_fd,
+        b_fd=b_fd,
         controller=rig.controller_model(settings, point),
         sampled=rig.sampled_controller(settings, point),
         dt_s=rig.info.dt_s,

@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.analysis import analyze
+from twin.analysis import linearize
 from twin.catalog import RigInfo
 from twin.commands import check_value, short_repr
 from twin.errors import TwinError, ValidationError
@@ -232,12 +232,14 @@ def run_point(base: Mapping[str, Any], point: Mapping[str, Any], with_analysis: 
         return row
     block, events, sim = run_schedule(schedule)
     row.update(run_metrics(block, events, sim))
-    if with_analysis:
+    if with_analysis:  # analyze()'s numbers, without what the row does not keep (its Jacobian check, the report)
         try:
-            report = analyze(sim.rig, Simulator(sim.rig, settings=schedule.settings).settings)
-            row["max_re_pole"] = max(re for re, _ in report["closed_loop_poles"])
-            row["max_re_sampled_pole"] = max(re for re, _ in report["sampled_closed_loop_poles"])
-            for name, value in report["operating_point"].items():
+            lin = linearize(sim.rig, Simulator(sim.rig, settings=schedule.settings).settings, check=False)
+            row["max_re_pole"] = float(max(np.real(lin.closed_loop_poles)))
+            row["max_re_sampled_pole"] = float(max(np.real(lin.sampled_closed_loop_poles)))
+            operating_point = dict(zip(lin.state_names, lin.x0.tolist()))
+            operating_point.update(zip(lin.input_names, lin.u0.tolist()))
+            for name, value in operating_point.items():
                 row[f"equilibrium/{name}"] = value
         except TwinError as error:
             row["analysis"] = f"{error.field}: {error.message}"
