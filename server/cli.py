@@ -216,7 +216,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from server.tools.reproduce import reproduce, summary_table
 
-    items = reproduce(Path(args.out), args.rig, args.quick)
+    items = reproduce(Path(args.out), args.rig, args.quick, args.jobs)
     print(summary_table(items))
     print(f"wrote {Path(args.out) / 'report.md'}")
     return 0
@@ -422,11 +422,23 @@ def _add_sweep(sub: Any) -> None:
     sweep.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     sweep.set_defaults(func=cmd_sweep)
 
+def _jobs(text: str) -> int:
+    """``--jobs``: a whole number >= 1."""
+    from server.tools.reproduce.jobs import check_jobs
+
+    try:
+        return check_jobs(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+
+
 def _add_reproduce(sub: Any) -> None:
     reproduce = sub.add_parser("reproduce", help="the papers' tables and figures rebuilt by the twin, beside the papers' (a Markdown report)")
     reproduce.add_argument("--rig", action="append", choices=sorted(RIGS), help="only this rig (repeatable; default all)")
     reproduce.add_argument("--out", default="reproduce", help="report directory (default ./reproduce)")
     reproduce.add_argument("--quick", action="store_true", help="short runs, for CI")
+    reproduce.add_argument("--jobs", type=_jobs, default=None, metavar="N",
+                           help="worker processes (default: every core; the report does not depend on it)")
     reproduce.set_defaults(func=cmd_reproduce)
 
 def _add_log(sub: Any) -> None:

@@ -3,9 +3,13 @@ verdict checked against its tolerance here."""
 
 from __future__ import annotations
 
+import json
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 from server.tools.reproduce import (
     CALIBRATED,
@@ -23,8 +27,17 @@ from server.tools.reproduce import (
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def test_reproduce_quick_writes_the_report_and_every_reproducing_verdict_holds(tmp_path):
-    items = reproduce(tmp_path, quick=True)
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    """``reproduce --quick`` once for this module, on every core (two jobs at least: the pool's path)."""
+    from server.tools.reproduce.jobs import cores
+
+    out = tmp_path_factory.mktemp("quick")
+    return out, reproduce(out, quick=True, jobs=max(2, cores()))
+
+
+def test_reproduce_quick_writes_the_report_and_every_reproducing_verdict_holds(quick_report):
+    tmp_path, items = quick_report
     assert {i.rig for i in items} == {"balls", "lamstf", "angstrom"}
     for item in items:
         assert item.kind in KINDS, item.key  # every verdict says what kind of check it is
@@ -48,6 +61,61 @@ def test_reproduce_quick_writes_the_report_and_every_reproducing_verdict_holds(t
     assert sum(i.verdict == REPRODUCES for i in items) >= 8
     # The README's summary is this command's output, not typed: rebuild it when an item changes.
     assert summary_table(items) in README.read_text(), "README's summary table differs from `maglev-twin reproduce --quick`"
+    assert all(item.wall_s > 0 and item.task for item in items)  # each item says how long the work behind it took
+
+
+UNIT = re.compile(r"\[[^\]]+\]")
+
+
+def test_every_figure_has_units_on_its_axes_and_the_balls_and_lamstf_figures_mark_the_papers_values(quick_report):
+    out, items = quick_report
+    figures = [item for item in items if item.figure]
+    assert len(figures) >= 14
+    for item in figures:
+        axes = json.loads((out / item.figure).with_suffix(".json").read_text())["axes"]  # as matplotlib drew them
+        for ax in axes:
+            assert UNIT.search(ax["ylabel"]), (item.figure, ax["ylabel"])
+        assert UNIT.search(axes[-1]["xlabel"]), (item.figure, axes[-1]["xlabel"])  # stacked panels share the bottom one's
+        if item.rig in ("balls", "lamstf"):
+            marks = [label for ax in axes for label in ax["legend"] if label.startswith("paper")]
+            assert marks, (item.figure, [ax["legend"] for ax in axes])
+
+
+def test_quick_curves_have_enough_points_to_be_curves(quick_report):
+    out, items = quick_report
+    for item in items:
+        if item.figure and item.rig in ("balls", "lamstf"):
+            for ax in json.loads((out / item.figure).with_suffix(".json").read_text())["axes"]:
+                assert all(n >= 50 for n in ax["line_points"]), (item.figure, ax["line_points"])
+
+
+def test_a_parallel_run_gives_the_serial_runs_items_and_figures(quick_report, tmp_path):
+    out, parallel = quick_report
+    rigs = ["balls", "lamstf"]  # the balls' sweeps run on the shared pool, the rest in workers
+    serial = reproduce(tmp_path, rigs, quick=True, jobs=1)
+    assert serial == [item for item in parallel if item.rig in rigs]  # same items, same order, every number
+    assert {i.task for i in serial if i.rig == "balls"} == {i.task for i in parallel if i.rig == "balls"}
+    for item in serial:
+        if item.figure:
+            csv = Path(item.figure).with_suffix(".csv")
+            assert (tmp_path / csv).read_text() == (out / csv).read_text(), csv
+
+
+def test_jobs_is_validated(tmp_path):
+    from server.cli import build_parser
+    from server.tools.reproduce.jobs import check_jobs, cores
+
+    assert check_jobs(None) == cores() >= 1 and check_jobs(3) == 3
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(ValueError, match="jobs must be a whole number >= 1"):
+            check_jobs(bad)
+    with pytest.raises(ValueError):
+        reproduce(tmp_path, ["lamstf"], quick=True, jobs=0)
+    assert not (tmp_path / "report.md").exists()  # refused before any work
+    assert build_parser().parse_args(["reproduce", "--jobs", "2"]).jobs == 2
+    for bad in ("0", "x", "1.5"):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["reproduce", "--jobs", bad])
 
 
 def test_the_cli_prints_the_summary_table(tmp_path):

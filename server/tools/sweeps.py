@@ -9,7 +9,7 @@ import math
 import os
 import signal
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -17,7 +17,7 @@ from twin.errors import ValidationError
 from twin.sweep import SweepSpec, run_point
 
 
-def _worker_init() -> None:
+def ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
 
 
@@ -39,6 +39,7 @@ def run_sweep(
     scheduler: str | None = None,
     progress: Callable[[float], None] | None = None,
     mp_context: Any = None,
+    executor: Executor | None = None,
 ) -> list[dict[str, Any]]:
     """Every point of ``spec``, its rows in sweep order.
 
@@ -47,6 +48,8 @@ def run_sweep(
         scheduler: a Dask distributed scheduler's address: the points run on its workers.
         progress: called with the fraction done.
         mp_context: the pool's multiprocessing context (the service spawns: it has threads).
+        executor: a pool already running (``workers`` of them) to run the chunks on, instead of
+            one of this sweep's own: ``maglev-twin reproduce`` shares one pool between its items.
     """
     points = spec.settings_points()
     base = dict(spec.base)
@@ -61,15 +64,24 @@ def run_sweep(
                 progress((k + 1) / len(points))
         return rows
     chunks = _chunks(points, workers)
+    if executor is not None:
+        return _on_pool(executor, base, chunks, spec.analyze, progress)
+    with ProcessPoolExecutor(max_workers=workers, initializer=ignore_interrupts, mp_context=mp_context) as pool:
+        return _on_pool(pool, base, chunks, spec.analyze, progress)
+
+
+def _on_pool(pool: Executor, base: dict[str, Any], chunks: list[list[dict[str, Any]]], with_analysis: bool,
+             progress: Callable[[float], None] | None) -> list[dict[str, Any]]:
+    """The chunks' rows, in chunk order, from ``pool``."""
+    total = sum(len(chunk) for chunk in chunks)
+    futures = {pool.submit(_run_chunk, base, chunk, with_analysis): k for k, chunk in enumerate(chunks)}
     rows_by_chunk: dict[int, list[dict[str, Any]]] = {}
-    with ProcessPoolExecutor(max_workers=workers, initializer=_worker_init, mp_context=mp_context) as pool:
-        futures = {pool.submit(_run_chunk, base, chunk, spec.analyze): k for k, chunk in enumerate(chunks)}
-        done = 0
-        for future in as_completed(futures):
-            rows_by_chunk[futures[future]] = future.result()
-            done += len(rows_by_chunk[futures[future]])
-            if progress:
-                progress(done / len(points))
+    done = 0
+    for future in as_completed(futures):
+        rows_by_chunk[futures[future]] = future.result()
+        done += len(rows_by_chunk[futures[future]])
+        if progress:
+            progress(done / total)
     return [row for k in range(len(chunks)) for row in rows_by_chunk[k]]
 
 

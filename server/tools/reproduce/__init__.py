@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from server.tools.reproduce.angstrom import angstrom_items
-from server.tools.reproduce.balls import balls_items
+from server.tools.reproduce.balls import BALLS_TASKS, balls_items
 from server.tools.reproduce.items import (
     CALIBRATED,
     CONSISTENCY,
@@ -30,24 +30,36 @@ from server.tools.reproduce.items import (
     REPRODUCES,
     Item,
 )
+from server.tools.reproduce.jobs import Task, check_jobs, cores, run_tasks
 from server.tools.reproduce.lamstf import lamstf_items
 
 RIGS = {"balls": balls_items, "lamstf": lamstf_items, "angstrom": angstrom_items}
+TASKS = {"balls": BALLS_TASKS, "lamstf": (Task(lamstf_items),), "angstrom": (Task(angstrom_items),)}
+"""Per rig, its items' independent tasks in report order (``server.tools.reproduce.jobs``)."""
 
 
-def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False) -> list[Item]:
-    """Every item of the chosen rigs' papers; writes ``out/report.md`` and its figures."""
+def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False, jobs: int | None = None) -> list[Item]:
+    """Every item of the chosen rigs' papers, on ``jobs`` processes (default: every core; the
+    items do not depend on it); writes ``out/report.md`` and its figures.
+
+    Raises:
+        ValueError: ``jobs`` is not a whole number >= 1.
+    """
+    jobs = check_jobs(jobs)
     out.mkdir(parents=True, exist_ok=True)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     started = time.perf_counter()
-    items = [item for rig in (rigs or list(RIGS)) for item in RIGS[rig](out, quick)]
+    items = run_tasks([task for rig in (rigs or list(RIGS)) for task in TASKS[rig]], out, quick, jobs)
     wall = time.perf_counter() - started
     lines = ["# The papers, reproduced by the twin", "",
-             f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s on {os.cpu_count()} cores.", "",
+             f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s, {jobs} jobs on {cores()} cores. "
+             f"Load average (1 min) at the start: {load:.2f}.", "",
              summary_table(items), ""]
     for item in items:
         lines += [f"## {item.rig}: {item.title}", "", f"- paper: {item.paper}", f"- twin: {item.twin}",
                   f"- difference: {item.difference} (tolerance {item.tolerance})",
-                  f"- kind of check: {item.kind}", f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else "")]
+                  f"- kind of check: {item.kind}", f"- verdict: **{item.verdict}**" + (f" ({item.reason})" if item.reason else ""),
+                  f"- wall time: {item.wall_s:.1f} s (task {item.task}, with the items it builds together)"]
         if item.figure:
             lines += ["", f"![{item.title}]({item.figure})", f"Data: `{item.figure[:-4]}.csv`"]
         lines.append("")
@@ -62,5 +74,5 @@ def summary_table(items: list[Item]) -> str:
     return "\n".join(rows)
 
 
-__all__ = ["Item", "reproduce", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE", "CONSISTENT", "INCONSISTENT", "CALIBRATED",
+__all__ = ["Item", "reproduce", "TASKS", "check_jobs", "summary_table", "REPRODUCES", "DIFFERS", "NOT_REPRODUCIBLE", "CONSISTENT", "INCONSISTENT", "CALIBRATED",
            "INDEPENDENT", "CONSISTENCY", "KINDS"]

@@ -10,39 +10,47 @@ from typing import Any
 import numpy as np
 
 from server.tools.reproduce.items import CALIBRATED, CONSISTENCY, DIFFERS, REPRODUCES, Item, save_figure, verdict_of
+from server.tools.reproduce.jobs import Task, sweep
 from twin.rigs.balls import paper
 from twin.rigs.balls.paper import FIG3_SETTLE_S, FIG3_Z1_M, SENSOR_ERROR_M, SINGLE_I0_A
 
 
-def balls_items(out: Path, quick: bool) -> list[Item]:
+def _balls_fig3(out: Path, quick: bool) -> list[Item]:
+    """Fig. 3: the PM released near the EM settles at 17.61 mm."""
     from twin import Simulator, make_rig
-    from twin.rigs.balls import BallsParams, indirect_equilibrium
 
-    items = []
     sim = Simulator(make_rig("balls"), settings={"mode": "single"})
     block = sim.run_for(0.5)
     t, z = block.t_s, block.column("position/z1")
     settled = bool(np.all(np.abs(z[t >= FIG3_SETTLE_S] - FIG3_Z1_M) < SENSOR_ERROR_M))
     mm, um = f"{FIG3_Z1_M * 1e3:.2f} mm", f"{SENSOR_ERROR_M * 1e6:.0f} um"
-    figure = save_figure(out, "balls-fig3", lambda ax: (ax.plot(t, z * 1e3), ax.axhline(FIG3_Z1_M * 1e3, color="k", ls="--"), ax.set_xlabel("time [s]"),
-                     ax.set_ylabel("z1 [mm]"), ax.set_title(f"Balls: the PM released near the EM settles at {mm} (Fig. 3)")),
-                     {"t_s": t, "z1_m": z})
-    items.append(Item("balls", "fig-3", "Fig. 3: release and settling", f"settles at {mm} within ~{FIG3_SETTLE_S:g} s",
-                      f"within +-{um} of {mm} from {FIG3_SETTLE_S:g} s: {settled}", "-", f"+-{um} (the sensor's detection error)",
-                      REPRODUCES if settled else DIFFERS, "the PM's mass was derived from this equilibrium (17.61 mm at 0.30 A): "
-                      "the rest point is calibrated; the settling within 0.1 s is the check", figure=figure, kind=CALIBRATED))
-    items += _balls_equilibria(out, quick)
+    figure = save_figure(out, "balls-fig3", lambda ax: (
+        ax.plot(t, z * 1e3, label="twin: z1"), ax.axhline(FIG3_Z1_M * 1e3, color="k", ls="--", label=f"paper: settles at {mm}"),
+        ax.axvline(FIG3_SETTLE_S, color="k", ls=":", label=f"paper: within ~{FIG3_SETTLE_S:g} s"), ax.set_xlabel("time [s]"),
+        ax.set_ylabel("z1 [mm]"), ax.set_title(f"Balls: the PM released near the EM settles at {mm} (Fig. 3)"), ax.legend(fontsize=8)),
+        {"t_s": t, "z1_m": z})
+    return [Item("balls", "fig-3", "Fig. 3: release and settling", f"settles at {mm} within ~{FIG3_SETTLE_S:g} s",
+                 f"within +-{um} of {mm} from {FIG3_SETTLE_S:g} s: {settled}", "-", f"+-{um} (the sensor's detection error)",
+                 REPRODUCES if settled else DIFFERS, "the PM's mass was derived from this equilibrium (17.61 mm at 0.30 A): "
+                 "the rest point is calibrated; the settling within 0.1 s is the check", figure=figure, kind=CALIBRATED)]
+
+
+def _balls_table2_alpha(out: Path, quick: bool) -> list[Item]:
+    """Table 2 row alpha: the equilibrium holding the target."""
+    from twin.rigs.balls import BallsParams, indirect_equilibrium
+
     alpha = paper.ROWS["alpha"]
     z1, current = indirect_equilibrium(BallsParams(), alpha.z20_m)
     checks = [(z1, alpha.z10_m, 1e-3), (current, alpha.i0_a, 1e-3)]
-    items.append(Item("balls", "table-2-alpha", f"Table 2 row alpha: the equilibrium holding the target at {alpha.z20_m * 1e3:.2f} mm",
-                      f"z1 = {alpha.z10_m * 1e3:.2f} mm, I0 = {alpha.i0_a:.2f} A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A",
-                      f"{z1 / alpha.z10_m - 1:+.2%}, {current / alpha.i0_a - 1:+.2%}",
-                      "0.1 %", verdict_of(checks), "the target's mass was derived from row alpha's target row: only the PM's row "
-                      "(the other equation) is a check, and it balances to 0.06 % of the PM's weight", checks=checks, kind=CALIBRATED))
-    items += _balls_fig7(out, quick)
-    items += _balls_indirect(out)
-    return items
+    return [Item("balls", "table-2-alpha", f"Table 2 row alpha: the equilibrium holding the target at {alpha.z20_m * 1e3:.2f} mm",
+                 f"z1 = {alpha.z10_m * 1e3:.2f} mm, I0 = {alpha.i0_a:.2f} A", f"z1 = {z1 * 1e3:.3f} mm, I0 = {current:.4f} A",
+                 f"{z1 / alpha.z10_m - 1:+.2%}, {current / alpha.i0_a - 1:+.2%}",
+                 "0.1 %", verdict_of(checks), "the target's mass was derived from row alpha's target row: only the PM's row "
+                 "(the other equation) is a check, and it balances to 0.06 % of the PM's weight", checks=checks, kind=CALIBRATED)]
+
+
+def _balls_indirect_items(out: Path, quick: bool) -> list[Item]:
+    return _balls_indirect(out)
 
 
 # Table 2 (I0 in A, Z~10 and Z~20 in m) and Table 3 (K1 A/m, K2 1, K3 s, K4 A s/m), per row.
@@ -59,7 +67,6 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
     """Fig. 7 (reference 18.1 mm): where eq. (3) has no root and where a simulation started next
     to its stable root fails; and Figs. 5-7 as one map over (K1, reference) from a sweep of
     releases at 17 mm, against what eq. (3) predicts for such a release."""
-    from server.tools.sweeps import run_sweep
     from twin.rigs.balls import BallsParams, single_equilibria
     from twin.sweep import SweepSpec
 
@@ -80,18 +87,21 @@ def _balls_fig7(out: Path, quick: bool) -> list[Item]:
     spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 3.0,
                                 "settings": {"mode": "single", "setpoint.z1": paper.FIG7_REFERENCE_M, "params.sensor_noise": False},
                                 "points": points})
-    rows = run_sweep(spec, workers=1 if quick else None)
+    rows = sweep(spec)
     held = np.array([r["settled"] for r in rows])
     simulated = np.where(held, [r["steady_error/z1"] + paper.FIG7_REFERENCE_M for r in rows], math.nan)
     no_root = k1[~np.isfinite(stable)]
     failed = k1[(~held) & (k1 > 30)]  # below 30 A/m the stable root lies inside the EM (z1 < r1): pinned
     step = k1[1] - k1[0]
 
+    curve = np.linspace(k1[0], k1[-1], EQ3_CURVE_POINTS)  # eq. (3) is cheap: a curve, however few runs
+    curve_roots = np.array([roots(paper.FIG7_REFERENCE_M, float(k)) for k in curve])
+
     def draw(ax: Any) -> None:
-        ax.plot(k1, stable * 1e3, "-", color="C0", label="Z10^s, eq. (3)")
-        ax.plot(k1, unstable * 1e3, ":", color="C0", label="Z10^u, eq. (3)")
+        ax.plot(curve, curve_roots[:, 0] * 1e3, "-", color="C0", label="Z10^s, eq. (3)")
+        ax.plot(curve, curve_roots[:, 1] * 1e3, ":", color="C0", label="Z10^u, eq. (3)")
         ax.plot(k1, simulated * 1e3, "x", color="C1", label="simulation (sweep), held")
-        ax.axvspan(*paper.FIG7_NO_SUSPENSION_K1_A_M, color="C3", alpha=0.12, label="paper: not suspended (experiment)")
+        ax.axvspan(*paper.FIG7_NO_SUSPENSION_K1_A_M, color="C3", alpha=0.12, label="paper: not suspended, 31 < K1 < 67 A/m (experiment)")
         ax.set_xlabel("K1 [A/m]")
         ax.set_ylabel("Z10 [mm]")
         ax.set_ylim(0, 40)
@@ -114,7 +124,6 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
     """Figs. 5-7 as one map over the ranges where the paper says eq. (3) holds (30..150 A/m,
     16..19 mm): per point a run started between eq. (3)'s two roots, 0.3 mm from the stable one
     (at the reference where there is no root); held or not, and where held, at what position."""
-    from server.tools.sweeps import run_sweep
     from twin.sweep import SweepSpec
 
     n_k1, n_ref = (25, 13) if quick else (121, 61)
@@ -125,7 +134,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
     points = [{"gains.k1": float(k), "setpoint.z1": float(z), "params.initial_z1_m": float(z0)} for k, z, z0 in zip(k1, reference, start)]
     spec = SweepSpec.from_dict({"rig": "balls", "duration_s": 2.0, "settings": {"mode": "single", "params.sensor_noise": False},
                                 "points": points, "analyze": True})
-    rows = run_sweep(spec, workers=None)
+    rows = sweep(spec)
     held = np.array([r["settled"] for r in rows])
     simulated = np.array([r["steady_error/z1"] for r in rows]) + reference
     root = np.isfinite(stable)
@@ -156,9 +165,14 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
         ax.figure.colorbar(mesh, ax=ax, label="held: simulated - eq. (3) [um]; white: not held")
         ax.contour(reference_axis * 1e3, k1_axis, root.reshape(n_k1, n_ref).astype(float), levels=[0.5], colors="k")
         ax.contour(reference_axis * 1e3, k1_axis, digital.reshape(n_k1, n_ref).astype(float), levels=[0.5], colors="m", linestyles="--")
+        ax.plot([paper.FIG7_REFERENCE_M * 1e3] * 2, paper.FIG7_NO_SUSPENSION_K1_A_M, color="k", lw=4, solid_capstyle="butt",
+                label="paper: not suspended at 18.1 mm (Fig. 7)")
+        ax.axhline(paper.FIG5_K1_A_M, color="k", ls=":", lw=0.8, label=f"paper: Fig. 5's K1 = {paper.FIG5_K1_A_M:g} A/m")
+        ax.axvline(paper.FIG6_REFERENCE_M * 1e3, color="k", ls="-.", lw=0.8, label=f"paper: Fig. 6's reference {paper.FIG6_REFERENCE_M * 1e3:g} mm")
         ax.set_xlabel("reference Z~10 [mm]")
         ax.set_ylabel("K1 [A/m]")
         ax.set_title("Balls: Figs. 5-7 as one map; black: eq. (3)'s fold; magenta: 1 kHz loop's edge", fontsize=9)
+        ax.legend(fontsize=7, loc="lower left")
 
     figure = save_figure(out, "balls-fig5-7-map", draw, {"k1_a_m": k1, "reference_m": reference, "eq3_stable_z1_m": stable,
                                                       "sampled_loop_stable": digital.astype(float), "held": held.astype(float),
@@ -192,17 +206,19 @@ def _balls_alpha(out: Path) -> list[Item]:
     t, z1, z2, current = block.t_s, block.column("position/z1"), block.column("position/z2"), block.column("current/coil")
     lift = int(np.flatnonzero(z2 < z2[0] - 1e-6)[0])
     z10, i0 = sim.settings.setpoint["z1"], sim.settings.gain["i0"]
-    z20 = BALLS_ROWS["alpha"].z20_m
+    z20, paper_z10, paper_i0 = BALLS_ROWS["alpha"].z20_m, BALLS_ROWS["alpha"].z10_m, BALLS_ROWS["alpha"].i0_a
     shown = t <= 1.0
     fig8 = save_figure(out, "balls-fig8", lambda ax: (ax.plot(t[shown], z1[shown] * 1e3, label="PM z1"), ax.plot(t[shown], z2[shown] * 1e3, label="target z2"),
                    ax.axvline(t[lift], color="k", ls=":", label="target leaves its stand"),
-                   ax.axhline(z10 * 1e3, color="C0", ls="--", lw=0.8, label=f"reference Z~10 {z10 * 1e3:.2f} mm"),
-                   ax.axhline(z20 * 1e3, color="C1", ls="--", lw=0.8, label=f"reference Z~20 {z20 * 1e3:.2f} mm"),
+                   ax.axhline(paper_z10 * 1e3, color="C0", ls="--", lw=0.8, label=f"paper: reference Z~10 = {paper_z10 * 1e3:.2f} mm (Table 2 alpha)"),
+                   ax.axhline(z20 * 1e3, color="C1", ls="--", lw=0.8, label=f"paper: reference Z~20 = {z20 * 1e3:.2f} mm (Table 2 alpha)"),
                    ax.set_xlabel("time [s]"), ax.set_ylabel("position [mm]"),
                    ax.set_title("Balls: indirect suspension, row alpha (Fig. 8, the simulation)"), ax.legend(fontsize=8)),
                    {"t_s": t, "z1_m": z1, "z2_m": z2})
-    fig9 = save_figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown]), ax.axhline(i0, color="k", ls="--"), ax.set_xlabel("time [s]"),
-                   ax.set_ylabel("control output I [A]"), ax.set_title("Balls: control output, row alpha (Fig. 9)")), {"t_s": t, "current_a": current})
+    fig9 = save_figure(out, "balls-fig9", lambda ax: (ax.plot(t[shown], current[shown], label="twin: I"),
+                   ax.axhline(paper_i0, color="k", ls="--", label=f"paper: I0 = {paper_i0:.2f} A (Table 2 alpha)"), ax.set_xlabel("time [s]"),
+                   ax.set_ylabel("control output I [A]"), ax.set_title("Balls: control output, row alpha (Fig. 9)"), ax.legend(fontsize=8)),
+                   {"t_s": t, "current_a": current})
     approach = float(np.max(z1[:lift]) - z1[0])
     checks = [(z1[-1], z10, 1e-4), (z2[-1], z20, 1e-4)]
     items.append(Item("balls", "fig-8", "Fig. 8: the PM approaches the target first, then the target is levitated (row alpha)",
@@ -309,11 +325,13 @@ def _balls_gamma(out: Path) -> list[Item]:
     t = gamma.t_s
     e1, e2, current = gamma.column("error/z1"), gamma.column("error/z2"), gamma.column("current/coil")
     fig13 = save_figure(out, "balls-fig13", lambda ax: (ax.plot(t, e1 * 1e3, label="PM z1^eps"), ax.plot(t, e2 * 1e3, label="target z2^eps"),
-                    ax.axhline(eps1 * 1e3, color="C0", ls=":"), ax.axhline(eps2 * 1e3, color="C1", ls=":"), ax.set_xlabel("time [s]"),
+                    ax.axhline(eps1 * 1e3, color="C0", ls=":", label=f"paper: z1^eps = {eps1 * 1e3:.2f} mm"),
+                    ax.axhline(eps2 * 1e3, color="C1", ls=":", label=f"paper: z2^eps = {eps2 * 1e3:.2f} mm"), ax.set_xlabel("time [s]"),
                     ax.set_ylabel("deflection from the reference [mm]"), ax.set_title("Balls: row gamma (Fig. 13; dotted: the paper's end values)"),
                     ax.legend(fontsize=8)), {"t_s": t, "z1_eps_m": e1, "z2_eps_m": e2})
-    fig14 = save_figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0), ax.axhline(gamma_i - i0, color="k", ls=":"), ax.set_xlabel("time [s]"),
-                    ax.set_ylabel("I - I0 [A]"), ax.set_title("Balls: row gamma's control output (Fig. 14; dotted: the experiment's 0.337 A)")),
+    fig14 = save_figure(out, "balls-fig14", lambda ax: (ax.plot(t, current - i0, label="twin: I - I0"),
+                    ax.axhline(gamma_i - i0, color="k", ls=":", label=f"paper: I = {gamma_i:.3f} A (the experiment's)"), ax.set_xlabel("time [s]"),
+                    ax.set_ylabel("I - I0 [A]"), ax.set_title("Balls: row gamma's control output (Fig. 14)"), ax.legend(fontsize=8)),
                     {"t_s": t, "current_deflection_a": current - i0})
     end = np.array([z10 + e1[-1], z20 + e2[-1], current[-1]])
     checks = [(end[0] - z10, eps1, spread[0] / -eps1), (end[1] - z20, eps2, spread[1] / -eps2)]
@@ -331,6 +349,16 @@ def _balls_gamma(out: Path) -> list[Item]:
     return items
 
 
+def _paper_marks(ax: Any, key: str) -> None:
+    """The paper's values on Figs. 5-6: Fig. 3's rest point (K1 = 125 A/m, the reference itself)
+    on Fig. 5; the K1 range the experiment suspended the PM over, and the knee, on Fig. 6."""
+    if key == "fig-5":
+        ax.plot(FIG3_Z1_M * 1e3, FIG3_Z1_M * 1e3, "k*", ms=10, label=f"paper: Fig. 3's rest point, {FIG3_Z1_M * 1e3:.2f} mm")
+    else:
+        ax.axvspan(*paper.FIG6_SUSPENDED_K1_A_M, color="C2", alpha=0.08, label="paper: suspended, 33..150 A/m (experiment)")
+        ax.axvline(paper.FIG6_K1_KNEE_A_M, color="k", ls=":", label=f"paper: the knee, K1 = {paper.FIG6_K1_KNEE_A_M:g} A/m")
+
+
 EQ3_CURVE_POINTS = 200
 """Points of eq. (3)'s curves in Figs. 5-6 (the simulations are the dots, fewer with --quick)."""
 
@@ -338,7 +366,6 @@ EQ3_CURVE_POINTS = 200
 def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
     """Figs. 5-6: the PM's equilibrium against the reference (K1 = 125 A/m) and against K1
     (reference 17.35 mm), from eq. (3) and from a sweep of simulations started near it."""
-    from server.tools.sweeps import run_sweep
     from twin.rigs.balls import BallsParams, single_equilibria
     from twin.sweep import SweepSpec
 
@@ -350,7 +377,7 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
         ("fig-5", "Fig. 5: equilibrium against the reference (K1 = 125 A/m)", "setpoint.z1", np.linspace(16e-3, 19e-3, 7 if quick else 25),
          lambda v: single_equilibria(p, v, k1_fig5, SINGLE_I0_A), {"gains.k1": k1_fig5}, 1e3, "reference Z~10 [mm]", -0.3e-3, 2.0),
         ("fig-6", "Fig. 6: equilibrium against K1 (reference 17.35 mm)", "gains.k1",
-         np.array([33.0, 40.0, 60.0, 80.0, 100.0, 125.0, 150.0]) if quick else np.linspace(33.0, 150.0, 40),
+         np.array([33.0, 40.0, 60.0, 80.0, 100.0, 125.0, 150.0]) if quick else np.linspace(*paper.FIG6_SUSPENDED_K1_A_M, 40),
          lambda v: single_equilibria(p, ref_fig6, v, SINGLE_I0_A), {"setpoint.z1": ref_fig6}, 1.0, "K1 [A/m]", 0.3e-3, 3.0),
     )
     for key, title, name, values, eq3, fixed, scale, label, start, duration in cases:
@@ -359,14 +386,12 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
         both = np.array([eq3(float(v)) for v in curve])
         points = [{name: float(v), **fixed, "params.initial_z1_m": float(r) + start} for v, r in zip(values, roots)]
         spec = SweepSpec.from_dict({"rig": "balls", "duration_s": duration, "settings": {"mode": "single", "params.sensor_noise": False}, "points": points})
-        rows = run_sweep(spec, workers=1)
+        rows = sweep(spec)
         simulated = np.array([r["steady_error/z1"] + (r.get("setpoint.z1") or ref_fig6) for r in rows])
         worst = float(np.max(np.abs(simulated - roots)))
-        marks = [knee] if key == "fig-6" else []
-        figure = save_figure(out, f"balls-{key}", lambda ax, v=values, c=curve, b=both, sm=simulated, sc=scale, lb=label, mk=marks: (
+        figure = save_figure(out, f"balls-{key}", lambda ax, v=values, c=curve, b=both, sm=simulated, sc=scale, lb=label, k=key: (
             ax.plot(c * sc, b[:, 0] * 1e3, "-", label="eq. (3), stable root"), ax.plot(c * sc, b[:, 1] * 1e3, "--", label="eq. (3), unstable root"),
-            ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"),
-            [ax.axvline(m * sc, color="k", ls=":", label=f"the paper's knee, K1 = {m:g} A/m") for m in mk],
+            ax.plot(v * sc, sm * 1e3, "o", label="simulation (sweep)"), _paper_marks(ax, k),
             ax.set_xlabel(lb), ax.set_ylabel("equilibrium z1 [mm]"), ax.legend(fontsize=8)),
             {name: curve, "eq3_stable_z1_m": both[:, 0], "eq3_unstable_z1_m": both[:, 1]})
         verdict = REPRODUCES if worst < 0.1e-6 else DIFFERS
@@ -380,3 +405,13 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
         items.append(Item("balls", key, title, "curves (not in the text)", f"simulation within {worst * 1e9:.1f} nm of eq. (3)", "-",
                           "0.1 um", verdict, note, figure=figure, kind=CONSISTENCY))
     return items
+
+
+BALLS_TASKS = (Task(_balls_fig3), Task(_balls_equilibria), Task(_balls_table2_alpha), Task(_balls_fig7, in_parent=True),
+               Task(_balls_indirect_items))
+"""The paper's items in report order, in independent tasks; Figs. 5-7's sweeps run on the report's pool."""
+
+
+def balls_items(out: Path, quick: bool) -> list[Item]:
+    """The paper's items in report order, in this process."""
+    return [item for task in BALLS_TASKS for item in task.run(out, quick)]

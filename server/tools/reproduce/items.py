@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -50,6 +51,11 @@ class Item:
     checks: list[tuple[float, float, float]] = field(default_factory=list)
     """(twin value, paper value, relative tolerance) behind a ``reproduces`` verdict."""
     kind: str = INDEPENDENT
+    wall_s: float = field(default=0.0, compare=False)
+    """Seconds the task that built this item took (the items a task builds together share it):
+    how the report's time divides, not part of the result (not compared)."""
+    task: str = field(default="", compare=False)
+    """The task that built it (``server.tools.reproduce.jobs``)."""
 
     def __post_init__(self) -> None:
         if self.kind not in KINDS:
@@ -62,9 +68,21 @@ def verdict_of(checks: list[tuple[float, float, float]]) -> str:
     return REPRODUCES if all(abs(t - p) <= r * abs(p) for t, p, r in checks) else DIFFERS
 
 
+def figure_labels(ax: Any) -> dict[str, Any]:
+    """What one axes shows, as drawn: its axis labels, its legend's entries, and the points of
+    each curve (a line in data coordinates; not markers alone, nor reference lines across the axes)."""
+    legend = ax.get_legend()
+    curves = [len(line.get_xdata()) for line in ax.get_lines()
+              if line.get_linestyle() not in ("None", "", " ") and line.get_transform() == ax.transData
+              and not str(line.get_label()).startswith("paper")]
+    return {"xlabel": ax.get_xlabel(), "ylabel": ax.get_ylabel(), "legend": [t.get_text() for t in legend.get_texts()] if legend else [],
+            "line_points": curves}
+
+
 def save_figure(out: Path, name: str, draw: Callable[[Any], None], columns: dict[str, np.ndarray], panels: int = 1) -> str:
-    """A PNG (matplotlib, Agg) and the CSV of the data behind it; returns the PNG's name.
-    ``panels`` > 1: that many plots stacked, and ``draw`` gets the list of their axes."""
+    """A PNG (matplotlib, Agg), the CSV of the data behind it and a JSON of what each axes shows
+    (``figure_labels``); returns the PNG's name. ``panels`` > 1: that many plots stacked, and
+    ``draw`` gets the list of their axes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -78,6 +96,7 @@ def save_figure(out: Path, name: str, draw: Callable[[Any], None], columns: dict
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(out / "figures" / f"{name}.png")
+    (out / "figures" / f"{name}.json").write_text(json.dumps({"axes": [figure_labels(ax) for ax in axes]}, indent=1))
     plt.close(fig)
     with open(out / "figures" / f"{name}.csv", "w", newline="") as handle:
         writer = csv.writer(handle)

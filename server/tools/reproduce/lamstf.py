@@ -181,8 +181,20 @@ def _rise_and_overshoot(response: np.ndarray, pulse_ticks: int) -> tuple[int, fl
     return int(np.argmax(during >= FIG_5_RISE_FRACTION * abs(held))), float(during.max() / abs(held) - 1)
 
 
+def _design_pulse_response(t: np.ndarray, pulse_ticks: int) -> np.ndarray:
+    """The paper's design target, a 2nd-order loop at its 75 rad/s and 0.707, through the pulse:
+    per unit of the deflection it settles to (the paper prints no response to mark)."""
+    from scipy.signal import lsim
+
+    from twin.rigs.lamstf.paper import DESIGN_OMEGA_RAD_S as w
+    from twin.rigs.lamstf.paper import DESIGN_ZETA as zeta
+
+    pulse = (np.arange(len(t)) < pulse_ticks).astype(float)
+    return lsim(([w**2], [1.0, 2 * zeta * w, w**2]), pulse, t)[1]
+
+
 def _fig_5(out: Path) -> Item:
-    from twin.rigs.lamstf.paper import FIG_5_CLAIM
+    from twin.rigs.lamstf.paper import DESIGN_OMEGA_RAD_S, DESIGN_ZETA, FIG_5_CLAIM
 
     modes = ("digital", "analog")
     responses = {(axis, mode): _pulse_response(mode, channel, disturbance, size)
@@ -190,11 +202,14 @@ def _fig_5(out: Path) -> Item:
     t = np.arange(len(responses["z", "digital"])) * 1e-3
     pulse_ticks = round(FIG_5_PULSE_S * 1e3)
     shapes = {key: _rise_and_overshoot(r, pulse_ticks) for key, r in responses.items()}
+    design = _design_pulse_response(t, pulse_ticks)
 
     def draw(axes: list) -> None:
         for ax, (axis, (_, disturbance, size, scale, unit)) in zip(axes, FIG_5_PULSES.items()):
-            ax.plot(t, responses[axis, "digital"] * scale, ":", label="digital (1 kHz, 0.43 ms)")
+            ax.plot(t, responses[axis, "digital"] * scale, ":", label="digital (the paper's 1 kHz, 0.43 ms delay)")
             ax.plot(t, responses[axis, "analog"] * scale, "-.", label="analog")
+            ax.plot(t, design * responses[axis, "analog"][pulse_ticks - 1] * scale, "-", color="0.6", lw=0.8,
+                    label=f"paper's design: {DESIGN_OMEGA_RAD_S:g} rad/s, {DESIGN_ZETA:g} (2nd order, scaled to the analog's held value)")
             ax.set_ylabel(f"{axis} [{unit}]")
             ax.set_title(f"{disturbance} pulse of {size:g} {'N m' if disturbance.startswith('torque') else 'N'}, {FIG_5_PULSE_S:g} s",
                          fontsize=8)

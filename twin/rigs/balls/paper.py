@@ -24,6 +24,8 @@ FIG6_REFERENCE_M = 17.35e-3
 """Fig. 6: the PM's equilibrium against K1 at the reference 17.35 mm."""
 FIG6_K1_KNEE_A_M = 60.0
 """Sec. III-D, Fig. 6: the equilibrium changes much less for K1 >= 60 A/m than below."""
+FIG6_SUSPENDED_K1_A_M = (33.0, 150.0)
+"""Sec. III-D, Fig. 6: the experiment suspended the PM at every K1 in 33..150 A/m."""
 FIG7_REFERENCE_M = 18.1e-3
 """Fig. 7: the reference at which the PM could not be suspended for some K1."""
 FIG7_NO_SUSPENSION_K1_A_M = (31.0, 67.0)
