@@ -5,9 +5,11 @@ long task and nothing starts a pool of its own. The items come back in the tasks
 each is what a serial run (``jobs=1``) gives: every task and every sweep point is deterministic
 (tests/test_reproduce.py).
 
-The workers are spawned (as the service's sweeps are): fresh interpreters, nothing inherited from
-this process (threads, numba's state); numba loads each rig's compiled kernels from its cache
-(``cache=True``) rather than compiling them again in every worker.
+The workers start from a fork server (``forkserver``): a fresh interpreter that has imported the
+twin, numpy, scipy and matplotlib once (``PRELOAD``), forked for each worker, so nothing of this
+process is inherited (its threads, numba's state) and no worker imports them again, as a spawned
+one would; numba loads each rig's compiled kernels from its cache (``cache=True``) rather than
+compiling them again in every worker.
 """
 
 from __future__ import annotations
@@ -59,6 +61,19 @@ def check_jobs(jobs: Any) -> int:
     return jobs
 
 
+PRELOAD = ["server.tools.reproduce", "twin.simulator", "twin.analysis", "twin.sweep", "scipy.signal", "matplotlib"]
+"""What the fork server imports once for all the workers."""
+
+
+def _context() -> Any:
+    """The workers' start method: a fork server where the OS has one, else spawn."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload(PRELOAD)
+    return context
+
+
 _pool: tuple[Executor, int] | None = None
 """The report's pool and its size, while ``run_tasks`` runs (in this process only; a worker has none)."""
 
@@ -90,7 +105,7 @@ def run_tasks(tasks: list[Task], out: Path, quick: bool, jobs: int) -> list[Item
         return [item for task in tasks for item in _timed(task, out, quick)]
     from server.tools.sweeps import ignore_interrupts
 
-    with ProcessPoolExecutor(max_workers=jobs, initializer=ignore_interrupts, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, initializer=ignore_interrupts, mp_context=_context()) as pool:
         # The workers' tasks first, so that they start while the tasks in this process queue their sweeps behind them.
         futures: dict[int, Future] = {k: pool.submit(_timed, task, out, quick) for k, task in enumerate(tasks) if not task.in_parent}
         _pool = (pool, jobs)
