@@ -5,7 +5,7 @@ Each item returns the paper's value (or a description where the paper gives a cu
 twin's, the difference, the tolerance and a verdict: ``reproduces`` (within the tolerance),
 ``differs`` (with the reason, where known) or ``not reproducible`` (the paper's data are not in
 its text). The report is Markdown, with a PNG per figure (matplotlib) and the data behind it as
-CSV. ``--quick`` (for CI, under a minute on two cores) runs the same items on coarser sweeps
+CSV. ``--quick`` (for CI, about 20 s on two cores, README) runs the same items on coarser sweeps
 and shorter records: the balls' Figs. 5-7 on fewer points and the Angstrom's noise over 60 s
 instead of 300 s; its verdicts are checked by tests/test_reproduce.py.
 """
