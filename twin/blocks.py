@@ -11,6 +11,7 @@ import math
 import numpy as np
 from numba import njit
 from scipy import signal
+from scipy.linalg import expm
 
 
 # ------------------------------------------------------------------------------ kernel blocks
@@ -86,12 +87,15 @@ def fir_decimator_taps(n_taps: int, factor: int, cutoff_fraction: float = 0.8) -
 
 
 def zoh(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Phi, Gamma) of x' = A x + B u held constant over dt_s (scipy.signal.cont2discrete)."""
-    n = a.shape[0]
+    """(Phi, Gamma) of x' = A x + B u held constant over dt_s: the exponential of [[A, B], [0, 0]] dt_s,
+    built as ``scipy.signal.cont2discrete(..., method="zoh")`` builds it (bit for bit the same),
+    without its ~0.5 ms of wrapping around a 20 us ``expm`` (a sweep's analysis runs it per point)."""
+    n, m = a.shape[0], b.shape[1]
     if n == 0:
-        return np.zeros((0, 0)), np.zeros((0, b.shape[1]))
-    phi, gamma, *_ = signal.cont2discrete((a, b, np.eye(n), np.zeros((n, b.shape[1]))), dt_s, method="zoh")
-    return phi, gamma
+        return np.zeros((0, 0)), np.zeros((0, m))
+    em = np.vstack((np.hstack((a, b)), np.zeros((m, n + m))))
+    ms = expm(dt_s * em)[:n, :]
+    return ms[:, :n], ms[:, n:]
 
 
 def lead_network(p: np.ndarray, r: np.ndarray, omega_r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -8,47 +8,13 @@ and changes nothing. The simulator applies accepted commands at the next tick bo
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 from twin.catalog import RigInfo, SettingSpec
 from twin.errors import ConflictError, TwinError, ValidationError
-
-
-class FrozenMap(Mapping):
-    """An immutable, hashable mapping (name -> number or nested FrozenMap), so that ``Settings``
-    can key a rig's cache of derived data (c2d matrices, filter taps, matrix inverses)."""
-
-    __slots__ = ("_data", "_hash")
-
-    def __init__(self, data: Mapping[str, Any] | None = None) -> None:
-        self._data = dict(data or {})
-        self._hash: int | None = None
-
-    def __getitem__(self, key: str) -> Any:
-        return self._data[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._data)
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-    def __hash__(self) -> int:
-        if self._hash is None:
-            self._hash = hash(frozenset(self._data.items()))
-        return self._hash
-
-    def __repr__(self) -> str:
-        return f"FrozenMap({self._data!r})"
-
-
-def freeze(mapping: Mapping[str, Any]) -> FrozenMap:
-    """``mapping`` as a FrozenMap, nested mappings frozen too."""
-    if isinstance(mapping, FrozenMap):
-        return mapping
-    return FrozenMap({k: freeze(v) if isinstance(v, Mapping) else v for k, v in mapping.items()})
+from twin.frozen import FrozenMap, freeze
 
 
 @dataclass(frozen=True)
@@ -174,7 +140,19 @@ def no_injections(info: RigInfo) -> dict[str, bool]:
 
 def default_settings(rig: SettingsRig) -> Settings:
     """Settings of a freshly built twin: the paper's values from the catalog, with the
-    rig's derived settings computed from them."""
+    rig's derived settings computed from them. Computed once per rig (both are immutable:
+    the catalog and the rig's params), since every Simulator and Schedule starts from them."""
+    cached = getattr(rig, "_default_settings", None)
+    if cached is None:
+        cached = _default_settings(rig)
+        try:
+            rig._default_settings = cached  # type: ignore[attr-defined]
+        except AttributeError:  # a rig with __slots__: computed every time
+            pass
+    return cached
+
+
+def _default_settings(rig: SettingsRig) -> Settings:
     info = rig.info
     params = {p.name: p.default for p in info.params}
     settings = Settings(

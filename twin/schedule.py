@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from twin.commands import (
     Command,
@@ -33,6 +33,9 @@ from twin.commands import (
 from twin.errors import TwinError, ValidationError
 from twin.rigs import make_rig
 from twin.simulator import Event, SampleBlock, Simulator
+
+if TYPE_CHECKING:
+    from twin.rig import Rig
 
 
 @dataclass(frozen=True)
@@ -54,9 +57,10 @@ class Schedule:
     commands: tuple[tuple[float, Command], ...] = ()
 
     @staticmethod
-    def from_dict(data: Mapping[str, Any], *, max_duration_s: float = 3600.0) -> Schedule:
+    def from_dict(data: Mapping[str, Any], *, max_duration_s: float = 3600.0, rig: Rig | None = None) -> Schedule:
         """Parse and validate a schedule against its rig; errors name the field
-        (``commands[2].setpoint.z1``) and the schedule is refused as a whole.
+        (``commands[2].setpoint.z1``) and the schedule is refused as a whole. ``rig``: one of
+        the schedule's rig already built (a sweep validates thousands against one), else a new one.
 
         Raises:
             ValidationError, ConflictError: see above.
@@ -64,7 +68,7 @@ class Schedule:
         if not isinstance(data, Mapping):
             raise ValidationError("schedule", "expected a JSON object")
         rig_name = data.get("rig", "balls")
-        rig = make_rig(rig_name)
+        rig = rig if rig is not None and rig.info.name == rig_name else make_rig(rig_name)
         duration = finite_number("duration_s", data.get("duration_s"))
         if not 0 < duration <= max_duration_s:
             raise ValidationError("duration_s", f"must be in (0, {max_duration_s:g}] s, got {duration:g}")
@@ -108,6 +112,7 @@ def run_schedule(
     chunk_s: float = 1.0,
     sink: Callable[[SampleBlock], None] | None = None,
     exchange_for: Callable[[Simulator], Any] | None = None,
+    rig: Rig | None = None,
 ) -> tuple[SampleBlock | None, list[Event], Simulator]:
     """Run ``schedule`` as fast as the CPU allows.
 
@@ -119,11 +124,14 @@ def run_schedule(
             and nothing is kept in memory.
         exchange_for: given the simulator before it runs, returns the transport of an external
             controller (``twin.simulator.Exchange``) for the ticks in mode ``external``.
+        rig: one of the schedule's rig already built, to run on (rigs are pure: runs that share
+            one share only its caches of data derived from settings); default a new one.
 
     Returns:
         All samples (None with a ``sink``), all events, and the simulator at the end.
     """
-    sim = Simulator(make_rig(schedule.rig), seed=schedule.seed, settings=schedule.settings)
+    rig = rig if rig is not None and rig.info.name == schedule.rig else make_rig(schedule.rig)
+    sim = Simulator(rig, seed=schedule.seed, settings=schedule.settings)
     exchange = exchange_for(sim) if exchange_for is not None else None
     rate = sim.info.tick_rate_hz
     total = max(1, round(schedule.duration_s * rate))

@@ -31,7 +31,7 @@ from twin.analysis import linearize
 from twin.catalog import RigInfo
 from twin.commands import check_value, refuse_derived, short_repr
 from twin.errors import TwinError, ValidationError
-from twin.rigs import make_rig
+from twin.rigs import RIGS, make_rig
 from twin.schedule import Schedule, run_schedule
 from twin.simulator import Simulator
 
@@ -231,22 +231,37 @@ def _random_points(rig: Any, mode: str, raw: Any, base_values: Mapping[str, Any]
 
 
 # ------------------------------------------------------------------------------------- one run
+_SHARED_RIGS: dict[str, Any] = {}
+
+
+def _shared_rig(name: Any) -> Any:
+    """One rig per name for this process's sweep points: its default settings and the data it
+    derives per settings (c2d matrices, gains) are computed once, not at every point. An unknown
+    name gets a new rig attempt, whose refusal ``Schedule.from_dict`` reports."""
+    if not isinstance(name, str) or name not in RIGS:
+        return None
+    if name not in _SHARED_RIGS:
+        _SHARED_RIGS[name] = make_rig(name)
+    return _SHARED_RIGS[name]
+
+
 def run_point(base: Mapping[str, Any], point: Mapping[str, Any], with_analysis: bool = False) -> dict[str, Any]:
     """One point of a sweep: the base schedule with the point's settings, run in batch; a row of
     its metrics (the point's settings first). Deterministic: the same point gives the same row
     wherever it runs."""
     row: dict[str, Any] = dict(point)
     data = {**base, "settings": {**(base.get("settings") or {}), **point}}
+    rig = _shared_rig(data.get("rig", "balls"))
     try:
-        schedule = Schedule.from_dict(data)
+        schedule = Schedule.from_dict(data, rig=rig)
     except TwinError as error:  # the rig refuses this combination (no equilibrium, a conflict)
         row["refused"] = f"{error.field}: {error.message}"
         return row
-    block, events, sim = run_schedule(schedule)
+    block, events, sim = run_schedule(schedule, rig=rig)
     row.update(run_metrics(block, events, sim))
     if with_analysis:  # analyze()'s numbers, without what the row does not keep (its Jacobian check, the report)
         try:
-            lin = linearize(sim.rig, Simulator(sim.rig, settings=schedule.settings).settings, check=False)
+            lin = linearize(rig, Simulator(rig, settings=schedule.settings).settings, check=False)
             row["max_re_pole"] = float(max(np.real(lin.closed_loop_poles)))
             row["max_re_sampled_pole"] = float(max(np.real(lin.sampled_closed_loop_poles)))
             operating_point = dict(zip(lin.state_names, lin.x0.tolist()))

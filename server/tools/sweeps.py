@@ -21,6 +21,20 @@ def ignore_interrupts() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
 
 
+ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""The BLAS of a pool's workers: one thread each. The pool is the parallelism; a worker's BLAS
+threads only wake and wait on the others' cores. Measured on a 2-core machine under load: a
+balls sweep point's analysis spent 2 ms in ``expm`` of a 3 x 3 matrix with OpenBLAS's default
+threads, 0.07 ms with one; the point as a whole 5.7 ms against 2.5 ms."""
+
+
+def one_blas_thread_per_worker() -> None:
+    """Before a pool starts its workers (spawned or from a fork server, they read the environment
+    when they import numpy): one BLAS thread each, unless the user chose a number."""
+    for name, value in ONE_BLAS_THREAD.items():
+        os.environ.setdefault(name, value)
+
+
 def _chunks(points: list[dict[str, Any]], workers: int) -> list[list[dict[str, Any]]]:
     """Points in tasks of up to 64, about 8 tasks per worker: a 2 s balls run takes ~1.5 ms (tests/bench/bench_sweep.py), far
     below a task's overhead, and small tasks keep the workers evenly busy to the end."""
@@ -66,6 +80,7 @@ def run_sweep(
     chunks = _chunks(points, workers)
     if executor is not None:
         return _on_pool(executor, base, chunks, spec.analyze, progress)
+    one_blas_thread_per_worker()
     with ProcessPoolExecutor(max_workers=workers, initializer=ignore_interrupts, mp_context=mp_context) as pool:
         return _on_pool(pool, base, chunks, spec.analyze, progress)
 

@@ -16,8 +16,8 @@ import os
 import time
 from pathlib import Path
 
-from server.tools.reproduce.angstrom import angstrom_items
-from server.tools.reproduce.balls import BALLS_TASKS, balls_items
+from server.tools.reproduce.angstrom import ANGSTROM_TASKS
+from server.tools.reproduce.balls import BALLS_TASKS
 from server.tools.reproduce.items import (
     CALIBRATED,
     CONSISTENCY,
@@ -33,8 +33,7 @@ from server.tools.reproduce.items import (
 from server.tools.reproduce.jobs import Task, check_jobs, cores, run_tasks
 from server.tools.reproduce.lamstf import lamstf_items
 
-RIGS = {"balls": balls_items, "lamstf": lamstf_items, "angstrom": angstrom_items}
-TASKS = {"balls": BALLS_TASKS, "lamstf": (Task(lamstf_items),), "angstrom": (Task(angstrom_items),)}
+TASKS = {"balls": BALLS_TASKS, "lamstf": (Task(lamstf_items),), "angstrom": ANGSTROM_TASKS}
 """Per rig, its items' independent tasks in report order (``server.tools.reproduce.jobs``)."""
 
 
@@ -49,7 +48,7 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False, job
     out.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     started = time.perf_counter()
-    items = run_tasks([task for rig in (rigs or list(RIGS)) for task in TASKS[rig]], out, quick, jobs)
+    items = run_tasks([task for rig in (rigs or list(TASKS)) for task in TASKS[rig]], out, quick, jobs)
     wall = time.perf_counter() - started
     lines = ["# The papers, reproduced by the twin", "",
              f"Built by `maglev-twin reproduce{' --quick' if quick else ''}` in {wall:.1f} s, {jobs} jobs on {cores()} cores. "

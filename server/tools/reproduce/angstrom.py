@@ -8,6 +8,7 @@ import numpy as np
 
 from server.tools.reproduce.angstrom_scan import angstrom_fig7, angstrom_fig7_damping, angstrom_fitted_gaps, b_xx, fitted_null_gaps
 from server.tools.reproduce.items import CALIBRATED, CONSISTENCY, NOT_REPRODUCIBLE, Item, save_figure, verdict_of
+from server.tools.reproduce.jobs import Task
 
 # The reproduction's own choices. The paper's numbers are twin.rigs.angstrom.paper's, imported where
 # used, as the rig is: importing this module loads no numba.
@@ -22,6 +23,7 @@ LEVEL_TICKS = 370
 
 
 def angstrom_items(out: Path, quick: bool) -> list[Item]:
+    """Eqs. (2)-(5), Figs. 4-5 and the scan of Figs. 7-8 with its b_xx readings."""
     from twin.rigs.angstrom import model, paper
 
     items = []
@@ -36,9 +38,16 @@ def angstrom_items(out: Path, quick: bool) -> list[Item]:
                       "it rounds to two digits", checks=checks, kind=CONSISTENCY))
     items += _angstrom_fig4_5(out)
     scan, ends = angstrom_fig7(out)
-    items += [scan, *_angstrom_fig9(out, 60.0 if quick else 300.0), angstrom_fig7_damping(*ends),
-              angstrom_fitted_gaps(out, scan.data["i_a6_end_a"])]
-    return items
+    return [*items, scan, angstrom_fig7_damping(*ends), angstrom_fitted_gaps(out, scan.data["i_a6_end_a"])]
+
+
+def angstrom_fig9_items(out: Path, quick: bool) -> list[Item]:
+    """Fig. 9, a task of its own: its record (300 s at 22.3 kHz) is the rig's longest run."""
+    return _angstrom_fig9(out, 60.0 if quick else 300.0)
+
+
+ANGSTROM_TASKS = (Task(angstrom_items), Task(angstrom_fig9_items))
+"""The paper's items in report order, in independent tasks (``server.tools.reproduce.jobs``)."""
 
 
 def _angstrom_fig4_5(out: Path) -> list[Item]:

@@ -409,8 +409,3 @@ def _balls_equilibria(out: Path, quick: bool) -> list[Item]:
 BALLS_TASKS = (Task(_balls_fig3), Task(_balls_equilibria), Task(_balls_table2_alpha), Task(_balls_fig7, in_parent=True),
                Task(_balls_indirect_items))
 """The paper's items in report order, in independent tasks; Figs. 5-7's sweeps run on the report's pool."""
-
-
-def balls_items(out: Path, quick: bool) -> list[Item]:
-    """The paper's items in report order, in this process."""
-    return [item for task in BALLS_TASKS for item in task.run(out, quick)]
