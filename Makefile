@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 RIG    ?= balls
 
-.PHONY: run test bench lint clean
+.PHONY: run test test-busy bench lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -28,8 +28,18 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 $(CHROMIUM):
 	$(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium
 
+# The suite on every core (pytest-xdist): each test file stays on one worker (--dist loadfile), so
+# the services and browsers a file shares are started once; files run side by side.
+PYTEST_JOBS ?= auto
+PYTEST := $(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile
+
 test: $(VENV)/.installed-test $(CHROMIUM)
-	$(BIN)/python -m pytest
+	$(PYTEST)
+
+# The same suite with one CPU hog per core running throughout (tests/busy.py): it must pass as
+# `make test` does. Use it on anything that touches timing.
+test-busy: $(VENV)/.installed-test $(CHROMIUM)
+	$(BIN)/python tests/busy.py -- $(PYTEST)
 
 # Every benchmark once (each also runs alone: python tests/bench/bench_X.py), then one table in the
 # terminal and in tests/bench/REPORT.md. About 7 minutes on 2 cores (9 on a busy machine); bench_dashboard drives chromium.

@@ -7,6 +7,19 @@ from twin import Simulator, make_rig
 QUIET = {"params.sensor_noise": False}
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (``make test``), compile every rig's kernels once, here in the controller
+    before the workers start: each worker and each service a test starts then loads them from
+    numba's cache instead of compiling them again side by side (on a fresh clone that is minutes
+    of both cores)."""
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    from twin.rigs import RIGS
+
+    for name in RIGS:
+        make_rig(name).warm_up()
+
+
 @pytest.fixture
 def quiet_sim():
     """Factory: a balls simulator without sensor noise and with extra settings."""

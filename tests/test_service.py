@@ -357,13 +357,25 @@ def _gone(pid: int) -> bool:
         return True
 
 
+def _semaphores(pids: list[int]) -> set[str]:
+    """The POSIX semaphores (``sem.mp-*`` in /dev/shm) that processes ``pids`` have mapped: theirs,
+    not those of another process on the machine (another test's pool, another worker's)."""
+    found = set()
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/maps") as maps:
+                found.update(line.rsplit("/", 1)[1].strip() for line in maps if "/dev/shm/sem.mp-" in line)
+        except OSError:  # exited meanwhile
+            pass
+    return found
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
     """Ctrl-C, and SIGTERM as ``docker stop``, systemd and supervisors send it: exit code 0, no
-    traceback, the ports free, every child process gone, nothing left in /dev/shm. How long it
+    traceback, the ports free, every child process gone, none of its semaphores left in /dev/shm. How long it
     takes (the goal: within a second) is measured by ``tests/bench/bench_service.py``, not
     asserted here: on a loaded machine a clean exit may take longer, and is still clean."""
-    shm_before = set(os.listdir("/dev/shm"))
     service = ServiceProcess(twin_id="bye")
     with service:
         observer = zenoh.open(zenoh_config(mode="client", connect=[service.zenoh_endpoint]))
@@ -376,6 +388,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             wait_for(lambda: service.get(f"/experiments/{experiment}")["status"] == "done", timeout=30)
             children = _children(service.process.pid)
             assert children
+            semaphores = _semaphores([service.process.pid, *children])
             elapsed = service.stop(sig=sig)
             assert service.process.returncode == 0, service.stderr
             assert "Traceback" not in service.stderr
@@ -389,7 +402,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             # for one it finds already unlinked ("No such file"): its bookkeeping lost an
             # unregister in the race of the fast exit (seen in ~1 of 3 runs here), not a leak.
             # Anything else it says is one.
-            assert not [p for p in os.listdir("/dev/shm") if p.startswith("sem.mp-") and p not in shm_before]
+            assert semaphores and not semaphores & set(os.listdir("/dev/shm"))
             warned = re.findall(r"resource_tracker: '(/mp-[^']+)': \[Errno 2\] No such file", service.stderr)
             leaked = re.findall(r"There appear to be (\d+) leaked", service.stderr)
             assert sum(map(int, leaked)) == len(warned), service.stderr
