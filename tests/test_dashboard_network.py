@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from tests.service import ServiceProcess, free_port, interrupt, port_is_free
-from tests.test_dashboard import open_dashboard, plot_state, plots_filled, type_number, wait_until
+from tests.test_dashboard import WAIT_MS, WAIT_S, dashboard_page, plot_state, plots_filled, restore_defaults, type_number, wait_until
 
 DASH = "\u2014"
 
@@ -28,7 +28,7 @@ def router():
         [sys.executable, "-m", "server", "router", "--listen", f"tcp/127.0.0.1:{port}"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
     try:
-        assert wait_until(lambda: not port_is_free(port) or process.poll() is not None, 30) and process.poll() is None, process.stderr.read()
+        assert wait_until(lambda: not port_is_free(port) or process.poll() is not None, WAIT_S) and process.poll() is None, process.stderr.read()
         yield f"tcp/127.0.0.1:{port}"
     finally:
         interrupt(process)
@@ -56,7 +56,7 @@ def dashboard(endpoint: str, log: Path, *extra: str):
             return process.poll() is not None
 
     try:
-        assert wait_until(lambda: page_served() and "Ctrl-C stops" in log.read_text(), 60) and process.poll() is None, log.read_text()
+        assert wait_until(lambda: page_served() and "Ctrl-C stops" in log.read_text(), WAIT_S) and process.poll() is None, log.read_text()
         yield f"http://127.0.0.1:{port}/", log
     finally:
         interrupt(process)
@@ -68,7 +68,7 @@ def both_seen(service: ServiceProcess, ids: set[str]) -> bool:
 
 
 @pytest.fixture(scope="module")
-def network():
+def joined():
     """A router and two twins joined to it, ``b`` (balls) and ``l`` (lamstf), both started at once."""
     with router() as endpoint, contextlib.ExitStack() as stack:
         twins = {"b": twin("balls", "b", endpoint), "l": twin("lamstf", "l", endpoint)}
@@ -78,8 +78,24 @@ def network():
                 stack.callback(service.__exit__, None, None, None)  # stopped even if the other failed
             for future in started:
                 future.result()
-        assert wait_until(lambda: both_seen(twins["b"], set(twins)), 30), twins["b"].get("/network")
+        assert wait_until(lambda: both_seen(twins["b"], set(twins)), WAIT_S), twins["b"].get("/network")
         yield endpoint, twins
+
+
+@pytest.fixture
+def network(joined):
+    """The module's router and twins, both twins returned to their rig's defaults (running, at
+    speed 1) before the test and again after it, whatever it did or left."""
+    endpoint, twins = joined
+    rigs = {"b": "balls", "l": "lamstf"}
+
+    def restore() -> None:
+        for twin_id, service in twins.items():
+            restore_defaults(service, rigs[twin_id])
+
+    restore()
+    yield endpoint, twins
+    restore()
 
 
 def twin_dropdown(page):
@@ -98,39 +114,36 @@ def test_the_picker_lists_both_twins_shows_the_first_and_commands_reach_the_twin
     errors: list[str] = []
     with dashboard(endpoint, tmp_path / "dashboard.log") as (url, log):
         assert "for twin 'b' at " + b.api in log.read_text()
-        page = open_dashboard(browser, url, errors=errors)  # z1 [mm]: balls' controls
-        picker = twin_dropdown(page)
-        expect(picker).to_have_value(re.compile(rf"^b {DASH} balls \("))
-        expect(page.get_by_text("rig balls, mode single · twin id b", exact=True)).to_be_visible()
-        picker.click()
-        options = page.get_by_role("option")
-        expect(options).to_have_count(2, timeout=20_000)
-        assert [re.sub(r" \(.*", "", text) for text in options.all_inner_texts()] == [f"b {DASH} balls", f"l {DASH} lamstf"]
-        options.filter(has_text=f"l {DASH} lamstf").click()
+        with dashboard_page(browser, url, errors=errors) as page:  # z1 [mm]: balls' controls
+            picker = twin_dropdown(page)
+            expect(picker).to_have_value(re.compile(rf"^b {DASH} balls \("), timeout=WAIT_MS)
+            expect(page.get_by_text("rig balls, mode single · twin id b", exact=True)).to_be_visible(timeout=WAIT_MS)
+            picker.click()
+            options = page.get_by_role("option")
+            expect(options).to_have_count(2, timeout=WAIT_MS)
+            assert [re.sub(r" \(.*", "", text) for text in options.all_inner_texts()] == [f"b {DASH} balls", f"l {DASH} lamstf"]
+            options.filter(has_text=f"l {DASH} lamstf").click()
 
-        expect(page.get_by_label("theta_y [mrad]", exact=True)).to_be_visible(timeout=30_000)
-        expect(page.get_by_text("rig lamstf, mode digital · twin id l", exact=True)).to_be_visible(timeout=30_000)
-        expect(page.get_by_label("z1 [mm]", exact=True)).to_be_hidden()
-        expect(picker).to_have_value(re.compile(rf"^l {DASH} lamstf \("))
-        assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
-        titles = {p["title"] for p in plot_state(page)}
-        assert {"theta_y angle and setpoint [µrad]", "theta_y angle and setpoint [mrad]"} & titles and not any("z1" in t for t in titles), titles
+            expect(page.get_by_label("theta_y [mrad]", exact=True)).to_be_visible(timeout=WAIT_MS)
+            expect(page.get_by_text("rig lamstf, mode digital · twin id l", exact=True)).to_be_visible(timeout=WAIT_MS)
+            expect(page.get_by_label("z1 [mm]", exact=True)).to_be_hidden(timeout=WAIT_MS)
+            expect(picker).to_have_value(re.compile(rf"^l {DASH} lamstf \("), timeout=WAIT_MS)
+            assert wait_until(lambda: plots_filled(page), WAIT_S), plot_state(page)
+            titles = {p["title"] for p in plot_state(page)}
+            assert {"theta_y angle and setpoint [µrad]", "theta_y angle and setpoint [mrad]"} & titles and not any("z1" in t for t in titles), titles
 
-        type_number(page, "omega_z [rad/s]", "100")
-        assert wait_until(lambda: lamstf.get("/twin/state")["settings"]["gains.omega_z"] == 100.0, 20)
-        expect(page.get_by_text(re.compile(r"^gains omega_z = 100"))).to_be_visible(timeout=20_000)  # l's event list
-        page.get_by_role("button", name="Pause").click()
-        assert wait_until(lambda: not lamstf.get("/twin")["running"], 20), lamstf.get("/twin")
-        assert b.get("/twin")["running"] and b.get("/twin/state")["settings"] == gains_of_b
+            type_number(page, "omega_z [rad/s]", "100")
+            assert wait_until(lambda: lamstf.get("/twin/state")["settings"]["gains.omega_z"] == 100.0, WAIT_S)
+            expect(page.get_by_text(re.compile(r"^gains omega_z = 100"))).to_be_visible(timeout=WAIT_MS)  # l's event list
+            page.get_by_role("button", name="Pause").click()
+            assert wait_until(lambda: not lamstf.get("/twin")["running"], WAIT_S), lamstf.get("/twin")
+            assert b.get("/twin")["running"] and b.get("/twin/state")["settings"] == gains_of_b
 
-        picker.click()
-        page.get_by_role("option").filter(has_text=f"b {DASH} balls").click()
-        expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
-        expect(page.get_by_text("rig balls, mode single · twin id b", exact=True)).to_be_visible(timeout=30_000)
-        expect(page.get_by_text(re.compile(r"^gains omega_z"))).to_have_count(0)  # l's events are not b's
-        page.close()
-    lamstf.request("PUT", "/twin/run", {"running": True})
-    lamstf.request("PATCH", "/twin/gains", {"omega_z": 75.0})
+            picker.click()
+            page.get_by_role("option").filter(has_text=f"b {DASH} balls").click()
+            expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=WAIT_MS)
+            expect(page.get_by_text("rig balls, mode single · twin id b", exact=True)).to_be_visible(timeout=WAIT_MS)
+            expect(page.get_by_text(re.compile(r"^gains omega_z"))).to_have_count(0, timeout=WAIT_MS)  # l's events are not b's
     assert not errors, errors
 
 
@@ -142,19 +155,18 @@ def test_the_remote_link_retargets_and_keeps_nothing_of_the_previous_twin(networ
     endpoint, twins = network
     link = RemoteLink(twins["b"].api, [endpoint])
     try:
-        assert wait_until(lambda: len(link.samples(1.0)) > 100, 20)
+        assert wait_until(lambda: len(link.samples(1.0)) > 100, WAIT_S)
         generation = link.generation
         link.target(twins["l"].api.removesuffix("/api"))
         assert link.twin_id == "l" and link.api == twins["l"].api and link.generation == generation + 1
         assert link.events_since(0) == (0, [])
         block = link.samples(1.0)
         assert not len(block) or "position/z1" not in block.channels  # none of b's samples kept
-        assert wait_until(lambda: len(link.samples(1.0)) > 100, 20)
+        assert wait_until(lambda: len(link.samples(1.0)) > 100, WAIT_S)
         assert "angle/theta_y" in link.samples(1.0).channels and link.rig_info()["name"] == "lamstf"
         link.command("setpoint", {"z": 0.0002})
-        assert wait_until(lambda: twins["l"].get("/twin/state")["settings"]["setpoint.z"] == 0.0002)
-        assert wait_until(lambda: any(e["kind"] == "setpoint" for e in link.events_since(0)[1]), 10)
-        link.command("setpoint", {"z": 0.0})
+        assert wait_until(lambda: twins["l"].get("/twin/state")["settings"]["setpoint.z"] == 0.0002, WAIT_S)
+        assert wait_until(lambda: any(e["kind"] == "setpoint" for e in link.events_since(0)[1]), WAIT_S)
     finally:
         link.close()
 
@@ -166,19 +178,18 @@ def test_on_an_empty_network_the_dashboard_waits_shows_a_twin_that_starts_and_sa
 
     with router() as endpoint, dashboard(endpoint, tmp_path / "dashboard.log") as (url, log):
         assert "no twin found on " + endpoint in log.read_text()
-        page = open_dashboard(browser, url, ready_label="Twin")
-        expect(page.get_by_text(re.compile("no twin found on the network"))).to_be_visible()
-        expect(twin_dropdown(page)).to_have_value("no twin found")
-        with twin("balls", "late", endpoint):
-            expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=30_000)
-            expect(page.get_by_text("rig balls, mode single · twin id late", exact=True)).to_be_visible(timeout=30_000)
-            expect(twin_dropdown(page)).to_have_value(re.compile(rf"^late {DASH} balls \("))
-            assert wait_until(lambda: plots_filled(page), 30), plot_state(page)
-        expect(page.get_by_text(re.compile(r"twin 'late' (has left the network|does not answer)"))).to_be_visible(timeout=30_000)
-        expect(page.get_by_text(re.compile(r"twin 'late' has left the network"))).to_be_visible(timeout=30_000)
-        expect(twin_dropdown(page)).to_have_value(f"late {DASH} not seen")
-        assert plots_filled(page)  # the last data stays
-        page.close()
+        with dashboard_page(browser, url, ready_label="Twin") as page:
+            expect(page.get_by_text(re.compile("no twin found on the network"))).to_be_visible(timeout=WAIT_MS)
+            expect(twin_dropdown(page)).to_have_value("no twin found", timeout=WAIT_MS)
+            with twin("balls", "late", endpoint):
+                expect(page.get_by_label("z1 [mm]", exact=True)).to_be_visible(timeout=WAIT_MS)
+                expect(page.get_by_text("rig balls, mode single · twin id late", exact=True)).to_be_visible(timeout=WAIT_MS)
+                expect(twin_dropdown(page)).to_have_value(re.compile(rf"^late {DASH} balls \("), timeout=WAIT_MS)
+                assert wait_until(lambda: plots_filled(page), WAIT_S), plot_state(page)
+            expect(page.get_by_text(re.compile(r"twin 'late' (has left the network|does not answer)"))).to_be_visible(timeout=WAIT_MS)
+            expect(page.get_by_text(re.compile(r"twin 'late' has left the network"))).to_be_visible(timeout=WAIT_MS)
+            expect(twin_dropdown(page)).to_have_value(f"late {DASH} not seen", timeout=WAIT_MS)
+            assert plots_filled(page)  # the last data stays
 
 
 def test_twin_picks_the_twin_shown_first_and_must_match_api(network, tmp_path):
@@ -229,13 +240,13 @@ def test_the_picker_lists_the_twins_seen_keeps_the_shown_one_and_takes_picks():
     try:
         def refreshed():
             version = picker.version
-            return wait_until(lambda: picker.refresh() or picker.version > version, 5)
+            return wait_until(lambda: picker.refresh() or picker.version > version, WAIT_S)
 
         assert refreshed() and picker.first_choice() is None
         picker.sync(None)
         assert gui.dropdown.value == NONE_FOUND
         seen[0] = [b, l_, quiet]
-        assert wait_until(lambda: picker.refresh() and len(picker.twins) == 3, 5)
+        assert wait_until(lambda: picker.refresh() and len(picker.twins) == 3, WAIT_S)
         assert picker.first_choice() is b
         picker.sync("b")
         assert gui.dropdown.options == (f"b {DASH} balls (pc1)", f"l {DASH} lamstf (pc2) [token]", f"q {DASH} not answering")
@@ -246,7 +257,7 @@ def test_the_picker_lists_the_twins_seen_keeps_the_shown_one_and_takes_picks():
         assert picker.take_pick() is l_ and picker.take_pick() is None
         picker.sync("l")
         seen[0] = [b]
-        assert wait_until(lambda: picker.refresh() and "l" not in picker.twins, 5)
+        assert wait_until(lambda: picker.refresh() and "l" not in picker.twins, WAIT_S)
         picker.sync("l")
         assert gui.dropdown.options == (f"b {DASH} balls (pc1)", f"l {DASH} not seen") and gui.dropdown.value == f"l {DASH} not seen"
         assert picker.lost("l") is not None and picker.lost("b") is None and picker.lost("never") is None

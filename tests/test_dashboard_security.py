@@ -16,7 +16,7 @@ import viser
 
 from server.wire.origins import normalize_origin
 from tests.service import ServiceProcess, free_port, port_is_free
-from tests.test_dashboard import open_dashboard, type_number, wait_until
+from tests.test_dashboard import WAIT_MS, WAIT_S, blank_page, dashboard_page, restore_defaults, type_number, wait_until
 from web.guard import Guard, dashboard_url
 
 TOKEN = "SECRET-tok/en"  # a '/' checks the quoting in the printed URL
@@ -32,9 +32,9 @@ def probe(url: str, *, origin: str | None = None, headers: dict[str, str] | None
     from websockets.sync.client import connect
 
     try:
-        with connect(url, origin=origin, additional_headers=headers, subprotocols=[f"viser-v{viser.__version__}"], open_timeout=10) as ws:
+        with connect(url, origin=origin, additional_headers=headers, subprotocols=[f"viser-v{viser.__version__}"], open_timeout=WAIT_S) as ws:
             assert ws.subprotocol == f"viser-v{viser.__version__}"
-            ws.recv(timeout=10)  # viser's handler took the connection
+            ws.recv(timeout=WAIT_S)  # viser's handler took the connection
             return "open"
     except InvalidStatus as refused:
         return refused.response.status_code
@@ -100,10 +100,19 @@ def open_svc(pages_port):
 
 
 @pytest.fixture(scope="module")
-def token_svc():
+def token_module_svc():
     with ServiceProcess("--no-zenoh", "--token", TOKEN, twin_id="sectok", dashboard=True, env=NO_ENV_TOKEN) as svc:
         svc.banner_url = printed_dashboard_url(svc)
         yield svc
+
+
+@pytest.fixture
+def token_svc(token_module_svc):
+    """The module's token service, returned to the catalog's defaults before the test and after it."""
+    bearer = {"Authorization": f"Bearer {TOKEN}"}
+    restore_defaults(token_module_svc, headers=bearer)
+    yield token_module_svc
+    restore_defaults(token_module_svc, headers=bearer)
 
 
 # ------------------------------------------------------------------ the hook into viser itself
@@ -134,7 +143,7 @@ def test_the_guard_fails_closed_when_viser_no_longer_takes_the_hook(monkeypatch)
     monkeypatch.setattr(web.guard, "VISER_PROCESS_REQUEST", "a_name_viser_does_not_use")
     with pytest.raises(RuntimeError, match="guard"):
         web.guard.serve_viser("127.0.0.1", port)
-    assert wait_until(lambda: port_is_free(port), 5), "the unguarded viser server was left running"
+    assert wait_until(lambda: port_is_free(port), WAIT_S), "the unguarded viser server was left running"
 
 
 def test_a_guarded_server_in_process_refuses_a_foreign_origin():
@@ -203,8 +212,8 @@ def test_a_foreign_origin_is_refused_and_the_dashboards_own_is_accepted(open_svc
 
 
 def test_the_dashboards_own_page_works_in_chromium_and_another_page_cannot_reach_it(browser, open_svc, pages_port):
-    page = open_dashboard(browser, open_svc.viser_url)
-    page.close()
+    with dashboard_page(browser, open_svc.viser_url):
+        pass
 
     # The attack itself: another page, in the same browser, opening the websocket. The same
     # page under an allowed origin is the control: the browser connects, the guard decides.
@@ -212,14 +221,13 @@ def test_the_dashboards_own_page_works_in_chromium_and_another_page_cannot_reach
         const ws = new WebSocket(url, [protocol]);
         ws.onopen = () => { ws.close(); resolve("open"); };
         ws.onerror = () => resolve("refused");
-        setTimeout(() => resolve("timeout"), 10000);
+        setTimeout(() => resolve("timeout"), 60000);
     })"""
     outcomes = {}
     for origin in (f"http://127.0.0.1:{pages_port}", f"http://localhost:{pages_port}"):
-        other = browser.new_page()
-        other.goto(f"{origin}/")
-        outcomes[origin] = other.evaluate(script, [f"ws://127.0.0.1:{open_svc.viser_port}/", f"viser-v{viser.__version__}"])
-        other.close()
+        with blank_page(browser) as other:
+            other.goto(f"{origin}/")
+            outcomes[origin] = other.evaluate(script, [f"ws://127.0.0.1:{open_svc.viser_port}/", f"viser-v{viser.__version__}"])
     assert outcomes == {f"http://127.0.0.1:{pages_port}": "refused", f"http://localhost:{pages_port}": "open"}
 
 
@@ -255,19 +263,18 @@ def test_with_a_token_the_printed_url_opens_a_working_dashboard_and_the_bare_one
 
     port = token_svc.viser_port
     assert token_svc.banner_url == f"http://127.0.0.1:{port}/?token=SECRET-tok%2Fen"
-    page = open_dashboard(browser, token_svc.banner_url)
-    assert "token" not in page.url  # the redirect took it out of the address bar
-    type_number(page, "z1 [mm]", "17.5")
-    assert wait_until(lambda: token_svc.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175), 60), token_svc.get("/twin/state")["settings"]
-    page.reload()  # the session cookie keeps it working
-    expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=30_000)
-    page.close()
+    with dashboard_page(browser, token_svc.banner_url) as page:
+        assert "token" not in page.url  # the redirect took it out of the address bar
+        type_number(page, "z1 [mm]", "17.5")
+        assert wait_until(lambda: token_svc.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175), WAIT_S), (
+            token_svc.get("/twin/state")["settings"])
+        page.reload()  # the session cookie keeps it working
+        expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=WAIT_MS)
 
     for bare in (token_svc.viser_url, f"{token_svc.viser_url}?token=wrong"):
-        stranger = browser.new_page()  # a fresh context: no cookie
-        response = stranger.goto(bare)
-        assert response is not None and response.status == 401
-        expect(stranger.get_by_text(re.compile("needs its token"))).to_be_visible()
-        assert stranger.get_by_text("Connected", exact=True).count() == 0
-        stranger.close()
+        with blank_page(browser) as stranger:  # a fresh context: no cookie
+            response = stranger.goto(bare)
+            assert response is not None and response.status == 401
+            expect(stranger.get_by_text(re.compile("needs its token"))).to_be_visible(timeout=WAIT_MS)
+            assert stranger.get_by_text("Connected", exact=True).count() == 0
     assert token_svc.get("/twin/state")["settings"]["setpoint.z1"] == pytest.approx(0.0175)

@@ -6,13 +6,12 @@ from __future__ import annotations
 import io
 import itertools
 import math
-import time
 
 import numpy as np
 import pytest
 
 from tests.scene_doubles import FakeHandle, FakeSceneApi
-from tests.test_dashboard import ARTIFACTS, wait_until
+from tests.test_dashboard import WAIT_MS, WAIT_S, blank_page, element_png, save_screenshot, wait_until
 from twin import make_rig
 from twin.rigs.angstrom import ACTUATOR_ERROR_PATTERN, PROBE_ERROR_PATTERN
 from twin.rigs.angstrom import CHANNELS as ANGSTROM_CHANNELS
@@ -826,7 +825,7 @@ def scene_canvas(page):
 def canvas_image(page) -> np.ndarray:
     from PIL import Image
 
-    return np.asarray(Image.open(io.BytesIO(scene_canvas(page).screenshot())).convert("RGB")).astype(int)
+    return np.asarray(Image.open(io.BytesIO(element_png(page, scene_canvas(page)))).convert("RGB")).astype(int)
 
 
 def red_pixels(image: np.ndarray) -> int:
@@ -835,28 +834,34 @@ def red_pixels(image: np.ndarray) -> int:
     return int(((r > 120) & (r > 2 * g) & (r > 2 * b)).sum())
 
 
+def settled(served, mode: str, within_m: float = 0.5 * MM) -> bool:
+    """The bodies of ``mode`` are at their setpoints (within ``within_m``), the target off its stand."""
+    state = served.get("/twin/state")
+    channels = state["channels"]
+    axes = ("z1",) if mode == "single" else ("z1", "z2")
+    near = all(abs((channels.get(f"position/{a}") or np.nan) - (channels.get(f"setpoint/{a}") or np.nan)) < within_m for a in axes)
+    return near and "target_on_stand" not in state["alarms"]
+
+
 def test_balls_scene_in_chromium_single_and_indirect(browser):
     from playwright.sync_api import expect
 
     from tests.service import ServiceProcess
 
-    ARTIFACTS.mkdir(exist_ok=True)
-    with ServiceProcess(twin_id="scenes", dashboard=True) as served:
-        page = browser.new_page(viewport={"width": 1280, "height": 800})
-        try:
-            page.goto(served.viser_url)
-            expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=30_000)
-            # Headless chromium renders WebGL in software, and viser says so in a notice that
-            # would cover the top-left of the view: not part of the scene, hidden here.
-            page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
-            for mode in ("single", "indirect"):
-                if mode != "single":
-                    assert served.request("PUT", "/twin/mode", {"mode": mode})[0] == 200
-                    assert wait_until(lambda: np.isfinite(served.get("/twin/state")["channels"].get("position/z2") or np.nan), 10)
-                assert wait_until(lambda: red_pixels(canvas_image(page)) > 400, 30), f"{mode}: the PM is not drawn"
-                time.sleep(2.0)  # the bodies settle at their setpoints (the target leaves its stand)
-                image = canvas_image(page)
-                assert float((np.abs(image - image[0, 0]).sum(axis=2) > 30).mean()) > 0.05, f"{mode}: the 3D canvas looks blank"
-                page.screenshot(path=str(ARTIFACTS / f"scene-balls-{mode}.png"))
-        finally:
-            page.close()
+    with ServiceProcess(twin_id="scenes", dashboard=True) as served, blank_page(browser, viewport={"width": 1280, "height": 800}) as page:
+        page.goto(served.viser_url)
+        expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=WAIT_MS)
+        # Headless chromium renders WebGL in software, and viser says so in a notice that
+        # would cover the top-left of the view: not part of the scene, hidden here.
+        page.add_style_tag(content=".mantine-Notification-root { display: none !important; }")
+        for mode in ("single", "indirect"):
+            if mode != "single":
+                assert served.request("PUT", "/twin/mode", {"mode": mode})[0] == 200
+                assert wait_until(lambda: np.isfinite(served.get("/twin/state")["channels"].get("position/z2") or np.nan), WAIT_S)
+            assert wait_until(lambda: red_pixels(canvas_image(page)) > 400, WAIT_S), f"{mode}: the PM is not drawn"
+            # the bodies settle at their setpoints (the target leaves its stand): waited for in the
+            # twin, however long the loaded machine makes it take
+            assert wait_until(lambda mode=mode: settled(served, mode), WAIT_S), served.get("/twin/state")
+            image = canvas_image(page)
+            assert float((np.abs(image - image[0, 0]).sum(axis=2) > 30).mean()) > 0.05, f"{mode}: the 3D canvas looks blank"
+            save_screenshot(page, f"scene-balls-{mode}.png")
