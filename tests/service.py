@@ -54,6 +54,10 @@ class ServiceProcess:
         viser_url: the dashboard URL.
     """
 
+    startup_s = 120.0
+    """How long ``serve`` may take to answer /health: seconds on a quiet machine, over 60 s at
+    load 20 on 2 cores (the browser tests' services failed to start in 60 s there)."""
+
     def __init__(self, *args: str, twin_id: str = "test", dashboard: bool = False, env: dict[str, str] | None = None,
                  connect: str | None = None) -> None:
         self.twin_id = twin_id
@@ -75,7 +79,7 @@ class ServiceProcess:
 
     def __enter__(self) -> ServiceProcess:
         self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env)
-        deadline = time.time() + 60
+        deadline = time.time() + self.startup_s
         while time.time() < deadline:
             if self.process.poll() is not None:
                 raise RuntimeError(f"serve exited: {self.process.stderr.read()}")
@@ -85,7 +89,7 @@ class ServiceProcess:
             except (urllib.error.URLError, ConnectionError, OSError):
                 time.sleep(0.1)
         self.stop(timeout=5.0)  # __exit__ is not called when __enter__ raises: leave nothing running
-        raise RuntimeError(f"serve did not come up in 60 s: {self.stderr[-2000:]}")
+        raise RuntimeError(f"serve did not come up in {self.startup_s:g} s: {self.stderr[-2000:]}")
 
     def stop(self, timeout: float = 10.0, sig: int = signal.SIGINT) -> float:
         """Ctrl-C (or ``sig``) the service; return how long it took to exit, s."""
