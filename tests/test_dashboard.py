@@ -163,7 +163,8 @@ def save_screenshot(page, name: str) -> None:
 def element_png(page, locator) -> bytes:
     """A PNG of what ``locator`` shows: the page's pixels in its box. (``Locator.screenshot``
     first waits for the element to keep its box for two animation frames, which take seconds each
-    on a loaded machine while the 3D scene renders in software: it timed out at 55 s.)"""
+    on a loaded machine while the 3D scene renders in software: the likely cause of issue 23's
+    "Locator.screenshot: Timeout 55589 ms".)"""
     box = locator.bounding_box(timeout=WAIT_MS)
     assert box is not None and box["width"] > 0 and box["height"] > 0, box
     return page.screenshot(clip=box, **SHOT)
