@@ -33,6 +33,20 @@ def thread_cpu(pid: int) -> dict[str, float]:
     return out
 
 
+def wait_until(predicate: Any, timeout: float = 60.0, what: Any = "the condition", poll_s: float = 0.05) -> Any:
+    """Wait for the state a test needs (a file with rows, a count reached), not for a fixed time:
+    return ``predicate()``'s first true value; fail after ``timeout`` s (generous: a loaded
+    machine is slow, not wrong), naming ``what`` (a string, or a callable giving one then)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what() if callable(what) else what}")
+        time.sleep(poll_s)
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

@@ -3,7 +3,9 @@ a ``python -m server log`` subprocess, its files read back and compared with the
 
 from __future__ import annotations
 
+import contextlib
 import os
+import re
 import signal
 import struct
 import sys
@@ -36,7 +38,7 @@ from server.tools.logger import (
 from server.wire.messages import parse_frame
 from server.wire.records import csv_header
 from server.wire.session import zenoh_config
-from tests.service import LoggerProcess, ServiceProcess, free_port
+from tests.service import LoggerProcess, ServiceProcess, free_port, wait_until
 from twin import Simulator, make_rig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -108,15 +110,13 @@ def test_logs_every_sample_of_a_live_run_to_csv_and_mcap(tmp_path: Path) -> None
         with svc:
             for logger in (csv_log, mcap_log):
                 logger.wait_for("twin test: run ")
-            time.sleep(RECORD_S)
+            _wait_until_on_disk(csv_path, mcap_path, "run.mcap", RECORD_S)  # ~RECORD_S recorded by each
             status, body = svc.request("PUT", "/twin/run", {"running": False})
             assert status == 200 and body["running"] is False
-            time.sleep(0.3)
-            latest = svc.get("/twin/state")
-            deadline = time.monotonic() + 5  # the CSV is flushed every 0.2 s: wait until it holds the last sample
-            while time.monotonic() < deadline and read_csv(csv_path)[1][-1, 0] != latest["seq"]:
-                time.sleep(0.1)
-            time.sleep(0.3)
+            latest = svc.get("/twin/state")  # paused once the answer came: no tick after this sample
+            # both files hold the last sample (flushed while running: the CSV every frame, the MCAP every 0.1 s)
+            wait_until(lambda: _on_disk(csv_path)[-1:] == [latest["seq"]], 30, lambda: f"the CSV to reach seq {latest['seq']}")
+            wait_until(lambda: [m["seq"] for m in stream_mcap(mcap_path)[-1:]] == [latest["seq"]], 30, lambda: f"the MCAP to reach seq {latest['seq']}")
             results = [logger.stop() for logger in (csv_log, mcap_log)]
     for (code, elapsed), logger in zip(results, (csv_log, mcap_log)):
         assert code == 0, logger.stderr
@@ -170,11 +170,12 @@ def test_survives_rig_switch_and_restart_without_false_gaps(tmp_path: Path) -> N
         with svc:
             for logger in (csv_log, mcap_log):
                 logger.wait_for("twin test: run ")
-            time.sleep(0.5)
+            _wait_until_on_disk(csv_path, mcap_path, "run.mcap", 0.5)
             status, _ = svc.request("PUT", "/twin/rig", {"rig": "balls"})
             assert status == 200
             csv_log.wait_for("event rig")
-            time.sleep(0.5)
+            switched = int(re.search(r"event rig at seq (\d+)", csv_log.stderr)[1])
+            _wait_until_on_disk(csv_path, mcap_path, "run.mcap", 0.5, after=switched)  # samples of the new rig in both
             first_run = svc.get("/twin")["run"]
             svc.stop()
             restarted = time.monotonic()
@@ -184,7 +185,8 @@ def test_survives_rig_switch_and_restart_without_false_gaps(tmp_path: Path) -> N
                     logger.wait_for("twin test restarted", timeout=30)
                 reconnect_s = time.monotonic() - restarted
                 second_run = svc.get("/twin")["run"]
-                time.sleep(0.5)
+                wait_until(lambda: len(_on_disk(tmp_path / "run.test.2.csv")) >= 500
+                           and sum(m["run"] == second_run for m in stream_mcap(mcap_path)) >= 500, 60, "500 samples of the new run in each file")
             finally:
                 svc.stop()
         time.sleep(0.3)
@@ -360,6 +362,20 @@ def _last_csv_seq(path: Path) -> int:
     return int(lines[-2].split(b",")[0])
 
 
+def _wait_until_on_disk(csv_path: Path, mcap_path: Path, mcap_name: str, seconds: float, after: int = -1) -> None:
+    """Wait until the CSV and the MCAP being written each hold ``seconds`` of samples (at 1 kHz)
+    past seq ``after``."""
+    def csv_new() -> int:
+        return sum(1 for seq in _on_disk(csv_path) if seq > after)
+
+    def mcap_new() -> int:
+        return len([m for m in stream_mcap(mcap_path) if m["seq"] > after]) if mcap_path.exists() else 0
+
+    wanted = seconds * 1000
+    wait_until(lambda: csv_new() >= wanted and mcap_new() >= wanted, 60, lambda: f"{wanted:g} samples after seq {after} on disk: "
+               f"CSV {csv_new()}, {mcap_name} {mcap_new()}", poll_s=0.1)
+
+
 def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: Path) -> None:
     """A CSV and an MCAP logger record ~2 s, are SIGKILLed, and ~1 s later started again with
     --resume on the same outputs. The twin keeps real time throughout; each restarted logger
@@ -383,9 +399,9 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
         status()
         first = loggers("first", "--resume")  # --resume without a recording yet: starts one
         with first[0], first[1]:
-            for logger in first:
-                logger.wait_for("twin test: run ")
-            time.sleep(RESUME_RECORD_S)
+            # ~RESUME_RECORD_S of samples on disk, in each file: what the test needs, not a time
+            # (a loaded machine may take longer to start a logger, or to write)
+            _wait_until_on_disk(csv_path, mcap_path, "run.mcap", RESUME_RECORD_S)
             # on disk just before the kill: what a logger had received but not written yet is
             # lost with it (about a frame; more on a loaded machine) and counts in the gap
             on_disk = {"csv": _last_csv_seq(csv_path), "mcap": stream_mcap(mcap_path)[-1]["seq"]}
@@ -397,7 +413,8 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
                 assert logger.process is not None and logger.process.wait(10) == -signal.SIGKILL
             killed_hi = status()["seq"]
         assert "starting one" in first[1].stderr and "summary:" not in first[0].stderr
-        time.sleep(RESUME_DOWN_S)
+        # no logger runs while the twin publishes ~RESUME_DOWN_S of samples (counted in its seq)
+        wait_until(lambda: status()["seq"] >= killed_hi + RESUME_DOWN_S * 1000, 30, "the twin's seq to advance", poll_s=0.1)
         second = loggers("second", "--resume")
         subscribed: dict[str, tuple[int, int]] = {}  # the twin's seq before and after each logger subscribed again
         with second[0], second[1]:
@@ -412,7 +429,7 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
                 assert time.monotonic() < deadline, [logger.stderr for logger in second]
             for logger in second:
                 logger.wait_for("resumed")
-            time.sleep(RESUME_RECORD_S)
+            _wait_until_on_disk(csv_path, tmp_path / "run.1.mcap", "run.1.mcap", RESUME_RECORD_S, after=killed_hi)
             status()
             results = [logger.stop() for logger in second]
         status()
@@ -469,6 +486,105 @@ def test_the_logger_loads_nothing_heavy_before_or_at_its_first_sample() -> None:
     probe = "import sys, server.tools.logger, server.wire.records; print(sorted(m for m in ('scipy', 'twin', 'numba') if m in sys.modules))"
     loaded = subprocess.run([sys.executable, "-c", probe], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
     assert loaded == "[]"
+    # and nothing at all is imported at the first sample (a lazy import there delays the file)
+    loaded = subprocess.run([sys.executable, "-c", FIRST_SAMPLE_PROBE, str(REPO)], cwd=REPO, capture_output=True, text=True, check=True)
+    assert loaded.stdout.strip() == "[]", loaded.stdout[:400]
+
+
+FIRST_SAMPLE_PROBE = r"""
+import sys, tempfile, time
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from server.tools.logger import CsvSink, Logger, McapSink
+from server.tools.logger.inbox import dispatch
+import orjson
+tmp = Path(tempfile.mkdtemp())
+loggers = [Logger(CsvSink(tmp / "run.csv"), say=lambda _: None), Logger(McapSink(tmp / "run.mcap"), say=lambda _: None)]
+before = set(sys.modules)
+state = {"twin": "a", "rig": "balls", "run": "r1", "seq": 0, "t": [0.0, 0.001], "channels": {"x": [1.0, None]}, "units": {"x": "m"},
+         "wall_t0": time.time(), "version": "1"}
+for logger in loggers:
+    dispatch(logger, ("state", "maglev/a/state", orjson.loads(orjson.dumps(state)), time.time_ns()))
+    dispatch(logger, ("events", "maglev/a/events", {"twin": "a", "kind": "run", "seq": 1, "data": {}}, time.time_ns()))
+    logger.maybe_flush(force=True)
+print(sorted(set(sys.modules) - before))
+"""
+
+
+class ScriptedTwin:
+    """A zenoh peer on its own endpoint publishing ``maglev/a/state`` frames of ``FRAME`` samples,
+    for one logger (its subscription is this publisher's only match)."""
+
+    def __init__(self) -> None:
+        self.endpoint = f"tcp/127.0.0.1:{free_port()}"
+        self.session = zenoh.open(zenoh_config(mode="peer", listen=[self.endpoint]))
+        self.publisher = self.session.declare_publisher("maglev/a/state", encoding=zenoh.Encoding.APPLICATION_JSON,
+                                                        congestion_control=zenoh.CongestionControl.BLOCK)
+        self.next_seq = 0
+
+    def wait_for_subscriber(self) -> None:
+        wait_until(lambda: self.publisher.matching_status.matching, 30, "the logger's subscription")
+
+    def frame(self) -> int:
+        """Publish the next frame; the seq of its last sample."""
+        self.publisher.put(_state("a", "r1", self.next_seq, FRAME))
+        self.next_seq += FRAME
+        return self.next_seq - 1
+
+    def close(self) -> None:
+        self.session.close()
+
+
+def _on_disk(path: Path) -> list[int]:
+    """The seqs a (killed) logger left in ``path``: the CSV's rows after its comment line and
+    header, or the MCAP's messages on ``/maglev/a/state`` up to a torn end."""
+    if path.suffix == ".mcap":
+        return [m["seq"] for m in stream_mcap(path, "/maglev/a/state")] if path.exists() else []
+    if not path.exists():
+        return []
+    lines = path.read_text().split("\n")[:-1]  # a torn last row has no newline yet
+    return [int(line.split(",")[0]) for line in lines[2:]]
+
+
+def _kill_once_on_disk(logger: LoggerProcess, path: Path, twin: ScriptedTwin, when: str) -> None:
+    """SIGKILL ``logger`` as soon as it names ``path`` (``first``), or once the second of frames
+    published after that is on disk (``second``); then the file must hold every sample sent."""
+    logger.wait_for(f"-> {path}")
+    if when == "second":  # a second more of frames, paced like the twin's
+        started = time.monotonic()
+        for k in range(1, 51):
+            last = twin.frame()
+            time.sleep(max(0.0, started + k * FRAME / 1000 - time.monotonic()))
+        wait_until(lambda: _on_disk(path)[-1:] == [last], 30, lambda: f"{path.name} on disk up to seq {last}: {_on_disk(path)[-1:]}")
+    assert logger.process is not None
+    logger.process.kill()
+    assert logger.process.wait(10) == -signal.SIGKILL
+    assert _on_disk(path) == list(range(FRAME if when == "first" else twin.next_seq)), (path.name, logger.stderr)
+    if path.suffix == ".csv":
+        comment, header = path.read_text().splitlines()[:2]
+        assert comment.startswith("# rig balls") and header == "seq,t [s],position/z1 [m],current/coil [A]"
+        assert path.with_name(f"{when}.streams.jsonl").exists()
+
+
+def test_a_killed_logger_keeps_its_first_frame_and_the_second_after_it_in_both_formats(tmp_path: Path) -> None:
+    """Issue 25 (6): a logger names a new stream on stderr (``-> run.csv``) once its head and
+    first rows are on disk, so one SIGKILLed at that line leaves them (the CSV logger used to load
+    its writer at the first sample, 3.3 s on a loaded machine, and one killed meanwhile left no
+    file). One killed after a further second of frames (paced as a twin's) keeps that second:
+    the test waits until it is on disk (flushed while running, not on exit), then kills."""
+    twins = {(fmt, when): ScriptedTwin() for fmt in ("csv", "mcap") for when in ("first", "second")}
+    try:
+        with contextlib.ExitStack() as stack:
+            loggers = {key: stack.enter_context(LoggerProcess(tmp_path, "--connect", twin.endpoint, "--out", str(tmp_path / f"{key[1]}.{key[0]}"),
+                                                              name=f"{key[0]}-{key[1]}")) for key, twin in twins.items()}
+            for twin in twins.values():
+                twin.wait_for_subscriber()
+                twin.frame()
+            for (fmt, when), logger in loggers.items():
+                _kill_once_on_disk(logger, tmp_path / f"{when}.{fmt}", twins[fmt, when], when)
+    finally:
+        for twin in twins.values():
+            twin.close()
 
 
 def test_an_existing_out_is_refused_without_resume_or_overwrite(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

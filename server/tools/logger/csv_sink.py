@@ -5,8 +5,9 @@ Each file: first the comment line ``csv_comment(rig, version)`` of ``server.wire
 from a twin older than the version), then the header ``seq,t [s],<channel> [<unit>],...``
 (``csv_header``), then a row per sample, floats ``%.17g`` (exact), ``nan`` where a value was
 null. Read it with ``comment="#"`` (pandas, numpy). A new model version mid-run starts a new
-file, as a new rig or column set does (``recorder``). Files are
-flushed every frame (``FLUSH_S``), so a killed logger loses at most a frame besides what it never
+file, as a new rig or column set does (``recorder``). A new file is flushed with its head and
+first rows at once (everything the writer needs is imported before the logger subscribes), then
+every frame (``FLUSH_S``), so a killed logger loses at most a frame besides what it never
 received. The names are in ``layout``.
 """
 

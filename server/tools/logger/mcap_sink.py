@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import orjson
+from mcap.writer import Writer
 
 from server.tools.logger.layout import Stream
 from server.wire.messages import Frame
@@ -33,8 +34,6 @@ class McapSink:
     ``--out`` or, on resume, the next part beside it (``run.1.mcap``)."""
 
     def __init__(self, out: Path) -> None:
-        from mcap.writer import Writer
-
         self.out = out
         self.files = [out]
         self._file = open(out, "wb")

@@ -4,8 +4,10 @@ Samples are written per stream: one twin run with one rig, model version and col
 stream starts for another twin, for a restart of the twin (a new ``run`` id, where ``seq``
 starts again), for a new rig or column set (a rig switch) and for a new model version
 (``Frame.version``) of the rig; a reset to the same rig keeps the stream, ``seq`` going on
-while ``t`` (the twin's sim time) restarts. Gaps are told at once (``gap: twin T
-missing seq A-B (n samples)``) and again in the summary.
+while ``t`` (the twin's sim time) restarts. A new stream is flushed with its first rows (a CSV
+file's comment line and header, an MCAP channel's schema) before it is named on stderr
+(``... -> run.csv``): a logger killed after that line has them on disk. Gaps are told at once
+(``gap: twin T missing seq A-B (n samples)``) and again in the summary.
 """
 
 from __future__ import annotations
@@ -91,27 +93,31 @@ class Logger:
         counts = self.counts_of(frame.twin)
         counts.messages += 1
         counts.samples += len(frame)
-        stream = self._stream_for(frame)
+        stream, opened = self._stream_for(frame)
         self.sink.write(stream, frame)
         stream.last_seq = frame.seq + len(frame) - 1
+        if opened:  # a new file (or channel): its head and first rows on disk before it is announced
+            self.maybe_flush(force=True)
+            self.say(opened)
 
-    def _stream_for(self, frame: Frame) -> Stream:
+    def _stream_for(self, frame: Frame) -> tuple[Stream, str]:
+        """The stream ``frame`` belongs to, and (when it was opened just now) its announcement."""
         key = (frame.twin, frame.run)
         stream = self.current.get(key)
+        where = f"twin {frame.twin} run {frame.run} rig {frame.rig} ({len(frame.names)} channels) ->"
         if stream is not None and (stream.column_set, stream.rig, stream.version) == (frame.column_set, frame.rig, frame.version):
             if stream.handle is None and isinstance(self.sink, CsvSink):  # of the recording resumed
                 self.sink.reopen_stream(stream)
                 self.streams.append(stream)
-                self.say(f"twin {frame.twin} run {frame.run} rig {frame.rig} ({len(frame.names)} channels) -> {stream.target} (appending)")
-            return stream
+                return stream, f"{where} {stream.target} (appending)"
+            return stream, ""
         if stream is not None:
             self.sink.close_stream(stream)
         stream = Stream(frame.twin, frame.run, frame.rig, frame.column_set, target="", first_seq=frame.seq, version=frame.version)
         self.sink.open_stream(stream)
         self.streams.append(stream)
         self.current[key] = stream
-        self.say(f"twin {frame.twin} run {frame.run} rig {frame.rig} ({len(frame.names)} channels) -> {stream.target}")
-        return stream
+        return stream, f"{where} {stream.target}"
 
     def on_event(self, twin: str, event: dict[str, Any], received_ns: int) -> None:
         self.counts_of(twin).events += 1
