@@ -7,7 +7,10 @@ example PD of eq. (2) (``server.tools.examples.balls_pd``) in its own process.
   ``REALTIME_S``: the replies accepted and missed (deadline 0.8 ms), the round trip p50/p99/max.
 
 Goal: p99 under 1 ms, no miss at 1 kHz with the Python example on a quiet machine. Prints the
-numbers of this one run.
+numbers of this one run. These are the real-time figures: the suite (tests/test_external.py)
+checks what a reply does (accepted, refused, missed and held, lost after the timeout), not how
+many a loaded machine lets through in time (beside two CPU hogs a prompt controller missed 211
+of 1000 ticks at 0.8 ms).
 """
 
 from __future__ import annotations
