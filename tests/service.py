@@ -120,15 +120,18 @@ class ServiceProcess:
         if self.process is not None and self.process.poll() is None:
             self.stop()
 
-    def request(self, method: str, path: str, body: Any = None, *, raw: bytes | None = None, headers: dict[str, str] | None = None) -> tuple[int, Any]:
-        """(status, parsed JSON or text) of one HTTP request to the API."""
+    def request(self, method: str, path: str, body: Any = None, *, raw: bytes | None = None, headers: dict[str, str] | None = None,
+                timeout: float = 60.0) -> tuple[int, Any]:
+        """(status, parsed JSON or text) of one HTTP request to the API (``timeout``: generous,
+        as a loaded machine needs: the first experiment started its worker, importing the twin,
+        and answered after more than 10 s beside two CPU hogs at load 13-20)."""
         data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
         request = urllib.request.Request(self.api + path, data=data, method=method)
         request.add_header("Content-Type", "application/json")
         for key, value in (headers or {}).items():
             request.add_header(key, value)
         try:
-            with urllib.request.urlopen(request, timeout=10) as response:
+            with urllib.request.urlopen(request, timeout=timeout) as response:
                 return response.status, _parse(response.read(), response.headers.get("content-type", ""))
         except urllib.error.HTTPError as error:
             return error.code, _parse(error.read(), error.headers.get("content-type", ""))

@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import ServiceProcess
+from tests.service import ServiceProcess, wait_until
 
 LOAD_S = {"angstrom": 30.0, "balls": 10.0, "lamstf": 10.0}
 """The issue's 30 s on the rig that costs the most per simulated second (the Angstrom, 744 Hz
@@ -69,7 +69,8 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
                 session.declare_subscriber(f"maglev/load-{rig}/state", record)
             for thread in threads:
                 thread.start()
-            time.sleep(2.0)  # the dashboards have their first scene
+            # the dashboards have their first scene, every subscriber its first frame
+            wait_until(lambda: all(d[0][0] > 10_000 for d in dashboards) and all(spans), 60, "the dashboards' scenes and the first frames")
             before, wall_before = svc.get("/twin"), time.time()
             answers: list[tuple[int, float]] = []
             errors: list[str] = []
@@ -107,7 +108,9 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
             for thread in clients:
                 thread.join()
             after, wall_after = svc.get("/twin"), time.time()
-            time.sleep(0.5)  # the last frames reach the subscribers
+            # the last frames reach the subscribers
+            wait_until(lambda: all(received and max(b for _, b in list(received)) >= after["seq"] for received in spans), 30,
+                       "every subscriber to reach the twin's seq at the end")
         finally:
             stop.set()
             for session in sessions:

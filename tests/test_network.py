@@ -18,7 +18,7 @@ from typing import Any
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import REPO, LoggerProcess, RouterProcess, ServiceProcess, free_port
+from tests.service import REPO, LoggerProcess, RouterProcess, ServiceProcess, free_port, wait_until
 
 RIGS = ("angstrom", "balls", "lamstf")
 RESUME_WITHIN_S = 3.0  # the bound: telemetry back this soon after the router is
@@ -95,7 +95,8 @@ def test_twins_on_a_router_are_logged_listed_and_survive_a_router_restart(tmp_pa
                         twin.wait_ready()
                     _check_discovery(endpoint, twins)
                     router.wait_for("twin lamstf joined")
-                    time.sleep(2.0)
+                    for name in twins:  # the logger records each twin through the router
+                        logger.wait_for(f"twin {name}: run ")
                     assert "gap:" not in logger.stderr, logger.stderr
 
                     # The router dies: every twin keeps its time, nothing stalls.
@@ -125,8 +126,8 @@ def test_twins_on_a_router_are_logged_listed_and_survive_a_router_restart(tmp_pa
                     print(f"telemetry back after the router restart (s): {resumed}; outage {restarted - killed:.2f} s, "
                           f"of which {restarted - started:.2f} s the router's start-up")
                     assert all(delay < RESUME_WITHIN_S for delay in resumed.values()), resumed
-                    time.sleep(1.0)
-                    assert len(json.loads(ls("--connect", endpoint, "--json").stdout)) == 3
+                    wait_until(lambda: (r := ls("--connect", endpoint, "--json")).returncode == 0 and len(json.loads(r.stdout)) == 3,
+                               60, "ls to list the three twins again", poll_s=0.2)
                     after = {name: status(t) for name, t in twins.items()}
             finally:
                 router.__exit__()

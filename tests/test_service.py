@@ -58,7 +58,7 @@ class StateRecorder:
 @pytest.fixture
 def recorder(svc):
     rec = StateRecorder(svc.zenoh_endpoint, svc.twin_id)
-    time.sleep(0.3)
+    wait_for(lambda: rec.messages, timeout=30)  # subscribed: the twin's frames arrive
     yield rec
     rec.close()
 
@@ -73,7 +73,15 @@ def wait_for(predicate, timeout=5.0):
     raise AssertionError("timed out")
 
 
-def test_rest_commands_reach_the_twin_at_the_next_tick_and_the_zenoh_stream(svc, recorder):
+@pytest.fixture
+def defaults_after(svc):
+    """The shared twin back to its defaults after the test, even when it failed: no cascade."""
+    yield
+    assert svc.request("PUT", "/twin/run", {"running": True, "speed": 1})[0] == 200
+    assert svc.request("PATCH", "/twin/settings", {"mode": "single", "setpoint.z1": 0.01761, "gains.k1": 125})[0] == 200
+
+
+def test_rest_commands_reach_the_twin_at_the_next_tick_and_the_zenoh_stream(svc, recorder, defaults_after):
     status, receipt = svc.request("PUT", "/twin/setpoint", {"z1": 0.0175})
     assert status == 200 and receipt["settings"]["setpoint.z1"] == 0.0175
     tick = receipt["tick"]
@@ -93,8 +101,6 @@ def test_rest_commands_reach_the_twin_at_the_next_tick_and_the_zenoh_stream(svc,
     wait_for(lambda: svc.get("/twin/state")["channels"]["mode"] == 1.0)
     modes = wait_for(lambda: [e for e in recorder.events if e["kind"] == "mode"])
     assert modes[-1]["data"] == {"value": "indirect"}
-    # Back to the defaults for the other tests.
-    assert svc.request("PATCH", "/twin/settings", {"mode": "single", "setpoint.z1": 0.01761, "gains.k1": 125})[0] == 200
 
 
 BAD_REQUESTS = [
@@ -240,13 +246,12 @@ def test_zenoh_subscriber_receives_every_sample_for_10_s_snapshot_and_liveliness
         alive: list[str] = []
         sub = session.declare_subscriber("maglev/svc/state", lambda s: seqs.append(_span(s)))
         token_sub = session.liveliness().declare_subscriber("maglev/*", lambda s: alive.append(f"{s.kind}:{s.key_expr}"), history=True)
-        time.sleep(10.0)
+        wait_for(lambda: sum(b - a for a, b in list(seqs)) >= 10_000, timeout=60)  # 10 s at 1 kHz (longer on a loaded machine)
         sub.undeclare()
         spans = sorted(seqs)
         first, last = spans[0][0], spans[-1][1]
         received = sum(b - a for a, b in spans)
         assert received == last - first  # contiguous: no gap in seq
-        assert received >= 9500  # 10 s at 1 kHz
         assert all(spans[i][1] == spans[i + 1][0] for i in range(len(spans) - 1))
         replies = list(session.get("maglev/svc/snapshot", timeout=2.0))
         snapshot = orjson.loads(replies[0].ok.payload.to_bytes())
@@ -294,7 +299,7 @@ def test_experiment_equals_simulate_sample_for_sample_while_the_live_twin_keeps_
     assert csv_text == out.read_text()  # sample for sample, bit for bit
 
 
-def test_pause_step_and_speed_behave_as_documented(svc):
+def test_pause_step_and_speed_behave_as_documented(svc, defaults_after):
     assert svc.request("PUT", "/twin/run", {"running": False})[0] == 200
     time.sleep(0.1)
     paused = svc.get("/twin")
@@ -490,15 +495,16 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     logger = subprocess.Popen([sys.executable, "-m", "server", "log", "--connect", svc.zenoh_endpoint, "--key", "maglev/svc/**", "--out", str(out)],
                               stderr=subprocess.PIPE, text=True)
     try:
-        wait_for(lambda: out.exists() and out.stat().st_size > 0, timeout=30)
-        time.sleep(1.0)
+        first_row = wait_for(lambda: out.exists() and _last_csv_seq(out) + 1, timeout=30) - 1
+        wait_for(lambda: _last_csv_seq(out) >= first_row + 1000, timeout=30)  # a second recorded before the freeze
         logger.send_signal(signal.SIGSTOP)
         start, t0 = svc.get("/twin"), time.time()
         time.sleep(6.0)
         end = svc.get("/twin")
         assert (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0) >= 0.95  # the twin kept time
         logger.send_signal(signal.SIGCONT)
-        time.sleep(2.0)
+        thawed = svc.get("/twin/state")["seq"]
+        wait_for(lambda: _last_csv_seq(out) >= thawed + 2000, timeout=60)  # 2 s past the thaw written
         logger.send_signal(signal.SIGINT)
         _, stderr = logger.communicate(timeout=20)
     finally:
@@ -516,6 +522,14 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     assert samples + missing == last - first + 1, stderr
     assert samples >= 8_000, stderr  # the frozen 6 s and the 3 s around them (at 1 kHz)
     assert (gaps == 0) == (missing == 0) and stderr.count("gap: ") == gaps
+
+
+def _last_csv_seq(path) -> int:
+    """The seq of the last complete row of a CSV being written (-1 before the first)."""
+    with open(path, "rb") as handle:
+        handle.seek(max(0, path.stat().st_size - 8192))
+        lines = handle.read().split(b"\n")[:-1]
+    return int(lines[-1].split(b",")[0]) if lines and lines[-1][:1].isdigit() else -1
 
 
 def test_the_api_socket_is_tcp_so_that_each_connection_gets_tcp_nodelay():
