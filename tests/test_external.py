@@ -21,7 +21,7 @@ import zenoh
 from server.live.external_io import ZenohIO, spec_of
 from server.tools.controller import Controller
 from server.wire.session import zenoh_config
-from tests.service import REPO, free_port, interrupt, wait_until
+from tests.service import REPO, free_port, interrupt, port_is_free, wait_until
 from twin import Reset, Simulator, make_rig
 from twin.external import LOCKSTEP, LOST, REALTIME, ExternalLoop, ExternalTiming
 
@@ -33,13 +33,15 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
 
 
 def test_lockstep_with_the_example_pd_reproduces_the_built_in_controller_bit_for_bit(tmp_path: Path) -> None:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     simulate = [sys.executable, "-m", "server", "simulate", "--rig", "balls", "--duration", "3", "--seed", "7",
                 "--set", "setpoint.z1=0.0172", "--quiet"]
     subprocess.run([*simulate, "--out", str(tmp_path / "own.csv")], check=True, cwd=REPO, timeout=120)
     controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--listen", endpoint, "--twin-id", "pd"],
                                   cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        wait_until(lambda: not port_is_free(port) or controller.poll() is not None, 60, "the PD to listen")
         run = subprocess.run([*simulate, "--set", "mode=external", "--controller", endpoint, "--twin-id", "pd",
                               "--out", str(tmp_path / "external.csv")], capture_output=True, text=True, cwd=REPO, timeout=120)
         assert run.returncode == 0, run.stderr
@@ -281,7 +283,8 @@ def test_the_dashboard_says_who_controls_the_rig_the_round_trip_and_the_misses()
 def test_an_experiment_runs_in_lockstep_with_an_external_controller_and_equals_the_built_in_one() -> None:
     from tests.service import ServiceProcess
 
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
     # the PD reads its reference once, from io/spec: a setpoint changed later is the twin's, not its own
     schedule = {"rig": "balls", "duration_s": 1.0, "seed": 3, "settings": {"setpoint.z1": 0.0172}}
     with ServiceProcess(twin_id="host") as twin:
@@ -292,6 +295,9 @@ def test_an_experiment_runs_in_lockstep_with_an_external_controller_and_equals_t
         controller = subprocess.Popen([sys.executable, "-m", "server.tools.examples.balls_pd", "--listen", endpoint, "--twin-id", "exp"],
                                       cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:
+            # listening before the experiment dials it (the experiment gives a controller 10 s to be
+            # reachable; under load the PD's own start took longer)
+            wait_until(lambda: not port_is_free(port) or controller.poll() is not None, 60, "the PD to listen")
             ids = [twin.request("POST", "/experiments", body)[1]["id"] for body in (
                 schedule, {**schedule, "settings": {"mode": "external", **schedule["settings"]}, "controller": {"connect": endpoint, "twin_id": "exp"}})]
             results = []
