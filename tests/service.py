@@ -15,6 +15,10 @@ from pathlib import Path
 from typing import Any, Self
 
 REPO = Path(__file__).resolve().parents[1]
+START_S = 180.0
+"""How long a process may take to start (serve up, a logger subscribed, a twin ready): minutes
+only on a machine far busier than two CPU hogs make it (at load 24 on 2 cores serve took > 60 s),
+a bound for a hang, not a speed."""
 
 
 def thread_cpu(pid: int) -> dict[str, float]:
@@ -89,7 +93,7 @@ class ServiceProcess:
 
     def __enter__(self) -> ServiceProcess:
         self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env)
-        deadline = time.time() + 60
+        deadline = time.time() + START_S
         while time.time() < deadline:
             if self.process.poll() is not None:
                 raise RuntimeError(f"serve exited: {self.process.stderr.read()}")
@@ -99,7 +103,7 @@ class ServiceProcess:
             except (urllib.error.URLError, ConnectionError, OSError):
                 time.sleep(0.1)
         self.stop(timeout=5.0)  # __exit__ is not called when __enter__ raises: leave nothing running
-        raise RuntimeError(f"serve did not come up in 60 s: {self.stderr[-2000:]}")
+        raise RuntimeError(f"serve did not come up in {START_S:g} s: {self.stderr[-2000:]}")
 
     def stop(self, timeout: float = 10.0, sig: int = signal.SIGINT) -> float:
         """Ctrl-C (or ``sig``) the service; return how long it took to exit, s."""
@@ -136,7 +140,7 @@ class ServiceProcess:
         except urllib.error.HTTPError as error:
             return error.code, _parse(error.read(), error.headers.get("content-type", ""))
 
-    def wait_ready(self, timeout: float = 60.0) -> ServiceProcess:
+    def wait_ready(self, timeout: float = START_S) -> ServiceProcess:
         """Wait until the twin's kernels are compiled and its loop runs (``/health`` ``ready``)."""
         deadline = time.time() + timeout
         while not self.get("/health")["ready"]:
@@ -187,7 +191,7 @@ class CliProcess:
     def stderr(self) -> str:
         return self.err_path.read_text()
 
-    def wait_for(self, text: str, timeout: float = 60.0) -> None:
+    def wait_for(self, text: str, timeout: float = START_S) -> None:
         deadline = time.monotonic() + timeout
         while text not in self.stderr:
             assert self.process is not None

@@ -18,14 +18,14 @@ from typing import Any
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import REPO, LoggerProcess, RouterProcess, ServiceProcess, free_port, wait_until
+from tests.service import REPO, START_S, LoggerProcess, RouterProcess, ServiceProcess, free_port, wait_until
 
 RIGS = ("angstrom", "balls", "lamstf")
 RESUME_WITHIN_S = 3.0  # the bound: telemetry back this soon after the router is
 
 
 def ls(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "server", "ls", *args], capture_output=True, text=True, cwd=REPO, timeout=60)
+    return subprocess.run([sys.executable, "-m", "server", "ls", *args], capture_output=True, text=True, cwd=REPO, timeout=START_S)
 
 
 def status(twin: ServiceProcess) -> dict[str, Any]:
@@ -174,7 +174,7 @@ def test_ls_and_router_refuse_clearly(tmp_path: Path) -> None:
         router.wait_for("listening on")
         assert ls("--connect", nobody).stdout.strip() == "no twins found"
         taken = subprocess.run([sys.executable, "-m", "server", "router", "--listen", nobody],
-                               capture_output=True, text=True, cwd=REPO, timeout=60)
+                               capture_output=True, text=True, cwd=REPO, timeout=START_S)
         assert taken.returncode == 2 and "--listen" in taken.stderr and "Traceback" not in taken.stderr, taken.stderr
 
 

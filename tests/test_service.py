@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import ServiceProcess, free_port, port_is_free
+from tests.service import START_S, ServiceProcess, free_port, port_is_free
 
 
 @pytest.fixture(scope="module")
@@ -478,7 +478,7 @@ def test_a_start_up_error_is_one_line_naming_the_flag_and_exit_code_2(args, flag
         args = [a.replace("{busy}", str(port)) for a in args]
         if "--api-port" not in args:
             args += ["--api-port", str(free_port())]
-        done = subprocess.run([sys.executable, "-m", "server", "serve", "--no-dashboard", *args], capture_output=True, text=True, timeout=60)
+        done = subprocess.run([sys.executable, "-m", "server", "serve", "--no-dashboard", *args], capture_output=True, text=True, timeout=START_S)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"maglev-twin: error: {flag}: "), done.stderr
