@@ -15,6 +15,10 @@ from pathlib import Path
 from typing import Any, Self
 
 REPO = Path(__file__).resolve().parents[1]
+START_S = 180.0
+"""How long a process may take to start (serve up, a logger subscribed, a twin ready): minutes
+only on a machine far busier than two CPU hogs make it (at load 24 on 2 cores serve took > 60 s),
+a bound for a hang, not a speed."""
 
 
 def thread_cpu(pid: int) -> dict[str, float]:
@@ -31,6 +35,20 @@ def thread_cpu(pid: int) -> dict[str, float]:
         except OSError:  # the thread ended meanwhile
             pass
     return out
+
+
+def wait_until(predicate: Any, timeout: float = 60.0, what: Any = "the condition", poll_s: float = 0.05) -> Any:
+    """Wait for the state a test needs (a file with rows, a count reached), not for a fixed time:
+    return ``predicate()``'s first true value; fail after ``timeout`` s (generous: a loaded
+    machine is slow, not wrong), naming ``what`` (a string, or a callable giving one then)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout:g} s waiting for {what() if callable(what) else what}")
+        time.sleep(poll_s)
 
 
 def free_port() -> int:
@@ -54,10 +72,6 @@ class ServiceProcess:
         viser_url: the dashboard URL.
     """
 
-    startup_s = 120.0
-    """How long ``serve`` may take to answer /health: seconds on a quiet machine, over 60 s at
-    load 20 on 2 cores (the browser tests' services failed to start in 60 s there)."""
-
     def __init__(self, *args: str, twin_id: str = "test", dashboard: bool = False, env: dict[str, str] | None = None,
                  connect: str | None = None) -> None:
         self.twin_id = twin_id
@@ -79,7 +93,7 @@ class ServiceProcess:
 
     def __enter__(self) -> ServiceProcess:
         self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env)
-        deadline = time.time() + self.startup_s
+        deadline = time.time() + START_S
         while time.time() < deadline:
             if self.process.poll() is not None:
                 raise RuntimeError(f"serve exited: {self.process.stderr.read()}")
@@ -89,7 +103,7 @@ class ServiceProcess:
             except (urllib.error.URLError, ConnectionError, OSError):
                 time.sleep(0.1)
         self.stop(timeout=5.0)  # __exit__ is not called when __enter__ raises: leave nothing running
-        raise RuntimeError(f"serve did not come up in {self.startup_s:g} s: {self.stderr[-2000:]}")
+        raise RuntimeError(f"serve did not come up in {START_S:g} s: {self.stderr[-2000:]}")
 
     def stop(self, timeout: float = 10.0, sig: int = signal.SIGINT) -> float:
         """Ctrl-C (or ``sig``) the service; return how long it took to exit, s."""
@@ -110,20 +124,23 @@ class ServiceProcess:
         if self.process is not None and self.process.poll() is None:
             self.stop()
 
-    def request(self, method: str, path: str, body: Any = None, *, raw: bytes | None = None, headers: dict[str, str] | None = None) -> tuple[int, Any]:
-        """(status, parsed JSON or text) of one HTTP request to the API."""
+    def request(self, method: str, path: str, body: Any = None, *, raw: bytes | None = None, headers: dict[str, str] | None = None,
+                timeout: float = 60.0) -> tuple[int, Any]:
+        """(status, parsed JSON or text) of one HTTP request to the API (``timeout``: generous,
+        as a loaded machine needs: the first experiment started its worker, importing the twin,
+        and answered after more than 10 s beside two CPU hogs at load 13-20)."""
         data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
         request = urllib.request.Request(self.api + path, data=data, method=method)
         request.add_header("Content-Type", "application/json")
         for key, value in (headers or {}).items():
             request.add_header(key, value)
         try:
-            with urllib.request.urlopen(request, timeout=10) as response:
+            with urllib.request.urlopen(request, timeout=timeout) as response:
                 return response.status, _parse(response.read(), response.headers.get("content-type", ""))
         except urllib.error.HTTPError as error:
             return error.code, _parse(error.read(), error.headers.get("content-type", ""))
 
-    def wait_ready(self, timeout: float = 60.0) -> ServiceProcess:
+    def wait_ready(self, timeout: float = START_S) -> ServiceProcess:
         """Wait until the twin's kernels are compiled and its loop runs (``/health`` ``ready``)."""
         deadline = time.time() + timeout
         while not self.get("/health")["ready"]:
@@ -174,7 +191,7 @@ class CliProcess:
     def stderr(self) -> str:
         return self.err_path.read_text()
 
-    def wait_for(self, text: str, timeout: float = 60.0) -> None:
+    def wait_for(self, text: str, timeout: float = START_S) -> None:
         deadline = time.monotonic() + timeout
         while text not in self.stderr:
             assert self.process is not None
