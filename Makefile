@@ -28,9 +28,12 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 $(CHROMIUM):
 	$(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium
 
-# The suite on every core (pytest-xdist): each test file stays on one worker (--dist loadfile), so
-# the services and browsers a file shares are started once; files run side by side.
-PYTEST_JOBS ?= auto
+# PYTEST_JOBS=auto runs the test files side by side on every core (pytest-xdist; each file stays on
+# one worker, --dist loadfile, so the services and browsers a file shares start once). On this
+# project's 2-core machine that did not shorten a fresh clone's suite (18 min 17 s against 18 min
+# 33 s serial: its browser and real-time tests already fill both cores) and made two wall-clock
+# claims fail, so the default is one process.
+PYTEST_JOBS ?= 0
 PYTEST := $(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile
 
 test: $(VENV)/.installed-test $(CHROMIUM)
