@@ -419,17 +419,10 @@ def design_stability(rig: Rig, settings: Settings) -> dict[str, Any]:
         ``text`` says why.
     """
     try:
-        point = checked_operating_point(rig, settings)
+        lin = linearize(rig, settings, check=False)
     except ConflictError as error:
         return {"stable": None, "largest_real_part_1_s": None, "loop": None, "text": f"not analysed: {error.message}"}
-    plant_ix, _ = rig.analysis_indices(settings)
-    a_full, b_full = rig.plant_jacobian(point.state, point.inputs, settings)
-    a, b = a_full[np.ix_(plant_ix, plant_ix)], b_full[plant_ix, :]
-    sampled = rig.sampled_controller(settings, point)
-    if sampled.oversampled:
-        loop, poles = "continuous", np.linalg.eigvals(continuous_closed_loop(a, b, rig.controller_model(settings, point)))
-    else:
-        loop, poles = "sampled", sampled_poles(sampled_closed_loop(a, b, sampled, rig.info.dt_s), rig.info.dt_s)
+    loop, poles = ("continuous", lin.closed_loop_poles) if lin.sampled.oversampled else ("sampled", lin.sampled_closed_loop_poles)
     largest = float(np.max(poles.real))
     stable = largest < 0.0
     verdict = "stable" if stable else "UNSTABLE: the design cannot hold the plant"
