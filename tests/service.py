@@ -51,6 +51,42 @@ def wait_until(predicate: Any, timeout: float = 60.0, what: Any = "the condition
         time.sleep(poll_s)
 
 
+MAX_LAG_S = 1.0
+"""The runtime's ``max_catch_up_s``: a twin further behind its clock than this re-anchors, drops
+the time it cannot make up and counts a slip."""
+
+
+class TwinClock:
+    """``GET /api/twin`` with the wall times (``time.monotonic``, s) it was sent and answered."""
+
+    def __init__(self, get: Any) -> None:
+        self.sent = time.monotonic()
+        self.status: dict[str, Any] = get("/twin")
+        self.answered = time.monotonic()
+
+
+def assert_kept_time(before: TwinClock, after: TwinClock, speed: float = 1.0) -> float:
+    """The twin kept time from ``before`` to ``after``: it never slipped (fell more than
+    ``MAX_LAG_S`` behind and dropped time), so simulated time advanced by the wall time between,
+    less at most that lag, and never ran ahead of it. That is the design's promise on a busy
+    machine; how close to 1.000 the real-time factor stays is measured by ``tests/bench``.
+    Returns the simulated s advanced."""
+    advanced = after.status["sim_time_s"] - before.status["sim_time_s"]
+    assert after.status["slips"] == before.status["slips"], f"the twin slipped: {before.status} -> {after.status}"
+    shortest, longest = after.sent - before.answered, after.answered - before.sent
+    assert shortest * speed - MAX_LAG_S - 0.1 <= advanced <= longest * speed + 0.1, (advanced, shortest, longest)
+    return advanced
+
+
+def last_csv_seq(path: Path) -> int:
+    """The seq of the last complete row of a CSV being written by ``maglev-twin log`` (-1 before
+    the first)."""
+    with open(path, "rb") as handle:
+        handle.seek(max(0, path.stat().st_size - 8192))
+        lines = handle.read().split(b"\n")[:-1]
+    return int(lines[-1].split(b",")[0]) if lines and lines[-1][:1].isdigit() else -1
+
+
 def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))

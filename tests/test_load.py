@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import ServiceProcess, wait_until
+from tests.service import ServiceProcess, TwinClock, assert_kept_time, wait_until
 
 LOAD_S = {"angstrom": 30.0, "balls": 10.0, "lamstf": 10.0}
 """The issue's 30 s on the rig that costs the most per simulated second (the Angstrom, 744 Hz
@@ -71,8 +71,8 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
                 thread.start()
             # the dashboards have their first scene, every subscriber its first frame
             wait_until(lambda: all(d[0][0] > 10_000 for d in dashboards) and all(spans), 60, "the dashboards' scenes and the first frames")
-            before, wall_before = svc.get("/twin"), time.time()
-            answers: list[tuple[int, float]] = []
+            before = TwinClock(svc.get)
+            answers: list[tuple[int, int, float]] = []  # (client, status, latency s)
             errors: list[str] = []
             lock = threading.Lock()
 
@@ -93,7 +93,7 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
                         response = connection.getresponse()
                         response.read()
                         with lock:
-                            answers.append((response.status, time.perf_counter() - started))
+                            answers.append((k, response.status, time.perf_counter() - started))
                     except Exception as error:  # an unanswered request
                         with lock:
                             errors.append(repr(error))
@@ -107,9 +107,9 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
                 thread.start()
             for thread in clients:
                 thread.join()
-            after, wall_after = svc.get("/twin"), time.time()
+            after = TwinClock(svc.get)
             # the last frames reach the subscribers
-            wait_until(lambda: all(received and max(b for _, b in list(received)) >= after["seq"] for received in spans), 30,
+            wait_until(lambda: all(received and max(b for _, b in list(received)) >= after.status["seq"] for received in spans), 30,
                        "every subscriber to reach the twin's seq at the end")
         finally:
             stop.set()
@@ -117,18 +117,18 @@ def test_fifty_clients_three_subscribers_two_dashboards_the_twin_keeps_real_time
                 session.close()
         # Every request answered, none refused.
         assert not errors, errors[:5]
-        statuses = {s for s, _ in answers}
+        statuses = {s for _, s, _ in answers}
         assert statuses == {200}, statuses
-        assert len(answers) > CLIENTS * LOAD_S[rig] * 5  # each client did several a second
-        # Real time through the load: simulated time kept pace with the wall clock.
-        assert (after["sim_time_s"] - before["sim_time_s"]) / (wall_after - wall_before) == pytest.approx(1.0, abs=0.05)
-        assert after["running"] and after["fault"] == ""
+        assert {k for k, _, _ in answers} == set(range(CLIENTS))  # every client was served (its rate: make bench)
+        # Real time through the load: the twin never slipped, simulated time kept pace with the wall clock.
+        assert_kept_time(before, after)
+        assert after.status["running"] and after.status["fault"] == ""
         # No sample lost by any subscriber over the load (seq contiguous from before to after).
         for received in spans:
-            covered = sorted(s for s in received if s[0] >= before["seq"] and s[1] <= after["seq"])
+            covered = sorted(s for s in received if s[0] >= before.status["seq"] and s[1] <= after.status["seq"])
             assert covered, "a subscriber received nothing"
             assert all(covered[i][1] == covered[i + 1][0] for i in range(len(covered) - 1)), "a gap in seq"
-            assert covered[-1][1] - covered[0][0] >= 0.95 * (after["seq"] - before["seq"])
+            assert covered[-1][1] - covered[0][0] >= 0.95 * (after.status["seq"] - before.status["seq"])
         assert all(d[0][0] > 10_000 for d in dashboards)  # both dashboards kept receiving
         for thread in threads:
             thread.join(2.0)

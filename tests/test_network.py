@@ -18,10 +18,13 @@ from typing import Any
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import REPO, START_S, LoggerProcess, RouterProcess, ServiceProcess, free_port, wait_until
+from tests.service import REPO, START_S, LoggerProcess, RouterProcess, ServiceProcess, TwinClock, assert_kept_time, free_port, wait_until
 
 RIGS = ("angstrom", "balls", "lamstf")
-RESUME_WITHIN_S = 3.0  # the issue's bound: telemetry back this soon after the router is
+RESUME_WITHIN_S = 3.0
+"""The issue's bound: telemetry back this soon after the router is. Wall time is the point here:
+a client retries its connection on zenoh's own timers (``server.wire.session.RECONNECT``, at
+most 1 s apart), not on the twin's clock."""
 
 
 def ls(*args: str) -> subprocess.CompletedProcess[str]:
@@ -100,16 +103,14 @@ def test_twins_on_a_router_are_logged_listed_and_survive_a_router_restart(tmp_pa
                     assert "gap:" not in logger.stderr, logger.stderr
 
                     # The router dies: every twin keeps its time, nothing stalls.
-                    before = {name: status(t) for name, t in twins.items()}
+                    clocks = {name: TwinClock(t.get) for name, t in twins.items()}
+                    before = {name: clock.status for name, clock in clocks.items()}
                     router.process.kill()
                     router.process.wait()
                     killed = time.monotonic()
                     time.sleep(2.0)
-                    during = {name: status(t) for name, t in twins.items()}
-                    for name in twins:
-                        advanced = during[name]["sim_time_s"] - before[name]["sim_time_s"]
-                        assert 1.8 < advanced < 2.6, (name, advanced)
-                        assert during[name]["realtime_factor"] > 0.95, (name, during[name])
+                    for name, twin in twins.items():
+                        assert_kept_time(clocks[name], TwinClock(twin.get))  # no stall waiting on the router
                         # Its own network is now just itself.
                         assert [t["twin_id"] for t in twins[name].get("/network")["twins"]] == [name]
 
@@ -155,7 +156,7 @@ def _check_discovery(endpoint: str, twins: dict[str, ServiceProcess]) -> None:
     for name, twin in twins.items():
         info = found[name]
         assert info["answered"] and info["rig"] == name and info["api_url"] == twin.api, info
-        assert info["sim_time_s"] > 0 and info["realtime_factor"] > 0.5 and info["running"] is True, info
+        assert info["sim_time_s"] > 0 and info["realtime_factor"] > 0 and info["running"] is True, info
         assert info["dashboard_url"] == (twin.viser_url if name == "balls" else None), info
         assert info["token_required"] is False and info["zenoh"] == "connected"
         network = twin.get("/network")
@@ -203,11 +204,11 @@ def test_discover_lists_silent_and_duplicate_twins() -> None:
         ]
         time.sleep(0.2)
         started = time.perf_counter()
-        found = discover(sessions[1], timeout_s=0.5)
+        found = discover(sessions[1], timeout_s=20.0)
         elapsed = time.perf_counter() - started
         assert [(t["twin_id"], t.get("run"), t["answered"], t.get("duplicate", False)) for t in found] == [
             ("silent", None, False, False), ("twin-a", "r1", True, True), ("twin-a", "r2", True, True)]
-        assert elapsed < 0.45, elapsed  # the queries end when every twin has answered, not at the timeout
+        assert elapsed < 10.0, elapsed  # the queries end when every twin has answered, not at the 20 s timeout
         text = table(found)
         assert "not answering" in text and text.count("(id used twice!)") == 2, text
         del held

@@ -6,8 +6,6 @@ samples taken before t_k, then during the tick the sensors are sampled at t_k + 
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from scipy.linalg import expm
@@ -239,13 +237,10 @@ def angstrom_sized_loop():
     return a, b, controller
 
 
-def test_the_angstrom_sized_transition_is_built_fast_and_its_poles_are_deflated_exactly():
+def test_the_angstrom_sized_transition_has_its_poles_deflated_exactly():
     a, b, controller = angstrom_sized_loop()
-    start = time.perf_counter()
-    transition = sampled_closed_loop(a, b, controller)
-    elapsed = time.perf_counter() - start
+    transition = sampled_closed_loop(a, b, controller)  # how fast: tests/bench/bench_angstrom.py
     assert transition.shape == (624, 624)
-    assert elapsed < 0.25, elapsed
     plain = np.linalg.eigvals(transition)
     deflated = nonzero_eigenvalues(transition)
     # The history's exact zeros lie in Jordan blocks a few ticks long: eigvals spreads them far

@@ -11,6 +11,7 @@ import pytest
 from server.live.runtime import Runtime
 from server.wire.messages import batch_rows
 from server.wire.ring import SampleRing
+from tests.service import TwinClock, assert_kept_time
 from twin import ConflictError, SampleBlock, SetSetpoint, Simulator, ValidationError, make_rig
 
 
@@ -49,9 +50,10 @@ def test_runtime_keeps_real_time_and_numbers_samples_without_gaps(runtime):
     runtime.add_listener(Broken())  # a failing listener must not stop the twin or the others
     runtime.add_listener(collector)
     runtime.start()
+    start = TwinClock(lambda _: runtime.status())
     time.sleep(1.5)
-    status = runtime.status()
-    assert status["alive"] and status["realtime_factor"] == pytest.approx(1.0, abs=0.05)
+    assert_kept_time(start, TwinClock(lambda _: runtime.status()))
+    assert runtime.status()["alive"]
     # (lag and overrun targets are measured by tests/bench/bench_service.py, not asserted here)
     batches = list(collector.batches)  # one snapshot: the twin keeps running
     seqs = [(b.seq, len(b.block)) for b in batches]
@@ -95,10 +97,9 @@ def test_pause_step_speed_and_rig_switch(runtime):
     with pytest.raises(ValidationError):
         runtime.set_run(speed=0.0)
     runtime.set_run(running=True, speed=3.0)
-    a, ta = runtime.status()["sim_time_s"], time.perf_counter()
+    start = TwinClock(lambda _: runtime.status())
     time.sleep(1.0)
-    b, tb = runtime.status()["sim_time_s"], time.perf_counter()
-    assert (b - a) / (tb - ta) == pytest.approx(3.0, rel=0.05)
+    assert assert_kept_time(start, TwinClock(lambda _: runtime.status()), speed=3.0) > 1.5  # more than speed 1 could make
     seq = runtime.status()["seq"]
     runtime.switch_rig("balls")
     time.sleep(0.1)
@@ -133,12 +134,12 @@ def test_a_long_step_reaches_listeners_in_bounded_batches(runtime):
 def test_run_requests_that_change_nothing_do_not_disturb_the_pacing(runtime):
     runtime.start()
     time.sleep(0.1)
-    a, ta = runtime.status()["sim_time_s"], time.perf_counter()
-    while time.perf_counter() - ta < 1.0:
+    anchor = (runtime.pacer.anchor_wall, runtime.pacer.anchor_tick)
+    hammered = time.perf_counter()
+    while time.perf_counter() - hammered < 1.0:
         runtime.set_run(running=True)  # already running: a no-op, hammered
         runtime.set_run(speed=1.0)
-    b, tb = runtime.status()["sim_time_s"], time.perf_counter()
-    assert (b - a) / (tb - ta) == pytest.approx(1.0, abs=0.05)
+    assert (runtime.pacer.anchor_wall, runtime.pacer.anchor_tick) == anchor  # never re-anchored: no time lost
     assert [e for e in runtime._pending_events if e["kind"] == "run"] == []
 
 

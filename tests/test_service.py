@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import START_S, ServiceProcess, free_port, port_is_free
+from tests.service import START_S, ServiceProcess, TwinClock, assert_kept_time, free_port, last_csv_seq, port_is_free
 
 
 @pytest.fixture(scope="module")
@@ -274,17 +274,14 @@ def test_experiment_equals_simulate_sample_for_sample_while_the_live_twin_keeps_
         "commands": [{"t": 3.0, "setpoint": {"z2": 0.0356}}, {"t": 6.0, "disturbance": {"force/target": 0.002, "duration_s": 0.05}},
                      {"t": 9.0, "gains": {"k1": 80}}, {"t": 12.0, "reset": True}],
     }
-    start = svc.get("/twin")
-    t0 = time.time()
+    start = TwinClock(svc.get)
     ids = []
-    while time.time() - t0 < 4.0:  # keep the worker busy for a few seconds
+    while time.monotonic() - start.answered < 4.0:  # keep the worker busy for a few seconds
         status, body = svc.request("POST", "/experiments", schedule)
         assert status == 202, body
         ids.append(body["id"])
         wait_for(lambda: svc.get(f"/experiments/{ids[-1]}")["status"] == "done", timeout=30)
-    end = svc.get("/twin")
-    rtf = (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0)
-    assert rtf >= 0.95 and end["realtime_factor"] >= 0.95
+    assert_kept_time(start, TwinClock(svc.get))  # the experiments ran in their own process
     summary = svc.get(f"/experiments/{ids[-1]}")
     assert summary["metrics"]["samples"] == 20000
     commands = [e["kind"] for e in summary["events"] if e["kind"] not in ("alarm", "fault")]
@@ -309,10 +306,9 @@ def test_pause_step_and_speed_behave_as_documented(svc, defaults_after):
     assert status == 200 and stepped["tick"] == paused["tick"] + 25
     assert svc.get("/twin/state")["seq"] == paused["tick"] + 24
     assert svc.request("PUT", "/twin/run", {"running": True, "speed": 2.0})[0] == 200
-    a, ta = svc.get("/twin")["sim_time_s"], time.time()
-    time.sleep(2.0)
-    b, tb = svc.get("/twin")["sim_time_s"], time.time()
-    assert (b - a) / (tb - ta) == pytest.approx(2.0, rel=0.05)
+    start = TwinClock(svc.get)
+    time.sleep(3.0)  # long enough that speed 2 within the lag bound is more than speed 1 could make
+    assert assert_kept_time(start, TwinClock(svc.get), speed=2.0) > 3.5
     assert svc.request("PUT", "/twin/run", {"speed": 1})[0] == 200
 
 
@@ -442,10 +438,9 @@ def test_a_stalled_subscriber_never_stalls_the_twin_nor_the_others(svc, recorder
     try:
         assert stalled.stdout.readline().strip() == "ready"
         stalled.send_signal(signal.SIGSTOP)  # frozen: its socket fills up
-        start, t0 = svc.get("/twin"), time.time()
+        start = TwinClock(svc.get)
         time.sleep(4.0)
-        end = svc.get("/twin")
-        assert (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0) >= 0.95
+        assert_kept_time(start, TwinClock(svc.get))
         spans = sorted((m["seq"], m["seq"] + len(m["t"])) for m in list(recorder.messages))
         assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))  # the healthy subscriber lost nothing
         assert spans[-1][1] - spans[0][0] >= 3500
@@ -495,16 +490,15 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     logger = subprocess.Popen([sys.executable, "-m", "server", "log", "--connect", svc.zenoh_endpoint, "--key", "maglev/svc/**", "--out", str(out)],
                               stderr=subprocess.PIPE, text=True)
     try:
-        first_row = wait_for(lambda: out.exists() and _last_csv_seq(out) + 1, timeout=30) - 1
-        wait_for(lambda: _last_csv_seq(out) >= first_row + 1000, timeout=30)  # a second recorded before the freeze
+        first_row = wait_for(lambda: out.exists() and last_csv_seq(out) + 1, timeout=30) - 1
+        wait_for(lambda: last_csv_seq(out) >= first_row + 1000, timeout=30)  # a second recorded before the freeze
         logger.send_signal(signal.SIGSTOP)
-        start, t0 = svc.get("/twin"), time.time()
+        start = TwinClock(svc.get)
         time.sleep(6.0)
-        end = svc.get("/twin")
-        assert (end["sim_time_s"] - start["sim_time_s"]) / (time.time() - t0) >= 0.95  # the twin kept time
+        assert_kept_time(start, TwinClock(svc.get))
         logger.send_signal(signal.SIGCONT)
         thawed = svc.get("/twin/state")["seq"]
-        wait_for(lambda: _last_csv_seq(out) >= thawed + 2000, timeout=60)  # 2 s past the thaw written
+        wait_for(lambda: last_csv_seq(out) >= thawed + 2000, timeout=60)  # 2 s past the thaw written
         logger.send_signal(signal.SIGINT)
         _, stderr = logger.communicate(timeout=20)
     finally:
@@ -524,12 +518,6 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     assert (gaps == 0) == (missing == 0) and stderr.count("gap: ") == gaps
 
 
-def _last_csv_seq(path) -> int:
-    """The seq of the last complete row of a CSV being written (-1 before the first)."""
-    with open(path, "rb") as handle:
-        handle.seek(max(0, path.stat().st_size - 8192))
-        lines = handle.read().split(b"\n")[:-1]
-    return int(lines[-1].split(b",")[0]) if lines and lines[-1][:1].isdigit() else -1
 
 
 def test_the_api_socket_is_tcp_so_that_each_connection_gets_tcp_nodelay():

@@ -508,6 +508,7 @@ def measure() -> dict:
     rates = {mode: twin_rate(mode) for mode in ("position", "velocity")}
     print(f"twin batch, full 22.3 kHz chain (noise, 16-bit ADC, FIR, 12-bit DAC), best of 3 x 20 s: position (step) "
           f"{rates['position']:,.0f}x real time, velocity (scan) {rates['velocity']:,.0f}x")
+    transition_s = sampled_transition_s()
     rows = solve_ivp_part(rates)
     live: dict = {}
     rows += live_part(live)
@@ -526,8 +527,22 @@ def measure() -> dict:
           f"(its fastest): {'met' if ratio and ratio >= 10 else 'NOT met'}" + (f" ({ratio:,.0f}x)" if ratio else ""))
     return {
         "compile_s": first, "cached_s": cached, "twin_rtf": rates, "ivp": [{"label": r[0], "rtf": r[1]} for r in ivp],
-        "ivp_rtf": ivp_rate, "speedup": ratio, "live": live,
+        "ivp_rtf": ivp_rate, "speedup": ratio, "live": live, "transition_s": transition_s,
     }
+
+
+def sampled_transition_s() -> float:
+    """Seconds to build the Angstrom-sized sampled closed loop (624 x 624: six unstable axes, the
+    30x oversampled sensors through 100 FIR taps, a filtered PD per axis; the suite's
+    ``test_oversampled_loop.angstrom_sized_loop``), best of 3. Goal < 0.25 s: the design check
+    behind every gain change's reply builds it."""
+    from tests.test_oversampled_loop import angstrom_sized_loop
+    from twin.analysis import sampled_closed_loop
+
+    a, b, controller = angstrom_sized_loop()
+    best = min(timed(sampled_closed_loop, a, b, controller)[1] for _ in range(3))
+    print(f"Angstrom-sized sampled closed loop (624 x 624) built in {best * 1e3:.0f} ms (goal < 250 ms: ratio {best / 0.25:.2f})")
+    return best
 
 
 def main() -> None:

@@ -23,8 +23,10 @@ import json
 import os
 import subprocess
 import sys
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import orjson
@@ -32,7 +34,7 @@ import zenoh
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
 from server.wire.session import zenoh_config
-from tests.service import ServiceProcess  # noqa: E402
+from tests.service import LoggerProcess, ServiceProcess, last_csv_seq  # noqa: E402
 
 WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 60.0))
 
@@ -130,6 +132,7 @@ def measure() -> dict:
         experiment = svc.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.5})[1]["id"]
         while svc.get(f"/experiments/{experiment}")["status"] != "done":
             time.sleep(0.05)
+        logger_stop_s = logger_ctrl_c(svc)
         shutdown_s = svc.stop()
 
     sim_s = end_status["sim_time_s"] - start_status["sim_time_s"]
@@ -153,8 +156,9 @@ def measure() -> dict:
     print(f"REST GET /twin during a 100000-tick step ({step_s:.2f} s): {len(step_latency)} requests, p50 "
           f"{np.percentile(step_latency, 50) * 1e3:.1f} ms, p99 {p99 * 1e3:.1f} ms (goal p99 < 50 ms: ratio {p99 / 0.050:.2f})")
     print(f"Ctrl-C to exit (an experiment pool to stop) {shutdown_s:.2f} s (goal < 1 s: ratio {shutdown_s / 1.0:.2f})")
+    print(f"Ctrl-C of a recording logger to its exit, summary written {logger_stop_s:.2f} s (goal < 2 s: ratio {logger_stop_s / 2.0:.2f})")
     return {
-        "shutdown_s": shutdown_s,
+        "shutdown_s": shutdown_s, "logger_stop_s": logger_stop_s,
         "answered_s": answered_s, "rtf": rtf, "runtime_rtf": end_status["realtime_factor"],
         "overruns": end_status["overruns"] - start_status["overruns"], "slips": end_status["slips"] - start_status["slips"],
         "lag_p50_s": end_status["lag_p50_s"], "lag_p99_s": end_status["lag_p99_s"], "frame_s": frame,
@@ -163,6 +167,21 @@ def measure() -> dict:
         "subscribers": results,
         "step": {"n": len(step_latency), "step_s": step_s, "p50_s": float(np.percentile(step_latency, 50)), "p99_s": float(p99)},
     }
+
+
+def logger_ctrl_c(svc: ServiceProcess) -> float:
+    """Seconds from Ctrl-C to the exit of a ``maglev-twin log`` that has recorded a second of the
+    live twin to CSV (the suite checks that it exits cleanly; this measures how fast)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "run.csv"
+        with LoggerProcess(Path(tmp), "--connect", svc.zenoh_endpoint, "--out", str(out)) as logger:
+            logger.wait_for(" -> ")
+            first = svc.get("/twin/state")["seq"]
+            while last_csv_seq(out) < first + 1000:  # a second on disk
+                time.sleep(0.05)
+            code, elapsed = logger.stop()
+            assert code == 0, logger.stderr
+    return elapsed
 
 
 def main() -> None:
