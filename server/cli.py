@@ -232,7 +232,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             twin_id=args.twin_id, zenoh_listen=args.zenoh_listen or [], zenoh_connect=args.zenoh_connect or [],
             zenoh_config_file=args.zenoh_config, zenoh_mode=args.zenoh_mode, zenoh=not args.no_zenoh, dashboard=not args.no_dashboard,
             speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
-            dashboard_origins=args.dashboard_origin or [], api_url=args.api_url, dashboard_url=args.dashboard_url,
+            dashboard_origins=args.dashboard_origin or [], api_url=args.api_url, dashboard_url=args.dashboard_url, light_scene=args.light_scene,
             external_timing=args.external_timing, external_deadline=args.external_deadline, external_timeout_s=args.external_timeout,
         )
     )
@@ -299,7 +299,7 @@ def cmd_dashboard(args: argparse.Namespace) -> int:
                 stop.wait(0.3)
             dashboard = Dashboard(
                 link, host=args.host, port=args.viser_port, allowed_origins=args.dashboard_origin or [], token=token,
-                picker=True, want=args.twin,
+                picker=True, want=args.twin, light_scene=args.light_scene,
             )
         except BaseException:
             link.close()
@@ -326,16 +326,20 @@ def cmd_ls(args: argparse.Namespace) -> int:
     return cmd_ls(args)
 
 
-DASHBOARD_ORIGIN_HELP = "another browser origin allowed to open the dashboard's websocket, e.g. https://proxy.example (repeatable)"
-
-
-def origin_arg(text: str) -> str:
+def _add_view_flags(parser: Any) -> None:
+    """The dashboard's own flags, the same for ``serve`` and ``dashboard``."""
     from server.wire.origins import normalize_origin
 
-    try:
-        return normalize_origin(text)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
+    def origin(text: str) -> str:
+        try:
+            return normalize_origin(text)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    parser.add_argument("--dashboard-origin", action="append", type=origin, metavar="URL",
+                        help="another browser origin allowed to open the dashboard's websocket, e.g. https://proxy.example (repeatable)")
+    parser.add_argument("--light-scene", action="store_true", help="light the 3D scene plainly (no shadows, no environment map): 4-5x less CPU "
+                        "per frame where the browser renders WebGL in software (no GPU: viser says \"Software WebGL rendering detected\")")
 
 
 def _add_serve(sub: Any) -> None:
@@ -352,7 +356,7 @@ def _add_serve(sub: Any) -> None:
     serve.add_argument("--no-zenoh", action="store_true", help="do not publish over zenoh")
     serve.add_argument("--no-dashboard", action="store_true", help="do not start the viser dashboard")
     serve.add_argument("--dashboard-host", help="bind address of the dashboard (default: --host on loopback, else 127.0.0.1; off loopback it needs the token)")
-    serve.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
+    _add_view_flags(serve)
     serve.add_argument("--speed", type=float, default=SERVE.speed, help="speed factor 0.1..100")
     serve.add_argument("--seed", type=int, default=SERVE.seed)
     serve.add_argument("--token", help="bearer token for write endpoints")
@@ -377,7 +381,7 @@ def _add_dashboard(sub: Any) -> None:
     dashboard.add_argument("--host", default="127.0.0.1")
     dashboard.add_argument("--viser-port", type=int, default=8081)
     dashboard.add_argument("--token", help="bearer token for the twin's write endpoints (or $MAGLEV_TWIN_TOKEN); the dashboard then needs it too")
-    dashboard.add_argument("--dashboard-origin", action="append", type=origin_arg, metavar="URL", help=DASHBOARD_ORIGIN_HELP)
+    _add_view_flags(dashboard)
     dashboard.set_defaults(func=cmd_dashboard)
     mirror_flags(dashboard)
 
@@ -468,15 +472,8 @@ def _add_ls(sub: Any) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = FlagParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
     sub = parser.add_subparsers(dest="command", required=True)
-    _add_serve(sub)
-    _add_dashboard(sub)
-    _add_simulate(sub)
-    _add_analyze(sub)
-    _add_sweep(sub)
-    _add_reproduce(sub)
-    _add_log(sub)
-    _add_router(sub)
-    _add_ls(sub)
+    for add in (_add_serve, _add_dashboard, _add_simulate, _add_analyze, _add_sweep, _add_reproduce, _add_log, _add_router, _add_ls):
+        add(sub)
     return parser
 
 

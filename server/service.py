@@ -99,6 +99,7 @@ class Service:
 
             self.dashboard = Dashboard(
                 LocalLink(self.runtime), host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins, token=self.token,
+                light_scene=s.light_scene,
             )
         self.experiments.start()
         self.runtime.start()  # last: the first samples already reach the publisher

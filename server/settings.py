@@ -38,6 +38,7 @@ class ServiceSettings:
     token: str | None = None
     dashboard_host: str | None = None
     dashboard_origins: list[str] = field(default_factory=list)
+    light_scene: bool = False  # the dashboard's 3D scene lit plainly: no shadows, no environment map (software WebGL)
     external_timing: str = "realtime"  # mode external: realtime (a deadline per tick) or lockstep
     external_deadline: float = 0.8  # realtime: the reply's deadline, a fraction of the tick period
     external_timeout_s: float | None = None  # no accepted reply for this long (simulated s): lost; None: the rig's

@@ -109,7 +109,7 @@ class ServiceProcess:
     """
 
     def __init__(self, *args: str, twin_id: str = "test", dashboard: bool = False, env: dict[str, str] | None = None,
-                 connect: str | None = None) -> None:
+                 connect: str | None = None, full_scene: bool = False) -> None:
         self.twin_id = twin_id
         self.api_port, self.viser_port, self.zenoh_port = free_port(), free_port(), free_port()
         self.api = f"http://127.0.0.1:{self.api_port}/api"
@@ -123,6 +123,12 @@ class ServiceProcess:
         ]
         if not dashboard:
             self.args.append("--no-dashboard")
+        elif not full_scene:
+            # Headless chromium renders WebGL in software: a frame of the default lighting (three
+            # shadow cascades, the environment map) takes 120-500 ms of CPU and keeps the page's
+            # main thread busy, so every click, evaluation and screenshot waits seconds behind it.
+            # The tests light the scene plainly; the scene tests ask for the full one.
+            self.args.append("--light-scene")
         self.env = {**os.environ, **(env or {})}
         self.process: subprocess.Popen | None = None
         self.stderr = ""

@@ -7,6 +7,7 @@ import contextlib
 import functools
 import io
 import math
+import os
 import re
 import time
 from pathlib import Path
@@ -115,7 +116,7 @@ def open_dashboard(browser, url, *, throttle: float = 1.0, errors: list | None =
     console's errors. Tests open it with ``dashboard_page``, which closes it whatever happens."""
     from playwright.sync_api import expect
 
-    page = browser.new_page(viewport=VIEWPORT)
+    page = browser.new_page(viewport=VIEWPORT, device_scale_factor=float(os.environ.get("DSF", "1")))
     try:
         page.set_default_timeout(WAIT_MS)  # a loaded machine (CI, several browsers) makes a page slow, not wrong
         if errors is not None:
@@ -214,7 +215,8 @@ def wait_until(predicate, timeout=10.0):
 @contextlib.contextmanager
 def live_dashboard(rig: str, twin_id: str, **options):
     """A live runtime on ``rig`` with its dashboard in this process, on a free port; both stopped
-    afterwards; ``options`` for the ``Dashboard``. Yields (runtime, dashboard)."""
+    afterwards; ``options`` for the ``Dashboard`` (its scene lit plainly unless ``light_scene=False``:
+    ``tests.service.ServiceProcess`` says why). Yields (runtime, dashboard)."""
     from server.live.link import LocalLink
     from server.live.runtime import Runtime
     from tests.service import free_port
@@ -222,7 +224,7 @@ def live_dashboard(rig: str, twin_id: str, **options):
 
     runtime = Runtime(rig, twin_id=twin_id)
     runtime.start()
-    dashboard = Dashboard(LocalLink(runtime), port=free_port(), **options)
+    dashboard = Dashboard(LocalLink(runtime), port=free_port(), **{"light_scene": True, **options})
     try:
         yield runtime, dashboard
     finally:

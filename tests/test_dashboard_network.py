@@ -41,11 +41,12 @@ def twin(rig: str, twin_id: str, endpoint: str) -> ServiceProcess:
 
 @contextlib.contextmanager
 def dashboard(endpoint: str, log: Path, *extra: str):
-    """``maglev-twin dashboard --connect EP`` on a free port; yields (its URL, its stderr file)."""
+    """``maglev-twin dashboard --connect EP`` on a free port, its scene lit plainly (``tests.service.ServiceProcess``
+    says why); yields (its URL, its stderr file)."""
     port = free_port()
     with log.open("w") as err:
         process = subprocess.Popen(
-            [sys.executable, "-m", "server", "dashboard", "--connect", endpoint, "--viser-port", str(port), *extra], stderr=err, text=True,
+            [sys.executable, "-m", "server", "dashboard", "--connect", endpoint, "--viser-port", str(port), "--light-scene", *extra], stderr=err, text=True,
         )
 
     def page_served() -> bool:

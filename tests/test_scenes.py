@@ -848,7 +848,7 @@ def test_balls_scene_in_chromium_single_and_indirect(browser):
 
     from tests.service import ServiceProcess
 
-    with ServiceProcess(twin_id="scenes", dashboard=True) as served, blank_page(browser, viewport={"width": 1280, "height": 800}) as page:
+    with ServiceProcess(twin_id="scenes", dashboard=True, full_scene=True) as served, blank_page(browser, viewport={"width": 1280, "height": 800}) as page:
         page.goto(served.viser_url)
         expect(page.get_by_text("Connected", exact=True)).to_be_visible(timeout=WAIT_MS)
         # Headless chromium renders WebGL in software, and viser says so in a notice that

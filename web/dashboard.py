@@ -64,16 +64,23 @@ class Dashboard:
         picker: a Twin picker at the top of the panel, discovering on the link's zenoh session
             (a ``RemoteLink``; it may follow no twin yet: the first one seen is then shown).
         want: with ``picker``, the twin to show first (None: the first answering one by id).
+        light_scene: light the 3D scene plainly (viser's lights without shadows, a hemisphere
+            light instead of the environment map). Where the browser renders WebGL in software
+            (no GPU: a VM, a remote desktop, headless CI) a frame of the default lighting costs
+            120-500 ms of CPU at 1440x900 (balls to lamstf; three shadow cascades and the
+            environment map), the plain one 40-95 ms: the page stays responsive.
     """
 
     def __init__(
         self, link: TwinLink, *, host: str = "127.0.0.1", port: int = 8080, pose_hz: float = 30.0, plot_hz: float = 10.0, sync_hz: float = 5.0,
         allowed_origins: Sequence[str] = (), token: str | None = None, picker: bool = False, want: str | None = None,
+        light_scene: bool = False,
     ) -> None:
         self.link = link
         self.token = token
         self.server = serve_viser(host, port, allowed_origins=allowed_origins, token=token)
         self.pose_hz, self.plot_hz, self.sync_hz = pose_hz, plot_hz, sync_hz
+        self.light_scene = light_scene
         self._lock = threading.RLock()
         self._stop = threading.Event()
         self._rig = ""
@@ -143,6 +150,10 @@ class Dashboard:
         self.controls.build(info)
         self.plots.build(info["channels"], float(self._window.value), rig=info["name"])
         self.server.scene.reset()
+        if self.light_scene:
+            self.server.scene.configure_default_lights(enabled=True, cast_shadow=False)
+            self.server.scene.configure_environment_map(None)
+            self.server.scene.add_light_hemisphere("/plain_light", sky_color=(255, 255, 255), ground_color=(150, 150, 150), intensity=1.5)
         self._scene = scene_for(info["name"])
         self._handles = self._scene.build(self.server.scene) if self._scene is not None else {}
         cameras = self._scene.cameras() if self._scene is not None else {}
