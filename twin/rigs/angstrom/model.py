@@ -37,6 +37,7 @@ tests/test_angstrom_model.py shows where):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -159,9 +160,13 @@ def nominal_gaps() -> np.ndarray:
     return np.array([e.nominal_gap_m for e in ELEMENTS])
 
 
+@functools.cache
 def damping_constants() -> np.ndarray:
-    """(18,) b_k, N s m^2: b_a for the actuators' pads, b_c for the probes."""
-    return np.array([pad_damping_constant()] * 12 + [probe_damping_constant()] * 6)
+    """(18,) b_k, N s m^2: b_a for the actuators' pads, b_c for the probes. Read-only and computed
+    once: the pads' series takes thousands of terms (2.7 ms), and ``plant_rhs`` needs it per call."""
+    constants = np.array([pad_damping_constant()] * 12 + [probe_damping_constant()] * 6)
+    constants.setflags(write=False)
+    return constants
 
 
 def rotation(theta: np.ndarray) -> np.ndarray:

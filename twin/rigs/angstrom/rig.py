@@ -132,7 +132,7 @@ class AngstromRig(Rig):
 
     def __init__(self) -> None:
         self._points, self._normals = model.points(), model.normals()
-        self._constants = model.damping_constants()
+        self._constants = model.damping_constants().copy()  # writable: the kernels take plain arrays
         self._nominal = model.nominal_gaps()
         self._mass = np.diag(model.mass_matrix()).copy()
         w0 = model.wrench_directions(np.zeros(6))
