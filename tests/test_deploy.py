@@ -18,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import sysconfig
 import threading
 import time
 from pathlib import Path
@@ -389,8 +390,11 @@ def scratch(tmp_path: Path):
 def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
     """The Dockerfile's COPY, RUN, ENV, CMD and HEALTHCHECK, run in a temp dir and a fresh venv.
 
-    The pip install needs the package registry and uses pip's cache: ``--no-cache-dir`` (right
-    in an image layer) is dropped here, or every CI run would download every wheel again.
+    Its ``pip install .`` builds and installs the package itself, not editable, as the image does
+    (a file the wheel leaves out fails here), but with ``--no-deps``: the dependencies come from
+    the suite's own environment (the same pyproject.toml, installed by ``make test``) through a
+    ``.pth`` file. Installing them again took 39 s of this test's 67 s; a real ``docker build``
+    installs them too. ``--no-cache-dir`` (right in an image layer) is dropped.
     """
     tmp_path = scratch
     started = time.perf_counter()
@@ -428,6 +432,9 @@ def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
         directory.mkdir(parents=True, exist_ok=True)
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    fresh_site = subprocess.run([venv / "bin" / "python", "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                                capture_output=True, text=True, check=True).stdout.strip()
+    (Path(fresh_site) / "suite_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")  # after the venv's own
     base_env = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX) and k not in ("VIRTUAL_ENV", "PYTHONPATH", "NUMBA_CACHE_DIR")}
     env = {**base_env, "PATH": f"{venv / 'bin'}{os.pathsep}{os.environ['PATH']}"}
     cwd = mapped[workdir]
@@ -452,7 +459,8 @@ def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
         elif instruction == "RUN":
             parts = [p.strip() for p in rest.split("&&")]
             kept = [host_path(p) for p in parts if shlex.split(p)[0] not in NEEDS_ROOT]
-            kept = [re.sub(r"\s--no-cache-dir\b", "", p) for p in kept]  # use pip's cache (see the docstring)
+            kept = [re.sub(r"\s--no-cache-dir\b", "", p) for p in kept]
+            kept = [re.sub(r"^pip install\b", "pip install --no-deps", p) for p in kept]  # see the docstring
             kept = [p for p in kept if shlex.split(p)[0] != "mkdir"]  # made above, as temp dirs
             if kept:
                 step = time.perf_counter()
@@ -461,6 +469,9 @@ def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
                 steps[kept[0][:40]] = time.perf_counter() - step
     installed = time.perf_counter() - started
     assert (venv / "bin" / "maglev-twin").exists(), "the install put maglev-twin in the venv"
+    imported = subprocess.run([venv / "bin" / "python", "-P", "-c", "import twin, server, web; print(twin.__file__, server.__file__, web.__file__)"],
+                              cwd=cwd, env=env, capture_output=True, text=True, check=True).stdout.split()
+    assert all(path.startswith(fresh_site) for path in imported), imported  # the venv's own install, not the suite's sources
     cache = Path(env["NUMBA_CACHE_DIR"])
     assert str(cache).startswith(str(tmp_path)), "the numba cache is a temp dir"
     warmed = {p.relative_to(cache) for p in cache.rglob("*") if p.is_file()}
