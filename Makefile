@@ -28,12 +28,10 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 $(CHROMIUM):
 	$(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium
 
-# PYTEST_JOBS=auto runs the test files side by side on every core (pytest-xdist; each file stays on
-# one worker, --dist loadfile, so the services and browsers a file shares start once). On this
-# project's 2-core machine that did not shorten a fresh clone's suite (18 min 17 s against 18 min
-# 33 s serial: its browser and real-time tests already fill both cores) and made two wall-clock
-# claims fail, so the default is one process.
-PYTEST_JOBS ?= 0
+# The test files run side by side, one worker per core (pytest-xdist; each file stays on one
+# worker, --dist loadfile, so the services and browsers a file shares start once). PYTEST_JOBS=0
+# runs them in this one process instead.
+PYTEST_JOBS ?= auto
 PYTEST := $(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile
 
 test: $(VENV)/.installed-test $(CHROMIUM)
