@@ -10,13 +10,14 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# Re-install whenever pyproject.toml changes.
+# Re-install whenever pyproject.toml changes. --no-compile: Python compiles what it imports on first
+# use instead of every installed module now (a fresh clone's test install: 34 s -> 16 s here).
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet --no-compile -e .
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
 	touch $(VENV)/.installed $@
 
 run: $(VENV)/.installed
@@ -28,10 +29,12 @@ SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 $(CHROMIUM):
 	$(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq chromium
 
-# The test files run side by side, one worker per core (pytest-xdist; each file stays on one
-# worker, --dist loadfile, so the services and browsers a file shares start once). PYTEST_JOBS=0
-# runs them in this one process instead.
-PYTEST_JOBS ?= auto
+# The test files run side by side (pytest-xdist; each file stays on one worker, --dist loadfile, so
+# the services and browsers a file shares start once), three workers per two cores: about a third
+# of the suite waits on real time (live twins at 1x, loggers, a router restart), not on a core.
+# On this project's 2-core machine: 7 min 45 s with 3 workers, 8 min 24 s with 2, 20 min serial.
+# PYTEST_JOBS=0 runs them in this one process instead.
+PYTEST_JOBS ?= $(shell $(PYTHON) -c 'import os; print(max(2, len(os.sched_getaffinity(0)) * 3 // 2))')
 PYTEST := $(BIN)/python -m pytest -n $(PYTEST_JOBS) --dist loadfile
 
 test: $(VENV)/.installed-test $(CHROMIUM)
