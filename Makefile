@@ -10,14 +10,15 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# Re-install whenever pyproject.toml changes. --no-compile: Python compiles what it imports on first
-# use instead of every installed module now (a fresh clone's test install: 34 s -> 16 s here).
+# Re-install whenever pyproject.toml changes. (Not --no-compile, though it halves the install: where
+# PYTHONDONTWRITEBYTECODE is set, as on this machine and in many images, every process would then
+# compile every module it imports, and the suite took 13 min instead of 9.)
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet --no-compile -e .
+	$(BIN)/python -m pip install --quiet -e .
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet --no-compile -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test]'
 	touch $(VENV)/.installed $@
 
 run: $(VENV)/.installed
