@@ -680,7 +680,10 @@ def test_a_fault_injected_from_the_dashboard_raises_its_alarm_and_a_reset_repair
             assert wait_until(lambda: not runtime.status()["running"], WAIT_S)
             page.get_by_text("Faults", exact=True).click()  # the folder is collapsed by default
             box = page.get_by_label("EM coil open", exact=True)  # the catalog's label; inject.coil_open in its tooltip
-            box.check()
+            # A click, not Locator.check(): viser's checkbox shows the new state once the server has
+            # taken it, and check() looks at once (beside two CPU hogs: "Clicking the checkbox did
+            # not change its state"); the expect below waits for it.
+            box.click()
             time.sleep(2 * HOLD_S)  # paused: the click waits for the next tick, and the box keeps it
             expect(box).to_be_checked(timeout=WAIT_MS)
             assert runtime.latest()["settings"]["inject.coil_open"] is False

@@ -145,15 +145,16 @@ class Sleepy(Controller):
 
 
 def realtime_run(controller: Controller, seconds: float, *, kill_after_s: float | None = None,
-                 timeout_s: float | None = None) -> tuple[Simulator, ZenohIO, list[float]]:
-    """A twin in external mode paced at 1 kHz against ``controller`` in a thread, deadline 0.8 ms,
-    the controller lost after ``timeout_s`` of simulated time without an accepted reply (None:
-    the rig's, 20 ms)."""
+                 timeout_s: float | None = None, period_s: float = 0.001) -> tuple[Simulator, ZenohIO, list[float]]:
+    """A twin in external mode against ``controller`` in a thread, one 1 ms tick every ``period_s``
+    of wall time (1 ms: 1 kHz, speed 1; 10 ms: speed 0.1) with a deadline of 0.8 of it, the
+    controller lost after ``timeout_s`` of simulated time without an accepted reply (None: the
+    rig's, 20 ms). ``seconds`` and ``kill_after_s`` are simulated time."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     session = zenoh.open(zenoh_config(listen=[endpoint]))
     sim = Simulator(make_rig("balls"), seed=2, settings={"mode": "external"})
     sim.external_timing = ExternalTiming(timeout_s=timeout_s)
-    io = ZenohIO(session, "rt", lambda: spec_of(sim), timing=REALTIME, deadline_s=0.0008)
+    io = ZenohIO(session, "rt", lambda: spec_of(sim), timing=REALTIME, deadline_s=0.8 * period_s)
     stop = threading.Event()
     thread = threading.Thread(target=controller.run, args=([endpoint], "rt"), kwargs={"stop": stop}, daemon=True)
     thread.start()
@@ -162,7 +163,7 @@ def realtime_run(controller: Controller, seconds: float, *, kill_after_s: float 
         assert io.wait_for_controller(10)
         start = time.perf_counter()
         for k in range(int(seconds * 1000)):
-            due = start + k * 0.001
+            due = start + k * period_s
             while time.perf_counter() < due:
                 pass
             late.append(time.perf_counter() - due)
@@ -185,17 +186,24 @@ def test_realtime_a_prompt_controller_drives_the_plant_a_sleepy_one_misses_and_i
 
     How many ticks a prompt controller misses at 1 kHz (none on a quiet machine) is a figure of
     the machine's load, measured by ``tests/bench/bench_external.py`` (goal: no miss, p99 < 1 ms),
-    not asserted here: beside two CPU hogs it missed 211 of 1000. The timeouts are longer than
-    the rig's (0.5-1 s of simulated time) so that a loaded machine's stall of a few ms cannot
-    lose the controller: losing it is the next test's."""
-    sim, io, _ = realtime_run(Sleepy(), 1.0, timeout_s=1.0)
+    not asserted here: beside two CPU hogs it missed 211 of 1000, and in another run 619, after
+    which the drifting PM made the PD ask for currents beyond the range (207 replies refused).
+    At 1 kHz the sleepy one was even lost there (741 misses: no accepted reply for 0.5 s). So both
+    run at speed 0.1 (8 ms deadlines, still wall-clock ones), as the live test does, and the sleepy
+    one naps 30 ms every 25th tick. The timeouts are longer than the rig's (0.5-1 s of simulated
+    time) so that a loaded machine's stall cannot lose the controller: losing it is the next
+    test's."""
+    sim, io, _ = realtime_run(Sleepy(), 0.5, timeout_s=1.0, period_s=0.01)
     stats = sim.external.stats()
     print(f"prompt: {stats}, {io.latency()}")
-    assert stats["engaged"] and stats["accepted"] > 0 and stats["refused"] == {} and not stats["lost"], stats
+    # Refused replies, if any, only for range: after many misses on a loaded machine the PM drifts
+    # and the PD asks for more current than the coil takes (58 of 500 beside two hogs and a
+    # busy suite); a malformed or misnumbered reply would be a transport bug.
+    assert stats["engaged"] and stats["accepted"] > 0 and set(stats["refused"]) <= {"range"} and not stats["lost"], stats
     assert sim.faults == [] and sim.settings.mode == "external"
     assert io.latency()["round_trips"] == stats["accepted"]  # every reply accepted had its round trip measured
 
-    sim, io, _ = realtime_run(Sleepy(sleep_s=0.003, every=50), 1.0, timeout_s=0.5)
+    sim, io, _ = realtime_run(Sleepy(sleep_s=0.03, every=25), 0.5, timeout_s=0.5, period_s=0.01)
     stats = sim.external.stats()
     print(f"sleepy: {stats}, {io.latency()}")
     assert stats["missed"] >= 20 and not stats["lost"] and sim.faults == [] and sim.settings.mode == "external"

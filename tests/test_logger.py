@@ -133,7 +133,9 @@ def test_logs_every_sample_of_a_live_run_to_csv_and_mcap(tmp_path: Path) -> None
     first, last = int(seq[0]), int(seq[-1])
     np.testing.assert_array_equal(seq, np.arange(first, last + 1))
     assert last == latest["seq"]
-    assert RECORD_S * 1000 * 0.9 < len(rows) < RECORD_S * 1000 * 1.3, len(rows)
+    # at least what was waited for; how much more depends on how long the slower file took to
+    # get there (beside two CPU hogs the CSV held 13.2 s): every sample is there, contiguous, above
+    assert len(rows) >= RECORD_S * 1000, len(rows)
     np.testing.assert_array_equal(rows[-1, 2:], nan_list([latest["channels"][n] for n in names]))
     np.testing.assert_array_equal(rows[:, 1], replay.t_s[first:])
     np.testing.assert_array_equal(rows[:, 2:], replay.data[first:])
