@@ -408,6 +408,7 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
         assert "starting one" in first[1].stderr and "summary:" not in first[0].stderr
         # no logger runs while the twin publishes ~RESUME_DOWN_S of samples (counted in its seq)
         wait_until(lambda: status()["seq"] >= killed_hi + RESUME_DOWN_S * 1000, 30, "the twin's seq to advance", poll_s=0.1)
+        restarted = status()["seq"]  # the new loggers cannot have subscribed before they exist
         second = loggers("second", "--resume")
         subscribed: dict[str, tuple[int, int]] = {}  # the twin's seq before and after each logger subscribed again
         with second[0], second[1]:
@@ -450,14 +451,16 @@ def test_a_killed_logger_resumes_and_reports_what_it_missed_as_a_gap(tmp_path: P
         assert "joined at" not in err
         # The gap is what the twin published while no logger ran: from the last sample on disk
         # (at least what was there just before the kill, at most what the twin had computed)
-        # to the first after the new subscription (the twin polled before and after the logger
-        # said it was subscribed; a frame of FRAME samples of slack for where the frames fall,
-        # and the subscription takes a moment to reach the twin: a frame on an idle machine,
-        # SUBSCRIBE_SLACK on a loaded one).
+        # to the first after the new subscription: not before the new logger was started (the
+        # line saying it subscribed may come well after it did on a loaded machine: beside two
+        # hogs the first new sample was 436 before the poll ahead of that line), at most the twin's
+        # seq polled after the line, plus a frame of FRAME samples of slack for where the frames
+        # fall, plus the moment the subscription takes to reach the twin (a frame on an idle
+        # machine, SUBSCRIBE_SLACK on a loaded one).
         lo, hi = subscribed[kind]
         where = f"{kind}: last on disk {last} (before the kill {on_disk[kind]}, twin at {killed_lo}-{killed_hi}), first new {new} (twin at {lo}-{hi})"
         assert on_disk[kind] <= last <= killed_hi, where
-        assert lo - FRAME <= new <= hi + FRAME + SUBSCRIBE_SLACK, where
+        assert restarted - FRAME <= new <= hi + FRAME + SUBSCRIBE_SLACK, where
         down = (lo - killed_hi, hi - killed_lo)
         assert len(after) > RESUME_RECORD_S * 1000 * 0.8
         report.append(f"{kind} gap {last + 1}-{new - 1} ({gap}; the twin published {down[0]}-{down[1]} while no logger ran, "

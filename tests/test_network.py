@@ -141,7 +141,11 @@ def test_twins_on_a_router_are_logged_listed_and_survive_a_router_restart(tmp_pa
         # One gap per twin: the outage, as missing seq ranges between before and after.
         assert entry["gaps"] == 1 and len(entry["ranges"]) == 1, (name, logger.stderr)
         first_missing, last_missing = entry["ranges"][0]
-        assert before[name]["seq"] <= first_missing <= last_missing < after[name]["seq"], (name, entry, before[name], after[name])
+        # From about the kill (what the twin had computed but not yet delivered through the router
+        # when it died is missing too: a frame on a quiet machine, 21 samples beside two hogs) to
+        # before the twin's seq once the network was back.
+        in_flight = 0.5 * before[name]["seq"] / before[name]["sim_time_s"]  # samples in 0.5 s
+        assert before[name]["seq"] - in_flight <= first_missing <= last_missing < after[name]["seq"], (name, entry, before[name], after[name])
         rate = (after[name]["seq"] - before[name]["seq"]) / (after[name]["sim_time_s"] - before[name]["sim_time_s"])
         outage_s = (last_missing - first_missing + 1) / rate
         assert 1.5 < outage_s < (restarted - killed) + RESUME_WITHIN_S + 0.5, (name, outage_s)
