@@ -58,12 +58,14 @@ class StateRecorder:
 @pytest.fixture
 def recorder(svc):
     rec = StateRecorder(svc.zenoh_endpoint, svc.twin_id)
-    wait_for(lambda: rec.messages, timeout=30)  # subscribed: the twin's frames arrive
+    wait_for(lambda: rec.messages)  # subscribed: the twin's frames arrive
     yield rec
     rec.close()
 
 
-def wait_for(predicate, timeout=5.0):
+def wait_for(predicate, timeout=60.0):
+    """The first true ``predicate()``; a deadline for a hang, generous for a loaded machine (a 10 s
+    one timed out beside two CPU hogs), not a speed."""
     deadline = time.time() + timeout
     while time.time() < deadline:
         value = predicate()
@@ -174,7 +176,7 @@ def test_the_model_version_is_in_the_catalog_the_status_the_announcement_and_eac
     assert status["rig_version"] == versions[status["rig"]]
     announced = {t["twin_id"]: t for t in svc.get("/network")["twins"]}
     assert announced[status["twin_id"]]["rig_version"] == status["rig_version"]
-    wait_for(lambda: len(recorder.messages) >= 2, timeout=10)
+    wait_for(lambda: len(recorder.messages) >= 2)
     with recorder.lock:
         assert {m["version"] for m in recorder.messages} == {status["rig_version"]}
 
@@ -208,7 +210,7 @@ def test_every_message_on_the_wire_matches_the_schema_io_spec_serves(svc, record
     server.wire.schemas, which io/spec hands to a client in any language."""
     k1 = svc.get("/twin/state")["settings"]["gains.k1"]
     assert svc.request("PATCH", "/twin/gains", {"k1": k1})[0] == 200  # an event, and the twin as it was
-    wait_for(lambda: recorder.messages and any(e["kind"] == "gains" for e in recorder.events), timeout=10)
+    wait_for(lambda: recorder.messages and any(e["kind"] == "gains" for e in recorder.events))
     session = zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint]))
     try:
         spec = orjson.loads(next(iter(session.get("maglev/svc/io/spec", timeout=5))).ok.payload.to_bytes())
@@ -280,7 +282,7 @@ def test_experiment_equals_simulate_sample_for_sample_while_the_live_twin_keeps_
         status, body = svc.request("POST", "/experiments", schedule)
         assert status == 202, body
         ids.append(body["id"])
-        wait_for(lambda: svc.get(f"/experiments/{ids[-1]}")["status"] == "done", timeout=30)
+        wait_for(lambda: svc.get(f"/experiments/{ids[-1]}")["status"] == "done")
     assert_kept_time(start, TwinClock(svc.get))  # the experiments ran in their own process
     summary = svc.get(f"/experiments/{ids[-1]}")
     assert summary["metrics"]["samples"] == 20000
@@ -386,7 +388,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             wait_for(lambda: service.get("/twin")["tick"] > 100)
             # An experiment has run: its worker and the pool's resource tracker are there to stop.
             experiment = service.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.5})[1]["id"]
-            wait_for(lambda: service.get(f"/experiments/{experiment}")["status"] == "done", timeout=30)
+            wait_for(lambda: service.get(f"/experiments/{experiment}")["status"] == "done")
             children = _children(service.process.pid)
             assert children
             semaphores = _semaphores([service.process.pid, *children])
@@ -398,7 +400,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             # Everything, its child processes too (issue 12: the pool's resource tracker used to
             # outlive it), and without the tracker's warnings about semaphores the fast exit left
             # behind (its stderr is the service's: read once the service has exited).
-            wait_for(lambda: all(_gone(c) for c in children), timeout=10.0)
+            wait_for(lambda: all(_gone(c) for c in children))
             # Nothing left in /dev/shm. The tracker may still print its "leaked semaphore" warning
             # for one it finds already unlinked ("No such file"): its bookkeeping lost an
             # unregister in the race of the fast exit (seen in ~1 of 3 runs here), not a leak.
@@ -412,7 +414,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             other = [line for line in service.stderr.splitlines()
                      if "resource_tracker" in line and "leaked" not in line and "No such file" not in line and not line.strip().startswith("warnings.warn(")]
             assert not other, service.stderr
-            wait_for(lambda: any("DELETE" in t for t in tokens), timeout=10)
+            wait_for(lambda: any("DELETE" in t for t in tokens))
         finally:
             observer.close()
     assert math.isfinite(elapsed)
@@ -490,8 +492,8 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     logger = subprocess.Popen([sys.executable, "-m", "server", "log", "--connect", svc.zenoh_endpoint, "--key", "maglev/svc/**", "--out", str(out)],
                               stderr=subprocess.PIPE, text=True)
     try:
-        first_row = wait_for(lambda: out.exists() and last_csv_seq(out) + 1, timeout=30) - 1
-        wait_for(lambda: last_csv_seq(out) >= first_row + 1000, timeout=30)  # a second recorded before the freeze
+        first_row = wait_for(lambda: out.exists() and last_csv_seq(out) + 1) - 1
+        wait_for(lambda: last_csv_seq(out) >= first_row + 1000)  # a second recorded before the freeze
         logger.send_signal(signal.SIGSTOP)
         start = TwinClock(svc.get)
         time.sleep(6.0)
