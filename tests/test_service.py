@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import START_S, ServiceProcess, TwinClock, assert_kept_time, free_port, last_csv_seq, port_is_free
+from tests.service import START_S, ServiceProcess, TwinClock, assert_kept_time, free_port, last_csv_seq, port_is_free, wait_until
 
 
 @pytest.fixture(scope="module")
@@ -58,21 +58,9 @@ class StateRecorder:
 @pytest.fixture
 def recorder(svc):
     rec = StateRecorder(svc.zenoh_endpoint, svc.twin_id)
-    wait_for(lambda: rec.messages)  # subscribed: the twin's frames arrive
+    wait_until(lambda: rec.messages)  # subscribed: the twin's frames arrive
     yield rec
     rec.close()
-
-
-def wait_for(predicate, timeout=60.0):
-    """The first true ``predicate()``; a deadline for a hang, generous for a loaded machine (a 10 s
-    one timed out beside two CPU hogs), not a speed."""
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.02)
-    raise AssertionError("timed out")
 
 
 @pytest.fixture
@@ -87,21 +75,21 @@ def test_rest_commands_reach_the_twin_at_the_next_tick_and_the_zenoh_stream(svc,
     status, receipt = svc.request("PUT", "/twin/setpoint", {"z1": 0.0175})
     assert status == 200 and receipt["settings"]["setpoint.z1"] == 0.0175
     tick = receipt["tick"]
-    wait_for(lambda: svc.get("/twin/state")["seq"] > tick)
+    wait_until(lambda: svc.get("/twin/state")["seq"] > tick)
     assert svc.get("/twin/state")["channels"]["setpoint/z1"] == 0.0175
-    setpoints = wait_for(lambda: (s := recorder.samples("setpoint/z1")) and max(s) > tick and s)
+    setpoints = wait_until(lambda: (s := recorder.samples("setpoint/z1")) and max(s) > tick and s)
     # The live runtime's seq equals the simulator tick until a rig switch.
     assert setpoints[tick] == 0.0175 and setpoints.get(tick - 1, 0.01761) == 0.01761
-    event = wait_for(lambda: [e for e in recorder.events if e["kind"] == "setpoint"])[-1]
+    event = wait_until(lambda: [e for e in recorder.events if e["kind"] == "setpoint"])[-1]
     assert event["tick"] == tick and event["data"] == {"z1": 0.0175}
 
     status, receipt = svc.request("PATCH", "/twin/gains", {"k1": 110})
     assert status == 200
-    wait_for(lambda: svc.get("/twin/state")["settings"]["gains.k1"] == 110.0)
+    wait_until(lambda: svc.get("/twin/state")["settings"]["gains.k1"] == 110.0)
     status, _ = svc.request("PUT", "/twin/mode", {"mode": "indirect"})
     assert status == 200
-    wait_for(lambda: svc.get("/twin/state")["channels"]["mode"] == 1.0)
-    modes = wait_for(lambda: [e for e in recorder.events if e["kind"] == "mode"])
+    wait_until(lambda: svc.get("/twin/state")["channels"]["mode"] == 1.0)
+    modes = wait_until(lambda: [e for e in recorder.events if e["kind"] == "mode"])
     assert modes[-1]["data"] == {"value": "indirect"}
 
 
@@ -176,7 +164,7 @@ def test_the_model_version_is_in_the_catalog_the_status_the_announcement_and_eac
     assert status["rig_version"] == versions[status["rig"]]
     announced = {t["twin_id"]: t for t in svc.get("/network")["twins"]}
     assert announced[status["twin_id"]]["rig_version"] == status["rig_version"]
-    wait_for(lambda: len(recorder.messages) >= 2)
+    wait_until(lambda: len(recorder.messages) >= 2)
     with recorder.lock:
         assert {m["version"] for m in recorder.messages} == {status["rig_version"]}
 
@@ -210,7 +198,7 @@ def test_every_message_on_the_wire_matches_the_schema_io_spec_serves(svc, record
     server.wire.schemas, which io/spec hands to a client in any language."""
     k1 = svc.get("/twin/state")["settings"]["gains.k1"]
     assert svc.request("PATCH", "/twin/gains", {"k1": k1})[0] == 200  # an event, and the twin as it was
-    wait_for(lambda: recorder.messages and any(e["kind"] == "gains" for e in recorder.events))
+    wait_until(lambda: recorder.messages and any(e["kind"] == "gains" for e in recorder.events))
     session = zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint]))
     try:
         spec = orjson.loads(next(iter(session.get("maglev/svc/io/spec", timeout=5))).ok.payload.to_bytes())
@@ -248,7 +236,7 @@ def test_zenoh_subscriber_receives_every_sample_for_10_s_snapshot_and_liveliness
         alive: list[str] = []
         sub = session.declare_subscriber("maglev/svc/state", lambda s: seqs.append(_span(s)))
         token_sub = session.liveliness().declare_subscriber("maglev/*", lambda s: alive.append(f"{s.kind}:{s.key_expr}"), history=True)
-        wait_for(lambda: sum(b - a for a, b in list(seqs)) >= 10_000, timeout=60)  # 10 s at 1 kHz (longer on a loaded machine)
+        wait_until(lambda: sum(b - a for a, b in list(seqs)) >= 10_000, timeout=60)  # 10 s at 1 kHz (longer on a loaded machine)
         sub.undeclare()
         spans = sorted(seqs)
         first, last = spans[0][0], spans[-1][1]
@@ -282,7 +270,7 @@ def test_experiment_equals_simulate_sample_for_sample_while_the_live_twin_keeps_
         status, body = svc.request("POST", "/experiments", schedule)
         assert status == 202, body
         ids.append(body["id"])
-        wait_for(lambda: svc.get(f"/experiments/{ids[-1]}")["status"] == "done")
+        wait_until(lambda: svc.get(f"/experiments/{ids[-1]}")["status"] == "done")
     assert_kept_time(start, TwinClock(svc.get))  # the experiments ran in their own process
     summary = svc.get(f"/experiments/{ids[-1]}")
     assert summary["metrics"]["samples"] == 20000
@@ -385,10 +373,10 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
         try:
             tokens: list[str] = []
             observer.liveliness().declare_subscriber("maglev/bye", lambda s: tokens.append(str(s.kind)), history=True)
-            wait_for(lambda: service.get("/twin")["tick"] > 100)
+            wait_until(lambda: service.get("/twin")["tick"] > 100)
             # An experiment has run: its worker and the pool's resource tracker are there to stop.
             experiment = service.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.5})[1]["id"]
-            wait_for(lambda: service.get(f"/experiments/{experiment}")["status"] == "done")
+            wait_until(lambda: service.get(f"/experiments/{experiment}")["status"] == "done")
             children = _children(service.process.pid)
             assert children
             semaphores = _semaphores([service.process.pid, *children])
@@ -400,7 +388,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             # Everything, its child processes too (issue 12: the pool's resource tracker used to
             # outlive it), and without the tracker's warnings about semaphores the fast exit left
             # behind (its stderr is the service's: read once the service has exited).
-            wait_for(lambda: all(_gone(c) for c in children))
+            wait_until(lambda: all(_gone(c) for c in children))
             # Nothing left in /dev/shm. The tracker may still print its "leaked semaphore" warning
             # for one it finds already unlinked ("No such file"): its bookkeeping lost an
             # unregister in the race of the fast exit (seen in ~1 of 3 runs here), not a leak.
@@ -414,7 +402,7 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             other = [line for line in service.stderr.splitlines()
                      if "resource_tracker" in line and "leaked" not in line and "No such file" not in line and not line.strip().startswith("warnings.warn(")]
             assert not other, service.stderr
-            wait_for(lambda: any("DELETE" in t for t in tokens))
+            wait_until(lambda: any("DELETE" in t for t in tokens))
         finally:
             observer.close()
     assert math.isfinite(elapsed)
@@ -492,15 +480,15 @@ def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_tw
     logger = subprocess.Popen([sys.executable, "-m", "server", "log", "--connect", svc.zenoh_endpoint, "--key", "maglev/svc/**", "--out", str(out)],
                               stderr=subprocess.PIPE, text=True)
     try:
-        first_row = wait_for(lambda: out.exists() and last_csv_seq(out) + 1) - 1
-        wait_for(lambda: last_csv_seq(out) >= first_row + 1000)  # a second recorded before the freeze
+        first_row = wait_until(lambda: out.exists() and last_csv_seq(out) + 1) - 1
+        wait_until(lambda: last_csv_seq(out) >= first_row + 1000)  # a second recorded before the freeze
         logger.send_signal(signal.SIGSTOP)
         start = TwinClock(svc.get)
         time.sleep(6.0)
         assert_kept_time(start, TwinClock(svc.get))
         logger.send_signal(signal.SIGCONT)
         thawed = svc.get("/twin/state")["seq"]
-        wait_for(lambda: last_csv_seq(out) >= thawed + 2000, timeout=60)  # 2 s past the thaw written
+        wait_until(lambda: last_csv_seq(out) >= thawed + 2000, timeout=60)  # 2 s past the thaw written
         logger.send_signal(signal.SIGINT)
         _, stderr = logger.communicate(timeout=20)
     finally:
