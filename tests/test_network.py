@@ -219,3 +219,30 @@ def test_discover_lists_silent_and_duplicate_twins() -> None:
     finally:
         for session in sessions:
             session.close()
+
+
+def _zenoh_segments() -> list[str]:
+    """The zenoh shared-memory segments (``/dev/shm/<n>.zenoh``) mapped by this process."""
+    with open("/proc/self/maps") as maps:
+        return sorted({line.split()[-1] for line in maps if "/dev/shm/" in line and line.rstrip().endswith(".zenoh")})
+
+
+def test_our_sessions_make_no_shared_memory_segment_that_would_outlive_them(tmp_path: Path):
+    """With zenoh's shared-memory transport on (its default), a session with a listener made a
+    segment in /dev/shm that stayed after it closed and after its process ended (until a later
+    zenoh process swept it): 12 kB or 16 MB per twin, logger or ``ls`` run, against a container's
+    64 MB /dev/shm (``make docker-test`` found one left after ``docker stop``). Nothing here
+    sends shared-memory buffers, so our sessions turn the transport off; a config file that names
+    ``shared_memory`` decides for itself."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sessions = [zenoh.open(zenoh_config(listen=[endpoint])), zenoh.open(zenoh_config(mode="client", connect=[endpoint]))]
+    try:
+        sessions[1].put("maglev/shm-test/state", b"x" * 4096)
+        assert _zenoh_segments() == []
+    finally:
+        for session in sessions:
+            session.close()
+    chosen = tmp_path / "shm.json5"
+    chosen.write_text('{ transport: { shared_memory: { enabled: true } } }')
+    assert zenoh_config(config_file=str(chosen)).get_json("transport/shared_memory/enabled") == "true"
+    assert zenoh_config().get_json("transport/shared_memory/enabled") == "false"

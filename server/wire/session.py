@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -47,6 +48,11 @@ def zenoh_config(
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if config.get_json("connect/retry") == "null":  # unless the file sets its own
         config.insert_json5("connect/retry", json.dumps(RECONNECT))
+    if not (config_file and "shared_memory" in Path(config_file).read_text()):
+        # Nothing here sends zenoh shared-memory buffers, and with the transport on (zenoh's
+        # default) every session made a segment in /dev/shm that outlived it: 12 kB (or 16 MB) left
+        # behind per twin, logger or `ls` run. A config file that names shared_memory decides.
+        config.insert_json5("transport/shared_memory/enabled", "false")
     return config
 
 
