@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 RIG    ?= balls
 
-.PHONY: run test test-busy bench lint clean
+.PHONY: run test test-busy docker-test bench lint clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -14,11 +14,11 @@ $(BIN)/python:
 # PYTHONDONTWRITEBYTECODE is set, as on this machine and in many images, every process would then
 # compile every module it imports, and the suite took 13 min instead of 9.)
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+	$(BIN)/python -m pip install --quiet -e '.[batch]'
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[batch,test]'
 	touch $(VENV)/.installed $@
 
 run: $(VENV)/.installed
@@ -45,6 +45,12 @@ test: $(VENV)/.installed-test $(CHROMIUM)
 # `make test` does. Use it on anything that touches timing.
 test-busy: $(VENV)/.installed-test $(CHROMIUM)
 	$(BIN)/python tests/busy.py -- $(PYTEST)
+
+# The container image and the compose stack, built from this tree and run for real, then checked
+# as an operator would (docker/docker_test.py; figures printed at the end). Needs a Docker engine;
+# without a registry, also root and debootstrap for a stand-in base from Debian's packages.
+docker-test: $(VENV)/.installed-test $(CHROMIUM)
+	$(BIN)/python docker/docker_test.py
 
 # Every benchmark once (each also runs alone: python tests/bench/bench_X.py), then one table in the
 # terminal and in tests/bench/REPORT.md. About 7 minutes on 2 cores (9 on a busy machine); bench_dashboard drives chromium.

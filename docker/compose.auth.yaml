@@ -6,7 +6,8 @@
 # viewer.json5; then `docker compose ... up -d --force-recreate`.
 services:
   router:
-    command: ["--config", "/zenoh/router.json5"]
+    environment:
+      MAGLEV_TWIN_CONFIG: /zenoh/router.json5
     volumes:
       - ./zenoh/router.json5:/zenoh/router.json5:ro
       - ./zenoh/credentials.txt:/zenoh/credentials.txt:ro

@@ -19,7 +19,9 @@ x-twin: &twin
     dockerfile: docker/Dockerfile
   image: maglev-twin:latest
   restart: unless-stopped
-  depends_on: [router]
+  depends_on:
+    router:
+      condition: service_healthy
 
 x-twin-env: &twin-env
   MAGLEV_TWIN_ZENOH_CONNECT: tcp/router:7447
@@ -30,11 +32,21 @@ x-twin-env: &twin-env
 
 services:
   router:
-    # The official zenoh router image; its entrypoint runs `zenohd` with these arguments.
-    # Keep the tag equal to the eclipse-zenoh Python package's version (tests/test_deploy.py).
-    image: eclipse/zenoh:1.10.2
-    restart: unless-stopped
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    # The twins' own image running `maglev-twin router` (zenoh's router, in-process): one image to
+    # build, no registry to pull from, and the same zenoh release as the twins and the logger (the
+    # eclipse-zenoh package's). The official router works too, with the same endpoints:
+    #   image: eclipse/zenoh:<the eclipse-zenoh version>
+    #   command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    <<: *twin
+    depends_on: []
+    command: ["maglev-twin", "router"]
+    environment:
+      MAGLEV_TWIN_LISTEN: tcp/0.0.0.0:7447
+    healthcheck:  # listening (the image's own check asks serve's /api/health)
+      test: ["CMD", "python", "-c", "import os, socket; port = os.environ['MAGLEV_TWIN_LISTEN'].split(',')[0].rsplit(':', 1)[1]; socket.create_connection(('127.0.0.1', int(port)), 2)"]
+      interval: 2s
+      timeout: 2s
+      retries: 15
     ports:
       - "127.0.0.1:7447:7447"
 
@@ -83,7 +95,9 @@ services:
       context: ..
       dockerfile: docker/Dockerfile
     restart: unless-stopped
-    depends_on: [router]
+    depends_on:
+      router:
+        condition: service_healthy
     command: ["maglev-twin", "log"]
     healthcheck:
       disable: true  # the image's check asks serve's /api/health

@@ -178,6 +178,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from server.tools import require_batch_extra
     from server.tools.sweeps import heat_map, run_sweep, write_csv
     from twin.sweep import SweepSpec, parse_axis
 
@@ -199,6 +200,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = SweepSpec.from_dict(data)
     if args.heatmap and len(spec.axes) != 2:
         raise ValidationError("heatmap", f"a heat map needs a grid of two axes, this one has {len(spec.axes)}")
+    if args.heatmap:
+        require_batch_extra("matplotlib", "heatmap")  # before the runs, not after them
     bar = ProgressBar(f"sweep {spec.count} runs", enabled=not args.quiet)
     started = time.perf_counter()
     rows = run_sweep(spec, workers=args.workers, scheduler=args.scheduler, progress=bar)

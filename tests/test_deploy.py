@@ -1,24 +1,19 @@
-"""Deployment files: docker/Dockerfile, docker/compose.yaml (+ compose.auth.yaml), docker/zenoh/.
+"""Deployment files: docker/Dockerfile, docker/compose.yaml (+ compose.auth.yaml, compose.host.yaml), docker/zenoh/.
 
-No Docker engine is needed: the compose files are checked against the CLI that reads their
-variables, the zenoh configs run in an in-process router with real twins and clients, and the
-Dockerfile's install and start steps run in a fresh venv (``test_dockerfile_installs_and_starts_in_a_fresh_venv``).
+These need no Docker engine: the Dockerfile and the compose files are checked against the CLI
+that reads their variables, and the zenoh configs run in an in-process router with real twins and
+clients. ``make docker-test`` (docker/docker_test.py) builds the image and runs the stack for real.
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import json
-import os
 import re
 import shlex
-import shutil
-import signal
 import socket
 import subprocess
 import sys
-import sysconfig
 import threading
 import time
 from pathlib import Path
@@ -43,7 +38,7 @@ RIGS = ("balls", "lamstf", "angstrom")
 
 
 def dockerfile_instructions(path: Path = DOCKER / "Dockerfile") -> list[tuple[str, str]]:
-    """``[(INSTRUCTION, arguments)]``: comments dropped, ``\\`` continuations joined."""
+    """``[(INSTRUCTION, arguments)]`` of every stage: comments dropped, ``\\`` continuations joined."""
     out: list[tuple[str, str]] = []
     pending = ""
     for raw in path.read_text().splitlines():
@@ -58,6 +53,22 @@ def dockerfile_instructions(path: Path = DOCKER / "Dockerfile") -> list[tuple[st
         pending = ""
     assert not pending, "the Dockerfile ends inside a continuation"
     return out
+
+
+def stages(instructions: list[tuple[str, str]]) -> list[list[tuple[str, str]]]:
+    """The instructions per build stage, each starting at its ``FROM`` (``ARG`` before the first
+    ``FROM`` left out: it only parameterizes the ``FROM`` lines)."""
+    out: list[list[tuple[str, str]]] = []
+    for instruction, rest in instructions:
+        if instruction == "FROM":
+            out.append([])
+        if out:
+            out[-1].append((instruction, rest))
+    return out
+
+
+def final_stage(path: Path = DOCKER / "Dockerfile") -> list[tuple[str, str]]:
+    return stages(dockerfile_instructions(path))[-1]
 
 
 def exec_form(text: str) -> list[str]:
@@ -164,18 +175,72 @@ def mounts(service: dict[str, Any]) -> dict[str, str]:
     return out
 
 
-CLI_IMAGE_SERVICES = ("twin-balls", "twin-lamstf", "twin-angstrom", "logger")
+CLI_IMAGE_SERVICES = ("router", "twin-balls", "twin-lamstf", "twin-angstrom", "logger")
+COMPOSE_SETS = {
+    "plain": ("compose.yaml",),
+    "auth": ("compose.yaml", "compose.auth.yaml"),
+    "host": ("compose.host.yaml",),
+    "host-auth": ("compose.host.yaml", "compose.auth.yaml"),
+}
+LOOPBACK_VARIABLES = {f"MAGLEV_TWIN_{name}" for name in ("HOST", "DASHBOARD_HOST", "API_PORT", "VISER_PORT", "ZENOH_CONNECT", "CONNECT", "LISTEN")}
+"""What compose.host.yaml sets differently from compose.yaml: where each service listens and where
+the router is."""
 
 
-@pytest.mark.parametrize("files", [("compose.yaml",), ("compose.yaml", "compose.auth.yaml")], ids=["plain", "auth"])
+def test_the_host_network_stack_is_compose_yaml_on_loopback_ports():
+    """compose.host.yaml is a file of its own (an override could not drop compose.yaml's ports);
+    besides the network, its ports and the router's address, its services are compose.yaml's."""
+    plain, host = load_compose("compose.yaml")["services"], load_compose("compose.host.yaml")["services"]
+    assert set(plain) == set(host)
+    for name in plain:
+        assert {k: v for k, v in plain[name].items() if k not in ("ports", "environment")} == (
+            {k: v for k, v in host[name].items() if k not in ("network_mode", "environment")}), name
+        unchanged = [{k: v for k, v in service_env(stack[name]).items() if k not in LOOPBACK_VARIABLES} for stack in (plain, host)]
+        assert unchanged[0] == unchanged[1], name
+        assert host[name]["network_mode"] == "host" and "ports" not in host[name]
+
+
+def test_the_dockerfile_builds_without_buildkit_or_a_registry_and_keeps_the_ca_out_of_the_final_stage():
+    """What ``make docker-test`` relies on, checked without an engine: the base is a build
+    argument (default the official image), the extra CA certificates (docker/ca/) reach only the
+    build stage, and the final stage takes nothing from it but the installed venv."""
+    instructions = dockerfile_instructions()
+    build, final = stages(instructions)
+    assert instructions[0] == ("ARG", "BASE_IMAGE=python:3.11-slim")
+    assert build[0] == ("FROM", "${BASE_IMAGE} AS build") and final[0] == ("FROM", "${BASE_IMAGE}")
+    assert ("COPY", "docker/ca/ /tmp/ca/") in build
+    assert (ROOT / "docker" / "ca").is_dir(), "the build's COPY needs the folder, even empty of certificates"
+    assert "docker/ca/*.pem" in (ROOT / ".gitignore").read_text().splitlines(), "a CA copied there stays out of git"
+    copies = [rest for instruction, rest in final if instruction == "COPY"]
+    assert copies == ["--from=build /opt/venv /opt/venv"], copies
+    assert not any("/tmp/ca" in rest for _, rest in final)
+    assert not any(rest.startswith("--mount") for instruction, rest in instructions if instruction == "RUN"), "BuildKit only"
+    users = [rest for instruction, rest in final if instruction == "USER"]
+    assert users and users[-1] not in ("root", "0"), "the image runs as a non-root user"
+    exposed = {int(p) for rest in (r for i, r in final if i == "EXPOSE") for p in rest.split()}
+    assert exposed == {8000, 8080, 7447}
+    image_env = dockerfile_env(final)
+    assert image_env["MAGLEV_TWIN_API_PORT"] == "8000" and image_env["MAGLEV_TWIN_VISER_PORT"] == "8080"
+    assert image_env["MAGLEV_TWIN_ZENOH_LISTEN"].endswith(":7447")
+    assert image_env["PATH"].startswith("/opt/venv/bin:"), "python and maglev-twin are the venv's"
+    options, health = healthcheck_command(final)
+    assert "start-period" in options and "interval" in options and health[0] == "python"
+    warm = [rest for instruction, rest in final if instruction == "RUN" and "warm_up()" in rest]
+    assert len(warm) == 1 and all(rig in warm[0] for rig in RIGS) and "design_stability" in warm[0], "the build warms numba's cache for every rig"
+
+
+@pytest.mark.parametrize("files", list(COMPOSE_SETS.values()), ids=list(COMPOSE_SETS))
 def test_compose_services_are_sane_and_their_variables_are_the_cli_s(files: tuple[str, ...]):
     compose = load_compose(*files)
     services = compose["services"]
-    assert set(services) == {"router", *CLI_IMAGE_SERVICES}
-    instructions = dockerfile_instructions()
-    image_env = dockerfile_env(instructions)
-    image_cmd = exec_form(only(instructions, "CMD"))
+    assert set(services) == set(CLI_IMAGE_SERVICES)
+    final = final_stage()
+    image_env = dockerfile_env(final)
+    image_cmd = exec_form(only(final, "CMD"))
     assert image_cmd[0] == "maglev-twin"
+    on_host = "compose.host.yaml" in files  # a stack of its own, not an override of compose.yaml
+    with_auth = "compose.auth.yaml" in files
+    router_endpoint = "tcp/127.0.0.1:7447" if on_host else "tcp/router:7447"
 
     # The Dockerfile's own variables are serve's (its CMD).
     serve_vars = environment_of(subparser(image_cmd[1]))
@@ -183,17 +248,14 @@ def test_compose_services_are_sane_and_their_variables_are_the_cli_s(files: tupl
         if name.startswith(ENV_PREFIX):
             assert name in serve_vars, f"Dockerfile ENV {name} is not read by `maglev-twin {image_cmd[1]}`"
 
-    router = services["router"]
-    assert router["image"] == f"eclipse/zenoh:{importlib.metadata.version('eclipse-zenoh')}"
-    assert "build" not in router
-    assert published(router) == {7447: 7447}
-
     twin_ids, host_ports = set(), []
     for name in CLI_IMAGE_SERVICES:
         service = services[name]
         build = service["build"]
+        assert service["image"] == "maglev-twin:latest", "one image for every service"
         assert (DOCKER / build["context"]).resolve() == ROOT
         assert (ROOT / build["dockerfile"]).resolve() == DOCKER / "Dockerfile"
+        assert service["restart"] == "unless-stopped"
         command = service.get("command") or image_cmd
         assert command[0] == "maglev-twin"
         argv = command[1:]
@@ -204,49 +266,65 @@ def test_compose_services_are_sane_and_their_variables_are_the_cli_s(files: tupl
                 assert variable in readable, f"{name}: {variable} is not read by `maglev-twin {argv[0]}`"
         args = cli_args(argv, {**image_env, **env})  # the container's environment: image ENV, then compose's
         ports = published(service)
-        host_ports += ports.values()
         volume_of = mounts(service)
         for source in volume_of.values():
             if source.startswith("."):
                 assert (DOCKER / source).exists(), f"{name}: {source} is mounted but does not exist"
-        if args.zenoh_config is not None:
-            assert args.zenoh_config in volume_of, f"{name}: {args.zenoh_config} is not mounted"
-            zenoh.Config.from_file(str(DOCKER / volume_of[args.zenoh_config]))
+        config_file = getattr(args, "zenoh_config", None) or getattr(args, "config", None)
+        if config_file is not None:
+            assert config_file in volume_of, f"{name}: {config_file} is not mounted"
+            zenoh.Config.from_file(str(DOCKER / volume_of[config_file]))
+        if on_host:
+            assert service["network_mode"] == "host"
+        else:
+            assert "network_mode" not in service
+        if name != "router":
+            assert service["depends_on"] == {"router": {"condition": "service_healthy"}}
         if argv[0] == "serve":
             settings = service_settings(args)
             rig = name.removeprefix("twin-")
             assert (args.rig, args.twin_id) == (rig, rig)
             twin_ids.add(args.twin_id)
-            assert args.zenoh_connect == ["tcp/router:7447"]
+            assert args.zenoh_connect == [router_endpoint]
             assert settings.effective_zenoh_mode == "client", "the twins join the router as clients"
-            assert args.host == "0.0.0.0" and settings.effective_dashboard_host == "0.0.0.0"
-            assert set(ports) == {args.api_port, args.viser_port}
-            assert args.api_url == f"http://127.0.0.1:{ports[args.api_port]}/api"
-            assert args.dashboard_url == f"http://127.0.0.1:{ports[args.viser_port]}/"
+            if on_host:  # their own loopback ports on the host, the URLs they announce those
+                assert args.host == "127.0.0.1" and settings.effective_dashboard_host == "127.0.0.1"
+                host_ports += [args.api_port, args.viser_port]
+                api_port, viser_port = args.api_port, args.viser_port
+            else:
+                assert args.host == "0.0.0.0" and settings.effective_dashboard_host == "0.0.0.0"
+                assert set(ports) == {args.api_port, args.viser_port}
+                host_ports += ports.values()
+                api_port, viser_port = ports[args.api_port], ports[args.viser_port]
+            assert args.api_url == f"http://127.0.0.1:{api_port}/api"
+            assert args.dashboard_url == f"http://127.0.0.1:{viser_port}/"
             assert args.token in ("", None)  # unset: each twin makes its own and prints it
-            if "compose.auth.yaml" in files:
+            if with_auth:
                 assert Path(volume_of[args.zenoh_config]).name == "twin.json5"
+        elif argv[0] == "router":
+            assert args.listen == ["tcp/127.0.0.1:7447" if on_host else "tcp/0.0.0.0:7447"]
+            assert published(service) == ({} if on_host else {7447: 7447})
+            host_ports.append(7447)
+            assert service["healthcheck"]["test"][:2] == ["CMD", "python"], "its own check: the image's asks serve's API"
+            if with_auth:
+                assert args.config == "/zenoh/router.json5" and volume_of[args.config] == "./zenoh/router.json5"
+                config = zenoh.Config.from_file(str(DOCKER / volume_of[args.config]))
+                dictionary = json.loads(config.get_json("transport/auth/usrpwd/dictionary_file"))
+                assert volume_of[dictionary] == "./zenoh/credentials.txt"
+            else:
+                assert args.config is None
         else:
             assert argv == ["log"]
-            assert args.connect == ["tcp/router:7447"]
+            assert args.connect == [router_endpoint]
             assert args.resume is True and args.out.endswith(".mcap")
             assert Path(args.out).parent.as_posix() in volume_of, "the recording is on a volume"
             assert volume_of[Path(args.out).parent.as_posix()] in compose["volumes"], "a named volume"
             assert ports == {}
             assert service.get("healthcheck", {}).get("disable") is True, "the image's check asks serve's API"
-            if "compose.auth.yaml" in files:
+            if with_auth:
                 assert Path(volume_of[args.zenoh_config]).name == "viewer.json5", "the logger only watches"
     assert twin_ids == set(RIGS)
-    assert len(host_ports) == len(set(host_ports)), "a host port is published twice"
-
-    if "compose.auth.yaml" in files:
-        command, volume_of = router["command"], mounts(router)
-        config_file = command[command.index("--config") + 1]
-        assert volume_of[config_file] == "./zenoh/router.json5"
-        config = zenoh.Config.from_file(str(DOCKER / volume_of[config_file]))
-        dictionary = json.loads(config.get_json("transport/auth/usrpwd/dictionary_file"))
-        assert volume_of[dictionary] == "./zenoh/credentials.txt"
-        assert "0.0.0.0:7447" in config.get_json("listen/endpoints")
+    assert len(host_ports) == len(set(host_ports)), "a host port is used twice"
 
 
 # --- zenoh authentication and access control -------------------------------------------------
@@ -371,136 +449,3 @@ def test_zenoh_configs_parse_and_the_router_admits_twins_and_viewers_only(tmp_pa
             session.close()
         interrupt(router)
     print(f"\nzenoh auth/ACL test: {time.perf_counter() - started:.1f} s")
-
-
-# --- the Dockerfile's steps, without Docker ---------------------------------------------------
-
-NEEDS_ROOT = ("useradd", "groupadd", "adduser", "chown", "chmod")
-"""RUN steps skipped outside the container: they create the runtime user and hand it its
-directories (the test runs as whoever runs pytest, in directories it owns)."""
-
-
-@pytest.fixture
-def scratch(tmp_path: Path):
-    """``tmp_path``, emptied afterwards: the venv is ~1 GB and pytest keeps three runs' temp dirs."""
-    yield tmp_path
-    shutil.rmtree(tmp_path, ignore_errors=True)
-
-
-def test_dockerfile_installs_and_starts_in_a_fresh_venv(scratch: Path):
-    """The Dockerfile's COPY, RUN, ENV, CMD and HEALTHCHECK, run in a temp dir and a fresh venv.
-
-    Its ``pip install .`` builds and installs the package itself, not editable, as the image does
-    (a file the wheel leaves out fails here), but with ``--no-deps``: the dependencies come from
-    the suite's own environment (the same pyproject.toml, installed by ``make test``) through a
-    ``.pth`` file. Installing them again took 39 s of this test's 67 s; a real ``docker build``
-    installs them too. ``--no-cache-dir`` (right in an image layer) is dropped.
-    """
-    tmp_path = scratch
-    started = time.perf_counter()
-    instructions = dockerfile_instructions()
-    assert only(instructions, "FROM") == "python:3.11-slim"
-    workdir = only(instructions, "WORKDIR")
-    users = [rest for instruction, rest in instructions if instruction == "USER"]
-    assert users and users[-1] not in ("root", "0"), "the image runs as a non-root user"
-    exposed = {int(p) for rest in (r for i, r in instructions if i == "EXPOSE") for p in rest.split()}
-    assert exposed == {8000, 8080, 7447}
-    image_env = dockerfile_env(instructions)
-    assert image_env["MAGLEV_TWIN_API_PORT"] == "8000" and image_env["MAGLEV_TWIN_VISER_PORT"] == "8080"
-    assert image_env["MAGLEV_TWIN_ZENOH_LISTEN"].endswith(":7447")
-    options, health = healthcheck_command(instructions)
-    assert "start-period" in options and "interval" in options
-
-    # Container paths -> temp dirs: the WORKDIR, the directories a RUN step makes, absolute ENV values.
-    roots = {workdir}
-    for instruction, rest in instructions:
-        if instruction == "RUN":
-            for part in rest.split("&&"):
-                words = shlex.split(part)
-                if words[:1] == ["mkdir"]:
-                    roots.update(w for w in words[1:] if w.startswith("/"))
-        if instruction == "ENV":
-            roots.update(v for v in dockerfile_env([(instruction, rest)]).values() if v.startswith("/"))
-    mapped = {root: tmp_path / "root" / root.lstrip("/") for root in roots}
-
-    def host_path(text: str) -> str:
-        for root in sorted(mapped, key=len, reverse=True):
-            text = re.sub(rf"(?<![\w./]){re.escape(root)}(?=[/\s\"':]|$)", str(mapped[root]), text)
-        return text
-
-    for directory in mapped.values():
-        directory.mkdir(parents=True, exist_ok=True)
-    venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
-    fresh_site = subprocess.run([venv / "bin" / "python", "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                                capture_output=True, text=True, check=True).stdout.strip()
-    (Path(fresh_site) / "suite_dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")  # after the venv's own
-    base_env = {k: v for k, v in os.environ.items() if not k.startswith(ENV_PREFIX) and k not in ("VIRTUAL_ENV", "PYTHONPATH", "NUMBA_CACHE_DIR")}
-    env = {**base_env, "PATH": f"{venv / 'bin'}{os.pathsep}{os.environ['PATH']}"}
-    cwd = mapped[workdir]
-    steps: dict[str, float] = {}
-    for instruction, rest in instructions:
-        if instruction == "COPY":
-            *sources, dest = shlex.split(rest)
-            assert not any(s.startswith("--") for s in sources), "COPY options are not exercised here"
-            target = cwd / dest
-            for source in sources:
-                assert not Path(source).is_absolute() and ".." not in Path(source).parts, source
-                if (ROOT / source).is_dir():
-                    shutil.copytree(ROOT / source, target if len(sources) == 1 and not dest.endswith("/") else target / source,
-                                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
-                elif dest.endswith("/"):
-                    target.mkdir(parents=True, exist_ok=True)
-                    shutil.copy2(ROOT / source, target / source)
-                else:
-                    shutil.copy2(ROOT / source, target)
-        elif instruction == "ENV":
-            env.update({k: host_path(v) for k, v in dockerfile_env([(instruction, rest)]).items()})
-        elif instruction == "RUN":
-            parts = [p.strip() for p in rest.split("&&")]
-            kept = [host_path(p) for p in parts if shlex.split(p)[0] not in NEEDS_ROOT]
-            kept = [re.sub(r"\s--no-cache-dir\b", "", p) for p in kept]
-            kept = [re.sub(r"^pip install\b", "pip install --no-deps", p) for p in kept]  # see the docstring
-            kept = [p for p in kept if shlex.split(p)[0] != "mkdir"]  # made above, as temp dirs
-            if kept:
-                step = time.perf_counter()
-                result = subprocess.run(" && ".join(kept), shell=True, cwd=cwd, env=env, capture_output=True, text=True)
-                assert result.returncode == 0, f"RUN {rest}\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
-                steps[kept[0][:40]] = time.perf_counter() - step
-    installed = time.perf_counter() - started
-    assert (venv / "bin" / "maglev-twin").exists(), "the install put maglev-twin in the venv"
-    imported = subprocess.run([venv / "bin" / "python", "-P", "-c", "import twin, server, web; print(twin.__file__, server.__file__, web.__file__)"],
-                              cwd=cwd, env=env, capture_output=True, text=True, check=True).stdout.split()
-    assert all(path.startswith(fresh_site) for path in imported), imported  # the venv's own install, not the suite's sources
-    cache = Path(env["NUMBA_CACHE_DIR"])
-    assert str(cache).startswith(str(tmp_path)), "the numba cache is a temp dir"
-    warmed = {p.relative_to(cache) for p in cache.rglob("*") if p.is_file()}
-    assert any(p.suffix == ".nbc" for p in warmed), "the build step warmed numba's cache"
-
-    # The CMD with the image's ENV, on free loopback ports: nothing binds beyond 127.0.0.1.
-    api_port, viser_port, zenoh_port = free_port(), free_port(), free_port()
-    run_env = {
-        **env, "MAGLEV_TWIN_HOST": "127.0.0.1", "MAGLEV_TWIN_DASHBOARD_HOST": "127.0.0.1",
-        "MAGLEV_TWIN_API_PORT": str(api_port), "MAGLEV_TWIN_VISER_PORT": str(viser_port),
-        "MAGLEV_TWIN_ZENOH_LISTEN": f"tcp/127.0.0.1:{zenoh_port}",
-    }
-    assert not [k for k, v in run_env.items() if k.startswith(ENV_PREFIX) and ("0.0.0.0" in v or "[::]" in v)]
-    assert subprocess.run(health, cwd=cwd, env=run_env, capture_output=True).returncode != 0, "healthy before start"
-    command = exec_form(only(instructions, "CMD"))
-    launched = time.perf_counter()
-    service = subprocess.Popen(command, cwd=cwd, env=run_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.time() + 60
-        while subprocess.run(health, cwd=cwd, env=run_env, capture_output=True).returncode != 0:
-            assert service.poll() is None, f"{command} exited: {service.communicate()[1][-3000:]}"
-            assert time.time() < deadline, "the HEALTHCHECK did not pass within 60 s"
-            time.sleep(0.5)
-        ready_s = time.perf_counter() - launched
-        after = {p.relative_to(cache) for p in cache.rglob("*") if p.is_file()}
-        assert after == warmed, f"serve compiled kernels the build did not warm: {sorted(map(str, after - warmed))}"
-    finally:
-        interrupt(service, 20)
-    assert service.returncode in (0, -signal.SIGINT, 130), service.communicate()[1][-3000:]
-    timings = ", ".join(f"{name!r} {seconds:.1f} s" for name, seconds in steps.items())
-    print(f"\nDockerfile in a fresh venv: {time.perf_counter() - started:.1f} s (install and RUN steps {installed:.1f} s: "
-          f"{timings}; CMD healthy after {ready_s:.1f} s)")

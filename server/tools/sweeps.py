@@ -13,6 +13,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+from server.tools import require_batch_extra
 from twin.errors import ValidationError
 from twin.sweep import SweepSpec, run_point
 
@@ -102,6 +103,7 @@ def _on_pool(pool: Executor, base: dict[str, Any], chunks: list[list[dict[str, A
 
 def _on_dask(scheduler: str, base: dict[str, Any], points: list[dict[str, Any]], with_analysis: bool,
              progress: Callable[[float], None] | None) -> list[dict[str, Any]]:
+    require_batch_extra("distributed", "scheduler")
     from distributed import Client
     from distributed import as_completed as dask_completed
 

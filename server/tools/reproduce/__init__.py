@@ -16,6 +16,7 @@ import os
 import time
 from pathlib import Path
 
+from server.tools import require_batch_extra
 from server.tools.reproduce.angstrom import ANGSTROM_TASKS
 from server.tools.reproduce.balls import BALLS_TASKS
 from server.tools.reproduce.items import (
@@ -43,7 +44,9 @@ def reproduce(out: Path, rigs: list[str] | None = None, quick: bool = False, job
 
     Raises:
         ValueError: ``jobs`` is not a whole number >= 1.
+        ValidationError: matplotlib, for the figures, is not installed (the ``batch`` extra).
     """
+    require_batch_extra("matplotlib", "reproduce")
     jobs = check_jobs(jobs)
     out.mkdir(parents=True, exist_ok=True)
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
