@@ -145,3 +145,27 @@ def test_post_sweeps_over_http_runs_beside_the_live_twin_and_gives_the_same_rows
         assert summary["rows"] == expected
         assert svc.request("GET", "/sweeps/nope")[0] == 404
         assert svc.get("/twin")["alive"]
+
+
+def test_without_the_batch_extra_its_features_are_refused_by_flag_before_any_run(monkeypatch, tmp_path, capsys):
+    """The service's image leaves out the ``batch`` extra (matplotlib, Dask): a heat map, a Dask
+    cluster or a reproduction then gets one line naming the flag and the install line, exit 2,
+    before a single run (no CSV written)."""
+    import importlib.util
+
+    from server.cli import main
+
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *args: None if name in ("matplotlib", "distributed") else real_find_spec(name, *args))
+    out = tmp_path / "rows.csv"
+    grid = ["--rig", "balls", "--duration", "0.2", "--grid", "gains.k1=40:140:2", "--grid", "setpoint.z1=0.0165,0.0185", "--out", str(out), "--quiet"]
+    cases = [
+        (["sweep", *grid, "--heatmap", str(tmp_path / "map.png")], "heatmap: needs matplotlib"),
+        (["sweep", *grid, "--scheduler", "tcp://127.0.0.1:1"], "scheduler: needs distributed"),
+        (["reproduce", "--rig", "balls", "--quick", "--out", str(tmp_path / "report")], "reproduce: needs matplotlib"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        error = capsys.readouterr().err
+        assert error.startswith(f"maglev-twin: error: {message}") and "pip install 'maglev-twin[batch]'" in error, error
+        assert not out.exists() and not (tmp_path / "report").exists()
