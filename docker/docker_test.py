@@ -334,7 +334,8 @@ def check_listing(stack: Stack, zenoh_config: str | None = None) -> dict[str, di
         api, dashboard = entry.get("api_url"), entry.get("dashboard_url")
         check(api == stack.api(rig), f"ls lists {rig} with API {api}, not {stack.api(rig)}")
         check(http("GET", f"{api}/twin")[0] == 200, f"{rig}: GET {api}/twin did not answer 200")
-        check(dashboard and urllib.request.urlopen(f"{dashboard}?token={TOKEN}", timeout=10).status == 200, f"{rig}: dashboard {dashboard} did not answer")
+        browser_like = urllib.request.build_opener(urllib.request.HTTPCookieProcessor())  # the token's redirect sets a cookie
+        check(dashboard and browser_like.open(f"{dashboard}?token={TOKEN}", timeout=10).status == 200, f"{rig}: dashboard {dashboard} did not answer")
     return twins
 
 
@@ -368,36 +369,56 @@ def kill_and_restart(stack: Stack, service: str) -> float:
     return time.monotonic() - killed
 
 
-def read_recording(folder: Path) -> dict[str, dict[str, list[tuple[int, int, int]]]]:
-    """{twin: {run: [(seq, samples, log_time_ns), ...]}} from every MCAP file in ``folder``."""
+Recording = dict[str, dict[str, list[tuple[int, int]]]]
+"""{twin: {run: [(seq, log_time_ns), ...]}}: each state message of the logger's MCAP is one sample."""
+
+
+def read_recording(folder: Path) -> tuple[Recording, list[list[Any]]]:
+    """The samples of every MCAP file in ``folder``, and the gaps the logger reported in them
+    (its ``maglev-twin log`` metadata: ``[twin, run, first, last]``)."""
     from mcap.reader import make_reader
 
-    out: dict[str, dict[str, list[tuple[int, int, int]]]] = {}
+    samples: Recording = {}
+    reported: list[list[Any]] = []
     for path in sorted(folder.glob("*.mcap")):
         with open(path, "rb") as handle:
-            for _schema, channel, message in make_reader(handle).iter_messages(log_time_order=False):
-                if not channel.topic.endswith("/state"):
-                    continue
-                data = json.loads(message.data)
-                out.setdefault(str(data["twin"]), {}).setdefault(str(data["run"]), []).append((int(data["seq"]), len(data["t"]), message.log_time))
-    return out
+            reader = make_reader(handle)
+            for _schema, channel, message in reader.iter_messages(log_time_order=False):
+                if channel.topic.endswith("/state"):
+                    data, twin = json.loads(message.data), channel.metadata.get("twin") or channel.topic.split("/")[2]
+                    samples.setdefault(twin, {}).setdefault(str(data["run"]), []).append((int(data["seq"]), message.log_time))
+            for record in reader.iter_metadata():
+                if record.name == "maglev-twin log":
+                    reported += json.loads(record.metadata["gaps"])
+    return samples, reported
 
 
-def check_recording(recording: dict[str, dict[str, list[tuple[int, int, int]]]], killed: str) -> None:
+def missing_ranges(seqs: Sequence[int]) -> list[tuple[int, int]]:
+    """The seq ranges ``(first, last)`` missing between a run's first and last recorded sample."""
+    ordered = sorted(set(seqs))
+    return [(a + 1, b - 1) for a, b in zip(ordered, ordered[1:]) if b > a + 1]
+
+
+def check_recording(recording: Recording, reported: list[list[Any]], killed: str, quiet_from: dict[str, int]) -> None:
+    """Every twin recorded; the killed one as two runs (its restart), the others as one; the gaps
+    the logger reported are exactly the samples missing from its file; and none is missing after
+    ``quiet_from`` (each twin's seq once the browsers had closed: three dashboards rendering WebGL
+    in software take both cores of this machine, and samples the twins' DROP publishers lose then
+    are a figure, not a failure)."""
     check(set(recording) == set(RIGS), f"the recording has twins {sorted(recording)}")
+    found = []
     for twin, runs in recording.items():
         check(len(runs) == (2 if twin == killed else 1), f"twin {twin}: {len(runs)} run(s) recorded")
-        gaps = 0
-        for frames in runs.values():
-            frames.sort()
-            expected = frames[0][0]
-            for seq, samples, _ in frames:
-                gaps += seq > expected
-                expected = max(expected, seq + samples)
-        figures[f"logged_{twin}"] = f"{sum(n for f in runs.values() for _, n, _ in f)} samples, {len(runs)} run(s), {gaps} gap(s)"
-        check(gaps == 0, f"twin {twin}: {gaps} gap(s) in seq")
-    first, second = sorted(recording[killed].values(), key=lambda frames: frames[0][2])
-    figures["restart_gap_s"] = round((second[0][2] - max(t for *_, t in first)) / 1e9, 1)
+        gaps = {run: missing_ranges([seq for seq, _ in frames]) for run, frames in runs.items()}
+        found += [[twin, run, first, last] for run, ranges in gaps.items() for first, last in ranges]
+        lost = sum(last - first + 1 for ranges in gaps.values() for first, last in ranges)
+        first_run = min(runs, key=lambda run: min(t for _, t in runs[run]))
+        late = [(first, last) for run, ranges in gaps.items() for first, last in ranges if run != first_run or last >= quiet_from[twin]]
+        figures[f"logged_{twin}"] = f"{sum(map(len, runs.values()))} samples, {len(runs)} run(s), {sum(map(len, gaps.values()))} gap(s) ({lost} samples)"
+        check(not late, f"twin {twin}: samples missing after the browsers closed: {late}")
+    check(sorted(found) == sorted(reported), f"the logger reported gaps {sorted(reported)}, its file misses {sorted(found)}")
+    first, second = sorted(recording[killed].values(), key=lambda frames: min(t for _, t in frames))
+    figures["restart_gap_s"] = round((min(t for _, t in second) - max(t for _, t in first)) / 1e9, 1)
 
 
 def check_auth(stack: Stack) -> None:
@@ -442,6 +463,7 @@ def stack_checks(compose: list[str]) -> None:
             status, body = http("POST", f"{stack.api(rig)}/twin/reset", {}, token=TOKEN)
             check(status == 200, f"{rig}: a reset with the token answered {status}: {body}")
         check_dashboards(twins)
+        quiet_from = {rig: http("GET", f"{stack.api(rig)}/twin")[1]["seq"] for rig in RIGS}
         figures["restart_s"] = round(kill_and_restart(stack, "twin-balls"), 1)
         wait_until(lambda: (twins_listed(stack) or {}).get("balls"), START_S, "ls listing balls again", poll_s=1)
         time.sleep(2)  # a little of the restarted run in the recording
@@ -451,7 +473,7 @@ def stack_checks(compose: list[str]) -> None:
         recording = ARTIFACTS / "recording"
         shutil.rmtree(recording, ignore_errors=True)
         run(["docker", "cp", f"{stack.container('logger')}:/data", str(recording)])
-        check_recording(read_recording(recording), "balls")
+        check_recording(*read_recording(recording), "balls", quiet_from)
         stopped = time.monotonic()
         stack.run("stop", "-t", "10", "twin-lamstf")
         figures["stack_stop_s"] = round(time.monotonic() - stopped, 1)
@@ -489,7 +511,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             one_twin()
         with timed("the compose stack"):
             stack_checks(compose_command())
-    except (CheckFailed, subprocess.TimeoutExpired) as error:
+    except (CheckFailed, subprocess.TimeoutExpired, OSError) as error:
         say(f"FAILED: {error}")
         say(f"logs in {ARTIFACTS}")
         return 1
