@@ -1,5 +1,6 @@
-# zenoh with user/password and access control (docker/zenoh/router.json5):
+# zenoh with user/password and access control (docker/zenoh/router.json5), over either stack:
 #   docker compose -f docker/compose.yaml -f docker/compose.auth.yaml up --build
+#   docker compose -f docker/compose.host.yaml -f docker/compose.auth.yaml up --build
 # The twins log in as "twin" (may publish under maglev/**), the logger as "viewer" (may only
 # watch). Change the passwords before use: docker/zenoh/credentials.txt (the router's
 # dictionary, `user:password` a line, no comments) and the same password in twin.json5 /
