@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from server.live.http_guard import MAX_JSON_DEPTH, json_depth
 from tests.service import ServiceProcess
 
 EVIL = "http://evil.example"
@@ -121,6 +122,28 @@ def test_duplicate_keys_are_refused_naming_the_key_whichever_comes_last(service,
     nested = b'{"mode": "single", "gains.k1": 125, "gains.k1": 999}'
     status, body = unchanged(service, lambda: send(service, "PATCH", "/twin/settings", nested, JSON))
     assert status == 422 and body["field"] == "gains.k1"
+
+
+WRITE_ROUTES = [("PUT", "/twin/setpoint"), ("PUT", "/twin/mode"), ("PATCH", "/twin/gains"), ("PATCH", "/twin/settings"),
+                ("POST", "/twin/reset"), ("PUT", "/twin/run"), ("POST", "/experiments"), ("POST", "/sweeps")]
+
+
+@pytest.mark.parametrize("method, path", WRITE_ROUTES)
+def test_a_body_nested_too_deeply_is_refused_naming_the_body_on_every_write_route(service, method, path):
+    """About 1000 levels of ``[`` (a 2 kB body) took the JSON parser past Python's recursion limit:
+    500 with a traceback, on every write route (issue 25). Now 422 ``body``, and nothing changes."""
+    for depth in (MAX_JSON_DEPTH + 1, 990, 1000, 100_000):
+        for opener, closer in ((b"[", b"]"), (b'{"a":', b"}")):
+            raw = opener * depth + b"1" + closer * depth
+            status, body = unchanged(service, lambda raw=raw: send(service, method, path, raw, JSON))
+            assert status == 422 and body["field"] == "body" and f"{depth} deep" in body["message"], (depth, status, body)
+    if path != "/twin/reset":  # (a reset takes no body: this one would reset the twin)
+        # At the limit, the body passes the guard and the route says what is wrong with it.
+        status, body = unchanged(service, lambda: send(service, method, path, b"[" * MAX_JSON_DEPTH + b"]" * MAX_JSON_DEPTH, JSON))
+        assert status == 422 and "deep" not in body["message"], body
+    # Brackets inside strings are text, not nesting.
+    assert json_depth(b'{"z1": "' + b"[" * 5000 + b'"}') == 1 and json_depth(rb'["\\", "]", "\"]"]') == 1
+    assert service.get("/health")["status"] == "ok"
 
 
 def test_with_a_token_the_scheme_is_case_insensitive_and_auth_comes_before_the_body():

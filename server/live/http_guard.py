@@ -16,6 +16,9 @@ So, in this order (each refusal is ``{"detail", "field", "message"}`` like every
      415 ``content-type``. A form or text body is never a command.
    - **Size**: at most ``max_body_bytes``, else 413 ``body`` (refused from ``Content-Length``
      before reading, or as soon as the stream passes the limit).
+   - **Nesting**: at most ``MAX_JSON_DEPTH`` arrays and objects deep, else 422 ``body``. The
+     deepest body the API takes is 4 levels; about 1000 levels took Python's JSON parser past
+     its recursion limit, and the ``RecursionError`` answered 500.
    - **Duplicate keys**: ``{"z1": 0.5, "z1": 0.0176}`` means two things; JSON parsers keep one
      silently. Refused with 422 naming the key.
 
@@ -26,13 +29,29 @@ from __future__ import annotations
 
 import hmac
 import json
+import re
 from typing import Any
+
+import numpy as np
 
 from server.wire.origins import OriginPolicy
 
 MAX_BODY_BYTES = 1 << 20
 """1 MiB: a schedule of ~20,000 commands; the largest body the API takes."""
 WRITE_METHODS = frozenset({"POST", "PUT", "PATCH", "DELETE"})
+MAX_JSON_DEPTH = 32
+"""Arrays and objects nested in a body, at most (the API's deepest takes 4)."""
+_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+
+
+def json_depth(body: bytes) -> int:
+    """How deeply arrays and objects nest in ``body`` (strings skipped), without parsing it:
+    linear, in C (the event loop runs it: 1 MiB of commands takes a few ms), and no recursion
+    however deep (1 MiB of ``[`` is 1,048,576 levels)."""
+    text = np.frombuffer(_STRING.sub(b'""', body) if b"\\" in body else body, dtype=np.uint8)
+    outside = (np.cumsum(text == ord('"')) & 1) == 0  # an even number of quotes before: not in a string
+    steps = (((text == ord("[")) | (text == ord("{"))) & outside).astype(np.int32) - (((text == ord("]")) | (text == ord("}"))) & outside)
+    return int(np.cumsum(steps).max(initial=0))
 
 
 class DuplicateKey(ValueError):
@@ -105,6 +124,9 @@ class RestGuard:
         if body and not _is_json(headers):
             await _refuse(send, 415, "content-type", "a body must be JSON: send Content-Type: application/json")
             return
+        if body and (depth := json_depth(body)) > MAX_JSON_DEPTH:
+            await _refuse(send, 422, "body", f"arrays and objects nest {depth} deep in the body: at most {MAX_JSON_DEPTH} are accepted")
+            return
         key = duplicate_key(body) if body else None
         if key is not None:
             await _refuse(send, 422, key[:100], f"the key {key[:100]!r} occurs twice in one object: send it once")
@@ -176,4 +198,4 @@ async def _refuse(send: Any, status: int, field: str, message: str) -> None:
     await send({"type": "http.response.body", "body": payload})
 
 
-__all__ = ["RestGuard", "MAX_BODY_BYTES", "duplicate_key"]
+__all__ = ["RestGuard", "MAX_BODY_BYTES", "MAX_JSON_DEPTH", "duplicate_key", "json_depth"]
