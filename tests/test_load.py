@@ -17,7 +17,7 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import ServiceProcess, TwinClock, wait_until
+from tests.service import ServiceProcess, TwinClock, assert_kept_time, wait_until
 
 LOAD_S = {"angstrom": 30.0, "balls": 10.0, "lamstf": 10.0}
 """The issue's 30 s on the rig that costs the most per simulated second (the Angstrom, 744 Hz
@@ -136,3 +136,69 @@ def test_fifty_clients_three_subscribers_two_dashboards_every_request_answered_a
         assert all(d[0][0] > 10_000 for d in dashboards)  # both dashboards kept receiving
         for thread in threads:
             thread.join(2.0)
+
+
+def _rss_bytes(pid: int) -> int:
+    with open(f"/proc/{pid}/status") as status:
+        return next(int(line.split()[1]) * 1024 for line in status if line.startswith("VmRSS:"))
+
+
+def test_fifty_concurrent_experiment_submissions_are_admitted_or_told_to_retry_and_the_api_keeps_answering():
+    """The probe's flood (issue 25): 50 concurrent ``POST /api/experiments`` of 10,000 commands
+    (419 kB) each. Before, each held an API thread while it waited on the one validator process:
+    ``GET /api/twin`` went unanswered for 11.5-21.6 s, the loop slipped, RSS grew 240 MB. Now a
+    few are admitted and the rest answered 503 with ``Retry-After`` at once; the API keeps
+    answering (its latency is printed; bench figures are bench_service's), and the twin keeps time."""
+    commands = [{"t": round(0.001 * (k + 1), 6), "setpoint": {"z1": 0.0175 + 0.0001 * (k % 2)}} for k in range(10_000)]
+    body = json.dumps({"rig": "balls", "duration_s": 10.5, "commands": commands}).encode()
+    assert 400_000 < len(body) < 1 << 20
+    with ServiceProcess("--no-zenoh", twin_id="flood") as svc:
+        svc.wait_ready()
+        assert svc.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.2})[0] == 202  # the pools up
+        rss_before = _rss_bytes(svc.process.pid)
+        before = TwinClock(svc.get)
+        answers: list[tuple[int, str | None, dict]] = []
+        latencies: list[float] = []
+        flooding = threading.Event()
+
+        def submit() -> None:
+            connection = http.client.HTTPConnection("127.0.0.1", svc.api_port, timeout=120)
+            try:
+                connection.request("POST", "/api/experiments", body=body, headers={"Content-Type": "application/json"})
+                response = connection.getresponse()
+                answers.append((response.status, response.getheader("Retry-After"), json.loads(response.read())))
+            finally:
+                connection.close()
+
+        def poll() -> None:
+            while flooding.is_set():
+                sent = time.monotonic()
+                assert svc.request("GET", "/twin")[0] == 200
+                latencies.append(time.monotonic() - sent)
+                time.sleep(0.02)
+
+        flooding.set()
+        poller = threading.Thread(target=poll, daemon=True)
+        poller.start()
+        clients = [threading.Thread(target=submit) for _ in range(50)]
+        for client in clients:
+            client.start()
+        for client in clients:
+            client.join(180)
+        flooding.clear()
+        poller.join(30)
+        after = TwinClock(svc.get)
+        rss_after = _rss_bytes(svc.process.pid)
+    statuses = sorted(status for status, _, _ in answers)
+    assert len(answers) == 50 and set(statuses) <= {202, 503} and 202 in statuses, statuses
+    for status, retry_after, reply in answers:
+        if status == 503:
+            assert reply["field"] == "experiments" and retry_after is not None and int(retry_after) >= 1, (retry_after, reply)
+    latencies.sort()
+    p99 = latencies[int(0.99 * (len(latencies) - 1))]
+    print(f"\n50 submissions: {statuses.count(202)} admitted, {statuses.count(503)} told to retry; GET /api/twin meanwhile "
+          f"{len(latencies)} polls, p50 {latencies[len(latencies) // 2] * 1e3:.0f} ms, p99 {p99 * 1e3:.0f} ms, max {latencies[-1] * 1e3:.0f} ms; "
+          f"RSS {rss_before / 1e6:.0f} -> {rss_after / 1e6:.0f} MB")
+    assert latencies[-1] < 5.0, "the API went unanswered (a starvation bound, not a speed: it was 11.5-21.6 s)"
+    assert rss_after - rss_before < 150e6, (rss_before, rss_after)
+    assert_kept_time(before, after)

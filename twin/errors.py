@@ -35,6 +35,15 @@ class ConflictError(TwinError):
     """The input is well formed but does not fit the current rig, mode or state."""
 
 
+class BusyError(TwinError):
+    """The input may be fine, but the service takes no more of its kind now: retry after
+    ``retry_after_s`` seconds (HTTP 503 with ``Retry-After``)."""
+
+    def __init__(self, field: str, message: str, retry_after_s: float = 1.0) -> None:
+        super().__init__(field, message)
+        self.retry_after_s = retry_after_s
+
+
 class RigFailure(TwinError):
     """A rig raised inside ``advance`` (a numba error, a LinAlgError): a bug or a state its
     numerics cannot handle, not bad input. The simulator records it as the fault ``internal``

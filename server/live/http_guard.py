@@ -14,6 +14,10 @@ So, in this order (each refusal is ``{"detail", "field", "message"}`` like every
      the token learns nothing about what a valid body looks like.
    - **Content-Type**: ``application/json`` whenever there is a body or a content type, else
      415 ``content-type``. A form or text body is never a command.
+   - **Admission**, on the routes that have one (``POST /api/experiments``): a place among the
+     few requests of that kind taken in at once, held until the route answers, else 503 with
+     ``Retry-After``. Before the body is read, so a refused request costs no parse: 50
+     concurrent bodies of 419 kB, each parsed here, held the event loop for 2 s.
    - **Size**: at most ``max_body_bytes``, else 413 ``body`` (refused from ``Content-Length``
      before reading, or as soon as the stream passes the limit).
    - **Nesting**: at most ``MAX_JSON_DEPTH`` arrays and objects deep, else 422 ``body``. The
@@ -27,14 +31,20 @@ The body is read once here and handed on to the route unchanged.
 
 from __future__ import annotations
 
+import contextlib
 import hmac
 import json
+import math
 import re
+from collections.abc import Callable, Mapping
+from contextlib import AbstractContextManager
 from typing import Any
 
+import anyio.to_thread
 import numpy as np
 
 from server.wire.origins import OriginPolicy
+from twin.errors import BusyError
 
 MAX_BODY_BYTES = 1 << 20
 """1 MiB: a schedule of ~20,000 commands; the largest body the API takes."""
@@ -69,6 +79,18 @@ def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+OFF_LOOP_BYTES = 64 << 10
+"""Bodies larger than this are checked off the event loop."""
+
+
+def _body_findings(body: bytes) -> tuple[int, str | None]:
+    """(nesting depth, first duplicate key) of a body; the key is only looked for within the depth."""
+    if not body:
+        return 0, None
+    depth = json_depth(body)
+    return depth, (duplicate_key(body) if depth <= MAX_JSON_DEPTH else None)
+
+
 def duplicate_key(body: bytes) -> str | None:
     """The first key that occurs twice in one object of the JSON ``body``, None if none (or if
     the body is not JSON at all: the route's own validation says so)."""
@@ -89,13 +111,17 @@ class RestGuard:
         policy: which Host headers and origins are ours.
         token: the bearer token writes need, or None.
         max_body_bytes: the largest request body accepted.
+        admissions: ``{(method, path): admission}``, where ``admission()`` is a context manager
+            holding a place for the request, or raising ``BusyError`` when there is none.
     """
 
-    def __init__(self, app: Any, *, policy: OriginPolicy, token: str | None = None, max_body_bytes: int = MAX_BODY_BYTES) -> None:
+    def __init__(self, app: Any, *, policy: OriginPolicy, token: str | None = None, max_body_bytes: int = MAX_BODY_BYTES,
+                 admissions: Mapping[tuple[str, str], Callable[[], AbstractContextManager[Any]]] | None = None) -> None:
         self.app = app
         self.policy = policy
         self.token = token or None
         self.max_body_bytes = max_body_bytes
+        self.admissions = dict(admissions or {})
 
     async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
         if scope["type"] != "http":
@@ -117,6 +143,15 @@ class RestGuard:
         if refusal is not None:
             await _refuse(send, *refusal)
             return
+        admission = self.admissions.get((scope["method"], scope["path"].rstrip("/")))
+        try:
+            with admission() if admission else contextlib.nullcontext():
+                await self._checked(scope, headers, receive, send)
+        except BusyError as busy:
+            await _refuse(send, 503, busy.field, busy.message, {"retry-after": str(max(1, math.ceil(busy.retry_after_s)))})
+
+    async def _checked(self, scope: dict[str, Any], headers: dict[str, list[str]], receive: Any, send: Any) -> None:
+        """A write's body checks, then the app."""
         body, refusal = await self._read_body(headers, receive)
         if refusal is not None:
             await _refuse(send, *refusal)
@@ -124,10 +159,12 @@ class RestGuard:
         if body and not _is_json(headers):
             await _refuse(send, 415, "content-type", "a body must be JSON: send Content-Type: application/json")
             return
-        if body and (depth := json_depth(body)) > MAX_JSON_DEPTH:
+        # A large body's checks (25-40 ms for 400 kB, mostly Python callbacks per object) run in a
+        # worker thread, where the GIL still switches to the event loop between callbacks.
+        depth, key = (await anyio.to_thread.run_sync(_body_findings, body)) if len(body) > OFF_LOOP_BYTES else _body_findings(body)
+        if depth > MAX_JSON_DEPTH:
             await _refuse(send, 422, "body", f"arrays and objects nest {depth} deep in the body: at most {MAX_JSON_DEPTH} are accepted")
             return
-        key = duplicate_key(body) if body else None
         if key is not None:
             await _refuse(send, 422, key[:100], f"the key {key[:100]!r} occurs twice in one object: send it once")
             return
@@ -189,9 +226,10 @@ def _replay(body: bytes, receive: Any) -> Any:
     return replay
 
 
-async def _refuse(send: Any, status: int, field: str, message: str) -> None:
+async def _refuse(send: Any, status: int, field: str, message: str, extra: Mapping[str, str] | None = None) -> None:
     payload = json.dumps({"detail": f"{field}: {message}", "field": field, "message": message}).encode()
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(payload)).encode())]
+    headers += [(name.encode(), value.encode()) for name, value in (extra or {}).items()]
     if status == 401:
         headers.append((b"www-authenticate", b"Bearer"))
     await send({"type": "http.response.start", "status": status, "headers": headers})

@@ -8,6 +8,8 @@ dropped first), each capped in duration and in commands, so memory stays bounded
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import gc
 import multiprocessing
 import secrets
@@ -15,6 +17,7 @@ import signal
 import threading
 import time
 from collections import OrderedDict
+from collections.abc import Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from twin import ConflictError, SampleBlock, TwinError, ValidationError
+from twin.errors import BusyError
 from twin.schedule import Schedule, run_schedule
 
 MAX_EXPERIMENT_S = 120.0
@@ -32,6 +36,12 @@ the first call after start-up may wait for its imports)."""
 MAX_STORED_BYTES = 256 << 20
 """Results kept, as CSV bytes: the oldest finished ones go first beyond it (three 120 s Angstrom
 runs, or dozens of typical ones)."""
+MAX_PENDING_SUBMISSIONS = 4
+"""Submissions validated or waiting for the validator at once; more are refused at once (503,
+``Retry-After``) instead of queueing: 50 concurrent ones of 10,000 commands each held every API
+thread for 11-22 s and 240 MB."""
+VALIDATE_ESTIMATE_S = 0.3
+"""About how long the validator takes for one submission of ``MAX_COMMANDS``: the retry hint."""
 MAX_COMMANDS = 10_000
 """Most commands in one experiment's schedule: validating them takes ~0.3 s in the validator
 process (250k took 7 s); a longer study is a sweep or several runs."""
@@ -196,6 +206,7 @@ class ExperimentManager:
         self._validator: ProcessPoolExecutor | None = None  # its own process: never queued behind a run
         self._lock = threading.Lock()
         self._items: OrderedDict[str, Experiment] = OrderedDict()
+        self._pending = 0  # submissions inside admission()
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._pool is None:
@@ -213,19 +224,55 @@ class ExperimentManager:
         self._executor().submit(_warm_up)
         self._validator_pool().submit(_warm_up)
 
+    @contextlib.contextmanager
+    def admission(self) -> Iterator[None]:
+        """Hold one of ``MAX_PENDING_SUBMISSIONS`` places while a submission is validated.
+
+        Raises:
+            BusyError: every place is taken (retry after about the time to validate them).
+        """
+        with self._lock:
+            if self._pending >= MAX_PENDING_SUBMISSIONS:
+                raise BusyError("experiments", f"{self._pending} submissions are being validated; retry shortly",
+                                retry_after_s=self._pending * VALIDATE_ESTIMATE_S)
+            self._pending += 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._pending -= 1
+
     def submit(self, schedule_data: dict[str, Any]) -> Experiment:
         """Validate (here, so errors come back at once) and queue an experiment.
 
         Raises:
             ValidationError, ConflictError: the schedule is invalid (names the field).
             ConflictError: all stored slots hold unfinished experiments.
+            BusyError: ``MAX_PENDING_SUBMISSIONS`` others are being validated.
         """
+        with self.admission():
+            self._check_shape(schedule_data)
+            refusal = self._validator_pool().submit(_validate, schedule_data).result(timeout=VALIDATE_TIMEOUT_S)
+            return self._accept(schedule_data, refusal)
+
+    async def submit_async(self, schedule_data: dict[str, Any]) -> Experiment:
+        """``submit`` for the event loop: the validation is awaited, so a submission holds no
+        thread while it waits (the API's threads serve its other routes). Call it inside
+        ``admission()``, taken before the body is parsed (the REST guard does)."""
+        self._check_shape(schedule_data)
+        validated = asyncio.wrap_future(self._validator_pool().submit(_validate, schedule_data))
+        return self._accept(schedule_data, await asyncio.wait_for(validated, VALIDATE_TIMEOUT_S))
+
+    @staticmethod
+    def _check_shape(schedule_data: Any) -> None:
         if not isinstance(schedule_data, dict):
             raise ValidationError("schedule", "expected a JSON object (twin/schedule.py)")
         commands = schedule_data.get("commands")
         if isinstance(commands, list) and len(commands) > MAX_COMMANDS:
             raise ValidationError("commands", f"{len(commands):,} commands; at most {MAX_COMMANDS:,} in one experiment")
-        refusal = self._validator_pool().submit(_validate, schedule_data).result(timeout=VALIDATE_TIMEOUT_S)
+
+    def _accept(self, schedule_data: dict[str, Any], refusal: tuple[str, str, bool] | None) -> Experiment:
+        """Queue a validated experiment, or raise its refusal."""
         if refusal is not None:
             field, message, conflict = refusal
             raise (ConflictError if conflict else ValidationError)(field, message)

@@ -53,8 +53,10 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
         description="Digital twin of magnetic-levitation rigs. Units are SI (m, A, N, s, rad).",
     )
     app.state.api = ApiContext(runtime, experiments, sweeps or SweepManager(), network)
-    # Host, Origin, token, content type, size and duplicate keys: before any route (server.live.http_guard).
-    app.add_middleware(RestGuard, policy=OriginPolicy(host, allowed_origins), token=token)
+    # Host, Origin, token, admission, content type, size, nesting and duplicate keys: before any
+    # route (server.live.http_guard).
+    app.add_middleware(RestGuard, policy=OriginPolicy(host, allowed_origins), token=token,
+                       admissions={("POST", "/api/experiments"): experiments.admission})
     add_error_handlers(app)
     for router in ROUTERS:
         app.include_router(router, prefix="/api")

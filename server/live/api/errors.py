@@ -4,12 +4,17 @@ validation alike."""
 
 from __future__ import annotations
 
+import json
+import math
+from typing import Any
+
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from twin import ConflictError, TwinError
+from twin import ConflictError, TwinError, ValidationError
+from twin.errors import BusyError
 
 
 def error_response(status: int, field: str, message: str) -> JSONResponse:
@@ -18,6 +23,10 @@ def error_response(status: int, field: str, message: str) -> JSONResponse:
 
 
 async def _twin_error(_request: Request, error: TwinError) -> JSONResponse:
+    if isinstance(error, BusyError):
+        response = error_response(503, error.field, error.message)
+        response.headers["Retry-After"] = str(max(1, math.ceil(error.retry_after_s)))
+        return response
     return error_response(409 if isinstance(error, ConflictError) else 422, error.field, error.message)
 
 
@@ -35,9 +44,19 @@ async def _body_error(_request: Request, error: RequestValidationError) -> JSONR
     return error_response(422, ".".join(loc), str(first.get("msg", "invalid")))
 
 
+async def json_body(request: Request) -> Any:
+    """The request's JSON body, for a route that reads it itself (after its own admission check)."""
+    raw = await request.body()
+    try:
+        return json.loads(raw)
+    except ValueError as error:  # not JSON, or not UTF-8
+        raise ValidationError("body", f"not a JSON body: {str(error)[:200]}") from None
+
+
 def add_error_handlers(app: FastAPI) -> None:
     """Answer every refusal in the one error shape: 409 for a command that does not fit the rig or
-    state, 422 for an invalid value or body (naming the field), Starlette's status otherwise."""
+    state, 422 for an invalid value or body (naming the field), 503 with ``Retry-After`` when the
+    service takes no more of a kind of request for now, Starlette's status otherwise."""
     app.add_exception_handler(TwinError, _twin_error)
     app.add_exception_handler(StarletteHTTPException, _http_error)
     app.add_exception_handler(RequestValidationError, _body_error)

@@ -5,19 +5,20 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Request
 
 from server.live.api import schemas
 from server.live.api.context import Context
-from server.live.api.errors import error_response
+from server.live.api.errors import error_response, json_body
 from server.live.api.models import (
+    BUSY,
     JSON_ERROR,
     NOT_FOUND,
+    SCHEDULE_EXAMPLE,
     WRITE_ERRORS,
     CsvResponse,
     ExperimentItem,
     ExperimentSummary,
-    ScheduleSpec,
     Submitted,
 )
 from server.tools.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S
@@ -25,10 +26,13 @@ from server.tools.experiments import MAX_COMMANDS, MAX_EXPERIMENT_S
 router = APIRouter()
 
 
-@router.post("/experiments", responses=WRITE_ERRORS, status_code=202, response_model=Submitted,
-             openapi_extra=schemas.body(schemas.schedule_schema(MAX_EXPERIMENT_S, MAX_COMMANDS)))
-def post_experiment(ctx: Context, body: ScheduleSpec) -> dict[str, Any]:
-    experiment = ctx.experiments.submit(body)
+@router.post("/experiments", responses={**WRITE_ERRORS, **BUSY}, status_code=202, response_model=Submitted,
+             openapi_extra=schemas.body(schemas.schedule_schema(MAX_EXPERIMENT_S, MAX_COMMANDS), SCHEDULE_EXAMPLE))
+async def post_experiment(ctx: Context, request: Request) -> dict[str, Any]:
+    """The guard (``server.live.http_guard``) holds this submission's admission
+    (``ExperimentManager.admission``) before the body is read: one refused because others are
+    being validated (503) is never parsed, and one admitted awaits the validator without a thread."""
+    experiment = await ctx.experiments.submit_async(await json_body(request))
     return {"id": experiment.id, "status": experiment.status}
 
 

@@ -51,7 +51,6 @@ ParamValues = Annotated[Any, Body(examples=[{"sensor_noise": False}], descriptio
 InjectionValues = Annotated[Any, Body(examples=[{"coil_open": True}], description="injection: on/off, from the next tick; a reset clears them")]
 DottedSettings = Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]
 DisturbanceValues = Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]
-ScheduleSpec = Annotated[Any, Body(examples=[SCHEDULE_EXAMPLE], description="schedule (twin/schedule.py format)")]
 SweepSpec = Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spec (twin/sweep.py format)")]
 
 # ------------------------------------------------------------------------------ responses
@@ -216,6 +215,7 @@ class ErrorBody(BaseModel):
 
 ERRORS = {422: {"model": ErrorBody}, 409: {"model": ErrorBody}}
 """A body the twin refuses (422: names the field) or a command that does not fit (409)."""
+BUSY = {503: {"model": ErrorBody, "description": "others of its kind are being taken in: retry after the Retry-After header's seconds"}}
 WRITE_ERRORS = {
     **ERRORS,
     400: {"model": ErrorBody, "description": "a Host header that is not this service's (DNS rebinding)"},

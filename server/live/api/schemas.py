@@ -165,9 +165,10 @@ def sweep_schema(max_points: int) -> dict[str, Any]:
     }
 
 
-def body(schema: dict[str, Any]) -> dict[str, Any]:
-    """``openapi_extra`` that declares ``schema`` as a route's JSON request body."""
-    return {"requestBody": {"required": True, "content": {"application/json": {"schema": schema}}}}
+def body(schema: dict[str, Any], example: Any = None) -> dict[str, Any]:
+    """``openapi_extra`` that declares ``schema`` (and an example) as a route's JSON request body."""
+    content: dict[str, Any] = {"schema": schema, **({"example": example} if example is not None else {})}
+    return {"requestBody": {"required": True, "content": {"application/json": content}}}
 
 
 __all__ = ["body", "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "injections_schema", "gains_schema", "params_schema",
