@@ -377,3 +377,38 @@ def test_bad_replies_over_zenoh_are_refused_counted_and_the_plant_never_sees_the
     np.testing.assert_array_equal(block.column("current/coil")[1:], 0.3)  # held through every refusal
     assert io.controller == "rogue" and ticks == list(range(7))
     assert spec["schemas"]["actuators"]["properties"]["actuators"]["maxItems"] == 1 and len(spec["sensors"]) == 2
+
+
+def test_a_flood_on_io_actuators_is_bounded_counted_and_leaves_the_twin_running():
+    """The probe's three floods on ``io/actuators`` (issue 25): 200 x 1 MB, 100,000 x 31 B, 200 x
+    1 MB, from a peer that is no controller, with the twin in its own mode. Before, every message
+    was parsed and kept until a controller engaged: RSS 324 -> 827 MB, nothing counted. Now the
+    large ones are dropped unparsed, at most 64 small ones wait, and ``external.dropped`` counts
+    the rest (``io_dropped`` in ``GET /api/twin``, in any mode); the twin keeps time."""
+    from tests.service import ServiceProcess, TwinClock, assert_kept_time
+    from tests.test_load import _rss_bytes
+
+    with ServiceProcess(twin_id="flooded") as svc:
+        svc.wait_ready()
+        rss_before = _rss_bytes(svc.process.pid)
+        before = TwinClock(svc.get)
+        session = zenoh.open(zenoh_config(mode="client", connect=[svc.zenoh_endpoint]))
+        try:
+            flood = session.declare_publisher("maglev/flooded/io/actuators", congestion_control=zenoh.CongestionControl.BLOCK)
+            big, small = b"x" * (1 << 20), b'{"tick": 1, "actuators": [0.3]}'
+            assert len(small) == 31
+            for payload, count in ((big, 200), (small, 100_000), (big, 200)):
+                for _ in range(count):
+                    flood.put(payload)
+            sent = 100_400
+            dropped = wait_until(lambda: (d := svc.get("/twin")["io_dropped"]) >= sent - 64 and d, 120,
+                                 lambda: f"the flood counted: {svc.get('/twin')['io_dropped']}")
+        finally:
+            session.close()
+        after = TwinClock(svc.get)
+        rss_after = _rss_bytes(svc.process.pid)
+    print(f"\nio/actuators flood: {sent} sent, {dropped} counted as dropped; RSS {rss_before / 1e6:.0f} -> {rss_after / 1e6:.0f} MB")
+    assert dropped <= sent
+    assert rss_after - rss_before < 100e6, (rss_before, rss_after)
+    assert after.status["mode"] == "single" and after.status["fault"] == ""
+    assert_kept_time(before, after)

@@ -28,7 +28,6 @@ misses, the timeout, the fallback) are ``twin.external``'s.
 from __future__ import annotations
 
 import collections
-import queue
 import threading
 import time
 from typing import Any
@@ -43,6 +42,13 @@ from twin.external import LOCKSTEP, LOST
 
 RTT_KEPT = 2000
 """Round trips kept for the latency percentiles."""
+INBOX_KEPT = 64
+"""Replies waiting to be read, at most: a prompt controller has one in flight. Beyond it the
+oldest goes (newest wins) and is counted: any peer on the network can put on ``io/actuators``,
+and an unbounded inbox took a flood of 200 x 1 MB to 500 MB more memory."""
+MAX_REPLY_BYTES = 16 << 10
+"""A reply's largest payload, bytes (the Angstrom's 12 actuators take about 300); a larger one
+is counted and dropped unparsed."""
 
 
 class ZenohIO:
@@ -62,7 +68,8 @@ class ZenohIO:
         self.twin_id = twin_id
         self.timing, self.deadline_s, self.lost_after_s = timing, deadline_s, lost_after_s
         self.describe = describe
-        self._inbox: queue.SimpleQueue[tuple[int, Any]] = queue.SimpleQueue()
+        self._inbox: collections.deque[tuple[int, Any]] = collections.deque(maxlen=INBOX_KEPT)
+        self._arrived = threading.Condition()
         self._sensors = session.declare_publisher(
             io_key(twin_id, "sensors"), encoding=zenoh.Encoding.APPLICATION_JSON,
             congestion_control=zenoh.CongestionControl.BLOCK, express=True,  # each tick's reading, at once, never dropped
@@ -74,15 +81,36 @@ class ZenohIO:
         self.controller = ""
         self.stale = 0  # replies that came after their tick had gone (realtime)
         self.malformed = 0
+        self.dropped = 0  # replies never read: over MAX_REPLY_BYTES, pushed out of a full inbox, or with no controller engaged
 
     # ------------------------------------------------------------------------------- zenoh side
     def _on_reply(self, sample: zenoh.Sample) -> None:
         received = time.perf_counter_ns()
+        if len(sample.payload) > MAX_REPLY_BYTES:  # before it is copied or parsed
+            with self._arrived:
+                self.dropped += 1
+            return
         try:
             message: Any = orjson.loads(sample.payload.to_bytes())
         except orjson.JSONDecodeError:
             message = "not JSON"
-        self._inbox.put((received, message))
+        with self._arrived:
+            if len(self._inbox) == INBOX_KEPT:
+                self.dropped += 1  # the deque drops the oldest
+            self._inbox.append((received, message))
+            self._arrived.notify()
+
+    def _next_reply(self, timeout_s: float) -> tuple[int, Any] | None:
+        with self._arrived:
+            if not self._inbox and not self._arrived.wait_for(lambda: self._inbox, timeout_s):
+                return None
+            return self._inbox.popleft()
+
+    def _discard_replies(self) -> None:
+        """Replies that came while no controller was engaged answer nothing: counted, let go."""
+        with self._arrived:
+            self.dropped += len(self._inbox)
+            self._inbox.clear()
 
     def _answer_spec(self, query: zenoh.Query) -> None:
         with query:
@@ -112,6 +140,8 @@ class ZenohIO:
         message = {"twin": self.twin_id, "tick": tick, "t": t, "sensors": sensors}
         self._sensors.put(orjson.dumps(message, option=orjson.OPT_SERIALIZE_NUMPY))
         if not self.controller_present():  # nobody to wait for (the twin's own controller holds meanwhile)
+            if self._inbox:
+                self._discard_replies()
             return None
         wait_s = self.lost_after_s if self.timing == LOCKSTEP else self.deadline_s
         until = sent + int(wait_s * 1e9)
@@ -120,10 +150,10 @@ class ZenohIO:
             remaining = (until - time.perf_counter_ns()) / 1e9
             if remaining <= 0:
                 break
-            try:
-                received, reply = self._inbox.get(timeout=remaining)
-            except queue.Empty:
+            arrival = self._next_reply(remaining)
+            if arrival is None:
                 break
+            received, reply = arrival
             if not isinstance(reply, dict):
                 self.malformed += 1
                 refused = reply

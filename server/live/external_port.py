@@ -43,10 +43,15 @@ class ExternalPort:
         """How long after the reading a reply may come, s of wall time."""
         return self.deadline_fraction * dt_s / speed
 
+    def dropped(self) -> int:
+        """Replies on ``io/actuators`` never read, in any mode (``ZenohIO.dropped``)."""
+        io = self.io
+        return io.dropped if io is not None else 0
+
     def status(self, loop_stats: dict[str, Any]) -> dict[str, Any]:
         """``GET /api/twin``'s ``external``: who controls the twin, the simulator's counts
         (``loop_stats``) and the transport's round trips."""
         io = self.io
         if io is None:
-            return {"controller": "", "timing": "none", **loop_stats, "stale": 0}
-        return {"controller": io.controller, "timing": io.timing, **loop_stats, **io.latency(), "stale": io.stale}
+            return {"controller": "", "timing": "none", **loop_stats, "stale": 0, "dropped": 0}
+        return {"controller": io.controller, "timing": io.timing, **loop_stats, **io.latency(), "stale": io.stale, "dropped": io.dropped}

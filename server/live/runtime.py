@@ -412,7 +412,7 @@ class Runtime:
                 "mode": sim.settings.mode, "sim_time_s": sim.t_s, "tick": sim.tick, "seq": self._seq, "running": self._running,
                 "speed": self.pacer.speed, "max_speed": speed_spec(sim.info).maximum, **self.failure.flags(sim),
                 "frame_s": self.frame_s, "frame_budget_s": self.frame_budget_s, **self.health.report(),
-                "alive": self.alive, "ready": self.ready, "external": self.external_status(),
+                "alive": self.alive, "ready": self.ready, "external": self.external_status(), "io_dropped": self.external.dropped(),
             }
             watch, settings = self._design, sim.settings
         status["stability"] = watch.current(settings, status["tick"])

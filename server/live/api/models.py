@@ -103,6 +103,8 @@ class TwinStatus(_Open):
     faults: list[str]
     alarms: list[str]
     lag_p99_s: float = Field(description="99th percentile of the loop's lag behind the wall clock, s")
+    io_dropped: int = Field(0, description="messages on io/actuators dropped unread, in any mode: over 16 kB, beyond the 64 waiting, "
+                                           "or while no controller was engaged")
     stability: Stability | None = Field(None, description="the current design's stability (recomputed at most once a second "
                                                           "while setpoints alone change: its tick says when)")
 
