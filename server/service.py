@@ -6,6 +6,7 @@ shutdown."""
 
 from __future__ import annotations
 
+import errno
 import logging
 import os
 import signal
@@ -88,7 +89,8 @@ class Service:
         """Start zenoh, the dashboard, the experiment worker and the live loop.
 
         Raises:
-            ValidationError: zenoh cannot open as configured (the field names the flag).
+            ValidationError: zenoh cannot open as configured, or the dashboard's port is taken
+                (the field names the flag).
         """
         s = self.settings
         if s.zenoh:
@@ -97,10 +99,16 @@ class Service:
             from server.live.link import LocalLink
             from web.dashboard import Dashboard
 
-            self.dashboard = Dashboard(
-                LocalLink(self.runtime), host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins, token=self.token,
-                light_scene=s.light_scene,
-            )
+            try:
+                self.dashboard = Dashboard(
+                    LocalLink(self.runtime), host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins,
+                    token=self.token, light_scene=s.light_scene,
+                )
+            except OSError as error:
+                if error.errno == errno.EADDRINUSE:
+                    raise ValidationError("--viser-port", f"{s.effective_dashboard_host}:{s.viser_port} is in use "
+                                                          "(another maglev-twin? pick another --viser-port)") from None
+                raise ValidationError("--dashboard-host", f"cannot serve the dashboard: {error.strerror or error}") from None
         self.experiments.start()
         self.runtime.start()  # last: the first samples already reach the publisher
 

@@ -443,6 +443,7 @@ def test_a_stalled_subscriber_never_stalls_the_twin_nor_the_others(svc, recorder
     (["--api-port", "70000"], "--api-port"),
     (["--viser-port", "0"], "--viser-port"),
     (["--api-port", "{busy}"], "--api-port"),
+    (["--viser-port", "{busy}", "--no-zenoh"], "--viser-port"),  # viser itself would move to the next port, silently
     (["--zenoh-listen", "nonsense"], "--zenoh-listen"),
     (["--zenoh-listen", "tcp/127.0.0.1:{busy}"], "--zenoh-listen"),
     (["--zenoh-connect", "udp"], "--zenoh-connect"),
@@ -463,7 +464,8 @@ def test_a_start_up_error_is_one_line_naming_the_flag_and_exit_code_2(args, flag
         args = [a.replace("{busy}", str(port)) for a in args]
         if "--api-port" not in args:
             args += ["--api-port", str(free_port())]
-        done = subprocess.run([sys.executable, "-m", "server", "serve", "--no-dashboard", *args], capture_output=True, text=True, timeout=START_S)
+        dashboard = [] if args[:2] == ["--viser-port", str(port)] else ["--no-dashboard"]
+        done = subprocess.run([sys.executable, "-m", "server", "serve", *dashboard, *args], capture_output=True, text=True, timeout=START_S)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"maglev-twin: error: {flag}: "), done.stderr

@@ -43,6 +43,7 @@ checked against and tests the refusals themselves.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hmac
 import http
 import io
@@ -177,6 +178,8 @@ def serve_viser(host: str, port: int, *, allowed_origins: Sequence[str] = (), to
     Raises:
         RuntimeError: viser no longer starts its server the way the guard hooks into (it is
             stopped again: the dashboard never runs unguarded).
+        OSError: ``EADDRINUSE``, ``port`` is taken (viser would silently take the next free one:
+            the dashboard would not be where its URL says).
     """
     import viser
     import websockets.asyncio.server as ws_server
@@ -197,6 +200,10 @@ def serve_viser(host: str, port: int, *, allowed_origins: Sequence[str] = (), to
                 server = viser.ViserServer(host=host, port=port, verbose=False)
         finally:
             ws_server.serve = real_serve
+    if port and server.get_port() != port:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+        raise OSError(errno.EADDRINUSE, f"{host}:{port} is in use (viser offered {server.get_port()} instead)")
     if not guard.installed:
         with contextlib.redirect_stdout(io.StringIO()):
             server.stop()
