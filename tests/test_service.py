@@ -361,6 +361,30 @@ def _semaphores(pids: list[int]) -> set[str]:
     return found
 
 
+ORPHANS_GONE_S = 5.0
+"""How soon the children of a killed service must be gone (issue 25: "no orphan after 5 s"). They
+look for their parent every 0.5 s (``server.tools.ignore_interrupts``)."""
+
+
+def test_a_service_killed_with_sigkill_leaves_no_child_running():
+    """``kill -9`` of serve runs no cleanup: its experiment worker, validator and the pool's
+    resource tracker ran on under PID 1 (450-760 MB). Now the workers see that their parent is
+    gone and exit, and the tracker follows once their ends of its pipe are closed."""
+    service = ServiceProcess("--no-zenoh", twin_id="killed")
+    with service:
+        experiment = service.request("POST", "/experiments", {"rig": "balls", "duration_s": 0.5})[1]["id"]
+        wait_until(lambda: service.get(f"/experiments/{experiment}")["status"] == "done")
+        children = _children(service.process.pid)
+        assert len(children) >= 2, children  # the worker and the validator, and the tracker
+        service.process.kill()
+        service.process.wait()
+        killed = time.monotonic()
+        wait_until(lambda: all(_gone(c) for c in children), START_S, lambda: f"children {[c for c in children if not _gone(c)]} to exit")
+        gone_s = time.monotonic() - killed
+    print(f"\n{len(children)} children gone {gone_s:.2f} s after the SIGKILL")
+    assert gone_s < ORPHANS_GONE_S, gone_s
+
+
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
 def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
     """Ctrl-C, and SIGTERM as ``docker stop``, systemd and supervisors send it: exit code 0, no

@@ -13,7 +13,6 @@ import contextlib
 import gc
 import multiprocessing
 import secrets
-import signal
 import threading
 import time
 from collections import OrderedDict
@@ -24,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from server.tools import ignore_interrupts
 from twin import ConflictError, SampleBlock, TwinError, ValidationError
 from twin.errors import BusyError
 from twin.schedule import Schedule, run_schedule
@@ -131,11 +131,6 @@ def _validate(schedule_data: dict[str, Any]) -> tuple[str, str, bool] | None:
     except TwinError as error:
         return error.field, error.message, isinstance(error, ConflictError)
     return None
-
-
-def _worker_init() -> None:
-    # Ctrl-C reaches the whole process group: the service shuts the worker down itself.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _warm_up() -> None:
@@ -342,7 +337,7 @@ class ExperimentManager:
 
 
 def _spawn_pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=ignore_interrupts)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:

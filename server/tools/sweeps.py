@@ -7,20 +7,14 @@ from __future__ import annotations
 import csv
 import math
 import os
-import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from server.tools import require_batch_extra
+from server.tools import ignore_interrupts, require_batch_extra
 from twin.errors import ValidationError
 from twin.sweep import SweepSpec, run_point
-
-
-def ignore_interrupts() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
-
 
 ONE_BLAS_THREAD = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """The BLAS of a pool's workers: one thread each. The pool is the parallelism; a worker's BLAS
