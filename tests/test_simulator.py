@@ -102,6 +102,23 @@ def test_out_of_travel_unknown_names_and_wrong_modes_are_refused(rig_name):
     assert sim.pending_settings == before
 
 
+def test_a_setting_of_another_rig_is_a_conflict_naming_that_rig_and_one_no_rig_has_is_invalid():
+    """A name of another rig is in the API's schema (the union over rigs) and fits the twin once
+    it runs that rig: 409 naming the rig, as for another mode (issue 25: the README said 409 and
+    the twin answered 422). A name no rig has stays 422."""
+    sim = Simulator(make_rig("balls"))
+    before = sim.pending_settings
+    for command, field, rigs in [(SetSetpoint({"theta_y": 0.0}), "setpoint.theta_y", "'lamstf' and 'angstrom'"),
+                                 (SetGains({"omega_x": 50.0}), "gains.omega_x", "'lamstf'")]:
+        with pytest.raises(ConflictError) as caught:
+            sim.submit(command)
+        assert caught.value.field == field and f"rig {rigs}" in caught.value.message, caught.value
+    with pytest.raises(ValidationError) as caught:
+        sim.submit(SetSetpoint({"theta_q": 0.0}))
+    assert caught.value.field == "setpoint.theta_q" and "unknown" in caught.value.message
+    assert sim.pending_settings == before
+
+
 def test_a_setpoint_of_another_mode_is_a_conflict():
     sim = Simulator(make_rig("balls"))
     with pytest.raises(ConflictError) as caught:

@@ -225,6 +225,10 @@ def _check_values(
         if spec is None:
             if elsewhere and name in elsewhere:
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
+            from twin.rigs import rigs_defining  # (the registry imports this module)
+
+            if isinstance(name, str) and (rigs := rigs_defining(group, name)):
+                raise ConflictError(field_name, f"a setting of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
             known = ", ".join(sorted(by_name)) or "none"
             raise ValidationError(field_name, f"unknown name {short_repr(name)}; known: {known}")
         checked[name] = check_value(field_name, value, spec)

@@ -6,6 +6,7 @@ Rigs are imported when first made, so that commands which only need the names (`
 
 from __future__ import annotations
 
+import functools
 import importlib
 from typing import TYPE_CHECKING
 
@@ -29,3 +30,19 @@ def make_rig(name: str) -> Rig:
         raise ValidationError("rig", f"unknown rig {short_repr(name)}; known: {', '.join(RIGS)}")
     module, _, cls = RIGS[name].partition(":")
     return getattr(importlib.import_module(module), cls)()
+
+
+@functools.cache
+def _names(rig: str, group: str) -> frozenset[str]:
+    info = make_rig(rig).info
+    if group in ("setpoint", "gains"):
+        return frozenset(s.name for mode in info.modes for s in (mode.setpoints if group == "setpoint" else mode.gains))
+    specs = {"params": info.params, "inject": info.injections, "disturbance": info.disturbances}.get(group, ())
+    return frozenset(s.name for s in specs)
+
+
+def rigs_defining(group: str, name: str) -> list[str]:
+    """The rigs whose catalog has setting ``group.name`` (in any of their modes), for the answer
+    to a name this rig does not know: another rig's is a conflict with the twin's state (switch
+    rig), a name no rig has is invalid."""
+    return [rig for rig in RIGS if name in _names(rig, group)]
