@@ -130,7 +130,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         )
         print(
             f"{schedule.rig}: {written} samples, {schedule.duration_s:g} s simulated and written in {wall:.2f} s "
-            f"({schedule.duration_s / wall:.0f}x real time); final: {summary}; "
+            f"({(ratio := schedule.duration_s / wall):.{0 if ratio >= 10 else 2}f}x real time); final: {summary}; "  # a lock-step run is slower
             f"fault: {sim.fault or 'none'}; " + (f"alarms: {', '.join(sim.alarms)}; " if sim.alarms else "")
             + f"{len(events)} events; wrote {args.out}",
             file=sys.stderr,

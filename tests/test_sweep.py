@@ -169,3 +169,23 @@ def test_without_the_batch_extra_its_features_are_refused_by_flag_before_any_run
         error = capsys.readouterr().err
         assert error.startswith(f"maglev-twin: error: {message}") and "pip install 'maglev-twin[batch]'" in error, error
         assert not out.exists() and not (tmp_path / "report").exists()
+
+
+def test_a_sweep_too_big_is_refused_readably_before_any_axis_is_built(monkeypatch):
+    """Ten refused sweeps of 100,000-value axes cost 0.4-0.8 s of CPU each on the request thread,
+    and the refusal printed a 100-digit number (issue 25). Now the points are counted from the
+    spec first (0.4 ms here, against 170 ms), and a count too long to read is written ``about 1e+20``."""
+    import twin.sweep as sweep
+    from twin.errors import ValidationError
+
+    def never(*_args: object) -> None:
+        raise AssertionError("an axis was built for a sweep refused by its size")
+
+    monkeypatch.setattr(sweep, "_axis_values", never)
+    grid = {"gains.k1": "20:150:100000", "gains.k2": "0:20:100000", "setpoint.z1": "0.016:0.019:100000", "gains.i0": "0.1:0.5:100000"}
+    with pytest.raises(ValidationError) as caught:
+        sweep.SweepSpec.from_dict({"rig": "balls", "duration_s": 1.0, "grid": grid}, max_points=20_000)
+    assert caught.value.field == "grid" and caught.value.message == "about 1e+20 points is more than the 20,000 a sweep may have"
+    with pytest.raises(ValidationError) as caught:
+        sweep.SweepSpec.from_dict({"rig": "balls", "duration_s": 1.0, "grid": {"gains.k1": "20:150:300", "gains.k2": [1, 2]}}, max_points=200)
+    assert caught.value.message == "600 points is more than the 200 a sweep may have"

@@ -95,6 +95,10 @@ class SweepSpec:
         grid = data.get("grid") or {}
         if not isinstance(grid, Mapping):
             raise ValidationError("grid", "expected an object of dotted name: values")
+        # Counted before any axis is built: a refused sweep of 100,000-value axes cost 0.4-0.8 s of CPU.
+        grid_points = math.prod(_axis_size(raw) for raw in grid.values()) if grid else 0
+        if grid_points > max_points:
+            raise ValidationError("grid", f"{_count_text(grid_points)} points is more than the {max_points:,} a sweep may have")
         for name, raw in grid.items():
             axes.append((str(name), _axis_values(f"grid.{name}", raw)))
         # a switch swept on an axis counts as on only if it is on at every point of the axis
@@ -115,7 +119,7 @@ class SweepSpec:
         if spec.count == 0:
             raise ValidationError("grid", "the sweep has no points: give a grid, points or random samples")
         if spec.count > max_points:
-            raise ValidationError("grid", f"{spec.count:,} points is more than the {max_points:,} a sweep may have")
+            raise ValidationError("grid", f"{_count_text(spec.count)} points is more than the {max_points:,} a sweep may have")
         return spec
 
 
@@ -140,6 +144,25 @@ def parse_axis(text: str) -> tuple[str, Any]:
         return name.strip(), [float(v) for v in values.split(",") if v.strip()]
     except ValueError:
         raise ValidationError(f"grid.{name.strip()}", f"expected numbers, got {short_repr(values)}") from None
+
+
+def _axis_size(raw: Any) -> int:
+    """How many values an axis will have, without building it (1 where it is malformed: its own
+    parse then names what is wrong)."""
+    if isinstance(raw, list):
+        return max(1, len(raw))
+    if isinstance(raw, str) and len(parts := raw.split(":")) == 3:
+        try:
+            n = float(parts[2])
+        except ValueError:
+            return 1
+        return int(n) if math.isfinite(n) and n >= 1 and n == int(n) else 1
+    return 1
+
+
+def _count_text(count: int) -> str:
+    """``20,000``, or ``about 1e+20`` for a count too long to read."""
+    return f"{count:,}" if count < 10**12 else f"about {float(count):.0e}"
 
 
 def _axis_values(field_name: str, raw: Any) -> tuple[float, ...]:

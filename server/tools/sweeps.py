@@ -127,6 +127,19 @@ def write_csv(rows: Sequence[dict[str, Any]], path: Path) -> None:
             writer.writerow({k: ("" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
 
 
+def _axis_label(spec: SweepSpec, name: str) -> str:
+    """``gains.k1 [A/m]``: a sweep axis with the unit of its setting in the sweep's rig and mode
+    (the name alone where the catalog has no such setting, e.g. ``seed``)."""
+    from twin.rigs import make_rig
+
+    group, _, short = name.partition(".")
+    info = make_rig(spec.base["rig"]).info
+    mode = str(spec.base.get("settings", {}).get("mode") or info.modes[0].name)
+    specs = {"params": info.params}.get(group) or ()
+    found = info.setting_spec(mode, group, short) if group in ("setpoint", "gains") else next((s for s in specs if s.name == short), None)
+    return f"{name} [{found.unit}]" if found is not None else name
+
+
 def heat_map(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, path: Path) -> None:
     """A 2-D grid's ``metric`` over its two axes as a PNG (matplotlib, no display needed)."""
     import matplotlib
@@ -144,9 +157,9 @@ def heat_map(spec: SweepSpec, rows: Sequence[dict[str, Any]], metric: str, path:
         grid[k // len(values_b), k % len(values_b)] = float(value) if value not in ("", None) else math.nan
     fig, ax = plt.subplots(figsize=(7, 5), dpi=120)
     mesh = ax.pcolormesh(values_b, values_a, grid, shading="nearest", cmap="viridis")
-    fig.colorbar(mesh, ax=ax, label=metric)
-    ax.set_xlabel(name_b)
-    ax.set_ylabel(name_a)
+    fig.colorbar(mesh, ax=ax, label=metric)  # a metric's name ends in its unit (settling_s, overshoot_m)
+    ax.set_xlabel(_axis_label(spec, name_b))
+    ax.set_ylabel(_axis_label(spec, name_a))
     ax.set_title(f"{spec.base['rig']}: {metric}")
     fig.tight_layout()
     fig.savefig(path)
