@@ -154,11 +154,12 @@ def test_twins_on_a_router_are_logged_listed_and_survive_a_router_restart(tmp_pa
         # control, and a router or logger starved of CPU (load above 10 on 2 cores) lost 24-142
         # samples so; on a quiet machine there are none.
         in_flight = 0.5 * before[name]["seq"] / before[name]["sim_time_s"]  # samples in 0.5 s
-        outages = [r for r in entry["ranges"] if r[1] >= before[name]["seq"] - in_flight and r[0] < after[name]["seq"]]
-        assert len(outages) == 1, (name, entry, before[name], after[name])
-        first_missing, last_missing = outages[0]
+        # (the longest gap around the kill: a loss just before it may lie in the same window)
+        around = [r for r in entry["ranges"] if r[1] >= before[name]["seq"] - in_flight and r[0] < after[name]["seq"]]
+        assert around, (name, entry, before[name], after[name])
+        first_missing, last_missing = outage = max(around, key=lambda r: r[1] - r[0])
         if len(entry["ranges"]) > 1:
-            print(f"{name}: samples lost under load besides the outage (reported as gaps): {sorted(set(entry['ranges']) - set(outages))}, "
+            print(f"{name}: samples lost under load besides the outage (reported as gaps): {sorted(set(entry['ranges']) - {outage})}, "
                   f"load {os.getloadavg()[0]:.1f}")
         assert before[name]["seq"] - in_flight <= first_missing <= last_missing < after[name]["seq"], (name, entry, before[name], after[name])
         rate = (after[name]["seq"] - before[name]["seq"]) / (after[name]["sim_time_s"] - before[name]["sim_time_s"])

@@ -8,7 +8,7 @@ and changes nothing. The simulator applies accepted commands at the next tick bo
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
@@ -209,6 +209,15 @@ def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
     return number
 
 
+def _no_other_rigs(_group: str, _name: str) -> list[str]:
+    return []
+
+
+rigs_defining: Callable[[str, str], list[str]] = _no_other_rigs
+"""``(group, name) -> the rigs whose catalog has it``: set by the rig registry (``twin.rigs``),
+which imports this module, so that a name of another rig is told from one no rig has."""
+
+
 def _check_values(
     group: str,
     values: Any,
@@ -225,8 +234,6 @@ def _check_values(
         if spec is None:
             if elsewhere and name in elsewhere:
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
-            from twin.rigs import rigs_defining  # (the registry imports this module)
-
             if isinstance(name, str) and (rigs := rigs_defining(group, name)):
                 raise ConflictError(field_name, f"a setting of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
             known = ", ".join(sorted(by_name)) or "none"

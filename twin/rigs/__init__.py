@@ -10,6 +10,7 @@ import functools
 import importlib
 from typing import TYPE_CHECKING
 
+from twin import commands
 from twin.commands import short_repr
 from twin.errors import ValidationError
 
@@ -46,3 +47,6 @@ def rigs_defining(group: str, name: str) -> list[str]:
     to a name this rig does not know: another rig's is a conflict with the twin's state (switch
     rig), a name no rig has is invalid."""
     return [rig for rig in RIGS if name in _names(rig, group)]
+
+
+commands.rigs_defining = rigs_defining
