@@ -270,8 +270,12 @@ def one_twin(rig: str = "lamstf") -> None:
             figures[f"stop_{cache}_s"] = round(stop_s, 2)
             check(exit_code == "0", f"`docker stop` ended the {cache} twin with exit code {exit_code} (143 or 137: SIGTERM not handled)")
             check(stop_s < STOP_WITHIN_S, f"`docker stop` took {stop_s:.1f} s (at most {STOP_WITHIN_S} s)")
+            # zenoh's shared-memory pool (``<n>.zenoh``) outlives its process by design until a later
+            # zenoh process sweeps it (server/wire/session.py says why the transport stays on);
+            # anything else left there (the pools' semaphores, ``sem.mp-*``) is a leak of ours.
             left = sorted(p.name for p in shm.iterdir())
-            check(not left, f"the {cache} twin left {left} in its /dev/shm")
+            figures[f"zenoh_shm_left_{cache}"] = len([name for name in left if name.endswith(".zenoh")])
+            check(not [name for name in left if not name.endswith(".zenoh")], f"the {cache} twin left {left} in its /dev/shm")
         finally:
             run(["docker", "logs", name], check_rc=False, log=ARTIFACTS / f"{name}.log")
             run(["docker", "rm", "-f", name], check_rc=False)

@@ -237,28 +237,15 @@ def test_discover_lists_silent_and_duplicate_twins() -> None:
             session.close()
 
 
-def _zenoh_segments() -> list[str]:
-    """The zenoh shared-memory segments (``/dev/shm/<n>.zenoh``) mapped by this process."""
-    with open("/proc/self/maps") as maps:
-        return sorted({line.split()[-1] for line in maps if "/dev/shm/" in line and line.rstrip().endswith(".zenoh")})
 
-
-def test_our_sessions_make_no_shared_memory_segment_that_would_outlive_them(tmp_path: Path):
-    """With zenoh's shared-memory transport on (its default), a session with a listener made a
-    segment in /dev/shm that stayed after it closed and after its process ended (until a later
-    zenoh process swept it): 12 kB or 16 MB per twin, logger or ``ls`` run, against a container's
-    64 MB /dev/shm (``make docker-test`` found one left after ``docker stop``). Nothing here
-    sends shared-memory buffers, so our sessions turn the transport off; a config file that names
-    ``shared_memory`` decides for itself."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sessions = [zenoh.open(zenoh_config(listen=[endpoint])), zenoh.open(zenoh_config(mode="client", connect=[endpoint]))]
-    try:
-        sessions[1].put("maglev/shm-test/state", b"x" * 4096)
-        assert _zenoh_segments() == []
-    finally:
-        for session in sessions:
-            session.close()
-    chosen = tmp_path / "shm.json5"
-    chosen.write_text('{ transport: { shared_memory: { enabled: true } } }')
-    assert zenoh_config(config_file=str(chosen)).get_json("transport/shared_memory/enabled") == "true"
-    assert zenoh_config().get_json("transport/shared_memory/enabled") == "false"
+def test_our_sessions_keep_zenohs_shared_memory_transport_for_large_frames(tmp_path: Path):
+    """Between processes on one host, zenoh carries messages over 3 kB (a LAMSTF or Angstrom
+    frame) through shared memory. Turning the transport off (tried this round, because its pool's
+    segment outlives the process in /dev/shm) made test_load's subscribers lose samples under 50
+    clients, in 2 of 2 full runs: it stays on, in our sessions and with a config file."""
+    for config in (zenoh_config(listen=[f"tcp/127.0.0.1:{free_port()}"]), zenoh_config(mode="client", connect=["tcp/127.0.0.1:7447"])):
+        shared = json.loads(config.get_json("transport/shared_memory"))
+        assert shared["enabled"] and shared["transport_optimization"]["enabled"], shared
+    chosen = tmp_path / "client.json5"
+    chosen.write_text('{ mode: "client" }')
+    assert json.loads(zenoh_config(config_file=str(chosen)).get_json("transport/shared_memory"))["enabled"]

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import zenoh
@@ -48,11 +47,10 @@ def zenoh_config(
         config.insert_json5("connect/endpoints", json.dumps(list(connect)))
     if config.get_json("connect/retry") == "null":  # unless the file sets its own
         config.insert_json5("connect/retry", json.dumps(RECONNECT))
-    if not (config_file and "shared_memory" in Path(config_file).read_text()):
-        # Nothing here sends zenoh shared-memory buffers, and with the transport on (zenoh's
-        # default) every session made a segment in /dev/shm that outlived it: 12 kB (or 16 MB) left
-        # behind per twin, logger or `ls` run. A config file that names shared_memory decides.
-        config.insert_json5("transport/shared_memory/enabled", "false")
+    # zenoh's shared-memory transport stays on (its default): between processes on one host it
+    # carries every message over 3 kB (a LAMSTF or Angstrom frame) through a 16 MB pool instead of
+    # TCP. Turned off, test_load's subscribers lost samples under 50 clients. Its cost: the pool's
+    # segment stays in /dev/shm after the process ends, until a later zenoh process sweeps it.
     return config
 
 
