@@ -364,7 +364,7 @@ def _semaphores(pids: list[int]) -> set[str]:
 
 ORPHANS_GONE_S = 5.0
 """How soon the children of a killed service must be gone (issue 25: "no orphan after 5 s"). They
-look for their parent every 0.5 s (``server.tools.ignore_interrupts``)."""
+look for their parent every 0.5 s (``server.tools.pool_worker_init``)."""
 
 
 def test_a_service_killed_with_sigkill_leaves_no_child_running():

@@ -7,6 +7,8 @@ of these and changes nothing. The HTTP layer maps ``ValidationError`` to 422 and
 
 from __future__ import annotations
 
+import math
+
 
 class TwinError(Exception):
     """Base class of every error the twin raises on purpose.
@@ -42,6 +44,11 @@ class BusyError(TwinError):
     def __init__(self, field: str, message: str, retry_after_s: float = 1.0) -> None:
         super().__init__(field, message)
         self.retry_after_s = retry_after_s
+
+    @property
+    def retry_after_header(self) -> str:
+        """``Retry-After``'s value: whole seconds, at least 1."""
+        return str(max(1, math.ceil(self.retry_after_s)))
 
 
 class RigFailure(TwinError):

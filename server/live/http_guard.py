@@ -34,7 +34,6 @@ from __future__ import annotations
 import contextlib
 import hmac
 import json
-import math
 import re
 from collections.abc import Callable, Mapping
 from contextlib import AbstractContextManager
@@ -148,7 +147,7 @@ class RestGuard:
             with admission() if admission else contextlib.nullcontext():
                 await self._checked(scope, headers, receive, send)
         except BusyError as busy:
-            await _refuse(send, 503, busy.field, busy.message, {"retry-after": str(max(1, math.ceil(busy.retry_after_s)))})
+            await _refuse(send, 503, busy.field, busy.message, {"retry-after": busy.retry_after_header})
 
     async def _checked(self, scope: dict[str, Any], headers: dict[str, list[str]], receive: Any, send: Any) -> None:
         """A write's body checks, then the app."""

@@ -23,7 +23,7 @@ PARENT_POLL_S = 0.5
 """How often a pool worker looks whether its parent is still there."""
 
 
-def ignore_interrupts() -> None:
+def pool_worker_init() -> None:
     """A pool worker's initializer: Ctrl-C (sent to the whole process group) is the parent's to
     handle, and the worker ends when its parent has died. A ``kill -9`` of ``serve`` left its
     experiment worker, validator and the resource tracker running under PID 1 (450-760 MB)."""

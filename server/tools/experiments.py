@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from server.tools import ignore_interrupts
+from server.tools import pool_worker_init
 from twin import ConflictError, SampleBlock, TwinError, ValidationError
 from twin.errors import BusyError
 from twin.schedule import Schedule, run_schedule
@@ -337,7 +337,7 @@ class ExperimentManager:
 
 
 def _spawn_pool(workers: int) -> ProcessPoolExecutor:
-    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=ignore_interrupts)
+    return ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=pool_worker_init)
 
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:

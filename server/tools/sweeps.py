@@ -12,7 +12,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
-from server.tools import ignore_interrupts, require_batch_extra
+from server.tools import pool_worker_init, require_batch_extra
 from twin.errors import ValidationError
 from twin.sweep import SweepSpec, run_point
 
@@ -76,7 +76,7 @@ def run_sweep(
     if executor is not None:
         return _on_pool(executor, base, chunks, spec.analyze, progress)
     one_blas_thread_per_worker()
-    with ProcessPoolExecutor(max_workers=workers, initializer=ignore_interrupts, mp_context=mp_context) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=pool_worker_init, mp_context=mp_context) as pool:
         return _on_pool(pool, base, chunks, spec.analyze, progress)
 
 

@@ -5,7 +5,6 @@ validation alike."""
 from __future__ import annotations
 
 import json
-import math
 from typing import Any
 
 from fastapi import FastAPI, Request
@@ -25,7 +24,7 @@ def error_response(status: int, field: str, message: str) -> JSONResponse:
 async def _twin_error(_request: Request, error: TwinError) -> JSONResponse:
     if isinstance(error, BusyError):
         response = error_response(503, error.field, error.message)
-        response.headers["Retry-After"] = str(max(1, math.ceil(error.retry_after_s)))
+        response.headers["Retry-After"] = error.retry_after_header
         return response
     return error_response(409 if isinstance(error, ConflictError) else 422, error.field, error.message)
 

@@ -103,11 +103,11 @@ def run_tasks(tasks: list[Task], out: Path, quick: bool, jobs: int) -> list[Item
     global _pool
     if jobs == 1 or (len(tasks) == 1 and not tasks[0].in_parent):
         return [item for task in tasks for item in _timed(task, out, quick)]
-    from server.tools import ignore_interrupts
+    from server.tools import pool_worker_init
     from server.tools.sweeps import one_blas_thread_per_worker
 
     one_blas_thread_per_worker()  # before the fork server starts: it imports numpy
-    with ProcessPoolExecutor(max_workers=jobs, initializer=ignore_interrupts, mp_context=_context()) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, initializer=pool_worker_init, mp_context=_context()) as pool:
         # The workers' tasks first, so that they start while the tasks in this process queue their sweeps behind them.
         futures: dict[int, Future] = {k: pool.submit(_timed, task, out, quick) for k, task in enumerate(tasks) if not task.in_parent}
         _pool = (pool, jobs)
