@@ -34,6 +34,22 @@ def test_simulate_writes_csv_with_units_and_events(tmp_path):
     assert out.read_text().splitlines()[0] == "# rig balls, model 1"  # which physics produced it (RigInfo.version)
 
 
+def test_simulate_and_sweep_refuse_to_overwrite_an_earlier_output_unless_told(tmp_path):
+    """As ``log`` refuses an earlier recording (issue 25): the file is left as it was, exit 2."""
+    out = tmp_path / "run.csv"
+    out.write_text("an earlier run\n")
+    for command in (["simulate", "--duration", "0.05"], ["sweep", "--duration", "0.05", "--grid", "gains.k1=40,60"]):
+        result = run_cli(*command, "--out", str(out), check=False)
+        assert result.returncode == 2 and f"--out: {out} exists" in result.stderr and "--overwrite" in result.stderr, result.stderr
+        assert out.read_text() == "an earlier run\n"
+    events = tmp_path / "events.json"
+    events.write_text("[]")
+    result = run_cli("simulate", "--duration", "0.05", "--out", str(tmp_path / "new.csv"), "--events", str(events), check=False)
+    assert result.returncode == 2 and "--events" in result.stderr and not (tmp_path / "new.csv").exists()
+    run_cli("simulate", "--duration", "0.05", "--quiet", "--out", str(out), "--overwrite")
+    assert out.read_text().startswith("# rig balls")
+
+
 def test_simulate_refuses_a_bad_setting_naming_it(tmp_path):
     result = run_cli("simulate", "--duration", "1", "--set", "gains.k1=nan", "--out", str(tmp_path / "x.csv"), check=False)
     assert result.returncode == 2 and "gains.k1" in result.stderr
