@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.error
 import urllib.request
@@ -131,14 +132,22 @@ class ServiceProcess:
             self.args.append("--light-scene")
         self.env = {**os.environ, **(env or {})}
         self.process: subprocess.Popen | None = None
-        self.stderr = ""
+        # Its stderr goes to a file, not a pipe: a pipe nobody reads fills at 64 kB, and a service
+        # that logs more (tracebacks of a fuzzed API) then blocks on its next line.
+        self._stderr_file = tempfile.NamedTemporaryFile(mode="a", prefix="serve-stderr-")  # noqa: SIM115 (kept open: the service's)
+
+    @property
+    def stderr(self) -> str:
+        """What the service has printed on stderr so far."""
+        with open(self._stderr_file.name, errors="replace") as printed:
+            return printed.read()
 
     def __enter__(self) -> ServiceProcess:
-        self.process = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=self.env)
+        self.process = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=self._stderr_file, text=True, env=self.env)
         deadline = time.time() + START_S
         while time.time() < deadline:
             if self.process.poll() is not None:
-                raise RuntimeError(f"serve exited: {self.process.stderr.read()}")
+                raise RuntimeError(f"serve exited: {self.stderr}")
             try:
                 self.get("/health")
                 return self
@@ -158,9 +167,7 @@ class ServiceProcess:
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
-        elapsed = time.perf_counter() - started
-        self.stderr = self.process.stderr.read()
-        return elapsed
+        return time.perf_counter() - started
 
     def __exit__(self, *exc: object) -> None:
         if self.process is not None and self.process.poll() is None:

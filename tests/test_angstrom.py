@@ -225,3 +225,14 @@ def test_dac_quantization_is_a_validated_param_and_off_leaves_the_currents_exact
         codes = currents / lsb
         on_codes = np.allclose(codes, np.round(codes), atol=1e-6)
         assert on_codes == on, on  # on: every current a whole number of codes; off: not
+
+
+def test_a_design_without_an_equilibrium_is_said_so_not_a_server_error():
+    """Found by the API fuzzer (issue 25): a probe null-gap error at its 20 um limit leaves no
+    equilibrium the controller can reach (the Newton step's Jacobian is singular), and GET
+    /api/twin answered 500 with numpy's LinAlgError. The stability now says so."""
+    from twin.analysis import design_stability
+
+    sim = Simulator(make_rig("angstrom"), settings={"params.probe_null_gap_error_m": 2e-5 - 1e-12})
+    stability = design_stability(sim.rig, sim.settings)
+    assert stability["stable"] is None and "no equilibrium the controller can hold" in stability["text"]

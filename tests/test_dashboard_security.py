@@ -52,17 +52,11 @@ def http_get(port: int, path: str, headers: dict[str, str] | None = None) -> tup
 
 
 def printed_dashboard_url(svc: ServiceProcess) -> str:
-    """The dashboard URL of the banner (printed before /health answers, so already in the pipe)."""
-    assert svc.process is not None and svc.process.stderr is not None
-    lines = []
-    for _ in range(50):
-        line = svc.process.stderr.readline()
-        lines.append(line)
-        if match := re.match(r"\s+dashboard\s+(\S+)", line):
-            return match.group(1)
-        if "Ctrl-C stops" in line or not line:
-            break
-    raise AssertionError(f"no dashboard URL in the banner: {''.join(lines)}")
+    """The dashboard URL of the banner (printed before /health answers, so already written)."""
+    printed = svc.stderr
+    if match := re.search(r"^\s+dashboard\s+(\S+)", printed, re.MULTILINE):
+        return match.group(1)
+    raise AssertionError(f"no dashboard URL in the banner: {printed}")
 
 
 @pytest.fixture(scope="module")

@@ -189,3 +189,15 @@ def test_a_sweep_too_big_is_refused_readably_before_any_axis_is_built(monkeypatc
     with pytest.raises(ValidationError) as caught:
         sweep.SweepSpec.from_dict({"rig": "balls", "duration_s": 1.0, "grid": {"gains.k1": "20:150:300", "gains.k2": [1, 2]}}, max_points=200)
     assert caught.value.message == "600 points is more than the 200 a sweep may have"
+
+
+@pytest.mark.parametrize("field", ["settings", "commands", "grid", "points", "random", "analyze"])
+def test_a_null_where_the_spec_takes_an_object_or_a_list_is_refused_not_read_as_absent(field):
+    """The API fuzzer's find (issue 25): ``"settings": null`` started a sweep, as if absent, though
+    the schema says an object."""
+    from twin.errors import ValidationError
+    from twin.sweep import SweepSpec
+
+    with pytest.raises(ValidationError) as refused:
+        SweepSpec.from_dict({"rig": "balls", "duration_s": 1.0, "grid": {"gains.k1": [10.0]}, field: None})
+    assert refused.value.field == field

@@ -7,7 +7,6 @@ and changes nothing. The simulator applies accepted commands at the next tick bo
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
@@ -15,6 +14,7 @@ from typing import Any, Protocol
 from twin.catalog import RigInfo, SettingSpec
 from twin.errors import ConflictError, TwinError, ValidationError
 from twin.frozen import FrozenMap, freeze
+from twin.values import check_value, in_range, short_repr
 
 
 @dataclass(frozen=True)
@@ -168,62 +168,26 @@ def _default_settings(rig: SettingsRig) -> Settings:
     return replace(settings, mode=info.default_mode)
 
 
-def finite_number(field_name: str, value: Any) -> float:
-    """``value`` as a finite float.
-
-    Raises:
-        ValidationError: not a number (bools and strings are not numbers), not finite, or an
-            integer too large for a float.
-    """
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValidationError(field_name, f"must be a number, got {type(value).__name__} {short_repr(value)}")
-    try:
-        number = float(value)
-    except OverflowError:
-        raise ValidationError(field_name, "must be finite, got an integer too large for a float") from None
-    if not math.isfinite(number):
-        raise ValidationError(field_name, f"must be finite, got {number}")
-    return number
-
-
-def short_repr(value: Any, limit: int = 60) -> str:
-    """``repr(value)`` cut to ``limit`` characters, for error messages about user input."""
-    text = repr(value)
-    return text if len(text) <= limit else text[:limit] + "..."
-
-
-def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
-    """Check one number against its spec; return it as float.
-
-    Raises:
-        ValidationError: wrong type, not finite or outside ``[minimum, maximum]``.
-    """
-    if spec.kind == "bool":
-        if isinstance(value, bool) or value in (0, 1):
-            return float(value)
-        raise ValidationError(field_name, f"must be true/false (or 1/0), got {short_repr(value)}")
-    number = finite_number(field_name, value)
-    if not spec.minimum <= number <= spec.maximum:
-        unit = "" if spec.unit == "1" else f" {spec.unit}"  # a dimensionless factor: no unit shown
-        raise ValidationError(field_name, f"{number:g}{unit} is outside [{spec.minimum:g}, {spec.maximum:g}]{unit}")
-    return number
-
-
 def _no_other_rigs(_group: str, _name: str) -> list[str]:
     return []
 
 
 rigs_defining: Callable[[str, str], list[str]] = _no_other_rigs
-"""``(group, name) -> the rigs whose catalog has it``: set by the rig registry (``twin.rigs``),
-which imports this module, so that a name of another rig is told from one no rig has."""
+"""``(group, name) -> the rigs whose catalog has it`` (group ``mode``: the rigs with a mode of that
+name): set by the rig registry (``twin.rigs``), which imports this module, so that a name of
+another rig is told from one no rig has: the first fits after a rig switch (409), the second is
+invalid (422)."""
 
 
 def _check_values(
     group: str,
     values: Any,
     specs: tuple[SettingSpec, ...],
-    elsewhere: Mapping[str, str] | None = None,
+    elsewhere: Mapping[str, list[tuple[str, SettingSpec]]] | None = None,
 ) -> dict[str, float]:
+    """``values`` checked against ``specs``; ``elsewhere``: the other modes' specs by name. A name
+    that another mode or rig has, or a value that only another mode takes, is a conflict, 409: it
+    fits after a switch; any other is invalid, 422."""
     if not isinstance(values, Mapping) or not values:
         raise ValidationError(group, "expected a non-empty object of name: value")
     by_name = {s.name: s for s in specs}
@@ -233,12 +197,18 @@ def _check_values(
         spec = by_name.get(name) if isinstance(name, str) else None
         if spec is None:
             if elsewhere and name in elsewhere:
-                raise ConflictError(field_name, f"belongs to mode {elsewhere[name]!r}, not the current mode")
+                raise ConflictError(field_name, f"belongs to mode {elsewhere[name][0][0]!r}, not the current mode")
             if isinstance(name, str) and (rigs := rigs_defining(group, name)):
                 raise ConflictError(field_name, f"a setting of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
             known = ", ".join(sorted(by_name)) or "none"
             raise ValidationError(field_name, f"unknown name {short_repr(name)}; known: {known}")
-        checked[name] = check_value(field_name, value, spec)
+        try:
+            checked[name] = check_value(field_name, value, spec)
+        except ValidationError as error:
+            fits = [mode for mode, other in (elsewhere or {}).get(name, ()) if in_range(value, other)]
+            if fits:
+                raise ConflictError(field_name, f"{error.message} in the current mode; mode {fits[0]!r} allows it") from None
+            raise
     return checked
 
 
@@ -271,8 +241,14 @@ def _set_mode_group(rig: SettingsRig, settings: Settings, attribute: str, group:
     return new, checked
 
 
-def _other_modes(info: RigInfo, mode: str, attribute: str) -> dict[str, str]:
-    return {s.name: m.name for m in info.modes if m.name != mode for s in getattr(m, attribute)}
+def _other_modes(info: RigInfo, mode: str, attribute: str) -> dict[str, list[tuple[str, SettingSpec]]]:
+    """The specs of ``attribute`` (setpoints, gains) of every mode but ``mode``, by name: (mode, spec)."""
+    others: dict[str, list[tuple[str, SettingSpec]]] = {}
+    for other in info.modes:
+        if other.name != mode:
+            for spec in getattr(other, attribute):
+                others.setdefault(spec.name, []).append((other.name, spec))
+    return others
 
 
 def _set_group(info: RigInfo, table: Mapping[str, Mapping[str, float]], mode: str, values: Mapping[str, float]) -> dict:
@@ -304,6 +280,8 @@ def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, che
         return rig.complete_settings(new, frozenset(f"{group}.{k}" for k in values), check)
     if isinstance(command, SetMode):
         if not isinstance(command.mode, str) or command.mode not in info.mode_names:
+            if isinstance(command.mode, str) and (rigs := rigs_defining("mode", command.mode)):
+                raise ConflictError("mode", f"a mode of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
             raise ValidationError("mode", f"unknown mode {short_repr(command.mode)}; known: {', '.join(info.mode_names)}")
         return rig.complete_settings(replace(settings, mode=command.mode), frozenset({"mode"}), check)
     if isinstance(command, SetParams):
@@ -367,11 +345,10 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
         ValidationError: a name outside the vocabulary.
     """
     groups: dict[str, dict[str, Any]] = {"params": {}, "setpoint": {}, "gains": {}, "inject": {}}
-    mode: Any = None
     for name, value in settings.items():
         group, _, short = str(name).partition(".")
         if name == "mode":
-            mode = value
+            pass
         elif group in groups and short:
             groups[group][short] = value
         else:
@@ -381,8 +358,8 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
     commands: list[Command] = []
     if groups["params"]:
         commands.append(SetParams(groups["params"]))
-    if mode is not None:
-        commands.append(SetMode(mode))
+    if "mode" in settings:  # {"mode": null} too: SetMode refuses it, naming the field
+        commands.append(SetMode(settings["mode"]))
     if groups["gains"]:
         commands.append(SetGains(groups["gains"]))
     if groups["setpoint"]:

@@ -28,11 +28,11 @@ from twin.commands import (
     command_from_dict,
     commands_from_settings,
     default_settings,
-    finite_number,
 )
 from twin.errors import TwinError, ValidationError
 from twin.rigs import make_rig
 from twin.simulator import Event, SampleBlock, Simulator
+from twin.values import finite_number, whole_number
 
 if TYPE_CHECKING:
     from twin.rig import Rig
@@ -72,16 +72,16 @@ class Schedule:
         duration = finite_number("duration_s", data.get("duration_s"))
         if not 0 < duration <= max_duration_s:
             raise ValidationError("duration_s", f"must be in (0, {max_duration_s:g}] s, got {duration:g}")
-        seed = data.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
-            raise ValidationError("seed", f"must be an integer in [0, 2^63), got {str(seed)[:40]}")
-        settings = data.get("settings", {}) or {}
+        seed = whole_number(raw_seed := data.get("seed", 0))
+        if seed is None or not 0 <= seed < 2**63:
+            raise ValidationError("seed", f"must be an integer in [0, 2^63), got {str(raw_seed)[:40]}")
+        settings = data.get("settings", {})  # null is not an object: refused, as the schema says
         if not isinstance(settings, Mapping):
             raise ValidationError("settings", "expected an object of dotted settings")
         state = default_settings(rig)
         steps = apply_commands(rig, state, commands_from_settings(settings))
         state = steps[-1] if steps else state
-        raw = data.get("commands", []) or []
+        raw = data.get("commands", [])
         if not isinstance(raw, list):
             raise ValidationError("commands", "expected a list")
         timed: list[tuple[float, Command]] = []

@@ -29,11 +29,12 @@ import numpy as np
 
 from twin.analysis import linearize
 from twin.catalog import RigInfo
-from twin.commands import check_value, refuse_derived, short_repr
+from twin.commands import refuse_derived
 from twin.errors import TwinError, ValidationError
 from twin.rigs import RIGS, make_rig
 from twin.schedule import Schedule, run_schedule
 from twin.simulator import Simulator
+from twin.values import check_value, short_repr, whole_number
 
 MAX_POINTS = 100_000
 """The largest sweep accepted (a 100 x 100 grid is 10,000 points)."""
@@ -92,7 +93,7 @@ class SweepSpec:
         mode = schedule.settings.get("mode", rig.info.default_mode)
         base_values = {**_mode_defaults(rig.info, mode), **schedule.settings}
         axes = []
-        grid = data.get("grid") or {}
+        grid = data.get("grid", {})  # null is not an object: refused, as the schema says
         if not isinstance(grid, Mapping):
             raise ValidationError("grid", "expected an object of dotted name: values")
         # Counted before any axis is built: a refused sweep of 100,000-value axes cost 0.4-0.8 s of CPU.
@@ -106,7 +107,7 @@ class SweepSpec:
         for name, values in axes:
             for value in (values[0], values[-1]) if values else ():
                 _check(rig, mode, f"grid.{name}", name, value, grid_values)
-        points = data.get("points") or []
+        points = data.get("points", [])
         if not isinstance(points, list):
             raise ValidationError("points", "expected a list of objects of dotted settings")
         for i, point in enumerate(points):
@@ -114,8 +115,11 @@ class SweepSpec:
                 raise ValidationError(f"points[{i}]", "expected a non-empty object of dotted settings")
             for name, value in point.items():
                 _check(rig, mode, f"points[{i}].{name}", name, value, {**base_values, **point})
-        samples = _random_points(rig, mode, data.get("random"), base_values)
-        spec = SweepSpec(schedule_data(schedule), tuple(axes), tuple(points), tuple(samples), bool(data.get("analyze", False)))
+        samples = _random_points(rig, mode, data["random"], base_values) if "random" in data else []
+        analyze = data.get("analyze", False)
+        if not isinstance(analyze, bool):
+            raise ValidationError("analyze", f"must be true or false, got {short_repr(analyze)}")
+        spec = SweepSpec(schedule_data(schedule), tuple(axes), tuple(points), tuple(samples), analyze)
         if spec.count == 0:
             raise ValidationError("grid", "the sweep has no points: give a grid, points or random samples")
         if spec.count > max_points:
@@ -226,16 +230,14 @@ def _check(rig: Any, mode: str, field_name: str, name: Any, value: Any, values: 
 
 
 def _random_points(rig: Any, mode: str, raw: Any, base_values: Mapping[str, Any]) -> list[dict[str, float]]:
-    if not raw:
-        return []
     if not isinstance(raw, Mapping):
         raise ValidationError("random", "expected {n, seed, ranges}")
-    n = raw.get("n")
-    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_POINTS:
-        raise ValidationError("random.n", f"must be a whole number in [1, {MAX_POINTS:,}], got {short_repr(n)}")
-    seed = raw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValidationError("random.seed", f"must be a whole number >= 0, got {short_repr(seed)}")
+    n = whole_number(raw.get("n"))
+    if n is None or not 1 <= n <= MAX_POINTS:
+        raise ValidationError("random.n", f"must be a whole number in [1, {MAX_POINTS:,}], got {short_repr(raw.get('n'))}")
+    seed = whole_number(raw.get("seed", 0))
+    if seed is None or seed < 0:
+        raise ValidationError("random.seed", f"must be a whole number >= 0, got {short_repr(raw.get('seed'))}")
     ranges = raw.get("ranges")
     if not isinstance(ranges, Mapping) or not ranges:
         raise ValidationError("random.ranges", "expected an object of dotted name: [lo, hi]")

@@ -52,8 +52,8 @@ from twin import (
     make_rig,
 )
 from twin.catalog import SettingSpec
-from twin.commands import check_value
 from twin.external import EXTERNAL_MODE, LOST, REALTIME
+from twin.values import check_value, whole_number
 
 log = logging.getLogger(__name__)
 
@@ -290,8 +290,10 @@ class Runtime:
             ConflictError: the twin is running (field ``running``), or its rig failed and has
                 not been reset (field ``fault``).
         """
-        if isinstance(ticks, bool) or not isinstance(ticks, int):
+        whole = whole_number(ticks)
+        if whole is None:
             raise ValidationError("ticks", f"must be an integer, got {ticks!r}")
+        ticks = whole
         check_value("ticks", ticks, STEP_TICKS)
         done = 0
         with self._step_lock:

@@ -55,7 +55,7 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     """
     from server.wire.records import csv_comment, csv_text
 
-    controller = check_controller(schedule_data.get("controller"))
+    controller = check_controller(schedule_data["controller"]) if "controller" in schedule_data else None
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
     link = None
     if controller is not None:  # lock-step with an external controller (mode external, server.live.external_io)
@@ -84,16 +84,14 @@ CONTROLLER_WAIT_S = 10.0
 """How long an experiment waits for its controller to subscribe, by default (at most 60 s)."""
 
 
-def check_controller(data: Any) -> dict[str, Any] | None:
+def check_controller(data: Any) -> dict[str, Any]:
     """An experiment's ``controller``: ``{"connect": EP, "twin_id": ID, "timeout_s", "wait_s"}``
-    (a zenoh endpoint where the controller, or a router, is reached; the io keys' twin id), or
-    None. Requires mode external in the schedule's settings.
+    (a zenoh endpoint where the controller, or a router, is reached; the io keys' twin id), when
+    the schedule has one (null is refused). Requires mode external in the schedule's settings.
 
     Raises:
         ValidationError: naming the field.
     """
-    if data is None:
-        return None
     from server.wire.keys import TWIN_ID
     from server.wire.session import zenoh_config, zenoh_message
 
@@ -124,7 +122,8 @@ def _validate(schedule_data: dict[str, Any]) -> tuple[str, str, bool] | None:
     """Validator-process body: None if the schedule is valid, else (field, message, is a
     conflict). Validating 10,000 commands takes ~0.3 s of CPU: not on the service's threads."""
     try:
-        controller = check_controller(schedule_data.get("controller")) if isinstance(schedule_data, dict) else None
+        given = isinstance(schedule_data, dict) and "controller" in schedule_data
+        controller = check_controller(schedule_data["controller"]) if given else None
         schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
         if controller is not None and schedule.settings.get("mode") != "external":
             raise ValidationError("controller", "an external controller needs mode external in the settings")

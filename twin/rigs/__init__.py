@@ -11,8 +11,8 @@ import importlib
 from typing import TYPE_CHECKING
 
 from twin import commands
-from twin.commands import short_repr
 from twin.errors import ValidationError
+from twin.values import short_repr
 
 if TYPE_CHECKING:
     from twin.rig import Rig
@@ -36,6 +36,8 @@ def make_rig(name: str) -> Rig:
 @functools.cache
 def _names(rig: str, group: str) -> frozenset[str]:
     info = make_rig(rig).info
+    if group == "mode":
+        return frozenset(info.mode_names)
     if group in ("setpoint", "gains"):
         return frozenset(s.name for mode in info.modes for s in (mode.setpoints if group == "setpoint" else mode.gains))
     specs = {"params": info.params, "inject": info.injections, "disturbance": info.disturbances}.get(group, ())
@@ -43,9 +45,9 @@ def _names(rig: str, group: str) -> frozenset[str]:
 
 
 def rigs_defining(group: str, name: str) -> list[str]:
-    """The rigs whose catalog has setting ``group.name`` (in any of their modes), for the answer
-    to a name this rig does not know: another rig's is a conflict with the twin's state (switch
-    rig), a name no rig has is invalid."""
+    """The rigs whose catalog has setting ``group.name`` (in any of their modes; group ``mode``: a
+    mode of that name), for the answer to a name this rig does not know: another rig's is a
+    conflict with the twin's state (switch rig), a name no rig has is invalid."""
     return [rig for rig in RIGS if name in _names(rig, group)]
 
 

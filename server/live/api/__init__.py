@@ -16,6 +16,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 
+from server.live.api import schemas
 from server.live.api.context import ApiContext
 from server.live.api.errors import add_error_handlers
 from server.live.api.experiments import router as experiments_router
@@ -60,7 +61,22 @@ def create_app(runtime: Runtime, experiments: ExperimentManager, *, token: str |
     add_error_handlers(app)
     for router in ROUTERS:
         app.include_router(router, prefix="/api")
+    app.openapi = _rig_openapi(app, runtime)  # type: ignore[method-assign]
     return app
+
+
+def _rig_openapi(app: FastAPI, runtime: Runtime) -> Callable[[], dict[str, Any]]:
+    """``GET /openapi.json`` (and ``/docs``) describes the twin as it is: its rig's names, ranges
+    and examples (``schemas.rig_openapi``), built once per rig and again after a rig switch."""
+    documents: dict[str, dict[str, Any]] = {}
+
+    def openapi() -> dict[str, Any]:
+        info = runtime.info
+        if info.name not in documents:
+            documents[info.name] = schemas.rig_openapi(FastAPI.openapi(app), info)
+        return documents[info.name]
+
+    return openapi
 
 
 __all__ = ["ApiContext", "create_app"]

@@ -11,6 +11,7 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
 from twin import ConflictError, TwinError, ValidationError
 from twin.errors import BusyError
@@ -29,12 +30,27 @@ async def _twin_error(_request: Request, error: TwinError) -> JSONResponse:
     return error_response(409 if isinstance(error, ConflictError) else 422, error.field, error.message)
 
 
-async def _http_error(_request: Request, error: StarletteHTTPException) -> JSONResponse:
+async def _http_error(request: Request, error: StarletteHTTPException) -> JSONResponse:
     field = {400: "body", 404: "path", 405: "method"}.get(error.status_code, "request")
     response = error_response(error.status_code, field, str(error.detail))
     for name, value in (error.headers or {}).items():
         response.headers[name] = value
+    if error.status_code == 405:
+        response.headers["Allow"] = allowed_methods(request)
     return response
+
+
+HTTP_METHODS = ("GET", "HEAD", "POST", "PUT", "PATCH", "DELETE", "OPTIONS")
+
+
+def allowed_methods(request: Request) -> str:
+    """Every method some route answers at the request's path: Starlette's 405 names only the
+    first route that matched the path (``Allow: POST`` at ``/api/experiments``, which GET reads
+    too). Each method is tried against the app's routes (included routers among them)."""
+    routes = [route for route in request.app.routes if hasattr(route, "matches")]
+    allowed = [method for method in HTTP_METHODS
+               if any(route.matches({**request.scope, "method": method})[0] == Match.FULL for route in routes)]
+    return ", ".join(allowed)
 
 
 async def _body_error(_request: Request, error: RequestValidationError) -> JSONResponse:

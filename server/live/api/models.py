@@ -14,15 +14,19 @@ from fastapi import Body
 from fastapi.responses import PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
+from server.live.api.schemas import catalogs
+from twin.rigs import RIGS
+
 # ------------------------------------------------------------------------------ request bodies
 
 
 class RigBody(BaseModel):
-    rig: StrictStr = Field(description="rig registry name", examples=["balls"])
+    rig: StrictStr = Field(description="rig registry name", json_schema_extra={"enum": list(RIGS)})
 
 
 class ModeBody(BaseModel):
-    mode: StrictStr = Field(description="controller mode of the current rig", examples=["indirect"])
+    mode: StrictStr = Field(description="controller mode of the current rig (another rig's: 409)",
+                            json_schema_extra={"enum": sorted({m.name for info in catalogs() for m in info.modes})})
 
 
 class RunBody(BaseModel):
@@ -31,7 +35,8 @@ class RunBody(BaseModel):
 
 
 class StepBody(BaseModel):
-    ticks: StrictInt = Field(1, description="controller ticks to advance while paused, 1..100000")
+    ticks: Any = Field(1, json_schema_extra={"type": "integer", "minimum": 1, "maximum": 100_000},
+                       description="controller ticks to advance while paused (the runtime checks it: 422 naming ticks)")
 
 
 SETPOINT_EXAMPLE = {"z1": 0.0175}

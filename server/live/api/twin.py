@@ -122,8 +122,8 @@ def patch_inject(ctx: Context, body: InjectionValues) -> dict[str, Any]:
 # all or none. (No docstrings on endpoints: one would become the operation's OpenAPI description.)
 @router.patch("/twin/settings", responses=WRITE_ERRORS, response_model=Receipt, openapi_extra=schemas.body(schemas.dotted_settings_schema()))
 def patch_settings(ctx: Context, body: DottedSettings) -> dict[str, Any]:
-    if not isinstance(body, dict):
-        raise ValidationError("settings", "expected an object of dotted settings")
+    if not isinstance(body, dict) or not body:
+        raise ValidationError("settings", "expected a non-empty object of dotted settings")
     return ctx.runtime.submit_settings(body)
 
 

@@ -311,7 +311,13 @@ class AngstromRig(Rig):
             if np.max(np.abs(r)) < 1e-14:
                 break
             jac = np.column_stack([(residual(z + 1e-4 * e) - residual(z - 1e-4 * e)) / 2e-4 for e in np.eye(len(z))])
-            z = z - np.linalg.solve(jac, r)
+            try:
+                z = z - np.linalg.solve(jac, r)
+            except np.linalg.LinAlgError:  # the currents do not move the platen (all at their limit, say)
+                raise ConflictError("operating_point", "no equilibrium the controller can hold at these settings: "
+                                                       "its currents do not move the platen there (at their limit?)") from None
+            if not np.all(np.isfinite(z)):
+                raise ConflictError("operating_point", "no equilibrium the controller can hold at these settings")
         pose, integrals = unpack(z)
         result = pose, integrals, self._law(settings, self._readings(pose, true_null), integrals)
         if len(cache) > 16:
