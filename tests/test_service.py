@@ -414,19 +414,11 @@ def test_ctrl_c_shuts_everything_down_and_leaves_nothing_behind(sig: int):
             # outlive it), and without the tracker's warnings about semaphores the fast exit left
             # behind (its stderr is the service's: read once the service has exited).
             wait_until(lambda: all(_gone(c) for c in children))
-            # Nothing left in /dev/shm. The tracker may still print its "leaked semaphore" warning
-            # for one it finds already unlinked ("No such file"): its bookkeeping lost an
-            # unregister in the race of the fast exit (seen in ~1 of 3 runs here), not a leak.
-            # Anything else it says is one.
+            # Nothing left in /dev/shm, and no "leaked semaphore" warning from the resource tracker:
+            # it warned in 2 stops of 6 (issue 25, item 7) when a pool's dying thread ran a
+            # semaphore's finalizer as the process exited (ExperimentManager's _release_semaphores).
             assert semaphores and not semaphores & set(os.listdir("/dev/shm"))
-            warned = re.findall(r"resource_tracker: '(/mp-[^']+)': \[Errno 2\] No such file", service.stderr)
-            leaked = re.findall(r"There appear to be (\d+) leaked", service.stderr)
-            assert sum(map(int, leaked)) == len(warned), service.stderr
-            # (a warning is printed with its source line, "  warnings.warn('resource_tracker: ...",
-            # which is not another message)
-            other = [line for line in service.stderr.splitlines()
-                     if "resource_tracker" in line and "leaked" not in line and "No such file" not in line and not line.strip().startswith("warnings.warn(")]
-            assert not other, service.stderr
+            assert "resource_tracker" not in service.stderr, service.stderr
             wait_until(lambda: any("DELETE" in t for t in tokens))
         finally:
             observer.close()
@@ -500,7 +492,6 @@ def test_a_start_up_error_is_one_line_naming_the_flag_and_exit_code_2(args, flag
 def test_a_logger_frozen_then_thawed_reports_what_it_missed_as_gaps_while_the_twin_kept_time(svc, tmp_path):
     """A remote logger that stops reading (SIGSTOP) never slows the twin; thawed, it records what
     zenoh kept for it and reports anything it missed as seq gaps (a restarted one: test_logger)."""
-    import re
     import signal
 
     out = tmp_path / "run.csv"

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import gc
 import multiprocessing
 import secrets
 import threading
@@ -341,29 +340,40 @@ def _spawn_pool(workers: int) -> ProcessPoolExecutor:
 
 def _stop_pool(pool: ProcessPoolExecutor) -> None:
     """Terminate ``pool``'s processes and collect it (see ``ExperimentManager.stop``)."""
+    queues = [getattr(pool, name, None) for name in ("_call_queue", "_result_queue")]
     if hasattr(pool, "terminate_workers"):  # Python 3.14+: the public way
         pool.terminate_workers()
         pool.shutdown(wait=True, cancel_futures=True)
-        del pool
-        gc.collect()
-        return
-    # Before 3.14 the executor offers no way to stop a worker mid-task but its private list.
-    processes = list(getattr(pool, "_processes", {}).values())
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        process.terminate()
-    for process in processes:
-        process.join(0.3)
-        if process.is_alive():
-            process.kill()
-            process.join(0.2)
-    manager = getattr(pool, "_executor_manager_thread", None)
-    if manager is not None:
-        manager.join(0.5)
-    # Collect the pool now: its queues' semaphores are unlinked by their finalizers, which a
-    # fast exit (os._exit) would skip, leaving multiprocessing to warn about leaked ones.
-    del pool, processes, manager
-    gc.collect()
+    else:  # before 3.14 the executor offers no way to stop a worker mid-task but its private list
+        processes = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in processes:
+            process.terminate()
+        for process in processes:
+            process.join(0.3)
+            if process.is_alive():
+                process.kill()
+                process.join(0.2)
+        manager = getattr(pool, "_executor_manager_thread", None)
+        if manager is not None:
+            manager.join(0.5)
+    _release_semaphores(queues)
+
+
+def _release_semaphores(queues: list[Any]) -> None:
+    """Unlink the named semaphores of a stopped pool's queues now, on this thread.
+
+    Left to their finalizers, the last reference often went with the pool's manager or feeder
+    thread as it ended, after ``join`` had returned: a finalizer then ran on that dying thread,
+    and a fast exit (``os._exit``) between its unlink and its message to the resource tracker
+    left the tracker warning of a "leaked semaphore" that was gone (2 stops in 6)."""
+    from multiprocessing import synchronize, util
+
+    locks = [getattr(q, attr, None) for q in queues if q is not None for attr in ("_rlock", "_wlock", "_sem")]
+    names = {getattr(getattr(lock, "_semlock", None), "name", None) for lock in locks} - {None}
+    for finalizer in list(getattr(util, "_finalizer_registry", {}).values()):
+        if getattr(finalizer, "_callback", None) is synchronize.SemLock._cleanup and (getattr(finalizer, "_args", None) or (None,))[0] in names:
+            finalizer()  # unlinks, tells the tracker, and unregisters itself: the dying thread's call is then a no-op
 
 
 __all__ = ["ExperimentManager", "Experiment", "MAX_EXPERIMENT_S", "MAX_COMMANDS"]
