@@ -20,6 +20,22 @@ def pytest_configure(config: pytest.Config) -> None:
         make_rig(name).warm_up()
 
 
+LONGEST_FIRST = (
+    "test_dashboard_modes.py", "test_service.py", "test_dashboard_rigs.py", "test_dashboard.py", "test_dashboard_network.py",
+    "test_load.py", "test_network.py", "test_external.py", "test_logger.py", "test_scenes.py", "test_state_feedback.py",
+    "test_api_fuzz.py",
+)
+"""The files that take longest (1-3 minutes each beside the others, ``--durations``), in that order.
+pytest-xdist hands each worker whole files (``--dist loadfile``) in the order collected: the
+longest go first, so that none is left to start near the end while the other workers idle."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The files of ``LONGEST_FIRST`` first, in its order, the rest after them as collected."""
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order kept
+
+
 @pytest.fixture
 def quiet_sim():
     """Factory: a balls simulator without sensor noise and with extra settings."""

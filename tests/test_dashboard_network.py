@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.browser import WAIT_MS, WAIT_S, dashboard_page, plot_state, plots_filled, restore_defaults, type_number, wait_until
 from tests.service import ServiceProcess, free_port, interrupt, port_is_free
-from tests.test_dashboard import WAIT_MS, WAIT_S, dashboard_page, plot_state, plots_filled, restore_defaults, type_number, wait_until
 
 DASH = "\u2014"
 

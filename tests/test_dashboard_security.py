@@ -15,8 +15,8 @@ import pytest
 import viser
 
 from server.wire.origins import normalize_origin
+from tests.browser import WAIT_MS, WAIT_S, blank_page, dashboard_page, restore_defaults, type_number, wait_until
 from tests.service import ServiceProcess, free_port, port_is_free
-from tests.test_dashboard import WAIT_MS, WAIT_S, blank_page, dashboard_page, restore_defaults, type_number, wait_until
 from web.guard import Guard, dashboard_url
 
 TOKEN = "SECRET-tok/en"  # a '/' checks the quoting in the printed URL

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from tests.browser import WAIT_MS, WAIT_S, blank_page, element_png, save_screenshot, wait_until
 from tests.scene_doubles import FakeHandle, FakeSceneApi
-from tests.test_dashboard import WAIT_MS, WAIT_S, blank_page, element_png, save_screenshot, wait_until
 from twin import make_rig
 from twin.rigs.angstrom import ACTUATOR_ERROR_PATTERN, PROBE_ERROR_PATTERN
 from twin.rigs.angstrom import CHANNELS as ANGSTROM_CHANNELS

@@ -16,9 +16,9 @@ import sys
 import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", ".."))
+from tests.browser import open_dashboard  # noqa: E402
 from tests.conftest import CHROMIUM, CHROMIUM_ARGS  # noqa: E402
 from tests.service import ServiceProcess, thread_cpu  # noqa: E402
-from tests.test_dashboard import open_dashboard  # noqa: E402
 from web.dashboard import Dashboard  # noqa: E402
 
 WINDOW_S = float(os.environ.get("BENCH_WINDOW_S", 20.0))
@@ -47,7 +47,7 @@ def refresh_hz(pages: list, seconds: float = 3.0) -> list[float]:
 
 
 READY_LABEL = {"balls": "z1 [mm]", "lamstf": "theta_y [mrad]", "angstrom": "x [nm]"}
-"""A control each rig's dashboard shows once its panel is built (tests/test_dashboard.py)."""
+"""A control each rig's dashboard shows once its panel is built (tests/test_dashboard*.py)."""
 
 
 def measure_window(svc: ServiceProcess, label: str, pages: list | None = None, compare: bool = True) -> dict:
