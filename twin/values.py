@@ -62,6 +62,8 @@ def check_value(field_name: str, value: Any, spec: SettingSpec) -> float:
 
 
 def in_range(value: Any, spec: SettingSpec) -> bool:
-    """Whether ``value`` is a finite number inside ``spec``'s range (no error either way)."""
-    number = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-    return number and spec.minimum <= value <= spec.maximum
+    """Whether ``value`` is a number inside ``spec``'s range (no error either way: an integer too
+    large for a float, NaN and inf are simply not inside)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    return spec.minimum <= value <= spec.maximum  # exact for any int; False for NaN
