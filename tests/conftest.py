@@ -14,10 +14,19 @@ def pytest_configure(config: pytest.Config) -> None:
     of both cores)."""
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
         return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
     from twin.rigs import RIGS
 
-    for name in RIGS:
-        make_rig(name).warm_up()
+    # One process per rig, side by side: 15 s of compiling one after the other on a fresh clone,
+    # while the other core idled.
+    with ProcessPoolExecutor(min(len(RIGS), os.cpu_count() or 1), mp_context=multiprocessing.get_context("spawn")) as pool:
+        list(pool.map(_warm_up, RIGS))
+
+
+def _warm_up(rig: str) -> None:
+    make_rig(rig).warm_up()
 
 
 LONGEST_FIRST = (

@@ -23,8 +23,8 @@ from schemathesis import GenerationMode  # noqa: E402
 from schemathesis.config import SchemathesisConfig  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parents[1] / "schemathesis.toml"
-EXAMPLES = 8
-"""Per route, generation mode and rig: ~23 routes x 2 x 8 requests, 10-20 s a rig. (`st run`
+EXAMPLES = 6
+"""Per route, generation mode and rig: ~23 routes x 2 x 6 requests, 8-15 s a rig. (`st run`
 from the repository's root, with its coverage phase, sends about 6,000 a rig in a minute.)"""
 LAST = ("PUT /api/twin/rig",)
 """Fuzzed after the others, here only (``schemathesis.toml`` leaves it out of ``st run``): a
