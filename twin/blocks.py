@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 from numba import njit
-from scipy import signal
 from scipy.linalg import expm
 
 
@@ -82,6 +81,8 @@ def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
 def fir_decimator_taps(n_taps: int, factor: int, cutoff_fraction: float = 0.8) -> np.ndarray:
     """Low-pass taps (unit DC gain) for decimation by ``factor``: cut-off at ``cutoff_fraction``
     of the output Nyquist frequency, Hamming window (scipy.signal.firwin)."""
+    from scipy import signal  # here: importing it costs 0.7 s (2 s on a loaded machine), and only the Angstrom decimates
+
     taps = signal.firwin(n_taps, cutoff_fraction / factor)
     return taps / taps.sum()
 
