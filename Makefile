@@ -34,7 +34,7 @@ $(CHROMIUM):
 # the services and browsers a file shares start once), two workers per core: about half of the
 # suite waits on real time (live twins at 1x, loggers, browsers drawing, a router restart), not on
 # a core (its CPU time was 13 of the 11.9 minutes with 3 workers on 2 cores). On this project's
-# 2-core machine, a fresh clone: 6 min 45 s to 7 min 50 s of tests with 4 workers, 11 min 10 s
+# 2-core machine, a fresh clone: 6 min 15 s to 7 min 55 s of tests with 4 workers, 11 min 10 s
 # with 3 (before the browser tests were split in three files), 20 min serial. PYTEST_JOBS=0 runs them in this
 # one process instead.
 PYTEST_JOBS ?= $(shell $(PYTHON) -c 'import os; print(max(2, len(os.sched_getaffinity(0)) * 2))')
