@@ -199,7 +199,7 @@ def _check_values(
             if elsewhere and name in elsewhere:
                 raise ConflictError(field_name, f"belongs to mode {elsewhere[name][0][0]!r}, not the current mode")
             if isinstance(name, str) and (rigs := rigs_defining(group, name)):
-                raise ConflictError(field_name, f"a setting of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
+                raise _of_other_rigs(field_name, "a setting", rigs)
             known = ", ".join(sorted(by_name)) or "none"
             raise ValidationError(field_name, f"unknown name {short_repr(name)}; known: {known}")
         try:
@@ -210,6 +210,10 @@ def _check_values(
                 raise ConflictError(field_name, f"{error.message} in the current mode; mode {fits[0]!r} allows it") from None
             raise
     return checked
+
+
+def _of_other_rigs(field_name: str, what: str, rigs: list[str]) -> ConflictError:
+    return ConflictError(field_name, f"{what} of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
 
 
 def refuse_derived(field_name: str, spec: SettingSpec, values: Mapping[str, Any], error: type[TwinError] = ConflictError) -> None:
@@ -281,7 +285,7 @@ def apply_command(rig: SettingsRig, settings: Settings, command: Command, *, che
     if isinstance(command, SetMode):
         if not isinstance(command.mode, str) or command.mode not in info.mode_names:
             if isinstance(command.mode, str) and (rigs := rigs_defining("mode", command.mode)):
-                raise ConflictError("mode", f"a mode of rig {' and '.join(map(repr, rigs))}, not of this twin's rig (PUT /api/twin/rig switches)")
+                raise _of_other_rigs("mode", "a mode", rigs)
             raise ValidationError("mode", f"unknown mode {short_repr(command.mode)}; known: {', '.join(info.mode_names)}")
         return rig.complete_settings(replace(settings, mode=command.mode), frozenset({"mode"}), check)
     if isinstance(command, SetParams):
@@ -348,8 +352,8 @@ def commands_from_settings(settings: Mapping[str, Any]) -> list[Command]:
     for name, value in settings.items():
         group, _, short = str(name).partition(".")
         if name == "mode":
-            pass
-        elif group in groups and short:
+            continue  # a command of its own, below
+        if group in groups and short:
             groups[group][short] = value
         else:
             raise ValidationError(

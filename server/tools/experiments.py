@@ -54,7 +54,7 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     """
     from server.wire.records import csv_comment, csv_text
 
-    controller = check_controller(schedule_data["controller"]) if "controller" in schedule_data else None
+    controller = _controller_of(schedule_data)
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
     link = None
     if controller is not None:  # lock-step with an external controller (mode external, server.live.external_io)
@@ -117,12 +117,17 @@ def check_controller(data: Any) -> dict[str, Any]:
     return out
 
 
+def _controller_of(schedule_data: Any) -> dict[str, Any] | None:
+    """A schedule's checked ``controller``, or None where it has none (a null one is refused)."""
+    given = isinstance(schedule_data, dict) and "controller" in schedule_data
+    return check_controller(schedule_data["controller"]) if given else None
+
+
 def _validate(schedule_data: dict[str, Any]) -> tuple[str, str, bool] | None:
     """Validator-process body: None if the schedule is valid, else (field, message, is a
     conflict). Validating 10,000 commands takes ~0.3 s of CPU: not on the service's threads."""
     try:
-        given = isinstance(schedule_data, dict) and "controller" in schedule_data
-        controller = check_controller(schedule_data["controller"]) if given else None
+        controller = _controller_of(schedule_data)
         schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
         if controller is not None and schedule.settings.get("mode") != "external":
             raise ValidationError("controller", "an external controller needs mode external in the settings")

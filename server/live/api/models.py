@@ -14,7 +14,7 @@ from fastapi import Body
 from fastapi.responses import PlainTextResponse
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, StrictFloat, StrictInt, StrictStr
 
-from server.live.api.schemas import catalogs
+from server.live.api.schemas import mode_schema
 from twin.rigs import RIGS
 
 # ------------------------------------------------------------------------------ request bodies
@@ -26,7 +26,7 @@ class RigBody(BaseModel):
 
 class ModeBody(BaseModel):
     mode: StrictStr = Field(description="controller mode of the current rig (another rig's: 409)",
-                            json_schema_extra={"enum": sorted({m.name for info in catalogs() for m in info.modes})})
+                            json_schema_extra={"enum": mode_schema()["enum"]})
 
 
 class RunBody(BaseModel):

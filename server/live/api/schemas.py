@@ -289,6 +289,6 @@ def body(schema: dict[str, Any], example: Any = None) -> dict[str, Any]:
     return {"requestBody": {"required": True, "content": {"application/json": content}}}
 
 
-__all__ = ["body", "rig_openapi", "examples",
+__all__ = ["body", "rig_openapi", "examples", "mode_schema",
            "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "injections_schema", "gains_schema", "params_schema",
            "disturbance_schema", "dotted_settings_schema", "catalogs"]
