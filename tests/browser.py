@@ -231,11 +231,22 @@ def type_number(page, label: str, text: str) -> None:
     field.press("Enter")
 
 
+def show_tab(page, name: str | None = None) -> None:
+    """Open the plot tab ``name`` (the first tab if None) as a user's click does, and wait until
+    it is selected. The click is forced (Playwright's wait for two steady animation frames takes
+    3-8 s on a page rendering its 3D scene in software) and does not wait for navigations
+    afterwards (a tab navigates nowhere; that wait, a DevTools round trip to the page, did not
+    return in 120 s on CI's loaded machine, after the click had been delivered)."""
+    tab = page.get_by_role("tab", name=name) if name is not None else page.get_by_role("tab").first
+    tab.click(force=True, no_wait_after=True)
+    assert wait_until(lambda: tab.get_attribute("aria-selected") == "true", WAIT_S), f"tab {name or 'first'} not shown"
+
+
 def screenshot_plot_tabs(page, name: str) -> None:
     """Each plot tab, filled, saved as test-artifacts/dashboard-<name>-<tab>.png (the scene beside it)."""
     ARTIFACTS.mkdir(exist_ok=True)
     for tab in PLOT_TABS:
-        page.get_by_role("tab", name=tab).click(force=True)  # see check_every_plot_draws
+        show_tab(page, tab)
         assert wait_until(functools.partial(plots_filled, page), WAIT_S), plot_state(page)
         # the screenshot once the tab is shown and its plots have drawn (not after a guessed pause)
         assert wait_until(lambda tab=tab: page.get_by_role("tab", name=tab, selected=True).count() == 1 and plots_shown_draw(page), WAIT_S), (
@@ -280,10 +291,9 @@ def check_every_plot_draws(page, where: str, failures: list) -> None:
     trace twice: a still plot is not a blank one)."""
     tabs = page.get_by_role("tab").all_inner_texts()
     for k, tab in enumerate(tabs):
-        # The first tab clicked (forced: Playwright's wait for two steady animation frames takes
-        # 3-8 s on a page rendering its 3D scene in software), the next ones by the arrow key.
+        # The first tab clicked, the next ones by the arrow key.
         if k == 0:
-            page.get_by_role("tab", name=tab).click(force=True)
+            show_tab(page, tab)
         else:
             page.keyboard.press("ArrowRight")
         assert wait_until(lambda tab=tab: page.get_by_role("tab", name=tab, selected=True).count() == 1, WAIT_S), f"{where}: tab {tab} not shown"

@@ -23,6 +23,7 @@ from tests.browser import (
     restore_defaults,
     save_screenshot,
     screenshot_plot_tabs,
+    show_tab,
     wait_until,
 )
 
@@ -64,7 +65,7 @@ def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(brows
             with dashboard_page(browser, served.viser_url, throttle=4.0 if throttled else 1.0, errors=errors) as page:
                 # Every tab on the first and the last load; the first tab on the others.
                 for tab in PLOT_TABS if throttled else PLOT_TABS[:1]:
-                    page.get_by_role("tab", name=tab).click(force=True)
+                    show_tab(page, tab)
                     if not wait_until(functools.partial(plots_filled, page), WAIT_S):
                         failures.append((load, tab, f"{time.monotonic() - started:.1f} s after load", plot_state(page)))
                 sim_t = served.get("/twin")["sim_time_s"]

@@ -15,6 +15,7 @@ from tests.browser import (
     live_dashboard,
     plots_drawn,
     save_screenshot,
+    show_tab,
     wait_until,
 )
 
@@ -26,7 +27,7 @@ the mode (the target's error, a position setpoint), NaN, made uPlot's range NaN.
 def check_named_plot_draws_and_its_legend_reads(page, tab: str, title: str) -> None:
     """The plot ``title`` (its start) in ``tab`` draws its trace, and its legend gives the value
     under the cursor (without a cursor it reads "--")."""
-    page.get_by_role("tab", name=tab).click(force=True)
+    show_tab(page, tab)
 
     def drawn() -> bool:
         named = [p for p in plots_drawn(page) if p["title"].startswith(title)]
@@ -65,7 +66,7 @@ def test_every_plot_of_every_mode_draws_its_data(browser, rig: str, ready: str):
                 check_every_plot_draws(page, f"{rig}/{mode}", failures)
                 if (rig, mode) in FOUND_BLANK:
                     check_named_plot_draws_and_its_legend_reads(page, *FOUND_BLANK[rig, mode])
-                page.get_by_role("tab").first.click(force=True)
+                show_tab(page)
                 save_screenshot(page, f"dashboard-modes-{rig}-{mode}.png")
     assert not failures, failures
     assert not errors, errors
