@@ -111,6 +111,16 @@ def test_the_transition_is_the_brute_force_loop_tick_by_tick(case):
         assert error < 1e-12, (k, error)
 
 
+@pytest.mark.parametrize(("n_taps", "factor"), [(100, 30), (7, 12), (20, 8), (9, 2), (101, 3)])
+def test_the_decimator_taps_are_scipys_firwin_bit_for_bit(n_taps, factor):
+    """``fir_decimator_taps`` computes what ``scipy.signal.firwin`` gives (Hamming window, unit DC
+    gain) without importing scipy.signal: the Angstrom's filter, and so its runs, are unchanged."""
+    from scipy import signal
+
+    expected = signal.firwin(n_taps, 0.8 / factor)
+    assert np.array_equal(fir_decimator_taps(n_taps, factor), expected / expected.sum())
+
+
 def test_each_block_of_the_transition_is_where_the_convention_puts_it():
     """One tick from a single nonzero entry of the history: the FIR reads it at t_k (u_k and
     xc_{k+1}), and the sample itself moves N blocks down, or drops out past the last tap."""

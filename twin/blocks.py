@@ -80,11 +80,19 @@ def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
 
 def fir_decimator_taps(n_taps: int, factor: int, cutoff_fraction: float = 0.8) -> np.ndarray:
     """Low-pass taps (unit DC gain) for decimation by ``factor``: cut-off at ``cutoff_fraction``
-    of the output Nyquist frequency, Hamming window (scipy.signal.firwin)."""
-    from scipy import signal  # here: importing it costs 0.7 s (2 s on a loaded machine), and only the Angstrom decimates
-
-    taps = signal.firwin(n_taps, cutoff_fraction / factor)
-    return taps / taps.sum()
+    of the output Nyquist frequency, Hamming window. Computed as ``scipy.signal.firwin`` computes
+    them, bit for bit (tests/test_blocks.py checks), without importing scipy.signal: 0.7 s (2 s
+    loaded) of every process that builds the Angstrom's catalog (serve, its workers, the CLI)."""
+    cutoff = cutoff_fraction / factor  # of the input Nyquist frequency
+    m = np.arange(0, n_taps) - 0.5 * (n_taps - 1)
+    taps = cutoff * np.sinc(cutoff * m)
+    window = np.zeros(n_taps)  # symmetric Hamming as scipy's general_cosine sums it
+    angle = np.linspace(-np.pi, np.pi, n_taps)
+    for k, weight in enumerate((0.54, 1.0 - 0.54)):
+        window += weight * np.cos(k * angle)
+    taps = taps * window
+    taps = taps / taps.sum()  # firwin's scaling
+    return taps / taps.sum()  # and once more, as this function always did: the same bits as before
 
 
 def zoh(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
