@@ -233,3 +233,56 @@ def test_a_scene_exists_and_draws_every_sample(rig_name, mode):
         assert isinstance(scene.caption(sample, magnification), str)
     poses = [v for h in api.nodes.values() for k, v in h.assigned.items() if k in ("position", "wxyz")]
     assert poses and all(np.all(np.isfinite(v)) for v in poses)
+
+
+# ------------------------------------------------------------------------------ time travel
+class _Samples:
+    """A runtime listener keeping every sample row by tick, and the events."""
+
+    def __init__(self) -> None:
+        self.rows: dict[int, np.ndarray] = {}
+        self.events: list[dict] = []
+
+    def on_samples(self, batch) -> None:
+        first = batch.block.seq
+        for k, row in enumerate(batch.block.data):
+            self.rows[first + k] = row
+
+    def on_event(self, event) -> None:
+        self.events.append(event)
+
+
+@pytest.mark.parametrize("rig_name", sorted(RIGS))
+def test_a_rewind_then_resume_runs_the_same_samples_bit_for_bit(rig_name):
+    """The live runtime, paused and stepped in uneven pieces with a user's commands between
+    them; rewound to a tick after the last command; stepped again: every sample of the ticks
+    run twice is the same, bit for bit, and the rewind is announced with both runs."""
+    from server.live.runtime import Runtime
+    from tests.test_history import commands_of
+    from twin.history import HistoryLimits
+
+    runtime = Runtime(rig_name, twin_id="conformance", history=HistoryLimits(checkpoint_s=0.3))
+    samples = _Samples()
+    runtime.add_listener(samples)
+    runtime.set_run(running=False)
+    rate = runtime.info.tick_rate_hz
+    pieces = [int(n) for n in np.random.default_rng(5).integers(1, 300, size=40)]
+    for k, command in enumerate(commands_of(rig_name)[:3]):  # no reset: what it resets is checked by test_history
+        runtime.submit(command)
+        runtime.step(pieces[k])
+    rewind_tick = runtime.status()["tick"] + 7
+    while runtime.status()["tick"] < rewind_tick + round(1.5 * rate):
+        runtime.step(pieces[len(samples.rows) % len(pieces)])
+    end = runtime.status()["tick"]
+    first = {tick: samples.rows[tick] for tick in range(rewind_tick, end)}
+    run_before = runtime.run_id
+    answer = runtime.rewind(t_s=rewind_tick / rate)
+    assert answer["tick"] == rewind_tick and answer["running"] is False and answer["previous_run"] == run_before != answer["run"]
+    while runtime.status()["tick"] < end:
+        runtime.step(min(end - runtime.status()["tick"], 113))
+    again = {tick: samples.rows[tick] for tick in range(rewind_tick, end)}  # the ticks again (seq: tick here, one segment)
+    (rewind,) = [e for e in samples.events if e["kind"] == "rewind"]
+    assert rewind["run"] == answer["run"] and rewind["data"]["previous_run"] == run_before
+    assert (rewind["data"]["from_tick"], rewind["data"]["to_tick"]) == (end, rewind_tick)
+    for tick in range(rewind_tick, end):
+        np.testing.assert_array_equal(again[tick], first[tick], err_msg=f"{rig_name}: tick {tick}")

@@ -81,7 +81,7 @@ def lowpass_alpha(cutoff_hz: float, dt_s: float) -> float:
 def fir_decimator_taps(n_taps: int, factor: int, cutoff_fraction: float = 0.8) -> np.ndarray:
     """Low-pass taps (unit DC gain) for decimation by ``factor``: cut-off at ``cutoff_fraction``
     of the output Nyquist frequency, Hamming window. Computed as ``scipy.signal.firwin`` computes
-    them, bit for bit (tests/test_blocks.py checks), without importing scipy.signal: 0.7 s (2 s
+    them, bit for bit (tests/test_oversampled_loop.py checks), without importing scipy.signal: 0.7 s (2 s
     loaded) of every process that builds the Angstrom's catalog (serve, its workers, the CLI)."""
     cutoff = cutoff_fraction / factor  # of the input Nyquist frequency
     m = np.arange(0, n_taps) - 0.5 * (n_taps - 1)

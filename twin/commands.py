@@ -405,6 +405,7 @@ COMMAND_KINDS: dict[str, CommandKind] = {kind.kind: kind for kind in (
     CommandKind("run", "PUT", "/twin/run", None, twin=False),
     CommandKind("step", "POST", "/twin/step", "ticks", twin=False),
     CommandKind("rig", "PUT", "/twin/rig", "rig", twin=False),
+    CommandKind("rewind", "POST", "/twin/rewind", None, twin=False),
 )}
 """The one table of command kinds: the REST API's write routes, the dashboard's links and the
 schedule parser (``command_from_dict``) all follow it."""

@@ -9,6 +9,7 @@ same seed and the same command schedule give bit-identical traces, however a run
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -142,6 +143,42 @@ class Simulator:
         self._reported_faults = 0  # the fault column of the last row: a bit not in it is news
         self._lost_bit = 1 << self.info.faults.index(CONTROLLER_LOST) if CONTROLLER_LOST in self.info.faults else 0
         self._late_bit = 1 << self.info.alarms.index(CONTROLLER_LATE) if CONTROLLER_LATE in self.info.alarms else 0
+
+    # -------------------------------------------------------------------------------- history
+    _SHARED = ("rig", "info", "external_timing", "external")
+    """Attributes a checkpoint does not copy: the rig and its catalog (fixed), and mode
+    external's loop and timing (a checkpoint is never taken in mode external: ``twin.history``)."""
+
+    def checkpoint(self) -> dict[str, Any]:
+        """This twin as it stands between two ticks, for ``restore``: its state, settings, random
+        generator, disturbances, flags and counters, copied. Left out: what ``_SHARED`` names, the
+        recorded events (already handed on) and the queued commands (``twin.history`` journals
+        them apart, with the tick they apply at). A few kB (the Angstrom's: 10 kB), 0.5 ms."""
+        memo = {id(value): value for value in (getattr(self, name) for name in self._SHARED)}
+        state = {k: copy.deepcopy(v, memo) for k, v in self.__dict__.items() if k not in self._SHARED and k not in ("events", "_pending")}
+        return {**state, "events": [], "_pending": []}
+
+    @classmethod
+    def restore(cls, rig: Rig, state: Mapping[str, Any]) -> Simulator:
+        """A twin of ``rig`` as ``checkpoint`` left it (``state`` is not consumed: restore it again
+        for another copy); it runs on exactly as the original did from there."""
+        sim = cls.__new__(cls)
+        sim.rig, sim.info = rig, rig.info
+        sim.__dict__.update(copy.deepcopy(dict(state)))
+        sim.external_timing, sim.external = ExternalTiming(), None
+        return sim
+
+    @property
+    def queued(self) -> tuple[tuple[Command, Settings], ...]:
+        """The commands queued for the next tick boundary, each with the settings it leads to."""
+        return tuple(self._pending)
+
+    def requeue(self, queued: tuple[tuple[Command, Settings], ...]) -> None:
+        """Queue commands as ``queued`` gave them, without validating them again: a replay of
+        commands this rig accepted at this point of the same run (``twin.history``)."""
+        self._pending.extend(queued)
+        if queued:
+            self._next_settings = queued[-1][1]
 
     # ----------------------------------------------------------------------------- inspection
     @property

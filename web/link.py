@@ -164,8 +164,10 @@ class RemoteLink:
         with self._lock:
             if generation != self._generation:
                 return  # the previous twin's
-            if frame.names != self._ring.channels or (frame.run and self._run and frame.run != self._run):
-                self._ring = self._new_ring(frame.rig, frame.names)  # another rig, or the twin restarted: its time starts again
+            if frame.names != self._ring.channels:
+                self._ring = self._new_ring(frame.rig, frame.names)  # another rig
+            elif frame.run and self._run and frame.run != self._run and len(frame.t):
+                self._ring.drop_from(float(frame.t[0]))  # a new run segment (a restart, a rewind): its time starts again there
             self._rig, self._run = frame.rig, frame.run or self._run
             self._ring.append(frame.seq, block)
 

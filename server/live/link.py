@@ -54,6 +54,8 @@ class LocalLink:
             return r.step(payload)
         if kind == "rig":
             return r.switch_rig(payload)
+        if kind == "rewind":
+            return r.rewind(**payload)
         raise AssertionError(f"runtime command {kind!r} not handled")
 
     def close(self) -> None:

@@ -34,6 +34,7 @@ from server.live.faults import FailureLatch, is_internal, warm_up
 from server.live.locks import YieldableLock
 from server.live.pacing import LoopHealth, Pacer
 from server.live.publishing import Listener, OrderedPublisher
+from server.live.timeline import LeftBranch, Timeline
 from server.wire.messages import Batch, batch_rows, event_message
 from server.wire.ring import SampleRing
 from server.wire.threads import name_os_thread
@@ -53,6 +54,7 @@ from twin import (
 )
 from twin.catalog import SettingSpec
 from twin.external import EXTERNAL_MODE, LOST, REALTIME
+from twin.history import HistoryLimits
 from twin.values import check_value, whole_number
 
 log = logging.getLogger(__name__)
@@ -91,6 +93,7 @@ class Runtime:
         step_chunk_s: most computing time a step holds the lock for, s.
         external: mode external's port to a controller (its transport attached later, once
             zenoh is up); default: a port with the default timeout and no transport.
+        history: how much of its past the twin keeps for rewinds and branches (``twin.history``).
 
     Raises:
         ValidationError: unknown rig, speed out of the rig's range.
@@ -109,6 +112,7 @@ class Runtime:
         frame_budget_s: float | None = None,
         step_chunk_s: float = 0.05,
         external: ExternalPort | None = None,
+        history: HistoryLimits | None = None,
     ) -> None:
         self.twin_id = twin_id
         self.seed = seed
@@ -119,6 +123,7 @@ class Runtime:
         self.step_chunk_s = step_chunk_s
         self.run_id = secrets.token_hex(4)
         self.external = external or ExternalPort()
+        self.timeline = Timeline(history or HistoryLimits())
         self._lock = YieldableLock()
         self.publisher = OrderedPublisher()
         self.pacer = Pacer(1.0, 1.0)
@@ -140,6 +145,7 @@ class Runtime:
     def _install(self, sim: Simulator) -> None:
         sim.external_timing = self.external.timing
         self._sim = sim
+        self.timeline.start(sim.rig)
         self._design = DesignWatch(sim.rig)
         self._ring = SampleRing(max(1, int(self.buffer_s * sim.info.tick_rate_hz)), sim.info.channel_names)
         self._view = (self._ring, sim.info.tick_rate_hz)  # one attribute: read without the lock
@@ -353,6 +359,82 @@ class Runtime:
         self._wake.set()
         return {"rig": name, "speed": self.pacer.speed}
 
+    # ------------------------------------------------------------------------------ time travel
+    def rewind(self, t_s: Any = None, seconds_back: Any = None) -> dict[str, Any]:
+        """Put the twin back at a past tick of its history (``t_s``, simulated s, or
+        ``seconds_back`` from now), paused; the timeline that went on from there is kept as a
+        branch (``Timeline.branches``).
+
+        The twin is rebuilt exactly (``twin.history``): resumed with nothing changed, it runs
+        the same samples again. Its samples from that tick on leave the ring, and a new run
+        segment starts (a new ``run`` id; ``seq`` keeps counting up), announced by a ``rewind``
+        event naming both runs, both ticks and the branch: every subscriber can tell that
+        simulated time went back. A latched fault or rig failure of the later timeline is gone.
+
+        Returns:
+            ``{"tick", "t", "run", "previous_run", "running": False, "branch": its summary}``.
+
+        Raises:
+            ValidationError: neither or both of t_s and seconds_back, not a finite number.
+            ConflictError: outside the history window, across mode external (naming the span).
+        """
+        with self._step_lock, self._lock:
+            sim = self._sim
+            tick, field = self.timeline.target(sim, t_s, seconds_back)
+            rebuilt, left = self.timeline.rewind(sim, tick, field, self.run_id)
+            rebuilt.external_timing = self.external.timing
+            self._sim = rebuilt
+            self._ring.drop_from(tick * sim.info.dt_s)
+            previous, self.run_id = self.run_id, secrets.token_hex(4)
+            self.failure.clear()
+            self._running = False
+            self._anchor(time.perf_counter())
+            self._queue_event("rewind", {"from_tick": left.to_tick, "from_t_s": left.to_tick * sim.info.dt_s, "to_tick": tick,
+                                         "to_t_s": tick * sim.info.dt_s, "branch": left.id, "previous_run": previous})
+        self._wake.set()
+        return {"tick": tick, "t": tick * sim.info.dt_s, "run": self.run_id, "previous_run": previous, "running": False,
+                "branch": left.summary()}
+
+    def left_branch(self, branch_id: str) -> LeftBranch | None:
+        """A timeline a rewind left, by id."""
+        with self._lock:
+            return self.timeline.branches.get(branch_id)
+
+    def branch_start(self, t_s: Any = None, seconds_back: Any = None, settings: Any = None) -> tuple[Simulator, int]:
+        """The twin rebuilt at a past tick (as ``rewind`` names it, fields ``from_t_s`` /
+        ``from_seconds_back``) with ``settings`` (dotted, validated there: all or nothing)
+        queued for that tick; the live twin is not touched. Returns it and the tick.
+
+        Raises:
+            ValidationError, ConflictError: as ``rewind``, and a refused setting (its name).
+        """
+        with self._lock:
+            sim = self._sim
+            tick, field = self.timeline.target(sim, t_s, seconds_back, field_prefix="from_")
+            history = self.timeline.history.snapshot()  # rebuilt outside the lock: the loop runs on
+        rebuilt = history.rebuild(tick, field)
+        if settings is not None:
+            if not isinstance(settings, dict):
+                raise ValidationError("settings", "expected an object of dotted settings")
+            rebuilt.submit_settings(settings)
+        return rebuilt, tick
+
+    def history_status(self) -> dict[str, Any]:
+        """The history window, its checkpoints and memory, and the branches rewinds left."""
+        with self._lock:
+            return self.timeline.describe()
+
+    def samples_between(self, from_tick: int, to_tick: int) -> tuple[np.ndarray, np.ndarray] | None:
+        """The live run's samples of ticks ``from_tick`` .. ``to_tick - 1`` (t in s, data) while
+        the ring holds all of them in this run segment, else None."""
+        ring, rate = self._view
+        _, t, data = ring.latest(max(1, len(ring)))
+        ticks = np.rint(t * rate).astype(np.int64)
+        inside = (ticks >= from_tick) & (ticks < to_tick)
+        if inside.sum() != to_tick - from_tick:
+            return None
+        return t[inside], data[inside]
+
     def _queue_event(self, kind: str, data: dict[str, Any]) -> None:
         self._pending_events.append(self._event_dict(kind, self._sim.tick, self._sim.t_s, data))
 
@@ -424,13 +506,16 @@ class Runtime:
     def _advance(self, n: int, now: float) -> tuple[Batch | None, list[dict[str, Any]]]:
         """Run n ticks under the lock; return the batch (None if the rig failed) and the events
         to publish."""
-        sim = self._sim
+        sim, history = self._sim, self.timeline.history
         first_tick = sim.tick
         cpu0 = time.thread_time()
+        history.before_run(sim)
         try:
             block = sim.run(n, self._exchange)
         except Exception as error:  # RigFailure, or whatever a rig's kernel raised
+            history.after_run(sim, first_tick)
             return None, self._fail(error, "run")
+        history.after_run(sim, first_tick)
         if self._sim is not sim:  # switched to another rig while an external controller was awaited
             return None, []
         ran = len(block)  # fewer than n: the rig failed part-way, the simulator kept the rows before

@@ -15,7 +15,7 @@ import secrets
 import threading
 import time
 from collections import OrderedDict
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -52,8 +52,6 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     Everything that costs CPU happens here, not on the service's threads: the CSV of a 120 s
     Angstrom run is 73 MB and took 2.5 s of the live loop's GIL when it was made per request.
     """
-    from server.wire.records import csv_comment, csv_text
-
     controller = _controller_of(schedule_data)
     schedule = Schedule.from_dict(schedule_data, max_duration_s=MAX_EXPERIMENT_S)
     link = None
@@ -68,15 +66,22 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     finally:
         if link is not None:
             link.close()
-    wall = time.perf_counter() - started
-    result = {
-        "csv": csv_text(block, sim.info.units, csv_comment(sim.info.name, sim.info.version)).encode(),
-        "metrics": metrics(block, sim.info.units, wall, sim.fault), "rig_version": sim.info.version,
-        "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
-    }
+    result = run_result(block, events, sim, time.perf_counter() - started)
     if link is not None and sim.external is not None and link.io is not None:
         result["metrics"]["external"] = {**sim.external.stats(), **link.io.latency(), "controller": link.io.controller}
     return result
+
+
+def run_result(block: SampleBlock, events: list[Any], sim: Any, wall_s: float) -> dict[str, Any]:
+    """A finished run's result as the store keeps it: its CSV (bytes), metrics, events, fault and
+    rig version (``sim``: the ``twin.Simulator`` that ran it)."""
+    from server.wire.records import csv_comment, csv_text
+
+    return {
+        "csv": csv_text(block, sim.info.units, csv_comment(sim.info.name, sim.info.version)).encode(),
+        "metrics": metrics(block, sim.info.units, wall_s, sim.fault), "rig_version": sim.info.version,
+        "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
+    }
 
 
 CONTROLLER_WAIT_S = 10.0
@@ -167,6 +172,7 @@ class Experiment:
     id: str
     schedule: dict[str, Any]
     status: str = "queued"  # queued, running, done, failed
+    kind: str = "experiment"  # or a job of the live twin's history: "branch" (a what-if), "rewound" (a replay)
     submitted_at: float = field(default_factory=time.time)
     error: str | None = None
     result: dict[str, Any] | None = None
@@ -274,13 +280,24 @@ class ExperimentManager:
         if refusal is not None:
             field, message, conflict = refusal
             raise (ConflictError if conflict else ValidationError)(field, message)
+        return self.submit_job("experiment", dict(schedule_data), _run, schedule_data)
+
+    def submit_job(self, kind: str, description: dict[str, Any], job: Callable[..., dict[str, Any]], *args: Any,
+                   job_id: str | None = None) -> Experiment:
+        """Queue ``job(*args)`` (checked already; it returns ``run_result``'s dict) on the worker,
+        stored as an experiment of ``kind`` described by ``description``.
+
+        Raises:
+            ConflictError: all stored slots hold unfinished jobs (field ``kind``'s plural).
+        """
         with self._lock:
             self._evict()
             if len(self._items) >= self.max_stored:
-                raise ConflictError("experiments", f"{self.max_stored} experiments are still queued or running; retry later")
-            experiment = Experiment(secrets.token_hex(6), dict(schedule_data))
+                raise ConflictError(f"{kind}s" if kind == "experiment" else "branches",
+                                    f"{self.max_stored} experiments and branches are still queued or running; retry later")
+            experiment = Experiment(job_id or secrets.token_hex(6), description, kind=kind)
             self._items[experiment.id] = experiment
-        experiment.future = self._executor().submit(_run, experiment.schedule)
+        experiment.future = self._executor().submit(job, *args)
         experiment.status = "running"
         experiment.future.add_done_callback(lambda future: self._finish(experiment, future))
         return experiment
@@ -309,11 +326,17 @@ class ExperimentManager:
         while finished and (len(self._items) >= self.max_stored or (stored() > self.max_stored_bytes and len(finished) > 1)):
             del self._items[finished.pop(0)]
 
-    def get(self, experiment_id: str) -> Experiment | None:
-        return self._items.get(experiment_id)
+    def get(self, experiment_id: str, kind: str | tuple[str, ...] = "experiment") -> Experiment | None:
+        """The stored job ``experiment_id`` if it is of ``kind`` (one or several)."""
+        found = self._items.get(experiment_id)
+        return found if found is not None and found.kind in ((kind,) if isinstance(kind, str) else kind) else None
 
-    def list(self) -> list[dict[str, Any]]:
-        return [{"id": e.id, "status": e.status, "submitted_at": e.submitted_at} for e in self._items.values()]
+    def list(self, kind: str = "experiment") -> list[dict[str, Any]]:
+        return [{"id": e.id, "status": e.status, "submitted_at": e.submitted_at} for e in self._items.values() if e.kind == kind]
+
+    def jobs(self, kinds: tuple[str, ...]) -> list[Experiment]:
+        """The stored jobs of these kinds, oldest first."""
+        return [e for e in self._items.values() if e.kind in kinds]
 
     def wait(self, experiment_id: str, timeout: float | None = None) -> Experiment:
         experiment = self._items[experiment_id]

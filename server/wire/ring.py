@@ -42,6 +42,16 @@ class SampleRing:
             self._data[index] = block.data
             self._count += n
 
+    def drop_from(self, t_s: float) -> int:
+        """Forget the newest samples from simulated time ``t_s`` on (a rewind): the next append
+        follows the last sample before it. Returns how many were dropped."""
+        with self._lock:
+            held = min(self._count, self.capacity)
+            index = (self._count - 1 - np.arange(held)) % self.capacity  # newest first
+            later = int(np.argmin(self._t[index] >= t_s)) if held and self._t[index[-1]] < t_s else held
+            self._count -= later
+            return later
+
     def __len__(self) -> int:
         return min(self._count, self.capacity)
 

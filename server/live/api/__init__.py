@@ -17,6 +17,7 @@ from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 
 from server.live.api import schemas
+from server.live.api.branches import router as branches_router
 from server.live.api.context import ApiContext
 from server.live.api.errors import add_error_handlers
 from server.live.api.experiments import router as experiments_router
@@ -31,7 +32,7 @@ from server.tools.experiments import ExperimentManager
 from server.tools.sweeps import SweepManager
 from server.wire.origins import OriginPolicy
 
-ROUTERS = (health_router, rigs_router, network_router, twin_router, experiments_router, sweeps_router)
+ROUTERS = (health_router, rigs_router, network_router, twin_router, branches_router, experiments_router, sweeps_router)
 """Every resource's router, all under ``/api``."""
 
 

@@ -39,6 +39,22 @@ class StepBody(BaseModel):
                        description="controller ticks to advance while paused (the runtime checks it: 422 naming ticks)")
 
 
+Seconds = StrictFloat | StrictInt | None
+
+
+class RewindBody(BaseModel):
+    t_s: Seconds = Field(None, description="simulated time to go back to, s (inside GET /api/twin/history's window)")
+    seconds_back: Seconds = Field(None, description="or: how far back from now, simulated s")
+
+
+class BranchBody(BaseModel):
+    from_t_s: Seconds = Field(None, description="simulated time the what-if starts from, s (inside the history window)")
+    from_seconds_back: Seconds = Field(None, description="or: how far back from now, simulated s")
+    settings: Any = Field(None, description="dotted settings applied at that tick, all or nothing (as PATCH /api/twin/settings)",
+                          json_schema_extra={"type": "object"})
+    duration_s: StrictFloat | StrictInt = Field(description="simulated seconds to run from there, faster than real time")
+
+
 SETPOINT_EXAMPLE = {"z1": 0.0175}
 GAINS_EXAMPLE = {"k1": 125.0}
 DISTURBANCE_EXAMPLE = {"force/pm": 0.005, "duration_s": 0.02}
@@ -195,6 +211,35 @@ class ExperimentSummary(ExperimentItem):
     error: str | None = None
     metrics: dict[str, Any] | None = Field(None, description="once done: final values, RMS and peak errors per axis, speed")
     events: list[dict[str, Any]] | None = Field(None, description="once done: the events the run recorded")
+
+
+class Rewound(_Open):
+    tick: int
+    t: float = Field(description="simulated time the twin is back at, s")
+    run: str = Field(description="the new run segment's id")
+    previous_run: str
+    running: bool = Field(description="false: a rewind pauses the twin")
+    branch: dict[str, Any] = Field(description="the timeline that went on from there, kept (GET /api/twin/branches/{id})")
+
+
+class BranchSummary(Submitted):
+    kind: str = Field(description="branch: a what-if run from a past tick; rewound: the timeline a rewind left, replayed")
+    branch: dict[str, Any] = Field(description="where it starts (from_tick, from_t_s), how long, with which settings")
+    error: str | None = None
+    metrics: dict[str, Any] | None = Field(None, description="once done: final values, RMS and peak errors per axis")
+    live: dict[str, Any] | None = Field(None, description="the live run's metrics over the same ticks, while its ring holds them")
+    events: list[dict[str, Any]] | None = None
+
+
+class HistoryWindow(_Open):
+    from_t_s: float = Field(description="oldest simulated time a rewind or a branch can start from, s")
+    to_t_s: float = Field(description="the twin's simulated time, s")
+    window_s: float
+    checkpoint_s: float = Field(description="simulated s between checkpoints: the most a rebuild replays")
+    bytes: int = Field(description="memory held by checkpoints and journal")
+    max_bytes: int
+    unrebuildable: list[dict[str, Any]] = Field(description="spans that cannot be rebuilt, with the reason (mode external)")
+    branches: list[dict[str, Any]] = Field(description="timelines rewinds left")
 
 
 class SweepItem(Submitted):

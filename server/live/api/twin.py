@@ -18,6 +18,7 @@ from fastapi.routing import APIRoute
 from pydantic import BaseModel
 
 from server.live.api import schemas
+from server.live.api.branches import replay_rewound
 from server.live.api.context import Context
 from server.live.api.models import (
     WRITE_ERRORS,
@@ -28,6 +29,8 @@ from server.live.api.models import (
     ModeBody,
     ParamValues,
     Receipt,
+    RewindBody,
+    Rewound,
     RigBody,
     RigSwitched,
     RunBody,
@@ -140,6 +143,13 @@ def post_reset(ctx: Context) -> dict[str, Any]:
 @command_route("run", response_model=RunState)
 def put_run(ctx: Context, body: RunBody) -> dict[str, Any]:
     return ctx.runtime.set_run(body.running, body.speed)
+
+
+@command_route("rewind", response_model=Rewound)
+def post_rewind(ctx: Context, body: RewindBody) -> dict[str, Any]:
+    answer = ctx.runtime.rewind(body.t_s, body.seconds_back)
+    replay_rewound(ctx, answer)
+    return answer
 
 
 @command_route("step", response_model=Stepped)

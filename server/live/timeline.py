@@ -1,0 +1,110 @@
+"""The live twin's past and the timelines a rewind left behind.
+
+``Timeline`` holds the current rig's ``twin.history.History`` (checkpoints and journal, within
+``HistoryLimits``) and, after each rewind, the timeline that went on from the branch point as a
+*branch*: kept, not thrown away, replayable sample for sample (``samples``). At most
+``max_branches`` are kept, the oldest dropped first. Called under the runtime's lock.
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+from twin import ConflictError, SampleBlock, Simulator, ValidationError
+from twin.errors import RigFailure
+from twin.history import History, HistoryLimits
+from twin.rig import Rig
+
+MAX_BRANCHES = 8
+"""Timelines left by rewinds that are kept (each its checkpoints and journal: kB to a few MB)."""
+
+
+@dataclass
+class LeftBranch:
+    """The timeline a rewind left: from the branch point to where the twin had got."""
+
+    id: str
+    rig: str
+    run: str
+    from_tick: int
+    to_tick: int
+    dt_s: float
+    history: History
+    created_at: float = field(default_factory=time.time)
+
+    def summary(self) -> dict[str, Any]:
+        return {"id": self.id, "kind": "rewound", "rig": self.rig, "run": self.run, "from_tick": self.from_tick, "to_tick": self.to_tick,
+                "from_t_s": self.from_tick * self.dt_s, "to_t_s": self.to_tick * self.dt_s, "created_at": self.created_at,
+                "status": "done"}
+
+
+class Timeline:
+    """History of the live simulator and the branches rewinds left (see the module)."""
+
+    def __init__(self, limits: HistoryLimits | None = None, max_branches: int = MAX_BRANCHES) -> None:
+        self.limits = limits or HistoryLimits()
+        self.max_branches = max_branches
+        self.history: History | None = None
+        self.branches: OrderedDict[str, LeftBranch] = OrderedDict()
+
+    def start(self, rig: Rig) -> None:
+        """A new simulator of ``rig`` (start, rig switch): its history starts empty."""
+        self.history = History(rig, self.limits)
+
+    def target(self, sim: Simulator, t_s: Any = None, seconds_back: Any = None, field_prefix: str = "") -> tuple[int, str]:
+        """The tick a rewind (or branch) asks for, and the field that named it.
+
+        Raises:
+            ValidationError: neither or both given, not a finite number, a negative ``seconds_back``.
+        """
+        given = [(name, value) for name, value in ((f"{field_prefix}t_s", t_s), (f"{field_prefix}seconds_back", seconds_back)) if value is not None]
+        if len(given) != 1:
+            raise ValidationError(f"{field_prefix}t_s", "give exactly one of t_s (simulated time, s) or seconds_back (s)")
+        name, value = given[0]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ValidationError(name, f"expected a finite number of seconds, got {value!r}")
+        if name.endswith("seconds_back"):
+            if value < 0:
+                raise ValidationError(name, f"must be >= 0 s, got {value!r}")
+            return sim.tick - round(value * sim.info.tick_rate_hz), name
+        return round(value * sim.info.tick_rate_hz), name
+
+    def rebuild(self, tick: int, field: str) -> Simulator:
+        """The live twin as it was at ``tick``.
+
+        Raises:
+            ConflictError: outside the window, across mode external, or through a rig failure.
+        """
+        assert self.history is not None
+        try:
+            return self.history.rebuild(tick, field)
+        except RigFailure as error:
+            raise ConflictError(field, f"the rig failed before that point ({error.message}); pick an earlier time") from None
+
+    def rewind(self, sim: Simulator, tick: int, field: str, run: str) -> tuple[Simulator, LeftBranch]:
+        """Rebuild the twin at ``tick`` and keep what came after as a branch; returns both."""
+        assert self.history is not None
+        rebuilt = self.rebuild(tick, field)
+        left = LeftBranch(f"b-{secrets.token_hex(4)}", sim.info.name, run, tick, sim.tick, sim.info.dt_s, self.history.cut(tick))
+        self.branches[left.id] = left
+        while len(self.branches) > self.max_branches:
+            self.branches.popitem(last=False)
+        return rebuilt, left
+
+    def samples(self, branch_id: str) -> SampleBlock:
+        """A left branch's samples, replayed (bit for bit what the twin produced then).
+
+        Raises:
+            KeyError: no such branch.
+        """
+        left = self.branches[branch_id]
+        return left.history.replay(left.from_tick, left.to_tick)
+
+    def describe(self) -> dict[str, Any]:
+        assert self.history is not None
+        return {**self.history.describe(), "branches": [b.summary() for b in self.branches.values()]}
