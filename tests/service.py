@@ -9,11 +9,14 @@ import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.request
 from pathlib import Path
 from typing import Any, Self
+
+import orjson
 
 REPO = Path(__file__).resolve().parents[1]
 START_S = 180.0
@@ -274,3 +277,43 @@ class RouterProcess(CliProcess):
 
 def _parse(data: bytes, content_type: str) -> Any:
     return json.loads(data) if "json" in content_type else data.decode()
+
+
+class StateRecorder:
+    """A zenoh client in this (separate) process recording a twin's state messages and events."""
+
+    def __init__(self, endpoint: str, twin_id: str) -> None:
+        import zenoh
+
+        from server.wire.session import zenoh_config
+
+        self.session = zenoh.open(zenoh_config(mode="client", connect=[endpoint]))
+        self.messages: list[dict] = []
+        self.events: list[dict] = []
+        self.lock = threading.Lock()
+        self._subs = [
+            self.session.declare_subscriber(f"maglev/{twin_id}/state", self._on_state),
+            self.session.declare_subscriber(f"maglev/{twin_id}/events", self._on_event),
+        ]
+
+    def _on_state(self, sample: Any) -> None:
+        with self.lock:
+            self.messages.append(orjson.loads(sample.payload.to_bytes()))
+
+    def _on_event(self, sample: Any) -> None:
+        with self.lock:
+            self.events.append(orjson.loads(sample.payload.to_bytes()))
+
+    def samples(self, channel: str) -> dict[int, float]:
+        with self.lock:
+            return {m["seq"] + i: v for m in self.messages for i, v in enumerate(m["channels"][channel])}
+
+    def by_tick(self, run: str, rate_hz: float) -> dict[int, dict[str, float]]:
+        """Run ``run``'s samples, each {channel: value}, by tick (from their simulated time)."""
+        with self.lock:
+            messages = [m for m in self.messages if m["run"] == run]
+        return {round(t * rate_hz): {name: values[i] for name, values in m["channels"].items()}
+                for m in messages for i, t in enumerate(m["t"])}
+
+    def close(self) -> None:
+        self.session.close()

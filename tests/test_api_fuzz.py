@@ -77,7 +77,11 @@ def test_the_openapi_document_and_its_examples_are_the_twins_rig(service):
             status, body = service.request(method.upper(), path.removeprefix("/api"), example)
             assert status in (200, 202), (path, example, body)
             tried += 1
-    assert tried >= 9
+    assert tried >= 11
+    from server.live.api.schemas import BRANCH_MAX_S
+    from server.tools.experiments import MAX_EXPERIMENT_S
+
+    assert BRANCH_MAX_S == MAX_EXPERIMENT_S  # a what-if is an experiment from a rebuilt state
     request = urllib.request.Request(f"http://127.0.0.1:{service.api_port}/api/experiments", method="OPTIONS")
     with pytest.raises(urllib.error.HTTPError) as refused:
         urllib.request.urlopen(request, timeout=30)

@@ -9,7 +9,6 @@ import re
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import orjson
@@ -17,42 +16,13 @@ import pytest
 import zenoh
 
 from server.wire.session import zenoh_config
-from tests.service import START_S, ServiceProcess, TwinClock, assert_kept_time, free_port, last_csv_seq, port_is_free, wait_until
+from tests.service import START_S, ServiceProcess, StateRecorder, TwinClock, assert_kept_time, free_port, last_csv_seq, port_is_free, wait_until
 
 
 @pytest.fixture(scope="module")
 def svc():
     with ServiceProcess(twin_id="svc") as service:
         yield service
-
-
-class StateRecorder:
-    """A zenoh client in this (separate) process recording state messages and events."""
-
-    def __init__(self, endpoint: str, twin_id: str) -> None:
-        self.session = zenoh.open(zenoh_config(mode="client", connect=[endpoint]))
-        self.messages: list[dict] = []
-        self.events: list[dict] = []
-        self.lock = threading.Lock()
-        self._subs = [
-            self.session.declare_subscriber(f"maglev/{twin_id}/state", self._on_state),
-            self.session.declare_subscriber(f"maglev/{twin_id}/events", self._on_event),
-        ]
-
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.messages.append(orjson.loads(sample.payload.to_bytes()))
-
-    def _on_event(self, sample: zenoh.Sample) -> None:
-        with self.lock:
-            self.events.append(orjson.loads(sample.payload.to_bytes()))
-
-    def samples(self, channel: str) -> dict[int, float]:
-        with self.lock:
-            return {m["seq"] + i: v for m in self.messages for i, v in enumerate(m["channels"][channel])}
-
-    def close(self) -> None:
-        self.session.close()
 
 
 @pytest.fixture

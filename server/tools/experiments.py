@@ -28,7 +28,8 @@ from twin.errors import BusyError
 from twin.schedule import Schedule, run_schedule
 
 MAX_EXPERIMENT_S = 120.0
-"""Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB)."""
+"""Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB); a what-if branch's
+too (``server.live.api.schemas.BRANCH_MAX_S``, which tests/test_api_fuzz.py checks equal)."""
 VALIDATE_TIMEOUT_S = 60.0
 """How long a submit waits for the validator process (it answers in ~0.3 s for 10,000 commands;
 the first call after start-up may wait for its imports)."""

@@ -11,9 +11,10 @@ from typing import Any
 
 from fastapi import APIRouter
 
+from server.live.api import schemas
 from server.live.api.context import ApiContext, Context
 from server.live.api.errors import error_response
-from server.live.api.models import JSON_ERROR, NOT_FOUND, WRITE_ERRORS, BranchBody, BranchSummary, CsvResponse, HistoryWindow, Submitted
+from server.live.api.models import JSON_ERROR, NOT_FOUND, WRITE_ERRORS, BranchSummary, BranchValues, CsvResponse, HistoryWindow, Submitted
 from server.tools.branches import replay_left, run_what_if
 from server.tools.experiments import MAX_EXPERIMENT_S, Experiment, metrics
 from twin import ConflictError, SampleBlock, ValidationError
@@ -27,15 +28,37 @@ def history(ctx: Context) -> dict[str, Any]:
     return ctx.runtime.history_status()
 
 
-@router.post("/twin/branches", responses=WRITE_ERRORS, status_code=202, response_model=Submitted)
-def post_branch(ctx: Context, body: BranchBody) -> dict[str, Any]:
-    duration = body.duration_s
-    if not math.isfinite(duration) or not 0 < duration <= MAX_EXPERIMENT_S:
+def fields_of(body: Any, names: tuple[str, ...], required: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A JSON object body's fields, each named in ``names`` and none null (an absent field is
+    left out); the twin checks the values.
+
+    Raises:
+        ValidationError: not an object, an unknown or null field, a required one missing.
+    """
+    if not isinstance(body, dict):
+        raise ValidationError("body", f"expected a JSON object of {', '.join(names)}")
+    for name, value in body.items():
+        if name not in names:
+            raise ValidationError(name, f"unknown field; expected {', '.join(names)}")
+        if value is None:
+            raise ValidationError(name, "must not be null (leave it out)")
+    for name in required:
+        if name not in body:
+            raise ValidationError(name, "required")
+    return dict(body)
+
+
+@router.post("/twin/branches", responses=WRITE_ERRORS, status_code=202, response_model=Submitted,
+             openapi_extra=schemas.body(schemas.branch_schema(schemas.BRANCH_MAX_S)))
+def post_branch(ctx: Context, body: BranchValues) -> dict[str, Any]:
+    given = fields_of(body, ("from_t_s", "from_seconds_back", "settings", "duration_s"), required=("duration_s",))
+    duration = given["duration_s"]
+    if isinstance(duration, bool) or not isinstance(duration, int | float) or not math.isfinite(duration) or not 0 < duration <= MAX_EXPERIMENT_S:
         raise ValidationError("duration_s", f"expected simulated seconds in (0, {MAX_EXPERIMENT_S:g}], got {duration!r}")
-    sim, tick = ctx.runtime.branch_start(body.from_t_s, body.from_seconds_back, body.settings)
+    sim, tick = ctx.runtime.branch_start(given.get("from_t_s"), given.get("from_seconds_back"), given.get("settings"))
     ticks = max(1, round(duration * sim.info.tick_rate_hz))
     described = {"rig": sim.info.name, "from_tick": tick, "from_t_s": tick * sim.info.dt_s, "to_tick": tick + ticks,
-                 "duration_s": ticks * sim.info.dt_s, "settings": body.settings or {}}
+                 "duration_s": ticks * sim.info.dt_s, "settings": given.get("settings", {})}
     job = ctx.experiments.submit_job("branch", described, run_what_if, sim.info.name, sim.checkpoint(), sim.queued, ticks)
     return {"id": job.id, "status": job.status}
 

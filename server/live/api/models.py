@@ -39,22 +39,6 @@ class StepBody(BaseModel):
                        description="controller ticks to advance while paused (the runtime checks it: 422 naming ticks)")
 
 
-Seconds = StrictFloat | StrictInt | None
-
-
-class RewindBody(BaseModel):
-    t_s: Seconds = Field(None, description="simulated time to go back to, s (inside GET /api/twin/history's window)")
-    seconds_back: Seconds = Field(None, description="or: how far back from now, simulated s")
-
-
-class BranchBody(BaseModel):
-    from_t_s: Seconds = Field(None, description="simulated time the what-if starts from, s (inside the history window)")
-    from_seconds_back: Seconds = Field(None, description="or: how far back from now, simulated s")
-    settings: Any = Field(None, description="dotted settings applied at that tick, all or nothing (as PATCH /api/twin/settings)",
-                          json_schema_extra={"type": "object"})
-    duration_s: StrictFloat | StrictInt = Field(description="simulated seconds to run from there, faster than real time")
-
-
 SETPOINT_EXAMPLE = {"z1": 0.0175}
 GAINS_EXAMPLE = {"k1": 125.0}
 DISTURBANCE_EXAMPLE = {"force/pm": 0.005, "duration_s": 0.02}
@@ -73,6 +57,9 @@ InjectionValues = Annotated[Any, Body(examples=[{"coil_open": True}], descriptio
 DottedSettings = Annotated[Any, Body(examples=[{"mode": "indirect", "gains.k1": 70.0}], description="dotted settings, all or nothing")]
 DisturbanceValues = Annotated[Any, Body(examples=[DISTURBANCE_EXAMPLE], description="input: force (N), duration_s (s)")]
 SweepSpec = Annotated[Any, Body(examples=[SWEEP_EXAMPLE], description="sweep spec (twin/sweep.py format)")]
+RewindValues = Annotated[Any, Body(examples=[{"seconds_back": 2.0}], description="t_s or seconds_back (simulated s)")]
+BranchValues = Annotated[Any, Body(examples=[{"from_seconds_back": 2.0, "settings": {"gains.k1": 90.0}, "duration_s": 3.0}],
+                                   description="from_t_s or from_seconds_back, settings, duration_s")]
 
 # ------------------------------------------------------------------------------ responses
 

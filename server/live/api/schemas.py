@@ -230,6 +230,8 @@ def examples(info: RigInfo) -> dict[str, Any]:
         "disturbance": {force.name: round(0.1 * force.maximum, 12), "duration_s": duration},
         "mode": {"mode": mode.name},
         "run": {"running": True, "speed": 1.0},
+        "rewind": {"seconds_back": 0.0},  # accepted however young the twin is (a docs example is tried as is)
+        "branch": {"from_seconds_back": 0.0, "duration_s": 1.0, "settings": {f"gains.{gain.name}": gain.default} if gain else {}},
         "schedule": {"rig": info.name, "duration_s": 2.0, "commands": [{"t": 0.5, "setpoint": setpoints}] if setpoints else []},
     }
     if gain:
@@ -257,6 +259,8 @@ RIG_BODIES: dict[tuple[str, str], tuple[str, Any]] = {
     ("put", "/api/twin/run"): ("run", lambda rigs: _run_schema(rigs[0])),
     ("post", "/api/experiments"): ("schedule", None),
     ("post", "/api/sweeps"): ("sweep", None),
+    ("post", "/api/twin/rewind"): ("rewind", None),
+    ("post", "/api/twin/branches"): ("branch", lambda rigs: branch_schema(BRANCH_MAX_S, rigs)),
 }
 """(method, path) -> (the kind of ``examples`` it shows, its body's schema for given rigs; None:
 the same on every twin, as a schedule or a sweep names its own rig)."""
@@ -283,12 +287,40 @@ def rig_openapi(document: dict[str, Any], info: RigInfo) -> dict[str, Any]:
     return narrowed
 
 
+BRANCH_MAX_S = 120.0
+"""Longest what-if branch, simulated s (``server.tools.experiments.MAX_EXPERIMENT_S``)."""
+
+
+def _seconds(description: str, **bounds: float) -> dict[str, Any]:
+    return {"type": "number", "minimum": 0, **bounds, "description": description}
+
+
+def rewind_schema() -> dict[str, Any]:
+    """``POST /twin/rewind``: exactly one of ``t_s`` (simulated time) and ``seconds_back``."""
+    return {"type": "object", "additionalProperties": False,
+            "properties": {"t_s": _seconds("simulated time to go back to, s (inside GET /api/twin/history's window)"),
+                           "seconds_back": _seconds("or: how far back from now, simulated s")},
+            "oneOf": [{"required": ["t_s"]}, {"required": ["seconds_back"]}]}
+
+
+def branch_schema(max_duration_s: float, rigs: Rigs | None = None) -> dict[str, Any]:
+    """``POST /twin/branches``: where from (exactly one of ``from_t_s``, ``from_seconds_back``),
+    the dotted settings applied there, and ``duration_s``."""
+    return {"type": "object", "additionalProperties": False, "required": ["duration_s"],
+            "properties": {"from_t_s": _seconds("simulated time the what-if starts from, s (inside the history window)"),
+                           "from_seconds_back": _seconds("or: how far back from now, simulated s"),
+                           "settings": {**dotted_settings_schema(rigs), "minProperties": 0},
+                           "duration_s": {"type": "number", "exclusiveMinimum": 0, "maximum": max_duration_s,
+                                          "description": "simulated seconds to run from there, faster than real time"}},
+            "oneOf": [{"required": ["from_t_s"]}, {"required": ["from_seconds_back"]}]}
+
+
 def body(schema: dict[str, Any], example: Any = None) -> dict[str, Any]:
     """``openapi_extra`` that declares ``schema`` (and an example) as a route's JSON request body."""
     content: dict[str, Any] = {"schema": schema, **({"example": example} if example is not None else {})}
     return {"requestBody": {"required": True, "content": {"application/json": content}}}
 
 
-__all__ = ["body", "rig_openapi", "examples", "mode_schema",
+__all__ = ["body", "rewind_schema", "branch_schema", "rig_openapi", "examples", "mode_schema",
            "schedule_schema", "sweep_schema", "command_schema", "setpoint_schema", "injections_schema", "gains_schema", "params_schema",
            "disturbance_schema", "dotted_settings_schema", "catalogs"]

@@ -18,7 +18,7 @@ from fastapi.routing import APIRoute
 from pydantic import BaseModel
 
 from server.live.api import schemas
-from server.live.api.branches import replay_rewound
+from server.live.api.branches import fields_of, replay_rewound
 from server.live.api.context import Context
 from server.live.api.models import (
     WRITE_ERRORS,
@@ -29,7 +29,7 @@ from server.live.api.models import (
     ModeBody,
     ParamValues,
     Receipt,
-    RewindBody,
+    RewindValues,
     Rewound,
     RigBody,
     RigSwitched,
@@ -145,9 +145,9 @@ def put_run(ctx: Context, body: RunBody) -> dict[str, Any]:
     return ctx.runtime.set_run(body.running, body.speed)
 
 
-@command_route("rewind", response_model=Rewound)
-def post_rewind(ctx: Context, body: RewindBody) -> dict[str, Any]:
-    answer = ctx.runtime.rewind(body.t_s, body.seconds_back)
+@command_route("rewind", response_model=Rewound, openapi_extra=schemas.body(schemas.rewind_schema()))
+def post_rewind(ctx: Context, body: RewindValues) -> dict[str, Any]:
+    answer = ctx.runtime.rewind(**fields_of(body, ("t_s", "seconds_back")))
     replay_rewound(ctx, answer)
     return answer
 
