@@ -77,6 +77,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
             dashboard_origins=args.dashboard_origin or [], api_url=args.api_url, dashboard_url=args.dashboard_url, light_scene=args.light_scene,
             external_timing=args.external_timing, external_deadline=args.external_deadline, external_timeout_s=args.external_timeout,
+            history_s=args.history_s, history_mb=args.history_mb,
         )
     )
 
@@ -212,6 +213,10 @@ def _add_serve(sub: Any) -> None:
                        help=f"realtime: a reply's deadline as a fraction of the tick period (default {SERVE.external_deadline:g})")
     serve.add_argument("--external-timeout", type=float, default=None, metavar="S",
                        help="no reply accepted for S s: controller lost, the rig's own controller takes over (default: the rig's, balls 0.02 s)")
+    serve.add_argument("--history", type=float, default=SERVE.history_s, metavar="S", dest="history_s",
+                       help=f"simulated seconds of the past kept for rewinds and branches (default {SERVE.history_s:g})")
+    serve.add_argument("--history-mb", type=float, default=SERVE.history_mb, metavar="MB",
+                       help=f"most memory for that past, MB; the window shrinks first (default {SERVE.history_mb:g})")
     serve.set_defaults(func=cmd_serve)
     mirror_flags(serve)
 

@@ -32,6 +32,7 @@ from server.wire.session import config_mode, open_session, unreachable, zenoh_co
 from server.wire.threads import exit_now
 from twin.errors import ValidationError
 from twin.external import ExternalTiming
+from twin.history import HistoryLimits
 
 log = logging.getLogger(__name__)
 class Service:
@@ -41,8 +42,9 @@ class Service:
         self.settings = settings
         self.token = settings.resolved_token()
         external = ExternalPort(ExternalTiming(timeout_s=settings.external_timeout_s), settings.external_deadline)
+        history = HistoryLimits(window_s=settings.history_s, max_bytes=int(settings.history_mb * 1e6))
         self.runtime = Runtime(settings.rig, twin_id=settings.twin_id, seed=settings.seed, frame_s=settings.frame_s, speed=settings.speed,
-                               external=external)
+                               external=external, history=history)
         self.experiments = ExperimentManager()
         self.telemetry: ZenohTelemetry | None = None
         self.dashboard: Any = None

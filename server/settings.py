@@ -42,6 +42,8 @@ class ServiceSettings:
     external_timing: str = "realtime"  # mode external: realtime (a deadline per tick) or lockstep
     external_deadline: float = 0.8  # realtime: the reply's deadline, a fraction of the tick period
     external_timeout_s: float | None = None  # no accepted reply for this long (simulated s): lost; None: the rig's
+    history_s: float = 600.0  # simulated seconds of the past kept for rewinds and branches (twin.history)
+    history_mb: float = 200.0  # most memory for that past, MB (the window shrinks first)
     api_url: str | None = None  # announced on the network instead of http://<host>:<api-port>/api
     dashboard_url: str | None = None  # likewise for the dashboard
 
@@ -78,6 +80,10 @@ class ServiceSettings:
             raise ValidationError("--external-deadline", f"{self.external_deadline:g} is not a fraction of the tick period in 0.05..1")
         if self.external_timeout_s is not None and not 0.001 <= self.external_timeout_s <= 60.0:
             raise ValidationError("--external-timeout", f"{self.external_timeout_s:g} s is outside 0.001..60 s")
+        if not 0.0 <= self.history_s <= 86_400.0:
+            raise ValidationError("--history", f"{self.history_s:g} s is outside 0..86400 s (0: no rewinds)")
+        if not 1.0 <= self.history_mb <= 65_536.0:
+            raise ValidationError("--history-mb", f"{self.history_mb:g} MB is outside 1..65536 MB")
         for flag, url in (("--api-url", self.api_url), ("--dashboard-url", self.dashboard_url)):
             if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
                 raise ValidationError(flag, f"{url!r} is not an http(s) URL")

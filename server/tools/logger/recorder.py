@@ -125,6 +125,10 @@ class Logger:
         kind = event.get("kind")
         if kind in ("rig", "fault"):
             self.say(f"twin {twin} event {kind} at seq {event.get('seq')}: {json.dumps(event.get('data'))}")
+        elif kind == "rewind":  # its new run is a new stream; this says why simulated time went back
+            data = event.get("data") or {}
+            self.say(f"twin {twin} rewound at seq {event.get('seq')}: run {data.get('previous_run')} -> {event.get('run')}, "
+                     f"t {data.get('from_t_s')} -> {data.get('to_t_s')} s (branch {data.get('branch')})")
 
     def on_bad(self, key: str, error: str) -> None:
         self.bad_messages += 1
