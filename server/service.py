@@ -103,7 +103,7 @@ class Service:
 
             try:
                 self.dashboard = Dashboard(
-                    LocalLink(self.runtime), host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins,
+                    LocalLink(self.runtime, self.experiments), host=s.effective_dashboard_host, port=s.viser_port, allowed_origins=s.dashboard_origins,
                     token=self.token, light_scene=s.light_scene,
                 )
             except OSError as error:

@@ -10,9 +10,12 @@ however a run is cut up), so the past needs no samples stored. ``History`` keeps
   replies came from a controller outside the twin, and are not recorded).
 
 ``rebuild(tick)`` restores the last checkpoint at or before ``tick`` and replays the journal up
-to it: at most ``checkpoint_s`` of simulated time (the Angstrom: 32 ms of CPU per simulated
-second), however far back the tick is. The window is ``window_s`` of simulated time, or less
-where ``max_bytes`` is reached first; the oldest checkpoints go first.
+to it: at most ``checkpoint_s`` of simulated time, however far back the tick is (measured by
+tests/bench/bench_history.py: the Angstrom's worst rebuild 8-10 ms, half a 20 ms frame; balls
+and lamstf under 2 ms; ten minutes of the Angstrom's history 5.5 MB). The window is
+``window_s`` of simulated time, or less where ``max_bytes`` is reached first; the oldest
+checkpoints go first. Memory is counted as pickled sizes: the process's resident memory grew
+1.7x that for the Angstrom (3x for the balls' smaller checkpoints).
 
 Pure and single-threaded: the live runtime calls it under its lock (``server.live.runtime``).
 """
@@ -20,7 +23,7 @@ Pure and single-threaded: the live runtime calls it under its lock (``server.liv
 from __future__ import annotations
 
 import pickle
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -69,7 +72,6 @@ class History:
         self._journal: list[tuple[int, Queued, int]] = []  # (tick, queued, bytes)
         self._opaque: list[tuple[int, int]] = []  # [start, end) ticks that cannot be rebuilt
         self._bytes = 0
-        self._state_bytes = 0  # one checkpoint's pickled size: the same for every checkpoint of a rig
         self.end_tick = 0  # the tick the twin has reached (the next one to run)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -90,10 +92,9 @@ class History:
         due = not self._checkpoints or tick - self._checkpoints[-1].tick >= self._every or self._opaque_after(self._checkpoints[-1].tick)
         if due and sim.external is None and sim.settings.mode != EXTERNAL_MODE and (not self._checkpoints or self._checkpoints[-1].tick < tick):
             state = sim.checkpoint()
-            if not self._state_bytes:
-                self._state_bytes = len(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
-            self._checkpoints.append(Checkpoint(tick, state, self._state_bytes))
-            self._bytes += self._state_bytes
+            size = len(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))  # 0.1 ms a second: counted as it is
+            self._checkpoints.append(Checkpoint(tick, state, size))
+            self._bytes += size
         queued = sim.queued
         if queued:
             size = len(pickle.dumps(queued, protocol=pickle.HIGHEST_PROTOCOL))
@@ -161,7 +162,7 @@ class History:
         if not self.start_tick <= tick <= self.end_tick:
             raise ConflictError(field, f"{tick * dt:.6g} s is outside the history window "
                                        f"{self.start_tick * dt:.6g} .. {self.end_tick * dt:.6g} s (simulated time)")
-        k = bisect_right([c.tick for c in self._checkpoints], tick) - 1
+        k = bisect_right(self._checkpoints, tick, key=lambda c: c.tick) - 1
         if k < 0:
             raise ConflictError(field, f"{tick * dt:.6g} s: no checkpoint at or before it")
         start = self._checkpoints[k]
@@ -170,6 +171,10 @@ class History:
                 raise ConflictError(field, f"{tick * dt:.6g} s cannot be rebuilt: {a * dt:.6g} .. {b * dt:.6g} s ran in mode external "
                                            "(the controller's replies are not recorded); pick a time outside that span or after a reset")
         return start
+
+    def _journal_index(self, tick: int) -> int:
+        """The first journal entry at or after ``tick``."""
+        return bisect_left(self._journal, tick, key=lambda entry: entry[0])
 
     def rebuild(self, tick: int, field: str = "t_s") -> Simulator:
         """A simulator exactly as the twin was at ``tick`` (its commands queued for that tick
@@ -180,9 +185,7 @@ class History:
         """
         start = self.check(tick, field)
         sim = Simulator.restore(self.rig, start.state)
-        for at, queued, _ in self._journal:
-            if at < start.tick:
-                continue
+        for at, queued, _ in self._journal[self._journal_index(start.tick):]:
             if at > tick:
                 break
             if at > sim.tick:
@@ -198,9 +201,7 @@ class History:
         the simulator at ``to_tick`` (its events: those of the replayed ticks)."""
         sim = self.rebuild(from_tick, "from_t_s")
         blocks: list[SampleBlock] = []
-        for at, queued, _ in self._journal:
-            if at <= from_tick:
-                continue
+        for at, queued, _ in self._journal[self._journal_index(from_tick + 1):]:
             if at >= to_tick:
                 break
             if at > sim.tick:

@@ -13,6 +13,7 @@ import json
 import logging
 import threading
 import urllib.error
+import urllib.parse
 import urllib.request
 from typing import Any, Protocol
 
@@ -42,6 +43,12 @@ class TwinLink(Protocol):
     def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]: ...  # see EventLog.since
 
     def command(self, kind: str, payload: Any = None) -> Any: ...
+
+    def branches(self) -> list[dict[str, Any]]: ...  # GET /api/twin/branches
+
+    def branch(self, body: dict[str, Any]) -> dict[str, Any]: ...  # POST /api/twin/branches
+
+    def branch_csv(self, branch_id: str) -> str: ...  # GET /api/twin/branches/{id}/data
 
     def close(self) -> None: ...
 
@@ -171,7 +178,7 @@ class RemoteLink:
             self._rig, self._run = frame.rig, frame.run or self._run
             self._ring.append(frame.seq, block)
 
-    def _http(self, method: str, path: str, body: Any = None, *, api: str | None = None) -> Any:
+    def _http(self, method: str, path: str, body: Any = None, *, api: str | None = None, raw: bool = False) -> Any:
         base = api or self.api
         if base is None:
             raise NoTwin()
@@ -182,7 +189,7 @@ class RemoteLink:
             request.add_header("Authorization", f"Bearer {self.token}")
         try:
             with urllib.request.urlopen(request, timeout=5) as response:
-                return json.loads(response.read() or b"null")
+                return response.read().decode() if raw else json.loads(response.read() or b"null")
         except urllib.error.HTTPError as error:
             try:
                 detail = json.loads(error.read())
@@ -227,6 +234,15 @@ class RemoteLink:
             raise ValidationError("command", f"unknown command {kind!r}")
         body = None if kind == "reset" else {spec.body_key: payload} if spec.body_key else payload
         return self._http(spec.method, spec.path, body)
+
+    def branches(self) -> list[dict[str, Any]]:
+        return self._http("GET", "/twin/branches")
+
+    def branch(self, body: dict[str, Any]) -> dict[str, Any]:
+        return self._http("POST", "/twin/branches", body)
+
+    def branch_csv(self, branch_id: str) -> str:
+        return self._http("GET", f"/twin/branches/{urllib.parse.quote(branch_id)}/data", raw=True)
 
     def close(self) -> None:
         try:

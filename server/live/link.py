@@ -4,17 +4,22 @@ from __future__ import annotations
 
 from typing import Any
 
+from server.live import branching
 from server.live.runtime import Runtime
+from server.tools.experiments import ExperimentManager
 from server.wire.events import EventLog
 from twin import SampleBlock, ValidationError, command_from_dict
 from twin.commands import COMMAND_KINDS
 
 
 class LocalLink:
-    """The dashboard inside ``serve``: calls the Runtime directly."""
+    """The dashboard inside ``serve``: calls the Runtime directly, and the experiment manager
+    for branches (``server.live.branching``, as the REST routes do); without one a rewind
+    leaves its branch unreplayed and what-ifs are refused."""
 
-    def __init__(self, runtime: Runtime) -> None:
+    def __init__(self, runtime: Runtime, experiments: ExperimentManager | None = None) -> None:
         self.runtime = runtime
+        self.experiments = experiments
         self._events = EventLog()
         runtime.add_listener(self)
 
@@ -55,8 +60,24 @@ class LocalLink:
         if kind == "rig":
             return r.switch_rig(payload)
         if kind == "rewind":
-            return r.rewind(**payload)
+            if self.experiments is None:
+                return r.rewind(**branching.fields_of(payload, ("t_s", "seconds_back")))
+            return branching.rewind(r, self.experiments, payload)
         raise AssertionError(f"runtime command {kind!r} not handled")
+
+    # Branches (GET/POST /api/twin/branches, GET .../{id}/data).
+    def branches(self) -> list[dict[str, Any]]:
+        return branching.branches(self.runtime, self.experiments) if self.experiments is not None else []
+
+    def branch(self, body: dict[str, Any]) -> dict[str, Any]:
+        if self.experiments is None:
+            raise ValidationError("branch", "this twin runs no experiment worker")
+        return branching.start_what_if(self.runtime, self.experiments, body)
+
+    def branch_csv(self, branch_id: str) -> str:
+        if self.experiments is None:
+            raise ValidationError("branch_id", f"no branch {branch_id!r}")
+        return branching.branch_csv(self.experiments, branch_id).decode()
 
     def close(self) -> None:
         self.runtime.remove_listener(self)

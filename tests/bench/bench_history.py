@@ -55,7 +55,7 @@ def record(sim: Simulator, history: History, seconds: float) -> dict:
     values = (axis["default"] + 0.1 * (axis["max"] - axis["default"]), axis["default"])
     rate = sim.info.tick_rate_hz
     total, every = round(seconds * rate), round(COMMAND_S * rate)
-    carry, commands, recording, running = 0.0, 0, 0.0, 0.0
+    carry, commands, frames, recording, running = 0.0, 0, 0, 0.0, 0.0
     started = time.perf_counter()
     while sim.tick < total:
         carry += FRAME_S * rate
@@ -73,7 +73,8 @@ def record(sim: Simulator, history: History, seconds: float) -> dict:
         history.after_run(sim, first)
         recording += t1 - t0 + time.perf_counter() - t2
         running += t2 - t1
-    return {"wall_s": time.perf_counter() - started, "record_s": recording, "run_s": running, "commands": commands}
+        frames += 1
+    return {"wall_s": time.perf_counter() - started, "record_s": recording, "run_s": running, "commands": commands, "frames": frames}
 
 
 def timed_rebuild(history: History, tick: int) -> tuple[float, float]:
@@ -102,7 +103,8 @@ def measure_rig(name: str, seconds: float = RUN_S) -> dict:
     full = history.end_tick - history.start_tick >= round(min(seconds, limits.window_s) * rate)
     print(f"[{name}] {sim.tick / rate:.0f} s simulated ({rate:.2f} Hz, {sim.tick} ticks, {run['commands']} setpoint commands) "
           f"in {run['wall_s']:.1f} s wall ({sim.tick / rate / run['wall_s']:,.0f}x real time); recording "
-          f"{run['record_s']:.3f} s = {run['record_s'] / run['run_s']:.2%} of the simulation's {run['run_s']:.1f} s")
+          f"{run['record_s']:.3f} s = {run['record_s'] / run['run_s']:.2%} of the simulation's {run['run_s']:.1f} s "
+          f"({run['record_s'] / run['frames'] * 1e6:.1f} us per frame of {run['frames']})")
     print(f"[{name}] history {history.bytes / MB:.2f} MB of {limits.max_bytes / MB:.0f} MB ({history.bytes / limits.max_bytes:.2%}), "
           f"{info['checkpoints']} checkpoints, {info['journal_entries']} journal entries; peak RSS +{peak_mb:.1f} MB, "
           f"resident +{resident_mb:.1f} MB; window {history.start_tick / rate:.2f} .. {history.end_tick / rate:.2f} s "
@@ -111,7 +113,7 @@ def measure_rig(name: str, seconds: float = RUN_S) -> dict:
     ticks = [c.tick for c in history._checkpoints]  # private: where the worst case lies
     back = max(history.start_tick, history.end_tick - round(300 * rate))
     k = min(max(0, int(np.searchsorted(ticks, back, side="right")) - 1), len(ticks) - 2)
-    cases = {"5 min back": back, "1 s back": history.end_tick - round(rate),
+    cases = {f"{(history.end_tick - back) / rate:.0f} s back": back, "1 s back": history.end_tick - round(rate),
              "just after a checkpoint": ticks[k] + 1, "just before the next": ticks[k + 1] - 1}
     rebuilds = {}
     for label, tick in cases.items():
@@ -127,10 +129,10 @@ def measure_rig(name: str, seconds: float = RUN_S) -> dict:
         state = sim.checkpoint()
         times.append(time.perf_counter() - t0)
     size = len(pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
-    counted = history._state_bytes  # private: the size the history counts for every checkpoint
+    counted = history._checkpoints[-1].bytes  # private: the size the history counts for the last checkpoint
     worst = max(r["max_s"] for r in rebuilds.values())
     print(f"[{name}] checkpoint {statistics.median(times) * 1e3:.3f} ms (median of 50), {size / 1024:.1f} kB pickled "
-          f"(the history counts {counted / 1024:.1f} kB each); rebuilt at the end bit for bit as the live twin: {'yes' if exact else 'NO'}")
+          f"(the history counts {counted / 1024:.1f} kB for its last); rebuilt at the end bit for bit as the live twin: {'yes' if exact else 'NO'}")
     print(f"[{name}] worst rebuild / live frame ({FRAME_S * 1e3:.0f} ms): {worst / FRAME_S:.2f}")
     return {"rig": name, "sim_s": sim.tick / rate, **run, "bytes": history.bytes, "max_bytes": limits.max_bytes,
             "checkpoints": info["checkpoints"], "peak_rss_mb": peak_mb, "resident_mb": resident_mb, "window_s": span_s,

@@ -42,7 +42,8 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
-BENCHES = ("bench_balls", "bench_lamstf", "bench_angstrom", "bench_sweep", "bench_service", "bench_live", "bench_dashboard", "bench_external")
+BENCHES = ("bench_balls", "bench_lamstf", "bench_angstrom", "bench_sweep", "bench_service", "bench_live", "bench_dashboard", "bench_external",
+           "bench_history")
 RIGS = ("balls", "lamstf", "angstrom")
 DEFAULT_OUT = HERE / "REPORT.md"
 
@@ -255,6 +256,11 @@ def notes(results: dict) -> list[str]:
                    f"round trip p50 {lock['rtt_p50_s'] * 1e6:.0f} / p99 {lock['rtt_p99_s'] * 1e6:.0f} us; real time at 1 kHz (deadline 0.8 ms): "
                    f"{rt['missed']} of {total} ticks missed ({rt['missed'] / total:.2%}), round trip p50 {rt['rtt_p50_s'] * 1e6:.0f} / "
                    f"p99 {rt['rtt_p99_s'] * 1e6:.0f} us (goal: p99 < 1 ms, no miss on a quiet machine).")
+    for rig, h in (results.get("bench_history") or {}).items():
+        worst = max(r["max_s"] for r in h["rebuild"].values())
+        out.append(f"- history ({rig}, {h['sim_s']:.0f} s as the live loop records it): {h['bytes'] / 1e6:.1f} MB of {h['max_bytes'] / 1e6:.0f} MB "
+                   f"(resident +{h['resident_mb']:.1f} MB), window {h['window_s']:.0f} s; worst rebuild {worst * 1e3:.1f} ms "
+                   f"({h['rebuild_over_frame']:.2f} of a 20 ms frame), bit for bit: {'yes' if h['exact'] else 'NO'}.")
     svc = results.get("bench_service")
     if svc:
         subs = svc["subscribers"]

@@ -17,8 +17,8 @@ from fastapi import APIRouter
 from fastapi.routing import APIRoute
 from pydantic import BaseModel
 
+from server.live import branching
 from server.live.api import schemas
-from server.live.api.branches import fields_of, replay_rewound
 from server.live.api.context import Context
 from server.live.api.models import (
     WRITE_ERRORS,
@@ -147,9 +147,7 @@ def put_run(ctx: Context, body: RunBody) -> dict[str, Any]:
 
 @command_route("rewind", response_model=Rewound, openapi_extra=schemas.body(schemas.rewind_schema()))
 def post_rewind(ctx: Context, body: RewindValues) -> dict[str, Any]:
-    answer = ctx.runtime.rewind(**fields_of(body, ("t_s", "seconds_back")))
-    replay_rewound(ctx, answer)
-    return answer
+    return branching.rewind(ctx.runtime, ctx.experiments, body)
 
 
 @command_route("step", response_model=Stepped)
