@@ -233,6 +233,22 @@ def _add_dashboard(sub: Any) -> None:
     dashboard.set_defaults(func=cmd_dashboard)
     mirror_flags(dashboard)
 
+def cmd_replay(args: argparse.Namespace) -> int:
+    from server.tools.replay import cmd_replay
+
+    return cmd_replay(args)
+
+
+def _add_replay(sub: Any) -> None:
+    replay = sub.add_parser("replay", help="a recording (MCAP from log, CSV from log or simulate) in the dashboard, read-only")
+    replay.add_argument("recording", metavar="FILE", help="run.mcap or run.csv")
+    replay.add_argument("--twin", metavar="ID", help="the twin to show, for a recording of several")
+    replay.add_argument("--host", default="127.0.0.1")
+    replay.add_argument("--viser-port", type=int, default=8082)
+    replay.add_argument("--light-scene", action="store_true", help="light the 3D scene plainly (software WebGL)")
+    replay.set_defaults(func=cmd_replay)
+
+
 def _add_analyze(sub: Any) -> None:
     analyze = sub.add_parser("analyze", help="linearization, open- and closed-loop poles")
     analyze.add_argument("--rig", choices=sorted(RIGS), default=DEFAULT_RIG)
@@ -285,7 +301,8 @@ def _add_ls(sub: Any) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = FlagParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_serve, _add_dashboard, add_simulate_parser, _add_analyze, add_sweep_parser, _add_reproduce, _add_log, _add_router, _add_ls):
+    for add in (_add_serve, _add_dashboard, _add_replay, add_simulate_parser, _add_analyze, add_sweep_parser, _add_reproduce, _add_log,
+                _add_router, _add_ls):
         add(sub)
     return parser
 

@@ -18,6 +18,7 @@ from tests.browser import (
     WAIT_S,
     canvas_busy_fraction,
     dashboard_page,
+    gui_row,
     plot_state,
     plots_filled,
     restore_defaults,
@@ -207,3 +208,55 @@ def test_the_dashboard_command_serves_a_remote_twin_and_stops_on_ctrl_c(served):
         _, stderr = process.communicate(timeout=60)
     assert process.returncode == 0, stderr
     assert f"http://127.0.0.1:{port}/" in stderr and "twin 'dash'" in stderr
+
+
+SERIES_JS = """() => Object.values(window.__viserTestpoints?.uplots || {}).flatMap(({chart}) => chart.series.slice(1).map(s => s.label))"""
+
+
+def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browser, served):
+    """Looked back 2 s, the view says so while the twin runs on; a what-if typed there runs as a
+    branch, and overlaid its dashed traces are named by what it changed, its metrics beside the
+    live run's; *Rewind here* puts the twin back, paused, and the plots go on from there."""
+    from playwright.sync_api import expect
+
+    errors: list[str] = []
+    with dashboard_page(browser, served.viser_url, errors=errors) as page:
+        assert wait_until(lambda: served.get("/twin")["sim_time_s"] > 4.0, WAIT_S)
+        look_back = gui_row(page, "Look back [s]").locator("input").last
+        look_back.fill("-2")
+        look_back.press("Enter")
+        expect(page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-2\.0 s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
+        tick = served.get("/twin")["tick"]
+        assert wait_until(lambda: served.get("/twin")["tick"] > tick + 100, WAIT_S)  # the twin runs on meanwhile
+
+        gui_row(page, "Branch settings").locator("input").fill("gains.k1=90")  # (viser's text input is not tied to its label)
+        page.get_by_label("Branch duration [s]", exact=True).fill("3")
+        page.get_by_role("button", name="Branch from here").click()
+        expect(page.get_by_text(re.compile(r"^Branch \w+ runs from t = "))).to_be_visible(timeout=WAIT_MS)
+        assert wait_until(lambda: [b for b in served.get("/twin/branches") if b["status"] == "done"], WAIT_S), served.get("/twin/branches")
+        (branch,) = served.get("/twin/branches")
+        assert branch["branch"]["settings"] == {"gains.k1": 90.0} and branch["kind"] == "branch"
+        look_back.fill("0")
+        look_back.press("Enter")
+        expect(page.get_by_role("emphasis").filter(has_text=re.compile(r"^live$"))).to_be_visible(timeout=WAIT_MS)
+        overlay = page.get_by_role("combobox", name="Overlay branch", exact=True)
+        overlay.click()
+        page.get_by_role("option").filter(has_text="gains.k1=90").click()
+        assert wait_until(lambda: "position/z1 \u2387 gains.k1=90" in page.evaluate(SERIES_JS), WAIT_S), page.evaluate(SERIES_JS)
+        expect(page.get_by_text(re.compile(r"^gains\.k1=90 from t = "))).to_be_visible(timeout=WAIT_MS)
+        expect(page.get_by_text("error/z1 RMS [m]", exact=True)).to_be_visible(timeout=WAIT_MS)
+        save_screenshot(page, "dashboard-branch-overlay.png")
+
+        look_back.fill("-1")
+        look_back.press("Enter")
+        expect(page.get_by_text(re.compile(r"\(-1\.0 s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
+        page.get_by_role("button", name="Rewind here").click()
+        expect(page.get_by_text(re.compile(r"^Rewound to t = [\d.]+ s \(paused\)"))).to_be_visible(timeout=WAIT_MS)
+        status = served.get("/twin")
+        left = next(b for b in served.get("/twin/branches") if b["kind"] == "rewound")["branch"]
+        assert not status["running"] and status["tick"] == left["from_tick"]
+        # 1 s back from the newest sample the dashboard held (a frame or two behind the twin)
+        assert 1000 <= left["to_tick"] - left["from_tick"] <= 1500, left
+        expect(page.get_by_role("emphasis").filter(has_text=re.compile(r"^live$"))).to_be_visible(timeout=WAIT_MS)  # the view follows the twin again
+        expect(page.get_by_text(re.compile(r"^rewound from [\d.]+ s to [\d.]+ s \(the later timeline kept as branch b-"))).to_be_visible(timeout=WAIT_MS)
+    assert not errors, errors

@@ -460,3 +460,22 @@ def test_a_plots_unit_and_range_follow_its_values_and_coinciding_traces_are_foun
     a, b = np.sin(t), np.cos(t)
     assert coinciding(np.column_stack([a, b, a + 1e-6, b]), 2.0) == [(2, 0), (3, 1)]
     assert coinciding(np.column_stack([a, np.full_like(a, np.nan)]), 2.0) == []
+
+
+def test_the_timelines_parts_parse_settings_align_a_branch_and_describe_a_rewind():
+    from twin import TwinError
+    from web.plots import Overlay
+    from web.timeline import label_of, parse_settings
+
+    assert parse_settings("gains.k1=90, setpoint.z1 = 0.0172; inject.coil_open=true, mode=indirect") == {
+        "gains.k1": 90.0, "setpoint.z1": 0.0172, "inject.coil_open": True, "mode": "indirect"}
+    assert parse_settings("  ") == {}
+    with pytest.raises(TwinError, match="is not name=value"):
+        parse_settings("gains.k1")
+    dt = 1e-3
+    overlay = Overlay("gains.k1=90", np.arange(100, 110) * dt, np.arange(20.0).reshape(10, 2), ("position/z1", "current/coil"))
+    aligned = overlay.aligned(np.arange(95, 105) * dt, ["current/coil"])  # the live window's times: the same products
+    assert np.isnan(aligned[:5, 0]).all() and aligned[5:, 0].tolist() == [1.0, 3.0, 5.0, 7.0, 9.0]
+    assert label_of({"kind": "branch", "branch": {"settings": {"gains.k1": 90.0}}}) == "gains.k1=90"
+    rewind = {"kind": "rewind", "data": {"from_t_s": 14.2, "to_t_s": 12.2, "branch": "b-1"}}
+    assert describe_event(rewind, BALLS) == "rewound from 14.200 s to 12.200 s (the later timeline kept as branch b-1)"

@@ -34,6 +34,7 @@ import numpy as np
 
 from server.wire.records import csv_comment, csv_text
 from server.wire.threads import name_os_thread
+from twin import SampleBlock
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
 from web.guard import dashboard_url, serve_viser
@@ -42,6 +43,7 @@ from web.picker import TwinPicker
 from web.plots import PlotPanel
 from web.scenes import scene_for
 from web.status import StatusPanel
+from web.timeline import Timeline
 
 log = logging.getLogger(__name__)
 MAIN_PANEL_WIDTH_PX = 330.0
@@ -140,6 +142,7 @@ class Dashboard:
             self._caption = gui.add_markdown("")
             self._download = gui.add_button("Download plotted window (CSV)", hint="every channel of the samples the plots show, SI units in the header")
             self._download.on_click(lambda event: self._download_csv(event.client))
+        self.timeline = Timeline(gui, self.link, self._say)
         self.status.build_events()
         self.plots = PlotPanel(gui, width_px=PLOT_PANEL_WIDTH_PX)
 
@@ -178,6 +181,10 @@ class Dashboard:
         self.plots.show_mode(spec.get("absent", ()))
         self._mode = mode
 
+    def _say(self, content: str) -> None:
+        """A message under the controls (a refusal, a rewind done, a branch started)."""
+        self.controls.message.content = content
+
     def _camera_preset(self, client: Any, name: str) -> None:
         cameras = self._scene.cameras() if self._scene is not None else {}
         if client is not None and name in cameras:
@@ -186,10 +193,11 @@ class Dashboard:
     def _download_csv(self, client: Any) -> None:
         if client is None:
             return
-        block = self.link.samples(float(self._window.value))
-        if not len(block):
+        t, data, channels = self._shown(float(self._window.value))  # the window the plots show, looked back or not
+        if not len(t):
             self.controls.refuse("download", "no samples yet")
             return
+        block = SampleBlock(0, t, data, channels)
         units = {c["name"]: c["unit"] for c in self._info.get("channels", ())}
         name = f"{self._rig}-t{block.t_s[0]:.3f}-{block.t_s[-1]:.3f}s.csv"
         comment = csv_comment(self._rig, str(self._info.get("version", "")))
@@ -299,12 +307,23 @@ class Dashboard:
                 self._events_seen, events = self.link.events_since(self._events_seen)
                 self.status.add_events(events)
                 self.status.update(status)
+                self.timeline.sync(self._info.get("units") or {c["name"]: c["unit"] for c in self._info.get("channels", ())})
+
+    def _shown(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
+        """The last ``seconds`` of samples up to the time the timeline shows (now, or looked back to)."""
+        block = self.link.samples(seconds - self.timeline.offset_s)
+        n = self.timeline.cut(block.t_s)
+        t, data = block.t_s[:n], block.data[:n]
+        if len(t):
+            first = int(np.searchsorted(t, t[-1] - seconds, side="left"))
+            t, data = t[first:], data[first:]
+        return t, data, block.channels
 
     def _update_scene(self) -> None:
-        block = self.link.samples(0.0)
-        if not len(block) or self._scene is None:
+        t, data, channels = self._shown(0.0)
+        if not len(t) or self._scene is None:
             return
-        sample = dict(zip(block.channels, block.data[-1].tolist()))
+        sample = dict(zip(channels, data[-1].tolist()))
         magnification = float(self._magnification.value)
         with self.server.atomic():
             self._scene.apply(self._handles, sample, self._params, magnification)
@@ -314,9 +333,9 @@ class Dashboard:
 
     def _update_plots(self, readouts: bool) -> None:
         window = float(self._window.value)
-        block = self.link.samples(window)
+        t, data, channels = self._shown(window)
         if self._blank:  # another twin shown: its plots start empty, not with the last twin's samples
-            if len(block) >= 2:
+            if len(t) >= 2:
                 self._blank = False
             else:
                 names = [c["name"] for c in self._info.get("channels", ())]
@@ -324,7 +343,8 @@ class Dashboard:
                     self.plots.update(np.array([-window, 0.0]), np.full((2, len(names)), np.nan), names, readouts=True)
                 return
         with self.server.atomic():
-            self.plots.update(block.t_s, block.data, block.channels, readouts=readouts)
+            self.plots.update(t, data, channels, readouts=readouts, overlay=self.timeline.overlay)
+            self.timeline.caption()
 
     def _loop(self) -> None:
         name_os_thread()

@@ -60,6 +60,37 @@ once they differ by more than ``COINCIDE_OFF``): at 230 px, under half a pixel."
 MAX_PLOT_POINTS = 1000
 """Points per series sent to the browser: min/max pairs over 500 buckets (a plot is ~500 px wide)."""
 PLOT_HEIGHT_PX = 230
+OVERLAY_MARK = " \u2387 "
+"""Joins a channel and the overlay's label in a series name (``position/z1 ⎇ gains.k1=90``)."""
+
+
+@dataclass(frozen=True)
+class Overlay:
+    """Another run of the same ticks drawn over the live plots, dashed in each channel's colour:
+    a what-if branch (``/api/twin/branches``), named in the legend by ``label``.
+
+    Attributes:
+        label: what the branch changed (``gains.k1=90``).
+        t_s: its samples' simulated times, s (the live run's tick times: compared exactly).
+        data: its samples, SI (rows: ``t_s``; columns: ``channels``).
+        channels: its column names.
+    """
+
+    label: str
+    t_s: np.ndarray
+    data: np.ndarray
+    channels: tuple[str, ...]
+
+    def aligned(self, t_s: np.ndarray, names: Sequence[str]) -> np.ndarray:
+        """Its values of ``names`` at the times ``t_s`` (NaN where it has no sample)."""
+        out = np.full((len(t_s), len(names)), np.nan)
+        if not len(self.t_s):
+            return out
+        where = np.clip(np.searchsorted(self.t_s, t_s), 0, len(self.t_s) - 1)
+        hit = self.t_s[where] == t_s
+        columns = [self.channels.index(name) for name in names]
+        out[hit] = self.data[where[hit]][:, columns]
+        return out
 
 
 @dataclass(frozen=True)
@@ -336,26 +367,37 @@ class PlotPanel:
         for handle, drawn in zip(plots.handles, plots.drawn):
             handle.scales = _scales(window_s, drawn.y_range)
 
-    def update(self, t: np.ndarray, data: np.ndarray, channels: Sequence[str], *, readouts: bool = True) -> None:
-        """Draw the samples (SI, columns ``channels``); ``t`` in s. Call inside ``server.atomic()``."""
+    def update(self, t: np.ndarray, data: np.ndarray, channels: Sequence[str], *, readouts: bool = True,
+               overlay: Overlay | None = None) -> None:
+        """Draw the samples (SI, columns ``channels``); ``t`` in s; ``overlay``: a branch drawn
+        over them where it has samples at the same times. Call inside ``server.atomic()``."""
         plots = self._current
         if len(t) < 2 or plots is None:
             return
-        index = {name: i for i, name in enumerate(channels)}
+        names = list(channels)
+        if overlay is not None:
+            over = [name for name in channels if name in overlay.channels]
+            data = np.hstack([data, overlay.aligned(t, over)])
+            names += [f"{name}{OVERLAY_MARK}{overlay.label}" for name in over]
+        index = {name: i for i, name in enumerate(names)}
         now = float(t[-1])
         td, dd = decimate(t, data, MAX_PLOT_POINTS)
         x = td - now
         for k, spec in enumerate(plots.specs):
             if not plots.visible[k] or not all(name in index for name in spec.channels):
                 continue
-            self._draw(plots, k, x, dd[:, [index[name] for name in spec.channels]], data[-1, [index[name] for name in spec.channels]], readouts)
+            extra = tuple(f"{name}{OVERLAY_MARK}{overlay.label}" for name in spec.channels if name not in spec.dashed) if overlay else ()
+            columns = (*spec.channels, *(name for name in extra if name in index))
+            self._draw(plots, k, columns, x, dd[:, [index[name] for name in columns]], data[-1, [index[name] for name in spec.channels]], readouts)
 
-    def _draw(self, plots: _RigPlots, k: int, x: np.ndarray, columns_si: np.ndarray, latest_si: np.ndarray, readouts: bool) -> None:
-        """One plot: its present series in the unit and range they call for (the chart rebuilt
-        only when those change), and its readout line."""
+    def _draw(self, plots: _RigPlots, k: int, names: Sequence[str], x: np.ndarray, columns_si: np.ndarray, latest_si: np.ndarray,
+              readouts: bool) -> None:
+        """One plot: its present series (``names``: the spec's channels, then an overlay's) in the
+        unit and range they call for (the chart rebuilt only when those change), and its readout
+        line (``latest_si``: the spec's channels)."""
         spec, handle, drawn = plots.specs[k], plots.handles[k], plots.drawn[k]
         finite = np.isfinite(columns_si)
-        keep = [i for i in range(len(spec.channels)) if finite[:, i].any()]
+        keep = [i for i in range(len(names)) if finite[:, i].any()]
         if not keep:
             if not drawn.empty:
                 drawn.empty = True
@@ -364,7 +406,7 @@ class PlotPanel:
             if plots.readouts[k].content != content:
                 plots.readouts[k].content = content
             return
-        present = tuple(spec.channels[i] for i in keep)
+        present = tuple(names[i] for i in keep)
         values_si = columns_si[:, keep]
         magnitude = float(np.nanmax(np.abs(values_si)))
         unit = display_unit_for(spec.unit, magnitude, drawn.unit if drawn.unit[0] else (spec.display_unit, spec.scale))
@@ -372,7 +414,7 @@ class PlotPanel:
         lo, hi = float(np.nanmin(columns)), float(np.nanmax(columns))
         scale_changed = unit != drawn.unit or present != drawn.present
         y_range = y_range_for(lo, hi, None if scale_changed else drawn.y_range)
-        solid = [i for i, name in enumerate(present) if name not in spec.dashed]
+        solid = [i for i, name in enumerate(present) if name not in spec.dashed and OVERLAY_MARK not in name]
         before = () if present != drawn.present else drawn.coincide
         coincide = tuple((solid[a], solid[b]) for a, b in coinciding(columns[:, solid], y_range[1] - y_range[0],
                                                                    [(solid.index(a), solid.index(b)) for a, b in before if a in solid and b in solid]))
@@ -386,7 +428,8 @@ class PlotPanel:
         if not handle.visible:
             handle.visible = True
         if readouts:
-            parts = [f"`{name}` **{format_value(float(latest_si[spec.channels.index(name)]) * unit[1], unit[0])}**" for name in present]
+            parts = [f"`{name}` **{format_value(float(latest_si[spec.channels.index(name)]) * unit[1], unit[0])}**" for name in present
+                     if name in spec.channels]
             notes = [f"`{present[a]}` coincides with `{present[b]}` (drawn dashed over it)" for a, b in coincide]
             content = " · ".join(parts) + ("<br>" + "; ".join(notes) if notes else "")
             if plots.readouts[k].content != content:
@@ -404,7 +447,10 @@ def _series(spec: PlotSpec, present: Sequence[str], coincide: Sequence[tuple[int
     later = {a for a, _ in coincide}
     series = [uplot.Series(label="t - now [s]")]
     for i, name in enumerate(present):
-        if name in spec.dashed:
+        if OVERLAY_MARK in name:  # a branch: its channel's colour, dashed, wider
+            base = name.split(OVERLAY_MARK, 1)[0]
+            series.append(uplot.Series(label=name, stroke=PALETTE[spec.channels.index(base) % len(PALETTE)], width=2.0, dash=(8.0, 5.0)))
+        elif name in spec.dashed:
             series.append(uplot.Series(label=name, stroke=SETPOINT_COLOR, width=1.5, dash=(6.0, 4.0)))
         else:
             color = PALETTE[spec.channels.index(name) % len(PALETTE)]

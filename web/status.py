@@ -98,6 +98,9 @@ def describe_event(event: Mapping[str, Any], info: Mapping[str, Any], specs: Map
         return "run " + ", ".join(parts) + (f" ({data['reason']})" if data.get("reason") else "")
     if kind == "rig":
         return f"rig {data.get('from')} -> {data.get('to')}"
+    if kind == "rewind":
+        return (f"rewound from {float(data.get('from_t_s', 0.0)):.3f} s to {float(data.get('to_t_s', 0.0)):.3f} s "
+                f"(the later timeline kept as branch {html.escape(str(data.get('branch')))})")
     return f"{kind} {html.escape(str(data))}"
 
 

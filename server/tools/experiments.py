@@ -159,10 +159,15 @@ def metrics(block: SampleBlock, units: dict[str, str], wall_s: float, fault: str
             if len(column):
                 errors[name] = {"rms": float(np.sqrt(np.mean(column**2))), "max_abs": float(np.max(np.abs(column))), "unit": units[name]}
     duration = float(block.t_s[-1] - block.t_s[0]) + (float(block.t_s[1] - block.t_s[0]) if len(block) > 1 else 0.0)
+    currents = [i for i, name in enumerate(block.channels) if name.startswith("current/")]
+    peak = np.abs(block.data[:, currents]) if currents else np.zeros((0, 0))
+    faulted = int(np.count_nonzero(block.data[:, block.channels.index("fault")])) if "fault" in block.channels else 0
     return {
         "samples": len(block), "duration_s": duration, "wall_s": wall_s,
         "speed_vs_real_time": duration / wall_s if wall_s > 0 else None,
         "final": {k: (v if np.isfinite(v) else None) for k, v in final.items()}, "errors": errors, "fault": fault,
+        "peak_current_a": float(np.nanmax(peak)) if peak.size and np.isfinite(peak).any() else None,
+        "fault_ticks": faulted,
     }
 
 

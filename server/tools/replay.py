@@ -1,0 +1,294 @@
+"""``maglev-twin replay``: a recording opened in the dashboard, read-only, with play, pause,
+speed and the timeline.
+
+A recording is an MCAP from ``maglev-twin log`` (one twin of it: ``--twin``) or a CSV from
+``maglev-twin log`` or ``simulate``. Its samples are played in the order they were recorded, one
+run segment after another (a restart or a rewind of the twin starts a new segment: the plots
+start again there, as on the live twin). ``ReplayLink`` is the dashboard's link to it
+(``web.link.TwinLink``): *Resume*, *Pause* and *Speed* play it; *Rewind here* on the timeline
+moves the playhead to the time shown; every command that would change a twin is refused, naming
+the replay.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from server.wire.events import EventLog
+from twin import ConflictError, SampleBlock, ValidationError
+from twin.commands import COMMAND_KINDS
+
+
+@dataclass
+class Segment:
+    """One run of the twin in the recording: its samples in order."""
+
+    run: str
+    seq: np.ndarray
+    t_s: np.ndarray
+    data: np.ndarray
+
+
+@dataclass
+class Recording:
+    """What a replay shows: one twin's rig, channels and run segments, and its events."""
+
+    path: Path
+    twin: str
+    rig: str
+    version: str
+    channels: tuple[str, ...]
+    units: dict[str, str]
+    segments: list[Segment]
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def samples(self) -> int:
+        return sum(len(s.t_s) for s in self.segments)
+
+
+def load(path: Path, twin: str | None = None) -> Recording:
+    """Read a recording (MCAP or CSV, by its suffix).
+
+    Raises:
+        ValidationError: unreadable, empty, of several twins without ``twin`` named, or naming
+            a twin it does not hold (field ``recording`` or ``--twin``).
+    """
+    if not path.is_file():
+        raise ValidationError("recording", f"{path}: no such file")
+    recording = _load_mcap(path, twin) if path.suffix == ".mcap" else _load_csv(path)
+    if not recording.samples:
+        raise ValidationError("recording", f"{path}: no samples")
+    return recording
+
+
+def _load_csv(path: Path) -> Recording:
+    rig, version = "", ""
+    with open(path, newline="") as handle:
+        lines = iter(handle)
+        first = next(lines, "")
+        if first.startswith("# rig "):  # ``# rig balls, model 1`` (server.wire.records.csv_comment)
+            rig, _, model = first[len("# rig "):].strip().partition(", model ")
+            version = model
+            first = next(lines, "")
+        columns = next(csv.reader([first]), [])
+        if columns[:2] != ["seq", "t [s]"]:
+            raise ValidationError("recording", f"{path}: not a maglev-twin CSV (its header starts {columns[:2]})")
+        names = tuple(c.rsplit(" [", 1)[0] for c in columns[2:])
+        units = {n: c.rsplit(" [", 1)[1].rstrip("]") if " [" in c else "" for n, c in zip(names, columns[2:])}
+        table = np.loadtxt(lines, delimiter=",", ndmin=2) if names else np.zeros((0, 2))
+    if not rig:
+        raise ValidationError("recording", f"{path}: no '# rig' line: which rig recorded it is not known")
+    return Recording(path, "csv", rig, version, names, units, [Segment("", table[:, 0].astype(np.int64), table[:, 1], table[:, 2:])])
+
+
+def _load_mcap(path: Path, twin: str | None) -> Recording:
+    import orjson
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    channels: dict[int, Channel] = {}
+    rows: dict[str, list[dict[str, Any]]] = {}
+    events: dict[str, list[dict[str, Any]]] = {}
+    with open(path, "rb") as handle:
+        try:
+            for item in StreamReader(handle).records:
+                if isinstance(item, Channel):
+                    channels[item.id] = item
+                elif isinstance(item, Message) and item.channel_id in channels:
+                    channel = channels[item.channel_id]
+                    name = channel.metadata.get("twin") or channel.topic.split("/")[2]
+                    target = events if channel.topic.endswith("/events") else rows
+                    target.setdefault(name, []).append(orjson.loads(item.data) | {"_channel": item.channel_id})
+        except (McapError, struct.error, ValueError):  # a torn end (a killed logger's): what came before is kept
+            pass
+    if not rows:
+        raise ValidationError("recording", f"{path}: no twin's samples in it")
+    if twin is None:
+        if len(rows) > 1:
+            raise ValidationError("--twin", f"{path} holds twins {', '.join(sorted(rows))}: name one")
+        twin = next(iter(rows))
+    if twin not in rows:
+        raise ValidationError("--twin", f"{path} holds no twin {twin!r} (it holds {', '.join(sorted(rows))})")
+    messages = rows[twin]
+    first = channels[messages[0]["_channel"]]
+    rig, version = first.metadata.get("rig", ""), first.metadata.get("rig_version", "")
+    units = json.loads(first.metadata.get("units", "{}"))
+    names = tuple(units)
+    segments: list[Segment] = []
+    run, chunk = None, []
+    for m in [m for m in messages if channels[m["_channel"]].metadata.get("rig", "") == rig]:  # the first rig's (a rig switch: another replay)
+        if m["run"] != run and chunk:
+            segments.append(_segment(run, chunk, names))
+            chunk = []
+        run = m["run"]
+        chunk.append(m)
+    if chunk:
+        segments.append(_segment(run, chunk, names))
+    return Recording(path, twin, rig, version, names, units, segments, [e for e in events.get(twin, []) if e.pop("_channel", True)])
+
+
+def _segment(run: str | None, messages: list[dict[str, Any]], names: tuple[str, ...]) -> Segment:
+    t = np.array([m["t"] for m in messages], dtype=float)
+    seq = np.array([m["seq"] for m in messages], dtype=np.int64)
+    data = np.array([[np.nan if m.get(n) is None else m[n] for n in names] for m in messages], dtype=float)
+    return Segment(run or "", seq, t, data.reshape(len(messages), len(names)))
+
+
+class ReplayLink:
+    """The dashboard's link to a recording (see the module): a playhead over its samples."""
+
+    def __init__(self, recording: Recording) -> None:
+        from twin import make_rig
+
+        self.recording = recording
+        self.twin_id = f"replay of {recording.path.name}" + (f" ({recording.twin})" if recording.twin != "csv" else "")
+        self._info = make_rig(recording.rig).info.as_dict()
+        self._lock = threading.Lock()
+        self._t = np.concatenate([s.t_s for s in recording.segments])
+        self._seq = np.concatenate([s.seq for s in recording.segments])
+        self._starts = np.cumsum([0] + [len(s.t_s) for s in recording.segments])
+        self._position = 0.0  # samples played (a fraction between two)
+        self._playing, self._speed = False, 1.0  # at the first sample, paused: Resume plays
+        self._clock = time.monotonic()
+        self._events = EventLog()
+        self._events_shown = 0
+        catalog = [c["name"] for c in self._info["channels"]]
+        self.channels = tuple(catalog)
+        data = np.concatenate([s.data for s in recording.segments])
+        self._rows = np.full((len(data), len(catalog)), np.nan)  # in the catalog's order: NaN where the recording lacks one
+        for k, name in enumerate(catalog):
+            if name in recording.channels:
+                self._rows[:, k] = data[:, recording.channels.index(name)]
+        self.missing = sorted(set(catalog) - set(recording.channels))
+
+    # ---------------------------------------------------------------------------- the playhead
+    def _index(self) -> int:
+        """The last sample played (advancing the playhead while playing)."""
+        now = time.monotonic()
+        if self._playing:
+            rate = float(self._info["tick_rate_hz"])
+            self._position = min(len(self._t) - 1.0, self._position + (now - self._clock) * rate * self._speed)
+            if self._position >= len(self._t) - 1:
+                self._playing = False  # the end: paused there
+        self._clock = now
+        index = int(self._position)
+        for event in self.recording.events[self._events_shown:]:
+            if event.get("seq", 0) > self._seq[index]:
+                break
+            self._events.append(event)
+            self._events_shown += 1
+        return index
+
+    def _segment_start(self, index: int) -> int:
+        return int(self._starts[np.searchsorted(self._starts, index, side="right") - 1])
+
+    # ------------------------------------------------------------------------ TwinLink
+    def rig_info(self) -> dict[str, Any]:
+        return self._info
+
+    def status(self) -> dict[str, Any]:
+        with self._lock:
+            index = self._index()
+            row = dict(zip(self.channels, self._rows[index].tolist()))
+            mode = self._info["modes"][int(row["mode"])]["name"] if np.isfinite(row.get("mode", np.nan)) else self._info["default_mode"]
+            return {
+                "twin_id": self.twin_id, "rig": self.recording.rig, "rig_version": self.recording.version, "mode": mode,
+                "sim_time_s": float(self._t[index]), "tick": index, "running": self._playing, "speed": self._speed, "max_speed": 100.0,
+                "fault": "", "faults": [], "alarms": [], "realtime_factor": self._speed if self._playing else 0.0, "replay": str(self.recording.path),
+                "run": self.recording.segments[int(np.searchsorted(self._starts, index, side="right") - 1)].run,
+            }
+
+    def latest(self) -> dict[str, Any]:
+        status = self.status()
+        return {"settings": {"mode": status["mode"]}, "channels": {}, "seq": status["tick"], "t": status["sim_time_s"]}
+
+    def samples(self, seconds: float) -> SampleBlock:
+        with self._lock:
+            index = self._index()
+            rate = float(self._info["tick_rate_hz"])
+            first = max(self._segment_start(index), index + 1 - max(1, int(seconds * rate)))
+            return SampleBlock(int(self._seq[first]), self._t[first:index + 1].copy(), self._rows[first:index + 1].copy(), self.channels)
+
+    def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
+        return self._events.since(count)
+
+    def command(self, kind: str, payload: Any = None) -> Any:
+        if kind not in COMMAND_KINDS:
+            raise ValidationError("command", f"unknown command {kind!r}")
+        with self._lock:
+            if kind == "run":
+                self._index()
+                if payload.get("speed") is not None:
+                    self._speed = float(payload["speed"])
+                if payload.get("running") is not None:
+                    self._playing = bool(payload["running"]) and self._position < len(self._t) - 1
+                return {"running": self._playing, "speed": self._speed}
+            if kind == "rewind":  # the timeline's "Rewind here": the playhead moves there
+                target = float(payload.get("t_s", 0.0))
+                index = self._index()
+                start = self._segment_start(index)
+                self._position = float(start + int(np.searchsorted(self._t[start:index + 1], target, side="left")))
+                self._playing = False
+                return {"t": float(self._t[int(self._position)]), "branch": {"id": "(replay: the playhead moved)"}}
+        raise ConflictError(kind, f"a replay of {self.recording.path.name} is read-only: it plays, pauses and seeks, nothing else")
+
+    def branches(self) -> list[dict[str, Any]]:
+        return []
+
+    def branch(self, body: dict[str, Any]) -> dict[str, Any]:
+        raise ConflictError("branch", "a replay cannot branch (a twin serving this rig can: POST /api/twin/branches)")
+
+    def branch_csv(self, branch_id: str) -> str:
+        raise ConflictError("branch_id", "a replay has no branches")
+
+    def close(self) -> None:
+        pass
+
+
+def cmd_replay(args: Any) -> int:
+    """``maglev-twin replay FILE``: the recording in the dashboard until Ctrl-C (exit 2 if it
+    cannot be read or its port is taken)."""
+    import sys
+    import threading
+
+    from server.wire.threads import exit_now, stop_on_signals
+    from twin import TwinError
+    from web.dashboard import Dashboard
+
+    try:
+        recording = load(Path(args.recording), args.twin)
+        link = ReplayLink(recording)
+    except (TwinError, OSError) as error:
+        field_name, message = (error.field, error.message) if isinstance(error, TwinError) else ("recording", str(error))
+        print(f"maglev-twin: error: {field_name}: {message}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    with stop_on_signals(stop):
+        try:
+            dashboard = Dashboard(link, host=args.host, port=args.viser_port, light_scene=args.light_scene)
+        except OSError as error:
+            print(f"maglev-twin: error: --viser-port: {args.viser_port}: {error.strerror or error}", file=sys.stderr)
+            return 2
+        try:
+            lacking = f"; channels not in it (shown empty): {', '.join(link.missing)}" if link.missing else ""
+            print(f"maglev-twin replay of {recording.path} (twin {recording.twin}, rig {recording.rig}, model {recording.version or '?'}; "
+                  f"{recording.samples} samples in {len(recording.segments)} run segment(s), {len(recording.events)} events{lacking})\n"
+                  f"  dashboard   {dashboard.url}   (paused at the start: Resume plays it)\n  Ctrl-C stops", file=sys.stderr)
+            while not stop.wait(0.5):
+                pass
+        finally:
+            dashboard.close()
+    exit_now(0)
+    return 0
+
