@@ -12,7 +12,7 @@ however a run is cut up), so the past needs no samples stored. ``History`` keeps
 ``rebuild(tick)`` restores the last checkpoint at or before ``tick`` and replays the journal up
 to it: at most ``checkpoint_s`` of simulated time, however far back the tick is (measured by
 tests/bench/bench_history.py: the Angstrom's worst rebuild 8-10 ms, half a 20 ms frame; balls
-and lamstf under 2 ms; ten minutes of the Angstrom's history 5.5 MB). The window is
+and lamstf under 2 ms; ten minutes of the Angstrom's history 6.1 MB). The window is
 ``window_s`` of simulated time, or less where ``max_bytes`` is reached first; the oldest
 checkpoints go first. Memory is counted as pickled sizes: the process's resident memory grew
 1.7x that for the Angstrom (3x for the balls' smaller checkpoints).
@@ -49,7 +49,7 @@ class HistoryLimits:
     """
 
     window_s: float = 600.0
-    max_bytes: int = 200 << 20
+    max_bytes: int = 200_000_000
     checkpoint_s: float = 1.0
 
 

@@ -41,7 +41,7 @@ RUN_S = float(os.environ.get("BENCH_HISTORY_S", 600.0))
 FRAME_S = 0.02  # the runtime's frame at speed 1
 COMMAND_S = 10.0
 REPEATS = 7
-MB = 1 << 20
+MB = 1e6  # as serve --history-mb counts them
 
 
 def resident_bytes() -> int:
