@@ -51,7 +51,8 @@ def test_a_rewind_refuses_what_it_cannot_do_and_changes_nothing_then(twin):
     assert window["from_t_s"] == 0.0 and window["to_t_s"] > 0 and window["window_s"] == 600.0
     for body, status, field in [({"t_s": 1e6}, 409, "t_s"), ({"seconds_back": 1e6}, 409, "seconds_back"), ({}, 422, "t_s"),
                                 ({"t_s": None}, 422, "t_s"), ({"t_s": 0.1, "seconds_back": 0.1}, 422, "t_s"),
-                                ({"seconds_back": -1}, 422, "seconds_back"), ({"t_s": "1"}, 422, "t_s"), ({"when": 1}, 422, "when"),
+                                ({"seconds_back": -1}, 422, "seconds_back"), ({"t_s": -5e-324}, 422, "t_s"), ({"t_s": 1e308}, 409, "t_s"),
+                                ({"seconds_back": 1e308}, 409, "seconds_back"), ({"t_s": "1"}, 422, "t_s"), ({"when": 1}, 422, "when"),
                                 ([1], 422, "body")]:
         code, answer = twin.request("POST", "/twin/rewind", body)
         assert (code, answer.get("field")) == (status, field), (body, answer)

@@ -20,6 +20,8 @@ from twin.errors import RigFailure
 from twin.history import History, HistoryLimits
 from twin.rig import Rig
 
+FAR_TICKS = 1e15
+"""More ticks than any window holds (30,000 years at 1 kHz): a time beyond is refused as outside it."""
 MAX_BRANCHES = 8
 """Timelines left by rewinds that are kept (each its checkpoints and journal: kB to a few MB)."""
 
@@ -68,11 +70,10 @@ class Timeline:
         name, value = given[0]
         if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
             raise ValidationError(name, f"expected a finite number of seconds, got {value!r}")
-        if name.endswith("seconds_back"):
-            if value < 0:
-                raise ValidationError(name, f"must be >= 0 s, got {value!r}")
-            return sim.tick - round(value * sim.info.tick_rate_hz), name
-        return round(value * sim.info.tick_rate_hz), name
+        if value < 0:
+            raise ValidationError(name, f"must be >= 0 s, got {value!r}")
+        ticks = round(min(value * sim.info.tick_rate_hz, FAR_TICKS))  # 1e308 s: far outside the window, not an overflow
+        return (sim.tick - ticks if name.endswith("seconds_back") else ticks), name
 
     def rebuild(self, tick: int, field: str) -> Simulator:
         """The live twin as it was at ``tick``.
