@@ -239,10 +239,13 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
         look_back.fill("0")
         look_back.press("Enter")
         expect(page.get_by_role("emphasis").filter(has_text=re.compile(r"^live$"))).to_be_visible(timeout=WAIT_MS)
+        end_s = branch["branch"]["from_t_s"] + branch["branch"]["duration_s"]
+        assert wait_until(lambda: served.get("/twin")["sim_time_s"] > end_s + 5.5, WAIT_S)  # the 5 s window has left the branch (as on a slow machine)
         overlay = page.get_by_role("combobox", name="Overlay branch", exact=True)
         overlay.click()
         page.get_by_role("option").filter(has_text="gains.k1=90").click()
-        assert wait_until(lambda: "position/z1 \u2387 gains.k1=90" in page.evaluate(SERIES_JS), WAIT_S), page.evaluate(SERIES_JS)
+        # Picked, it is on the plots: the view looks back to its end if the live window has left it meanwhile.
+        assert wait_until(lambda: "position/z1 \u2387 gains.k1=90" in page.evaluate(SERIES_JS), WAIT_S), (page.evaluate(SERIES_JS), branch)
         expect(page.get_by_text(re.compile(r"^gains\.k1=90 from t = "))).to_be_visible(timeout=WAIT_MS)
         expect(page.get_by_text("error/z1 RMS [m]", exact=True)).to_be_visible(timeout=WAIT_MS)
         save_screenshot(page, "dashboard-branch-overlay.png")

@@ -10,7 +10,8 @@ what-if branch from there and see it over the live plots.
 - *Branch from here* runs the settings typed (``gains.k1=90, setpoint.z1=0.0172``) from the time
   shown for the duration given, beside the live run (``TwinLink.branch``). Once done, a branch can
   be overlaid on the plots (dashed, each channel in its colour, the legend naming what it
-  changed), with its metrics beside the live run's over the same ticks.
+  changed), with its metrics beside the live run's over the same ticks; picking one looks back
+  to its end when the live window has already left it.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import csv
 import html
 import io
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -83,6 +85,7 @@ class Timeline:
         self._passes = 0
         self._branches: dict[str, dict[str, Any]] = {}
         self.shown_t_s: float | None = None  # the simulated time the view shows (None: live)
+        self._buffer_s = buffer_s
         with gui.add_folder("Timeline"):
             self.look_back = gui.add_slider("Look back [s]", min=-buffer_s, max=0.0, step=0.1, initial_value=0.0,
                                             hint="0: live; dragged back, the scene and plots show that moment while the twin runs on")
@@ -113,6 +116,16 @@ class Timeline:
         text = "*live*" if self.shown_t_s is None else f"showing t = **{self.shown_t_s:.3f} s** ({self.offset_s:+.1f} s; the twin runs on)"
         if self.where.content != text:
             self.where.content = text
+
+    def _look_at(self, overlay: Overlay) -> None:
+        """Look back to the end of a branch the live window has already left (the twin ran on
+        while it was computed and picked), so that its span is on the plots beside the live run's."""
+        block = self.link.samples(0.0)
+        if not len(block) or not len(overlay.t_s):
+            return
+        behind = float(overlay.t_s[-1]) - float(block.t_s[-1])
+        if behind < 0.0:
+            self.look_back.value = max(-self._buffer_s, math.floor(behind * 10.0) / 10.0)
 
     def _time_shown(self) -> float:
         block = self.link.samples(0.0)
@@ -163,6 +176,8 @@ class Timeline:
                     self.overlay = overlay_from_csv(self.link.branch_csv(chosen), label_of(self._branches[chosen]))
                 except TwinError as error:
                     self._message(_refused(error))
+                else:
+                    self._look_at(self.overlay)
         text = comparison(self._branches.get(chosen), units)
         if self.compare.content != text:
             self.compare.content = text
