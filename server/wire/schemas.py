@@ -17,7 +17,8 @@ STATE: dict[str, Any] = {
     "required": ["twin", "rig", "run", "seq", "t", "channels", "units", "wall_t0", "speed", "version"],
     "properties": {
         "twin": {"type": "string"}, "rig": {"type": "string"},
-        "run": {"type": "string", "description": "random id of the twin's life; a new one means it restarted"},
+        "run": {"type": "string", "description": "random id of a run segment of the twin: a new one means it restarted, or was "
+                                                 "rewound (an event of kind rewind says so, and t goes back while seq counts on)"},
         "seq": {"type": "integer", "minimum": 0, "description": "number of the first sample; no gaps across frames"},
         "t": {"type": "array", "items": {"type": "number"}, "description": "simulated time of each sample, s"},
         "channels": {"type": "object", "additionalProperties": {"type": "array", "items": _NUMBER_OR_NULL},
@@ -33,9 +34,11 @@ EVENT: dict[str, Any] = {
     "required": ["twin", "rig", "run", "kind", "tick", "t", "seq", "data", "wall_time"],
     "properties": {
         "twin": {"type": "string"}, "rig": {"type": "string"}, "run": {"type": "string"},
-        "kind": {"type": "string", "description": "setpoint, mode, gains, params, inject, disturbance, reset, fault, alarm, rig, run, ..."},
+        "kind": {"type": "string", "description": "setpoint, mode, gains, params, inject, disturbance, reset, fault, alarm, rig, run, rewind, ..."},
         "tick": {"type": "integer"}, "t": {"type": "number", "description": "simulated time it applies at, s"},
-        "seq": {"type": "integer", "description": "the sample it applies at"}, "data": {"type": "object"},
+        "seq": {"type": "integer", "description": "the sample it applies at"},
+        "data": {"type": "object", "description": "the kind's fields; a rewind's: from_tick, from_t_s (where the twin was), to_tick, "
+                                                  "to_t_s (where it is back at), branch (the later timeline's id), previous_run"},
         "wall_time": {"type": "number", "description": "Unix time it was published, s"},
     },
 }
