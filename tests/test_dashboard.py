@@ -140,16 +140,21 @@ def test_dashboard_mode_switch_shows_the_modes_controls_and_plots(browser, serve
     assert not errors, errors
 
 
+def downloaded_times(page) -> tuple[str, np.ndarray]:
+    """*Download plotted window (CSV)*: its header and the simulated times of its rows, s."""
+    with page.expect_download(timeout=WAIT_MS) as caught:
+        page.get_by_role("button", name="Download plotted window (CSV)").click()
+    text = Path(caught.value.path()).read_text()
+    header, *rows = [line for line in text.strip().splitlines() if not line.startswith("#")]
+    return header, np.array([float(r.split(",")[1]) for r in rows])
+
+
 def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser, served):
     # the window is full once the twin has run 5 s (a service just started, or slowed by the load, has not)
     assert wait_until(lambda: served.get("/twin")["sim_time_s"] > 5.5, WAIT_S), served.get("/twin")
     with dashboard_page(browser, served.viser_url) as page:
-        with page.expect_download(timeout=WAIT_MS) as caught:
-            page.get_by_role("button", name="Download plotted window (CSV)").click()
-        text = Path(caught.value.path()).read_text()
-        header, *rows = [line for line in text.strip().splitlines() if not line.startswith("#")]
+        header, t = downloaded_times(page)
         assert header.startswith("seq,t [s],position/z1 [m]") and "current/coil [A]" in header
-        t = np.array([float(r.split(",")[1]) for r in rows])
         assert 4.0 < t[-1] - t[0] <= 5.0 and np.all(np.diff(t) > 0)  # the 5 s window, every sample
 
 
@@ -228,6 +233,11 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
         expect(page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-2\.0 s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
         tick = served.get("/twin")["tick"]
         assert wait_until(lambda: served.get("/twin")["tick"] > tick + 100, WAIT_S)  # the twin runs on meanwhile
+        before = served.get("/twin")["sim_time_s"]
+        _, t = downloaded_times(page)  # what the plots show: the window up to 2 s before the twin's now
+        after = served.get("/twin")["sim_time_s"]
+        # 2 s before the newest sample the dashboard held then: at most the twin's now, a frame or two behind it
+        assert after - t[-1] >= 2.0 - 1e-3 and t[-1] > before - 3.0, (before, t[-1], after)
 
         gui_row(page, "Branch settings").locator("input").fill("gains.k1=90")  # (viser's text input is not tied to its label)
         page.get_by_label("Branch duration [s]", exact=True).fill("3")
@@ -262,4 +272,6 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
         assert 1000 <= left["to_tick"] - left["from_tick"] <= 1500, left
         expect(page.get_by_role("emphasis").filter(has_text=re.compile(r"^live$"))).to_be_visible(timeout=WAIT_MS)  # the view follows the twin again
         expect(page.get_by_text(re.compile(r"^rewound from [\d.]+ s to [\d.]+ s \(the later timeline kept as branch b-"))).to_be_visible(timeout=WAIT_MS)
+        _, t = downloaded_times(page)  # the plots stop at the branch point, the samples before it kept: no line back in time
+        assert t[-1] == pytest.approx(left["from_tick"] / 1000 - 0.001) and np.all(np.diff(t) > 0) and t[-1] - t[0] > 2.0
     assert not errors, errors

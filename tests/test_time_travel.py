@@ -40,6 +40,12 @@ def rows_by_tick(csv_text: str) -> dict[int, dict[str, str]]:
     return {round(float(row["t"]) * RATE_HZ): row for row in rows}
 
 
+def as_number(text: str) -> float | None:
+    """A CSV value as JSON carries it (NaN as null)."""
+    value = float(text)
+    return None if math.isnan(value) else value
+
+
 def same(a: float | None, b: float | None) -> bool:
     """Equal, bit for bit as JSON carries them (NaN as null)."""
     return a == b or (a is None and b is None) or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
@@ -114,6 +120,24 @@ def test_a_what_if_branch_runs_beside_the_live_twin_and_equals_a_batch_simulate(
 
 
 def check_what_if(twin: ServiceProcess, tmp_path) -> None:
+    recorder = StateRecorder(twin.zenoh_endpoint, twin.twin_id)
+    try:
+        check_branch_and_live(twin, tmp_path, recorder)
+    finally:
+        recorder.close()
+
+
+def simulate(tmp_path, name: str, schedule: dict) -> dict[int, dict[str, str]]:
+    """``maglev-twin simulate --schedule``: its rows by tick."""
+    (tmp_path / f"{name}.json").write_text(json.dumps(schedule))
+    out = tmp_path / f"{name}.csv"
+    subprocess.run([sys.executable, "-m", "server", "simulate", "--schedule", str(tmp_path / f"{name}.json"), "--out", str(out), "--quiet"],
+                   check=True)
+    return rows_by_tick(out.read_text())
+
+
+def check_branch_and_live(twin: ServiceProcess, tmp_path, recorder: StateRecorder) -> None:
+    wait_until(lambda: recorder.messages, what="the twin's frames over zenoh")
     status, receipt = twin.request("PUT", "/twin/setpoint", {"z1": 0.0173})
     assert status == 200
     setpoint_tick = receipt["tick"]
@@ -131,14 +155,19 @@ def check_what_if(twin: ServiceProcess, tmp_path) -> None:
     branch_rows = rows_by_tick(text)
 
     # The same seconds from a batch run of the same commands at the same ticks: bit for bit.
-    schedule = {"rig": "balls", "seed": 0, "duration_s": (start + 1000) / RATE_HZ,
-                "commands": [{"t": setpoint_tick / RATE_HZ, "setpoint": {"z1": 0.0173}}, {"t": start / RATE_HZ, "gains": {"k1": 90.0}}]}
-    (tmp_path / "schedule.json").write_text(json.dumps(schedule))
-    out = tmp_path / "batch.csv"
-    subprocess.run([sys.executable, "-m", "server", "simulate", "--schedule", str(tmp_path / "schedule.json"), "--out", str(out), "--quiet"], check=True)
-    batch = rows_by_tick(out.read_text())
+    setpoint = {"t": setpoint_tick / RATE_HZ, "setpoint": {"z1": 0.0173}}
+    duration = (start + 1000) / RATE_HZ
+    batch = simulate(tmp_path, "branch", {"rig": "balls", "seed": 0, "duration_s": duration,
+                                          "commands": [setpoint, {"t": start / RATE_HZ, "gains": {"k1": 90.0}}]})
     assert sorted(branch_rows) == list(range(start, start + 1000))
     differing = [(t, k, v, batch[t][k]) for t in range(start, start + 1000) for k, v in branch_rows[t].items() if batch[t][k] != v]
+    assert not differing, differing[:5]
+    # And the live run went on as if there were no branch: its samples of those ticks are the batch run without the change.
+    unchanged = simulate(tmp_path, "live", {"rig": "balls", "seed": 0, "duration_s": duration, "commands": [setpoint]})
+    run = twin.get("/twin")["run"]
+    live = wait_until(lambda: (by := recorder.by_tick(run, RATE_HZ)) and set(range(start, start + 1000)) <= set(by) and by,
+                      what="the live samples of the branch's ticks over zenoh")
+    differing = [(t, k) for t in range(start, start + 1000) for k, v in live[t].items() if not same(v, as_number(unchanged[t][k]))]
     assert not differing, differing[:5]
 
     listed = twin.get("/twin/branches")
