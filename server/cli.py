@@ -243,6 +243,8 @@ def _add_replay(sub: Any) -> None:
     replay = sub.add_parser("replay", help="a recording (MCAP from log, CSV from log or simulate) in the dashboard, read-only")
     replay.add_argument("recording", metavar="FILE", help="run.mcap or run.csv")
     replay.add_argument("--twin", metavar="ID", help="the twin to show, for a recording of several")
+    replay.add_argument("--resimulate", action="store_true", help="simulate the recorded run again (an MCAP of log from the twin's start, "
+                                                                  "this model version): its samples compared, and branches from it")
     replay.add_argument("--host", default="127.0.0.1")
     replay.add_argument("--viser-port", type=int, default=8082)
     replay.add_argument("--light-scene", action="store_true", help="light the 3D scene plainly (software WebGL)")

@@ -54,39 +54,67 @@ def test_unreadable_recordings_are_refused_naming_what(tmp_path):
     assert code.returncode == 2 and "error: recording:" in code.stderr
 
 
-def test_a_logger_across_a_rewind_writes_a_file_that_replays_segment_by_segment(tmp_path):
+def test_a_logger_across_a_rewind_writes_a_file_that_replays_and_resimulates_bit_for_bit(tmp_path):
+    """The logger listening before the twin starts (it has the twin's start event and every
+    command): commands before and after a rewind; the MCAP replays segment by segment, and
+    simulated again every sample of both segments is the recorded one, bit for bit."""
+    from server.tools.resimulate import resimulate
+
     mcap = tmp_path / "run.mcap"
-    with ServiceProcess(twin_id="tt") as svc:
-        svc.wait_ready()
-        with LoggerProcess(tmp_path, "--connect", svc.zenoh_endpoint, "--out", str(mcap), name="mcap") as logger:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with LoggerProcess(tmp_path, "--listen", endpoint, "--out", str(mcap), name="mcap") as logger:
+        logger.wait_for("recording")
+        with ServiceProcess("--zenoh-connect", endpoint, twin_id="tt") as svc:
+            svc.wait_ready()
             logger.wait_for("twin tt: run ")
-            wait_until(lambda: svc.get("/twin")["sim_time_s"] > 2.5)
+            assert svc.request("PUT", "/twin/setpoint", {"z1": 0.0172})[0] == 200
+            wait_until(lambda: svc.get("/twin")["sim_time_s"] > 1.5)
+            assert svc.request("PATCH", "/twin/gains", {"k1": 100})[0] == 200
+            wait_until(lambda: svc.get("/twin")["sim_time_s"] > 3.0)
             status, rewound = svc.request("POST", "/twin/rewind", {"seconds_back": 1.0})
             assert status == 200, rewound
             logger.wait_for("rewound at seq")
+            assert svc.request("PUT", "/twin/setpoint", {"z1": 0.0178})[0] == 200  # applies at the branch point, on resume
             assert svc.request("PUT", "/twin/run", {"running": True})[0] == 200
             wait_until(lambda: svc.get("/twin")["tick"] > rewound["tick"] + 1500)
+            assert svc.request("POST", "/twin/disturbance", {"force/pm": 0.004, "duration_s": 0.05})[0] == 200
+            wait_until(lambda: svc.get("/twin")["tick"] > rewound["tick"] + 2000)
             assert svc.request("PUT", "/twin/run", {"running": False})[0] == 200
             last = svc.get("/twin/state")["seq"]
             wait_until(lambda: logger_holds(mcap, last), 30, f"seq {last} in the MCAP")
-            code, _ = logger.stop()
-            assert code == 0, logger.stderr
+        code, _ = logger.stop()
+        assert code == 0, logger.stderr
     recording = load(mcap)
-    assert recording.twin == "tt" and recording.rig == "balls"
-    first, second = recording.segments[-2:]
-    assert second.run == rewound["run"] and first.run == rewound["previous_run"]
+    assert recording.twin == "tt" and recording.rig == "balls" and len(recording.segments) == 2
+    first, second = recording.segments
+    assert first.seq[0] == 0 and second.run == rewound["run"] and first.run == rewound["previous_run"]
     assert second.t_s[0] == pytest.approx(rewound["t"]) and second.t_s[0] < first.t_s[-1]  # time went back: a new segment
     assert np.all(np.diff(second.seq) == 1) and second.seq[0] == first.seq[-1] + 1  # seq counts on
-    assert any(e["kind"] == "rewind" for e in recording.events)
-    # The ticks run twice were the same samples (nothing was changed after the branch point).
-    overlap = np.isin(np.round(first.t_s * 1000), np.round(second.t_s * 1000))
-    again = np.isin(np.round(second.t_s * 1000), np.round(first.t_s * 1000))
-    assert overlap.sum() > 500
-    np.testing.assert_array_equal(first.data[overlap], second.data[again])
-    link = ReplayLink(recording)
+    assert any(e["kind"] == "rewind" for e in recording.events) and any(e["kind"] == "start" for e in recording.events)
+    again = resimulate(recording)
+    assert again.differing == [0, 0], again.differing  # every recorded sample, bit for bit
+    assert [len(s.t_s) for s in again.segments] == [len(first.t_s), len(second.t_s)]
+
+    link = ReplayLink(recording, again)
     link.command("run", {"running": True, "speed": 100.0})
     assert wait_until(lambda: link.status()["run"] == second.run, 30)
     assert link.samples(60.0).t_s[0] == pytest.approx(second.t_s[0])  # the plots start again at the branch point
+    link.command("run", {"running": False})
+    answer = link.branch({"from_t_s": float(second.t_s[500]), "settings": {"gains.k1": 80.0}, "duration_s": 0.5})
+    (branch,) = link.branches()
+    assert branch["id"] == answer["id"] and branch["metrics"]["samples"] == 500 and branch["live"]["samples"] == 500
+    assert branch["metrics"]["errors"]["error/z1"] != branch["live"]["errors"]["error/z1"]
+    assert link.branch_csv(answer["id"]).startswith("# rig balls")
+    with pytest.raises(ConflictError, match="--resimulate"):
+        ReplayLink(recording).branch({"from_t_s": 1.0, "duration_s": 0.5})
+
+
+def test_a_recording_without_the_twins_start_is_not_resimulated(simulated):
+    from server.tools.resimulate import resimulate
+
+    with pytest.raises(ValidationError, match="no start event") as refused:
+        resimulate(load(simulated))
+    assert refused.value.field == "--resimulate"
 
 
 def logger_holds(path: Path, seq: int) -> bool:

@@ -140,6 +140,8 @@ class Runtime:
         self.warm_up_s = 0.0
         self._install(Simulator(make_rig(rig), seed=seed))
         self.pacer.speed = check_value("speed", speed, speed_spec(self._sim.info))
+        # What a recording needs to simulate this run again (``maglev-twin replay --resimulate``).
+        self._queue_event("start", {"rig": rig, "version": self._sim.info.version, "seed": seed})
 
     # ------------------------------------------------------------------------------ lifecycle
     def _install(self, sim: Simulator) -> None:
@@ -347,7 +349,7 @@ class Runtime:
         with self._lock:
             old = self._sim.info.name
             self._install(sim)
-            self._queue_event("rig", {"from": old, "to": name})
+            self._queue_event("rig", {"from": old, "to": name, "version": sim.info.version, "seed": self.seed})
             if self.failure.clear():
                 self._running = True
                 self._queue_event("run", {"running": True, "reason": "rig switched after a fault"})

@@ -146,11 +146,20 @@ def _segment(run: str | None, messages: list[dict[str, Any]], names: tuple[str, 
 
 
 class ReplayLink:
-    """The dashboard's link to a recording (see the module): a playhead over its samples."""
+    """The dashboard's link to a recording (see the module): a playhead over its samples.
 
-    def __init__(self, recording: Recording) -> None:
+    With ``resimulated`` (``server.tools.resimulate``) it plays the samples simulated again and
+    can branch: *Branch from here* runs a what-if from the rebuilt state of the time shown, in
+    this process, and lists it for the overlay beside the recording."""
+
+    def __init__(self, recording: Recording, resimulated: Any = None) -> None:
         from twin import make_rig
 
+        if resimulated is not None:
+            recording = Recording(recording.path, recording.twin, recording.rig, recording.version, recording.channels, recording.units,
+                                  resimulated.segments, recording.events)
+        self.resimulated = resimulated
+        self._branches: dict[str, dict[str, Any]] = {}
         self.recording = recording
         self.twin_id = f"replay of {recording.path.name}" + (f" ({recording.twin})" if recording.twin != "csv" else "")
         self._info = make_rig(recording.rig).info.as_dict()
@@ -244,13 +253,50 @@ class ReplayLink:
         raise ConflictError(kind, f"a replay of {self.recording.path.name} is read-only: it plays, pauses and seeks, nothing else")
 
     def branches(self) -> list[dict[str, Any]]:
-        return []
+        with self._lock:
+            return [{k: v for k, v in b.items() if k != "csv"} for b in self._branches.values()]
 
     def branch(self, body: dict[str, Any]) -> dict[str, Any]:
-        raise ConflictError("branch", "a replay cannot branch (a twin serving this rig can: POST /api/twin/branches)")
+        """A what-if from a tick of the segment shown, with other settings (``--resimulate`` only)."""
+        if self.resimulated is None:
+            raise ConflictError("branch", "a replay branches only with --resimulate (it rebuilds the recorded run)")
+        from server.tools.experiments import metrics
+        from server.wire.records import csv_comment, csv_text
+
+        rate = float(self._info["tick_rate_hz"])
+        with self._lock:
+            index = self._index()
+            k = int(np.searchsorted(self._starts, index, side="right") - 1)
+            run, span = self.recording.segments[k].run, slice(int(self._starts[k]), int(self._starts[k + 1]))
+            tick = round(float(body.get("from_t_s", self._t[index])) * rate)
+        history = self.resimulated.histories[run]
+        sim = history.rebuild(tick, "from_t_s")
+        if body.get("settings"):
+            sim.submit_settings(body["settings"])
+        ticks = max(1, round(float(body.get("duration_s", 1.0)) * rate))
+        started = time.perf_counter()
+        block = sim.run(ticks)
+        units = sim.info.units
+        branch_id = f"r-{len(self._branches) + 1}"
+        described = {"from_tick": tick, "from_t_s": tick / rate, "to_tick": tick + ticks, "duration_s": ticks / rate,
+                     "settings": body.get("settings") or {}}
+        t, rows = self._t[span], self._rows[span]  # the recording's own samples of those ticks, in the segment branched from
+        recorded = (np.rint(t * rate) >= tick) & (np.rint(t * rate) < tick + ticks)
+        live = None
+        if recorded.sum() == ticks:
+            live = metrics(SampleBlock(tick, t[recorded], rows[recorded], self.channels), units, 0.0, "")
+        entry = {"id": branch_id, "status": "done", "kind": "branch", "branch": described, "error": None,
+                 "metrics": metrics(block, units, time.perf_counter() - started, sim.fault), "live": live,
+                 "csv": csv_text(block, units, csv_comment(sim.info.name, sim.info.version))}
+        with self._lock:
+            self._branches[branch_id] = entry
+        return {"id": branch_id, "status": "done"}
 
     def branch_csv(self, branch_id: str) -> str:
-        raise ConflictError("branch_id", "a replay has no branches")
+        with self._lock:
+            if branch_id not in self._branches:
+                raise ConflictError("branch_id", f"no branch {branch_id!r}")
+            return self._branches[branch_id]["csv"]
 
     def close(self) -> None:
         pass
@@ -268,7 +314,16 @@ def cmd_replay(args: Any) -> int:
 
     try:
         recording = load(Path(args.recording), args.twin)
-        link = ReplayLink(recording)
+        resimulated = None
+        if args.resimulate:
+            from server.tools.resimulate import resimulate
+
+            resimulated = resimulate(recording)
+            exact = sum(resimulated.differing) == 0
+            print(f"maglev-twin replay --resimulate: {recording.samples} samples simulated again, "
+                  + ("every one bit for bit as recorded" if exact else f"{sum(resimulated.differing)} differing from the recording"),
+                  file=sys.stderr)
+        link = ReplayLink(recording, resimulated)
     except (TwinError, OSError) as error:
         field_name, message = (error.field, error.message) if isinstance(error, TwinError) else ("recording", str(error))
         print(f"maglev-twin: error: {field_name}: {message}", file=sys.stderr)
