@@ -258,6 +258,7 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
         assert wait_until(lambda: "position/z1 \u2387 gains.k1=90" in page.evaluate(SERIES_JS), WAIT_S), (page.evaluate(SERIES_JS), branch)
         expect(page.get_by_text(re.compile(r"^gains\.k1=90 from t = "))).to_be_visible(timeout=WAIT_MS)
         expect(page.get_by_text("error/z1 RMS [m]", exact=True)).to_be_visible(timeout=WAIT_MS)
+        expect(page.get_by_text("z1 settling [s]", exact=True)).to_be_visible(timeout=WAIT_MS)
         save_screenshot(page, "dashboard-branch-overlay.png")
 
         look_back.fill("-1")

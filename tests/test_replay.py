@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from server.tools.replay import ReplayLink, load
+from server.tools.recording import load
+from server.tools.replay import ReplayLink
 from tests.browser import WAIT_S, dashboard_page, plots_filled
 from tests.service import CliProcess, LoggerProcess, ServiceProcess, free_port, wait_until
 from twin import ConflictError, ValidationError

@@ -78,7 +78,9 @@ def test_commands_are_validated_and_apply_at_the_next_tick(runtime):
     column = live.column("setpoint/z1")
     first = int(np.flatnonzero(column == 0.0175)[0])
     assert live.seq + first == receipt["tick"]
-    assert [e["kind"] for e in collector.events] == ["setpoint"] and collector.events[0]["tick"] == receipt["tick"]
+    # the run's start (what a recording needs to simulate it again), then the one command accepted
+    assert [e["kind"] for e in collector.events] == ["start", "setpoint"] and collector.events[1]["tick"] == receipt["tick"]
+    assert collector.events[0]["data"] == {"rig": "balls", "version": runtime.info.version, "seed": 0}
 
 
 def test_pause_step_speed_and_rig_switch(runtime):

@@ -151,6 +151,8 @@ def check_branch_and_live(twin: ServiceProcess, tmp_path, recorder: StateRecorde
     wait_until(lambda: twin.get(f"/twin/branches/{submitted['id']}").get("live"), what="the live run's metrics over the branch's span")
     compared = twin.get(f"/twin/branches/{submitted['id']}")
     assert compared["live"]["samples"] == 1000 and compared["live"]["errors"]["error/z1"] != compared["metrics"]["errors"]["error/z1"]
+    for run in (compared["live"], compared["metrics"]):  # the step response of each beside the other
+        assert set(run["response"]["z1"]) == {"steady_error", "overshoot", "settling_s"} and run["peak_current_a"] > 0
     status, text = twin.request("GET", f"/twin/branches/{submitted['id']}/data")
     branch_rows = rows_by_tick(text)
 

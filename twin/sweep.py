@@ -298,6 +298,39 @@ def run_point(base: Mapping[str, Any], point: Mapping[str, Any], with_analysis: 
     return row
 
 
+def axis_responses(block: Any) -> dict[str, dict[str, float]]:
+    """Per axis of ``block`` (its ``error/<axis>`` channels with values throughout): the
+    steady-state error (mean over the last 10 %), the overshoot beyond it (a fraction of the step
+    from the first error to it) and the settling time (s from the block's start; NaN while it
+    drifts), as ``run_metrics`` defines them."""
+    out: dict[str, dict[str, float]] = {}
+    if len(block) < 4:
+        return out
+    t = block.t_s - block.t_s[0]
+    tail = max(2, len(block) // 10)
+    for i, name in enumerate(block.channels):
+        if not name.startswith("error/"):
+            continue
+        e = block.data[:, i]
+        if not np.all(np.isfinite(e)):
+            continue  # an axis the mode does not have
+        steady = float(np.mean(e[-tail:]))
+        step = float(e[0]) - steady
+        # Noise is what the tail does about its own straight line: a slow drift (a body creeping
+        # past the ghost of a vanished equilibrium) is motion, not noise, and is not settled.
+        slope, offset = np.polyfit(t[-tail:], e[-tail:], 1)
+        noise = float(np.std(e[-tail:] - (slope * t[-tail:] + offset)))
+        band = max(SETTLE_FRACTION * float(np.max(np.abs(e - steady))), 4.0 * noise, 1e-15)
+        drifting = abs(slope) * float(t[-1] - t[-tail]) > band
+        outside = np.flatnonzero(np.abs(e - steady) > band)
+        settling = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else (0.0 if not len(outside) else math.nan)
+        out[name.split("/", 1)[1]] = {
+            "steady_error": steady, "settling_s": math.nan if drifting else settling,
+            "overshoot": float(max(0.0, np.max(-np.sign(step) * (e - steady))) / abs(step)) if step != 0.0 else 0.0,
+        }
+    return out
+
+
 def run_metrics(block: Any, events: list, sim: Any) -> dict[str, Any]:
     """Per run: settled or not, fault (and when), peak current; per axis (the ``error/<axis>``
     channels): the steady-state error e_ss (mean over the last 10 %), the overshoot beyond it (as a
@@ -311,27 +344,11 @@ def run_metrics(block: Any, events: list, sim: Any) -> dict[str, Any]:
     t = block.t_s - block.t_s[0]
     tail = max(2, len(block) // 10)
     settled = True
-    for i, name in enumerate(block.channels):
-        if not name.startswith("error/"):
-            continue
-        e = block.data[:, i]
-        if not np.all(np.isfinite(e)):
-            continue  # an axis the mode does not have
-        axis = name.split("/", 1)[1]
-        steady = float(np.mean(e[-tail:]))
-        step = float(e[0]) - steady
-        # Noise is what the tail does about its own straight line: a slow drift (a body creeping
-        # past the ghost of a vanished equilibrium) is motion, not noise, and is not settled.
-        slope, offset = np.polyfit(t[-tail:], e[-tail:], 1)
-        noise = float(np.std(e[-tail:] - (slope * t[-tail:] + offset)))
-        band = max(SETTLE_FRACTION * float(np.max(np.abs(e - steady))), 4.0 * noise, 1e-15)
-        drifting = abs(slope) * float(t[-1] - t[-tail]) > band
-        outside = np.flatnonzero(np.abs(e - steady) > band)
-        settling = float(t[outside[-1] + 1]) if len(outside) and outside[-1] + 1 < len(t) else (0.0 if not len(outside) else math.nan)
-        out[f"steady_error/{axis}"] = steady
-        out[f"overshoot/{axis}"] = float(max(0.0, np.max(-np.sign(step) * (e - steady))) / abs(step)) if step != 0.0 else 0.0
-        out[f"settling_s/{axis}"] = math.nan if drifting else settling
-        settled = settled and not drifting and math.isfinite(settling) and settling <= t[-tail]
+    for axis, response in axis_responses(block).items():
+        out[f"steady_error/{axis}"] = response["steady_error"]
+        out[f"overshoot/{axis}"] = response["overshoot"]
+        out[f"settling_s/{axis}"] = response["settling_s"]
+        settled = settled and math.isfinite(response["settling_s"]) and response["settling_s"] <= t[-tail]
     currents = [i for i, name in enumerate(block.channels) if name.startswith("current/")]
     out["peak_current_a"] = float(np.max(np.abs(block.data[:, currents]))) if currents else math.nan
     faults = [e for e in events if e.kind == "fault" and e.data.get("raised")]

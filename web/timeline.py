@@ -184,8 +184,8 @@ class Timeline:
 
 
 def comparison(branch: dict[str, Any] | None, units: dict[str, str]) -> str:
-    """The branch's metrics beside the live run's over the same ticks (RMS and peak error per
-    axis, peak current, fault), as a Markdown table."""
+    """The branch's metrics beside the live run's over the same ticks (RMS and peak error,
+    overshoot and settling time per axis, peak current, ticks with a fault), as a Markdown table."""
     if branch is None:
         return ""
     mine, live = branch.get("metrics") or {}, branch.get("live") or {}
@@ -195,6 +195,10 @@ def comparison(branch: dict[str, Any] | None, units: dict[str, str]) -> str:
         unit = stats.get("unit", units.get(name, ""))
         rows.append(f"| {name} RMS [{unit}] | {stats['rms']:.4g} | {_num(other.get('rms'))} |")
         rows.append(f"| {name} peak [{unit}] | {stats['max_abs']:.4g} | {_num(other.get('max_abs'))} |")
+    for axis, response in sorted((mine.get("response") or {}).items()):
+        other = (live.get("response") or {}).get(axis, {})
+        rows.append(f"| {axis} overshoot | {_num(response.get('overshoot'))} | {_num(other.get('overshoot'))} |")
+        rows.append(f"| {axis} settling [s] | {_num(response.get('settling_s'))} | {_num(other.get('settling_s'))} |")
     rows.append(f"| peak current [A] | {_num(mine.get('peak_current_a'))} | {_num(live.get('peak_current_a'))} |")
     rows.append(f"| ticks with a fault | {_num(mine.get('fault_ticks'))} | {_num(live.get('fault_ticks'))} |")
     if mine.get("fault"):

@@ -26,6 +26,7 @@ from server.tools import pool_worker_init
 from twin import ConflictError, SampleBlock, TwinError, ValidationError
 from twin.errors import BusyError
 from twin.schedule import Schedule, run_schedule
+from twin.sweep import axis_responses
 
 MAX_EXPERIMENT_S = 120.0
 """Longest accepted experiment, simulated s (at 1 kHz: 120k samples, ~15 MB); a what-if branch's
@@ -168,6 +169,7 @@ def metrics(block: SampleBlock, units: dict[str, str], wall_s: float, fault: str
         "final": {k: (v if np.isfinite(v) else None) for k, v in final.items()}, "errors": errors, "fault": fault,
         "peak_current_a": float(np.nanmax(peak)) if peak.size and np.isfinite(peak).any() else None,
         "fault_ticks": faulted,
+        "response": {axis: {k: (v if np.isfinite(v) else None) for k, v in r.items()} for axis, r in axis_responses(block).items()},
     }
 
 

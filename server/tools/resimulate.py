@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from server.tools.replay import Recording, Segment
+from server.tools.recording import Recording, Segment
 from twin import Simulator, ValidationError, command_from_dict, make_rig
 from twin.commands import TWIN_COMMAND_KINDS, Command
 from twin.external import EXTERNAL_MODE
