@@ -120,6 +120,22 @@ def test_ring_buffer_is_bounded_and_returns_the_latest_samples():
     np.testing.assert_array_equal(data[:, 0], t)
 
 
+def test_a_rewind_drops_the_rings_samples_from_the_branch_point_and_the_next_follow_the_last_kept():
+    """After a rewind to t, the samples from t on leave the ring (the plots go on from there);
+    those appended next carry on the seq and follow the last sample kept, wrapped or not."""
+    ring = SampleRing(100, ("a",))
+    dt = 1e-3
+    ring.append(0, SampleBlock(0, np.arange(0, 150) * dt, np.arange(150.0)[:, None], ("a",)))  # wrapped: holds ticks 50..149
+    assert ring.drop_from(120 * dt) == 30
+    seq, t, _ = ring.latest(1000)
+    assert len(seq) == 70 and t[-1] == 119 * dt and seq[-1] == 119
+    ring.append(150, SampleBlock(120, np.arange(120, 140) * dt, np.zeros((20, 1)), ("a",)))  # the new run segment, seq counting on
+    seq, t, _ = ring.latest(1000)
+    assert np.all(np.diff(t) > 0) and t[-1] == 139 * dt and seq[-1] == 169 and len(seq) == 90
+    assert ring.drop_from(0.0) == 90 and len(ring) == 0  # a rewind to the start: nothing before it
+    assert ring.drop_from(1.0) == 0
+
+
 def test_a_long_step_reaches_listeners_in_bounded_batches(runtime):
     collector = Collector()
     runtime.add_listener(collector)
