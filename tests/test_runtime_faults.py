@@ -197,7 +197,7 @@ def test_samples_computed_before_a_failure_part_way_through_a_run_are_published(
     reply = runtime.step(20)
     assert reply["ticks"] == 5 and "LinAlgError" in reply["fault"]
     assert [len(b.block) for b in collector.batches] == [5] and runtime.status()["seq"] == 5
-    assert [e["kind"] for e in collector.events] == ["run", "disturbance", "fault"]  # the user's pause, then the run
+    assert [e["kind"] for e in collector.events] == ["start", "run", "disturbance", "fault"]  # the run's start, the user's pause, then the run
     with pytest.raises(ConflictError):
         runtime.step(1)
 
