@@ -158,6 +158,28 @@ def test_the_download_button_saves_the_plotted_window_as_csv_with_units(browser,
         assert 4.0 < t[-1] - t[0] <= 5.0 and np.all(np.diff(t) > 0)  # the 5 s window, every sample
 
 
+def test_the_timeline_looks_back_past_the_samples_the_dashboard_holds(browser, served):
+    """70 s of simulated time run (at 20x); looked back 65 s, beyond the 60 s the dashboard
+    holds, the plotted window is rebuilt by the twin from its history: 5 s of samples ending at
+    the time shown, every tick."""
+    from playwright.sync_api import expect
+
+    assert served.request("PUT", "/twin/run", {"speed": 20.0})[0] == 200
+    assert wait_until(lambda: served.get("/twin")["sim_time_s"] > 72.0, WAIT_S)
+    assert served.request("PUT", "/twin/run", {"speed": 1.0})[0] == 200
+    with dashboard_page(browser, served.viser_url) as page:
+        look_back = gui_row(page, "Look back [s]").locator("input").last
+        expect(look_back).to_be_visible(timeout=WAIT_MS)
+        assert wait_until(lambda: float(gui_row(page, "Look back [s]").locator("[role=slider]").get_attribute("aria-valuemin")) <= -70, WAIT_S)
+        look_back.fill("-65")
+        look_back.press("Enter")
+        caption = page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-6\d\.\d s; the twin runs on\)$"))
+        expect(caption).to_be_visible(timeout=WAIT_MS)
+        held_at = float(re.search(r"t = ([\d.]+) s", caption.inner_text()).group(1))
+        _, t = downloaded_times(page)
+        assert t[-1] == pytest.approx(held_at, abs=1.5e-3) and len(t) == 5000 and np.all(np.diff(t) > 0), (held_at, t[0], t[-1], len(t))
+
+
 def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
     from twin import ConflictError, ValidationError
     from web.link import RemoteLink
@@ -230,7 +252,7 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
         look_back = gui_row(page, "Look back [s]").locator("input").last
         look_back.fill("-2")
         look_back.press("Enter")
-        expect(page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-2\.0 s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
+        expect(page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-2\.\d s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
         tick = served.get("/twin")["tick"]
         assert wait_until(lambda: served.get("/twin")["tick"] > tick + 100, WAIT_S)  # the twin runs on meanwhile
         before = served.get("/twin")["sim_time_s"]
@@ -263,14 +285,15 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
 
         look_back.fill("-1")
         look_back.press("Enter")
-        expect(page.get_by_text(re.compile(r"\(-1\.0 s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
+        caption = page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-1\.\d s; the twin runs on\)$"))
+        expect(caption).to_be_visible(timeout=WAIT_MS)
+        held_at = float(re.search(r"t = ([\d.]+) s", caption.inner_text()).group(1))  # held there while the twin runs on
         page.get_by_role("button", name="Rewind here").click()
         expect(page.get_by_text(re.compile(r"^Rewound to t = [\d.]+ s \(paused\)"))).to_be_visible(timeout=WAIT_MS)
         status = served.get("/twin")
         left = next(b for b in served.get("/twin/branches") if b["kind"] == "rewound")["branch"]
         assert not status["running"] and status["tick"] == left["from_tick"]
-        # 1 s back from the newest sample the dashboard held (a frame or two behind the twin)
-        assert 1000 <= left["to_tick"] - left["from_tick"] <= 1500, left
+        assert left["from_t_s"] == pytest.approx(held_at, abs=1.5e-3) and left["to_tick"] - left["from_tick"] >= 1000, left
         expect(page.get_by_role("emphasis").filter(has_text=re.compile(r"^live$"))).to_be_visible(timeout=WAIT_MS)  # the view follows the twin again
         expect(page.get_by_text(re.compile(r"^rewound from [\d.]+ s to [\d.]+ s \(the later timeline kept as branch b-"))).to_be_visible(timeout=WAIT_MS)
         _, t = downloaded_times(page)  # the plots stop at the branch point, the samples before it kept: no line back in time

@@ -10,10 +10,12 @@ import math
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from tests.browser import restore_defaults
 from tests.service import ServiceProcess, StateRecorder, wait_until
+from twin import ConflictError, ValidationError
 
 RATE_HZ = 1000.0  # balls
 
@@ -180,3 +182,44 @@ def check_branch_and_live(twin: ServiceProcess, tmp_path, recorder: StateRecorde
                         ({"from_seconds_back": 0.5}, "duration_s"), ({"duration_s": 1}, "from_t_s")]:
         code, answer = twin.request("POST", "/twin/branches", body)
         assert code in (409, 422) and answer["field"] == field, (body, answer)
+
+
+@pytest.mark.parametrize("rig", ["balls", "lamstf", "angstrom"])
+def test_a_past_span_the_ring_no_longer_holds_is_rebuilt_as_the_twin_published_it(rig):
+    """The runtime with a 1 s ring, stepped with a command between the steps: 2 s of samples from
+    long before the ring's start, rebuilt from the history (``GET /api/twin/history/samples``,
+    the dashboard's timeline), are the samples the listeners got then, bit for bit."""
+    from server.live.runtime import Runtime
+    from tests.test_conformance import _Samples
+    from tests.test_history import commands_of
+
+    runtime = Runtime(rig, twin_id="past", buffer_s=1.0)
+    samples = _Samples()
+    runtime.add_listener(samples)
+    runtime.set_run(running=False)
+    rate = runtime.info.tick_rate_hz
+    runtime.step(round(1.2 * rate))
+    runtime.submit(commands_of(rig)[0])
+    for _ in range(6):
+        runtime.step(round(0.5 * rate))
+    block = runtime.history_samples(1.0, 3.0)
+    ticks = np.rint(block.t_s * rate).astype(int)
+    assert ticks[0] == round(1.0 * rate) and len(ticks) == ticks[-1] - ticks[0] + 1 and ticks[-1] < round(3.0 * rate)
+    np.testing.assert_array_equal(block.data, np.array([samples.rows[k] for k in ticks]))
+    with pytest.raises(ValidationError, match="at most 60 s"):
+        runtime.history_samples(0.0, 61.0)
+    with pytest.raises(ConflictError, match="outside the history window"):
+        runtime.history_samples(10.0, 11.0)
+
+
+def test_the_history_samples_route_answers_csv_and_refuses_naming_the_field(twin):
+    wait_until(lambda: twin.get("/twin")["sim_time_s"] > 2.5)
+    status, text = twin.request("GET", "/twin/history/samples?from_t_s=1.0&to_t_s=2.0")
+    assert status == 200 and text.startswith("# rig balls")
+    rows = rows_by_tick(text)
+    assert sorted(rows) == list(range(1000, 2000))
+    for query, code, field in [("from_t_s=2&to_t_s=1", 422, "to_t_s"), ("from_t_s=0&to_t_s=61", 422, "to_t_s"),
+                               ("from_t_s=1e9&to_t_s=1000000001", 409, "to_t_s"), ("from_t_s=nan&to_t_s=1", 422, "query.from_t_s"),
+                               ("from_t_s=1", 422, "query.to_t_s")]:
+        status, answer = twin.request("GET", f"/twin/history/samples?{query}")
+        assert (status, answer.get("field")) == (code, field), (query, answer)

@@ -34,7 +34,7 @@ import numpy as np
 
 from server.wire.records import csv_comment, csv_text
 from server.wire.threads import name_os_thread
-from twin import SampleBlock
+from twin import SampleBlock, TwinError
 from twin.rigs import RIGS
 from web.controls import WINDOWS_S, Controls
 from web.guard import dashboard_url, serve_viser
@@ -92,6 +92,9 @@ class Dashboard:
         self._scene: Any = None
         self._handles: dict[str, Any] = {}
         self._events_seen = 0
+        self._past: SampleBlock | None = None  # the past span the timeline shows, and its (time, span)
+        self._past_key: tuple[float, float] | None = None
+        self._history_at, self._history_window = 0.0, None
         self._blank = False  # plots to clear until the twin now shown has sent samples
         self._problem = ""  # why no twin could be shown (the first one seen did not answer)
         self._unreachable = ""  # why the twin shown does not answer (its REST API), if it does not
@@ -308,16 +311,40 @@ class Dashboard:
                 self.status.add_events(events)
                 self.status.update(status)
                 self.timeline.sync(self._info.get("units") or {c["name"]: c["unit"] for c in self._info.get("channels", ())})
+                self.timeline.follow(self._history())
 
     def _shown(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
-        """The last ``seconds`` of samples up to the time the timeline shows (now, or looked back to)."""
-        block = self.link.samples(seconds - self.timeline.offset_s)
-        n = self.timeline.cut(block.t_s)
-        t, data = block.t_s[:n], block.data[:n]
-        if len(t):
-            first = int(np.searchsorted(t, t[-1] - seconds, side="left"))
-            t, data = t[first:], data[first:]
-        return t, data, block.channels
+        """The last ``seconds`` of samples up to the time the timeline shows: now, or the past
+        time it holds (one span fetched per time and window, for the scene and the plots both)."""
+        shown = self.timeline.shown_t_s
+        if shown is None:
+            block = self.link.samples(seconds)
+            return block.t_s, block.data, block.channels
+        span = max(seconds, float(self._window.value))
+        if self._past_key != (shown, span):
+            rate = float(self._info.get("tick_rate_hz", 1000.0))
+            try:
+                self._past = self.link.samples_between(max(0.0, shown - span), shown + 0.5 / rate)
+            except TwinError as error:  # gone from the window meanwhile (a rig switch, the window moved on): live again
+                self.timeline.show(None)
+                self._say(f"<div style='color:#c92a2a;font-size:0.85em'><b>Timeline</b>: {html.escape(error.message)}</div>")
+                block = self.link.samples(seconds)
+                return block.t_s, block.data, block.channels
+            self._past_key = (shown, span)
+        past = self._past
+        first = int(np.searchsorted(past.t_s, past.t_s[-1] - seconds, side="left")) if len(past) else 0
+        return past.t_s[first:], past.data[first:], past.channels
+
+    def _history(self) -> dict[str, Any] | None:
+        """The twin's history window (``GET /api/twin/history``), once a second; None if it has none."""
+        now = time.monotonic()
+        if now >= self._history_at:
+            self._history_at = now + 1.0
+            try:
+                self._history_window = self.link.history()
+            except Exception:  # a twin without a history (an older one, a replay): the slider keeps its reach
+                self._history_window = None
+        return self._history_window
 
     def _update_scene(self) -> None:
         t, data, channels = self._shown(0.0)

@@ -17,6 +17,8 @@ import urllib.parse
 import urllib.request
 from typing import Any, Protocol
 
+import numpy as np
+
 from server.wire.discovery import api_base
 from server.wire.events import EventLog
 from server.wire.keys import events_key, state_key
@@ -39,6 +41,10 @@ class TwinLink(Protocol):
     def latest(self) -> dict[str, Any]: ...  # GET /api/twin/state
 
     def samples(self, seconds: float) -> SampleBlock: ...  # the last ``seconds`` of simulated time
+
+    def samples_between(self, from_t_s: float, to_t_s: float) -> SampleBlock: ...  # a past span (GET /api/twin/history/samples)
+
+    def history(self) -> dict[str, Any]: ...  # GET /api/twin/history
 
     def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]: ...  # see EventLog.since
 
@@ -228,12 +234,31 @@ class RemoteLink:
             seq, t, data = self._ring.latest(max(1, int(seconds * rate)))
             return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, self._ring.channels)
 
+    def samples_between(self, from_t_s: float, to_t_s: float) -> SampleBlock:
+        """A past span of simulated time: from the samples held when they cover it, else rebuilt
+        by the twin from its history (``GET /api/twin/history/samples``)."""
+        from server.wire.records import read_csv_text
+
+        with self._lock:
+            seq, t, data = self._ring.latest(len(self._ring))
+            channels = self._ring.channels
+        inside = (t >= from_t_s) & (t < to_t_s)
+        rate = self._ring.capacity / self.buffer_s
+        if inside.any() and t[inside][0] - from_t_s < 1.5 / rate and to_t_s - t[inside][-1] < 1.5 / rate and not np.any(np.diff(t[inside]) > 1.5 / rate):
+            return SampleBlock(int(seq[inside][0]), t[inside], data[inside], channels)
+        query = urllib.parse.urlencode({"from_t_s": repr(float(from_t_s)), "to_t_s": repr(float(to_t_s))})
+        seq, t, data, names = read_csv_text(self._http("GET", f"/twin/history/samples?{query}", raw=True))
+        return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, names)
+
     def command(self, kind: str, payload: Any = None) -> Any:
         spec = COMMAND_KINDS.get(kind)
         if spec is None:
             raise ValidationError("command", f"unknown command {kind!r}")
         body = None if kind == "reset" else {spec.body_key: payload} if spec.body_key else payload
         return self._http(spec.method, spec.path, body)
+
+    def history(self) -> dict[str, Any]:
+        return self._http("GET", "/twin/history")
 
     def branches(self) -> list[dict[str, Any]]:
         return self._http("GET", "/twin/branches")

@@ -1,10 +1,10 @@
 """The dashboard's timeline: look back over the samples it holds, rewind the twin there, or run a
 what-if branch from there and see it over the live plots.
 
-- *Look back [s]* moves the time shown, from now (0) back over the samples the dashboard holds
-  (its plot buffer, 60 s): the scene and the plots show that moment and the window before it,
-  frozen, while the twin runs on. Older times (the twin keeps ten minutes) are reached over REST
-  (``POST /api/twin/rewind``, ``/api/twin/branches``).
+- *Look back [s]* moves the time shown back from now (0) over the twin's history window (ten
+  minutes by default): the scene and the plots show that moment and the window before it, held
+  there while the twin runs on (the thumb moves back as it does). Samples the dashboard no longer
+  holds are rebuilt by the twin (``TwinLink.samples_between``, ``GET /api/twin/history/samples``).
 - *Rewind here* puts the twin back at the time shown, paused (``TwinLink.command("rewind")``);
   the twin keeps what came after as a branch. The plots go on from the branch point.
 - *Branch from here* runs the settings typed (``gains.k1=90, setpoint.z1=0.0172``) from the time
@@ -16,19 +16,18 @@ what-if branch from there and see it over the live plots.
 
 from __future__ import annotations
 
-import csv
 import html
-import io
 import math
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
-
+from server.wire.records import read_csv_text
 from twin import TwinError
 from web.plots import Overlay
 
 NONE = "none"
+MIN_REACH_S = 60.0
+"""The slider reaches back at least this far (s), and over the twin's whole history window once it is longer."""
 BRANCHES_EVERY = 5
 """Sync passes between two looks at the twin's branches (every second at the default 5 Hz)."""
 
@@ -60,10 +59,8 @@ def parse_settings(text: str) -> dict[str, Any]:
 
 def overlay_from_csv(text: str, label: str) -> Overlay:
     """A branch's CSV (``GET /api/twin/branches/{id}/data``) as an overlay of its channels."""
-    rows = csv.reader(line for line in io.StringIO(text) if not line.startswith("#"))
-    header = [column.split(" [")[0] for column in next(rows)]
-    table = np.array([[float(v) for v in row] for row in rows]).reshape(-1, len(header))
-    return Overlay(label, table[:, header.index("t")], table[:, 2:], tuple(header[2:]))
+    _, t, data, names = read_csv_text(text)
+    return Overlay(label, t, data, names)
 
 
 def label_of(branch: dict[str, Any]) -> str:
@@ -77,18 +74,17 @@ def label_of(branch: dict[str, Any]) -> str:
 class Timeline:
     """The *Timeline* folder of the dashboard (see the module)."""
 
-    def __init__(self, gui: Any, link: Any, message: Callable[[str], None], buffer_s: float = 60.0) -> None:
+    def __init__(self, gui: Any, link: Any, message: Callable[[str], None]) -> None:
         self.link = link
         self._message = message
         self.overlay: Overlay | None = None
         self._overlay_id = NONE
         self._passes = 0
         self._branches: dict[str, dict[str, Any]] = {}
-        self.shown_t_s: float | None = None  # the simulated time the view shows (None: live)
-        self._buffer_s = buffer_s
+        self.shown_t_s: float | None = None  # the simulated time the view shows, held while the twin runs on (None: live)
         with gui.add_folder("Timeline"):
-            self.look_back = gui.add_slider("Look back [s]", min=-buffer_s, max=0.0, step=0.1, initial_value=0.0,
-                                            hint="0: live; dragged back, the scene and plots show that moment while the twin runs on")
+            self.look_back = gui.add_slider("Look back [s]", min=-MIN_REACH_S, max=0.0, step=0.1, initial_value=0.0,
+                                            hint="0: live; moved back, the scene and plots show that moment (held there) while the twin runs on")
             self.where = gui.add_markdown("*live*")
             self.rewind_button = gui.add_button("Rewind here", hint="the twin back at the time shown, paused; what came after is kept as a branch")
             self.settings = gui.add_text("Branch settings", initial_value="", hint="dotted settings of the what-if, e.g. gains.k1=90")
@@ -96,42 +92,66 @@ class Timeline:
             self.branch_button = gui.add_button("Branch from here", hint="run those settings from the time shown, beside the live twin")
             self.overlay_choice = gui.add_dropdown("Overlay branch", options=(NONE,), initial_value=NONE)
             self.compare = gui.add_markdown("")
+        self.look_back.on_update(self._on_look_back)
         self.rewind_button.on_click(lambda _e: self._rewind())
         self.branch_button.on_click(lambda _e: self._branch())
 
-    @property
-    def offset_s(self) -> float:
-        """How far back the view is, simulated s (<= 0)."""
-        return min(0.0, float(self.look_back.value))
+    def _newest(self) -> float | None:
+        block = self.link.samples(0.0)
+        return float(block.t_s[-1]) if len(block) else None
 
-    def cut(self, t_s: np.ndarray) -> int:
-        """How many of these samples (oldest first) the view shows: those up to the time shown."""
-        if not len(t_s) or self.offset_s == 0.0:
-            self.shown_t_s = None
-            return len(t_s)
-        self.shown_t_s = float(t_s[-1]) + self.offset_s
-        return int(np.searchsorted(t_s, self.shown_t_s, side="right"))
+    def _on_look_back(self, event: Any) -> None:
+        """A user moved the slider (or typed in its box): the view goes to that time and stays
+        there (0: live again). The dashboard's own updates of the thumb are not users'."""
+        if event.client_id is None:
+            return
+        value, newest = float(self.look_back.value), self._newest()
+        self.shown_t_s = None if value >= 0.0 or newest is None else max(0.0, newest + value)
+
+    def show(self, t_s: float | None) -> None:
+        """Hold the view at simulated time ``t_s`` (None: live), the thumb following."""
+        self.shown_t_s = t_s
+        newest = self._newest()
+        self.look_back.value = 0.0 if t_s is None or newest is None else max(float(self.look_back.min), math.floor((t_s - newest) * 10.0) / 10.0)
+
+    def follow(self, window: dict[str, Any] | None) -> None:
+        """Each pass: the slider reaches back over the twin's history window (``GET
+        /api/twin/history``; the twin keeps ten minutes by default) and its thumb says how far
+        back the time shown now is."""
+        if window is not None:
+            reach = max(MIN_REACH_S, math.floor(float(window["to_t_s"]) - float(window["from_t_s"])))
+            if float(self.look_back.min) != -reach:
+                self.look_back.min = -reach
+        if self.shown_t_s is not None:
+            newest = self._newest()
+            if newest is not None:
+                back = max(float(self.look_back.min), math.floor((self.shown_t_s - newest) * 10.0) / 10.0)
+                if float(self.look_back.value) != back:
+                    self.look_back.value = back
 
     def caption(self) -> None:
-        text = "*live*" if self.shown_t_s is None else f"showing t = **{self.shown_t_s:.3f} s** ({self.offset_s:+.1f} s; the twin runs on)"
+        newest = self._newest()
+        if self.shown_t_s is None or newest is None:
+            text = "*live*"
+        else:
+            text = f"showing t = **{self.shown_t_s:.3f} s** ({self.shown_t_s - newest:+.1f} s; the twin runs on)"
         if self.where.content != text:
             self.where.content = text
 
     def _look_at(self, overlay: Overlay) -> None:
         """Look back to the end of a branch the live window has already left (the twin ran on
         while it was computed and picked), so that its span is on the plots beside the live run's."""
-        block = self.link.samples(0.0)
-        if not len(block) or not len(overlay.t_s):
-            return
-        behind = float(overlay.t_s[-1]) - float(block.t_s[-1])
-        if behind < 0.0:
-            self.look_back.value = max(-self._buffer_s, math.floor(behind * 10.0) / 10.0)
+        newest = self._newest()
+        if newest is not None and len(overlay.t_s) and float(overlay.t_s[-1]) < newest:
+            self.show(float(overlay.t_s[-1]))
 
     def _time_shown(self) -> float:
-        block = self.link.samples(0.0)
-        if not len(block):
+        if self.shown_t_s is not None:
+            return self.shown_t_s
+        newest = self._newest()
+        if newest is None:
             raise TwinError("t_s", "no samples yet")
-        return float(block.t_s[-1]) + self.offset_s
+        return newest
 
     def _rewind(self) -> None:
         try:
@@ -139,7 +159,7 @@ class Timeline:
         except TwinError as error:
             self._message(_refused(error))
             return
-        self.look_back.value = 0.0
+        self.show(None)
         self._message(f"<div style='font-size:0.85em'>Rewound to t = {answer['t']:.3f} s (paused); the timeline after it is "
                       f"branch <code>{html.escape(answer['branch']['id'])}</code>.</div>")
 

@@ -46,6 +46,12 @@ class LocalLink:
         seq, t, data, channels = self.runtime.recent(seconds)
         return SampleBlock(int(seq[0]) if len(seq) else 0, t, data, channels)
 
+    def samples_between(self, from_t_s: float, to_t_s: float) -> SampleBlock:
+        return self.runtime.history_samples(from_t_s, to_t_s)
+
+    def history(self) -> dict[str, Any]:
+        return self.runtime.history_status()
+
     def command(self, kind: str, payload: Any = None) -> Any:
         r = self.runtime
         spec = COMMAND_KINDS.get(kind)

@@ -44,6 +44,7 @@ from twin import (
     Event,
     Reset,
     RigInfo,
+    SampleBlock,
     SetGains,
     SetMode,
     SetParams,
@@ -62,6 +63,9 @@ log = logging.getLogger(__name__)
 SPEED = SettingSpec("speed", "1", 0.1, 100.0, 1.0, "simulated seconds per wall-clock second")
 """The speed factor; its maximum is the current rig's ``max_speed`` (see ``speed_spec``)."""
 STEP_TICKS = SettingSpec("ticks", "1", 1, 100_000, 1, "ticks to advance while paused")
+MAX_HISTORY_SAMPLES_S = 60.0
+"""Longest span ``history_samples`` rebuilds at once, simulated s (the dashboard's longest window;
+the Angstrom replays a minute in about 0.6 s)."""
 STEP_CHUNK_TICKS = 1000
 """A step runs in chunks of at most this many ticks (and ``step_chunk_s`` of CPU), releasing the
 runtime lock between them: a 100000-tick step of a heavy rig must not block REST for seconds."""
@@ -420,6 +424,30 @@ class Runtime:
                 raise ValidationError("settings", "expected an object of dotted settings")
             rebuilt.submit_settings(settings)
         return rebuilt, tick
+
+    def history_samples(self, from_t_s: Any, to_t_s: Any) -> SampleBlock:
+        """The twin's samples of simulated times ``from_t_s`` .. ``to_t_s`` (s, at most
+        ``MAX_HISTORY_SAMPLES_S`` apart), rebuilt from its history (outside the lock) where its
+        ring no longer holds them, bit for bit as it produced them.
+
+        Raises:
+            ValidationError: not finite numbers, to before from, more than the span allowed.
+            ConflictError: outside the history window, or across mode external.
+        """
+        for name, value in (("from_t_s", from_t_s), ("to_t_s", to_t_s)):
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
+                raise ValidationError(name, f"expected a finite number of seconds >= 0, got {value!r}")
+        if not 0 < to_t_s - from_t_s <= MAX_HISTORY_SAMPLES_S:
+            raise ValidationError("to_t_s", f"expected after from_t_s by at most {MAX_HISTORY_SAMPLES_S:g} s, got {to_t_s - from_t_s:g} s")
+        with self._lock:
+            rate = self._sim.info.tick_rate_hz
+            first, last = round(min(from_t_s * rate, 1e15)), round(min(to_t_s * rate, 1e15))
+            history = self.timeline.history.snapshot()
+        held = self.samples_between(first, last)
+        if held is not None:
+            return SampleBlock(first, held[0], held[1], self._sim.info.channel_names)
+        history.check(last, "to_t_s")
+        return history.replay(first, last)[0]
 
     def history_status(self) -> dict[str, Any]:
         """The history window, its checkpoints and memory, and the branches rewinds left."""

@@ -109,6 +109,25 @@ class ReplayLink:
             first = max(self._segment_start(index), index + 1 - max(1, int(seconds * rate)))
             return SampleBlock(int(self._seq[first]), self._t[first:index + 1].copy(), self._rows[first:index + 1].copy(), self.channels)
 
+    def samples_between(self, from_t_s: float, to_t_s: float) -> SampleBlock:
+        """The samples of the segment played now from ``from_t_s`` to ``to_t_s`` (s)."""
+        with self._lock:
+            index = self._index()
+            k = int(np.searchsorted(self._starts, index, side="right") - 1)
+            span = slice(int(self._starts[k]), int(self._starts[k + 1]))
+            t = self._t[span]
+            inside = (t >= from_t_s) & (t < to_t_s)
+            if not inside.any():
+                raise ConflictError("t_s", f"the recording's segment shown holds {t[0]:.3f} .. {t[-1]:.3f} s")
+            return SampleBlock(int(self._seq[span][inside][0]), t[inside].copy(), self._rows[span][inside].copy(), self.channels)
+
+    def history(self) -> dict[str, Any]:
+        """The span the timeline can look back over: the segment played now, up to the playhead."""
+        with self._lock:
+            index = self._index()
+            start = self._segment_start(index)
+            return {"from_t_s": float(self._t[start]), "to_t_s": float(self._t[index])}
+
     def events_since(self, count: int) -> tuple[int, list[dict[str, Any]]]:
         return self._events.since(count)
 

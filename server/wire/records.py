@@ -48,3 +48,12 @@ def csv_text(block: SampleBlock, units: Mapping[str, str], comment: str = "") ->
     buffer = io.StringIO()
     write_csv(buffer, block, units, comment=comment)
     return buffer.getvalue()
+
+
+def read_csv_text(text: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...]]:
+    """The inverse of ``csv_text``: (seq, t in s, data, channel names), past its ``#`` lines
+    (the floats are written ``repr``-exact, so they read back bit for bit)."""
+    lines = [line for line in text.splitlines() if line and not line.startswith("#")]
+    names = tuple(column.rsplit(" [", 1)[0] for column in lines[0].split(",")[2:]) if lines else ()
+    table = np.loadtxt(lines[1:], delimiter=",", ndmin=2) if len(lines) > 1 else np.zeros((0, 2 + len(names)))
+    return table[:, 0].astype(np.int64), table[:, 1], table[:, 2:], names
