@@ -324,7 +324,8 @@ class Dashboard:
         if self._past_key != (shown, span):
             rate = float(self._info.get("tick_rate_hz", 1000.0))
             try:
-                self._past = self.link.samples_between(max(0.0, shown - span), shown + 0.5 / rate)
+                # ``span`` s of ticks up to the one shown (the 60 s window too), away from the half-tick where rounding would flip
+                self._past = self.link.samples_between(max(0.0, shown - span + 0.75 / rate), shown + 0.75 / rate)
             except TwinError as error:  # gone from the window meanwhile (a rig switch, the window moved on): live again
                 self.timeline.show(None)
                 self._say(f"<div style='color:#c92a2a;font-size:0.85em'><b>Timeline</b>: {html.escape(error.message)}</div>")

@@ -3,7 +3,7 @@ what-if branch from there and see it over the live plots.
 
 - *Look back [s]* moves the time shown back from now (0) over the twin's history window (ten
   minutes by default): the scene and the plots show that moment and the window before it, held
-  there while the twin runs on (the thumb moves back as it does). Samples the dashboard no longer
+  there while the twin runs on (the caption says how far back it is by now). Samples the dashboard no longer
   holds are rebuilt by the twin (``TwinLink.samples_between``, ``GET /api/twin/history/samples``).
 - *Rewind here* puts the twin back at the time shown, paused (``TwinLink.command("rewind")``);
   the twin keeps what came after as a branch. The plots go on from the branch point.
@@ -26,6 +26,8 @@ from twin import TwinError
 from web.plots import Overlay
 
 NONE = "none"
+REACH_STEP_S = 10.0
+"""The slider's reach grows in these steps (not every second: each change is sent to every browser)."""
 MIN_REACH_S = 60.0
 """The slider reaches back at least this far (s), and over the twin's whole history window once it is longer."""
 BRANCHES_EVERY = 5
@@ -82,6 +84,7 @@ class Timeline:
         self._passes = 0
         self._branches: dict[str, dict[str, Any]] = {}
         self.shown_t_s: float | None = None  # the simulated time the view shows, held while the twin runs on (None: live)
+        self._last_value = 0.0  # the thumb's value last set, by a user or by us: the same again is no move
         with gui.add_folder("Timeline"):
             self.look_back = gui.add_slider("Look back [s]", min=-MIN_REACH_S, max=0.0, step=0.1, initial_value=0.0,
                                             hint="0: live; moved back, the scene and plots show that moment (held there) while the twin runs on")
@@ -102,32 +105,32 @@ class Timeline:
 
     def _on_look_back(self, event: Any) -> None:
         """A user moved the slider (or typed in its box): the view goes to that time and stays
-        there (0: live again). The dashboard's own updates of the thumb are not users'."""
-        if event.client_id is None:
+        there (0: live again). The dashboard's own updates of the thumb, and a browser's echo of
+        one, are not users'."""
+        value = float(self.look_back.value)
+        if event.client_id is None or value == self._last_value:  # not a move (a browser re-sends the value when the range changes)
             return
-        value, newest = float(self.look_back.value), self._newest()
+        self._last_value = value
+        newest = self._newest()
         self.shown_t_s = None if value >= 0.0 or newest is None else max(0.0, newest + value)
 
     def show(self, t_s: float | None) -> None:
-        """Hold the view at simulated time ``t_s`` (None: live), the thumb following."""
+        """Hold the view at simulated time ``t_s`` (None: live), the thumb put there."""
         self.shown_t_s = t_s
         newest = self._newest()
-        self.look_back.value = 0.0 if t_s is None or newest is None else max(float(self.look_back.min), math.floor((t_s - newest) * 10.0) / 10.0)
+        value = 0.0 if t_s is None or newest is None else max(float(self.look_back.min), math.floor((t_s - newest) * 10.0) / 10.0)
+        self._last_value = value
+        self.look_back.value = value
 
     def follow(self, window: dict[str, Any] | None) -> None:
         """Each pass: the slider reaches back over the twin's history window (``GET
-        /api/twin/history``; the twin keeps ten minutes by default) and its thumb says how far
-        back the time shown now is."""
+        /api/twin/history``; the twin keeps ten minutes by default). The thumb stays where it
+        was put (the caption says how far back the time held is now): moving it from here would
+        race a user's hand on it."""
         if window is not None:
-            reach = max(MIN_REACH_S, math.floor(float(window["to_t_s"]) - float(window["from_t_s"])))
+            reach = max(MIN_REACH_S, REACH_STEP_S * math.floor((float(window["to_t_s"]) - float(window["from_t_s"])) / REACH_STEP_S))
             if float(self.look_back.min) != -reach:
                 self.look_back.min = -reach
-        if self.shown_t_s is not None:
-            newest = self._newest()
-            if newest is not None:
-                back = max(float(self.look_back.min), math.floor((self.shown_t_s - newest) * 10.0) / 10.0)
-                if float(self.look_back.value) != back:
-                    self.look_back.value = back
 
     def caption(self) -> None:
         newest = self._newest()
