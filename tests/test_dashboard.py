@@ -168,8 +168,7 @@ def test_the_timeline_looks_back_past_the_samples_the_dashboard_holds(browser, s
     assert wait_until(lambda: served.get("/twin")["sim_time_s"] > 72.0, WAIT_S)
     assert served.request("PUT", "/twin/run", {"speed": 1.0})[0] == 200
     with dashboard_page(browser, served.viser_url) as page:
-        look_back = gui_row(page, "Look back [s]").locator("input").last
-        expect(look_back).to_be_visible(timeout=WAIT_MS)
+        look_back = go_live(page)
         assert wait_until(lambda: float(gui_row(page, "Look back [s]").locator("[role=slider]").get_attribute("aria-valuemin")) <= -70, WAIT_S)
         look_back.fill("-65")
         look_back.press("Enter")
@@ -178,6 +177,7 @@ def test_the_timeline_looks_back_past_the_samples_the_dashboard_holds(browser, s
         held_at = float(re.search(r"t = ([\d.]+) s", caption.inner_text()).group(1))
         _, t = downloaded_times(page)
         assert t[-1] == pytest.approx(held_at, abs=1.5e-3) and len(t) == 5000 and np.all(np.diff(t) > 0), (held_at, t[0], t[-1], len(t))
+        go_live(page)
 
 
 def test_the_remote_link_reaches_the_twin_over_rest_and_zenoh(served):
@@ -237,6 +237,18 @@ def test_the_dashboard_command_serves_a_remote_twin_and_stops_on_ctrl_c(served):
     assert f"http://127.0.0.1:{port}/" in stderr and "twin 'dash'" in stderr
 
 
+def go_live(page):
+    """The timeline back to live (its state is the dashboard's, shared by every browser and test);
+    returns the *Look back* box."""
+    from playwright.sync_api import expect
+
+    look_back = gui_row(page, "Look back [s]").locator("input").last
+    look_back.fill("0")
+    look_back.press("Enter")
+    expect(page.get_by_role("emphasis").filter(has_text=re.compile(r"^live$"))).to_be_visible(timeout=WAIT_MS)
+    return look_back
+
+
 SERIES_JS = """() => Object.values(window.__viserTestpoints?.uplots || {}).flatMap(({chart}) => chart.series.slice(1).map(s => s.label))"""
 
 
@@ -249,18 +261,23 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
     errors: list[str] = []
     with dashboard_page(browser, served.viser_url, errors=errors) as page:
         assert wait_until(lambda: served.get("/twin")["sim_time_s"] > 4.0, WAIT_S)
-        look_back = gui_row(page, "Look back [s]").locator("input").last
+        look_back = go_live(page)
+        typed_at = served.get("/twin")["sim_time_s"]
         look_back.fill("-2")
         look_back.press("Enter")
         # held there: how far back it is grows as the twin runs on (a slow page shows it later, further back)
-        expect(page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-\d+\.\d s; the twin runs on\)$"))).to_be_visible(timeout=WAIT_MS)
+        caption = page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-\d+\.\d s; the twin runs on\)$"))
+        expect(caption).to_be_visible(timeout=WAIT_MS)
+
+        def held() -> float:
+            return float(re.search(r"t = ([\d.]+) s", caption.inner_text()).group(1))
+
+        first_held = held()
+        assert typed_at - 2.1 < first_held  # 2 s before the newest sample when it was typed (the dashboard a frame behind the twin)
         tick = served.get("/twin")["tick"]
         assert wait_until(lambda: served.get("/twin")["tick"] > tick + 100, WAIT_S)  # the twin runs on meanwhile
-        before = served.get("/twin")["sim_time_s"]
-        _, t = downloaded_times(page)  # what the plots show: the window up to 2 s before the twin's now
-        after = served.get("/twin")["sim_time_s"]
-        # 2 s before the newest sample the dashboard held then: at most the twin's now, a frame or two behind it
-        assert after - t[-1] >= 2.0 - 1e-3 and t[-1] > before - 3.0, (before, t[-1], after)
+        _, t = downloaded_times(page)  # what the plots show: the window up to the time held, not the twin's now
+        assert held() == first_held and t[-1] == pytest.approx(first_held, abs=1.5e-3) and served.get("/twin")["sim_time_s"] > t[-1] + 2.0
 
         gui_row(page, "Branch settings").locator("input").fill("gains.k1=90")  # (viser's text input is not tied to its label)
         page.get_by_label("Branch duration [s]", exact=True).fill("3")
@@ -284,12 +301,7 @@ def test_the_timeline_looks_back_branches_overlays_the_branch_and_rewinds(browse
         expect(page.get_by_text("z1 settling [s]", exact=True)).to_be_visible(timeout=WAIT_MS)
         save_screenshot(page, "dashboard-branch-overlay.png")
 
-        caption = page.get_by_text(re.compile(r"^showing t = [\d.]+ s \(-\d+\.\d s; the twin runs on\)$"))
         expect(caption).to_be_visible(timeout=WAIT_MS)  # held at the branch's end, where picking it looked back to
-
-        def held() -> float:
-            return float(re.search(r"t = ([\d.]+) s", caption.inner_text()).group(1))
-
         at_branch_end = held()
         look_back.fill("-1")
         look_back.press("Enter")

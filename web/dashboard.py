@@ -311,7 +311,7 @@ class Dashboard:
                 self.status.add_events(events)
                 self.status.update(status)
                 self.timeline.sync(self._info.get("units") or {c["name"]: c["unit"] for c in self._info.get("channels", ())})
-                self.timeline.follow(self._history())
+                self.timeline.follow(self._history(), status.get("run"))
 
     def _shown(self, seconds: float) -> tuple[np.ndarray, np.ndarray, tuple[str, ...]]:
         """The last ``seconds`` of samples up to the time the timeline shows: now, or the past

@@ -85,6 +85,7 @@ class Timeline:
         self._branches: dict[str, dict[str, Any]] = {}
         self.shown_t_s: float | None = None  # the simulated time the view shows, held while the twin runs on (None: live)
         self._last_value = 0.0  # the thumb's value last set, by a user or by us: the same again is no move
+        self._run: str | None = None  # the twin's run segment the view belongs to
         with gui.add_folder("Timeline"):
             self.look_back = gui.add_slider("Look back [s]", min=-MIN_REACH_S, max=0.0, step=0.1, initial_value=0.0,
                                             hint="0: live; moved back, the scene and plots show that moment (held there) while the twin runs on")
@@ -122,11 +123,16 @@ class Timeline:
         self._last_value = value
         self.look_back.value = value
 
-    def follow(self, window: dict[str, Any] | None) -> None:
+    def follow(self, window: dict[str, Any] | None, run: str | None = None) -> None:
         """Each pass: the slider reaches back over the twin's history window (``GET
         /api/twin/history``; the twin keeps ten minutes by default). The thumb stays where it
         was put (the caption says how far back the time held is now): moving it from here would
-        race a user's hand on it."""
+        race a user's hand on it. A new run segment (a rewind from anywhere, a restart) brings the
+        view back to live: the time held belonged to the timeline left."""
+        if run is not None and run != self._run:
+            if self._run is not None and self.shown_t_s is not None:
+                self.show(None)
+            self._run = run
         if window is not None:
             reach = max(MIN_REACH_S, REACH_STEP_S * math.floor((float(window["to_t_s"]) - float(window["from_t_s"])) / REACH_STEP_S))
             if float(self.look_back.min) != -reach:
