@@ -114,3 +114,31 @@ def test_a_cut_keeps_the_timeline_that_went_on_and_a_history_pickles_for_a_worke
     np.testing.assert_array_equal(copy.replay(1000, 1200)[0].data, rows[1000:1200])
     with pytest.raises(ConflictError):
         history.rebuild(900)
+
+
+def test_commands_applied_inside_a_run_in_mode_external_leave_that_run_opaque():
+    """In mode external the runtime releases its lock while the controller's reply is awaited,
+    so commands apply inside the run, where no journal sees them: a reset and a mode switch
+    landing there leave the whole run refused, not rebuilt wrong (a review found it rebuilt)."""
+    sim = Simulator(make_rig("balls"), seed=0)
+    history = History(sim.rig, HistoryLimits(checkpoint_s=0.2))
+    history.before_run(sim)
+    sim.run(1000)
+    history.after_run(sim, 0)
+    sim.submit(SetMode("external"))
+
+    def exchange(tick, _t, _sensors):
+        if tick == 1200:  # a user's reset and mode switch, while the reply is awaited
+            sim.submit(Reset())
+            sim.submit(SetMode("single"))
+        return None
+
+    history.before_run(sim)
+    sim.run(500, exchange)
+    history.after_run(sim, 1000)
+    assert sim.external is None and sim.settings.mode == "single"
+    with pytest.raises(ConflictError, match="mode external"):
+        history.rebuild(1400)
+    assert history.rebuild(1000).tick == 1000
+    later = history.cut(1000)  # the timeline left keeps only from the last checkpoint at or before the cut on
+    assert [c.tick for c in later._checkpoints][:1] == [1000]

@@ -125,10 +125,11 @@ def test_a_rewind_drops_the_rings_samples_from_the_branch_point_and_the_next_fol
     those appended next carry on the seq and follow the last sample kept, wrapped or not."""
     ring = SampleRing(100, ("a",))
     dt = 1e-3
-    ring.append(0, SampleBlock(0, np.arange(0, 150) * dt, np.arange(150.0)[:, None], ("a",)))  # wrapped: holds ticks 50..149
+    for start in range(0, 150, 30):  # wrapped: holds ticks 50..149
+        ring.append(start, SampleBlock(start, np.arange(start, start + 30) * dt, np.arange(start, start + 30.0)[:, None], ("a",)))
     assert ring.drop_from(120 * dt) == 30
     seq, t, _ = ring.latest(1000)
-    assert len(seq) == 70 and t[-1] == 119 * dt and seq[-1] == 119
+    assert len(seq) == 70 and t[-1] == 119 * dt and seq[-1] == 119 and seq[0] == 50  # none of the dropped ones come back as the oldest
     ring.append(150, SampleBlock(120, np.arange(120, 140) * dt, np.zeros((20, 1)), ("a",)))  # the new run segment, seq counting on
     seq, t, _ = ring.latest(1000)
     assert np.all(np.diff(t) > 0) and t[-1] == 139 * dt and seq[-1] == 169 and len(seq) == 90

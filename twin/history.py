@@ -28,7 +28,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from twin.commands import Command, Settings
+from twin.commands import Command, SetMode, Settings
 from twin.errors import ConflictError
 from twin.external import EXTERNAL_MODE
 from twin.rig import Rig
@@ -72,6 +72,7 @@ class History:
         self._journal: list[tuple[int, Queued, int]] = []  # (tick, queued, bytes)
         self._opaque: list[tuple[int, int]] = []  # [start, end) ticks that cannot be rebuilt
         self._bytes = 0
+        self._external_run = False  # the run about to go ran in mode external at some tick (before_run)
         self.end_tick = 0  # the tick the twin has reached (the next one to run)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -96,7 +97,11 @@ class History:
             self._checkpoints.append(Checkpoint(tick, state, size))
             self._bytes += size
         queued = sim.queued
-        if queued:
+        outside = sim.external is not None or sim.settings.mode == EXTERNAL_MODE
+        # In or after mode external the run cannot be rebuilt (and commands may apply mid-run, while
+        # the exchange waits): nothing to journal, or the journal would grow without bound.
+        self._external_run = outside or any(isinstance(c, SetMode) and c.mode == EXTERNAL_MODE for c, _ in queued)
+        if queued and not outside:
             size = len(pickle.dumps(queued, protocol=pickle.HIGHEST_PROTOCOL))
             self._journal.append((tick, queued, size))
             self._bytes += size
@@ -106,7 +111,7 @@ class History:
         """The simulator ran ``first_tick`` .. ``sim.tick - 1``: mark them opaque where mode
         external was in force, or its loop is still kept (until a reset)."""
         self.end_tick = sim.tick
-        if sim.external is not None or sim.settings.mode == EXTERNAL_MODE:
+        if self._external_run or sim.external is not None or sim.settings.mode == EXTERNAL_MODE:
             if self._opaque and self._opaque[-1][1] >= first_tick:
                 self._opaque[-1] = (self._opaque[-1][0], sim.tick)
             else:
@@ -223,6 +228,11 @@ class History:
         history returned holds the timeline that went on from there, to ``end_tick``, so that
         it can still be replayed."""
         later = self.snapshot()
+        base = bisect_right(later._checkpoints, tick, key=lambda c: c.tick) - 1  # the later timeline starts from this one
+        if base > 0:
+            later._checkpoints = later._checkpoints[base:]
+            later._journal = later._journal[later._journal_index(later._checkpoints[0].tick):]
+            later._bytes = sum(c.bytes for c in later._checkpoints) + sum(j[2] for j in later._journal)
         self._checkpoints = [c for c in self._checkpoints if c.tick <= tick]
         self._journal = [j for j in self._journal if j[0] < tick]  # those at tick are queued in the rebuilt twin
         self._opaque = [(a, min(b, tick)) for a, b in self._opaque if a < tick]

@@ -175,6 +175,8 @@ class Dashboard:
                 client.camera.position, client.camera.look_at = position, look_at
         self._caption.content = "" if self._scene is not None else f"*No 3D scene for rig `{info['name']}`: plots and controls only.*"
         self._rig, self._mode = info["name"], ""
+        self._past, self._past_key = None, None  # a past span held was the previous rig's
+        self.timeline.show(None)
 
     def _show_mode(self, mode: str) -> None:
         spec = next((m for m in self._info["modes"] if m["name"] == mode), None)

@@ -418,7 +418,7 @@ class Runtime:
             sim = self._sim
             tick, field = self.timeline.target(sim, t_s, seconds_back, field_prefix="from_")
             history = self.timeline.history.snapshot()  # rebuilt outside the lock: the loop runs on
-        rebuilt = history.rebuild(tick, field)
+        rebuilt = Timeline.rebuild_from(history, tick, field)
         if settings is not None:
             if not isinstance(settings, dict):
                 raise ValidationError("settings", "expected an object of dotted settings")
@@ -440,13 +440,14 @@ class Runtime:
         if not 0 < to_t_s - from_t_s <= MAX_HISTORY_SAMPLES_S:
             raise ValidationError("to_t_s", f"expected after from_t_s by at most {MAX_HISTORY_SAMPLES_S:g} s, got {to_t_s - from_t_s:g} s")
         with self._lock:
-            rate = self._sim.info.tick_rate_hz
+            rate, channels = self._sim.info.tick_rate_hz, self._sim.info.channel_names
             first, last = round(min(from_t_s * rate, 1e15)), round(min(to_t_s * rate, 1e15))
             history = self.timeline.history.snapshot()
-        held = self.samples_between(first, last)
+            held = self.samples_between(first, last)  # the ring of this very rig
         if held is not None:
-            return SampleBlock(first, held[0], held[1], self._sim.info.channel_names)
+            return SampleBlock(first, held[0], held[1], channels)
         history.check(last, "to_t_s")
+        Timeline.rebuild_from(history, first, "from_t_s")  # a rig failure on the way: 409 naming it
         return history.replay(first, last)[0]
 
     def history_status(self) -> dict[str, Any]:
@@ -543,9 +544,11 @@ class Runtime:
         try:
             block = sim.run(n, self._exchange)
         except Exception as error:  # RigFailure, or whatever a rig's kernel raised
-            history.after_run(sim, first_tick)
+            if self._sim is sim and self.timeline.history is history:
+                history.after_run(sim, first_tick)
             return None, self._fail(error, "run")
-        history.after_run(sim, first_tick)
+        if self._sim is sim and self.timeline.history is history:  # not rewound or switched while an external controller was awaited
+            history.after_run(sim, first_tick)
         if self._sim is not sim:  # switched to another rig while an external controller was awaited
             return None, []
         ran = len(block)  # fewer than n: the rig failed part-way, the simulator kept the rows before

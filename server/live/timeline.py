@@ -82,8 +82,13 @@ class Timeline:
             ConflictError: outside the window, across mode external, or through a rig failure.
         """
         assert self.history is not None
+        return self.rebuild_from(self.history, tick, field)
+
+    @staticmethod
+    def rebuild_from(history: History, tick: int, field: str) -> Simulator:
+        """``history.rebuild``, a rig failure on the way answered as a conflict naming ``field``."""
         try:
-            return self.history.rebuild(tick, field)
+            return history.rebuild(tick, field)
         except RigFailure as error:
             raise ConflictError(field, f"the rig failed before that point ({error.message}); pick an earlier time") from None
 

@@ -28,6 +28,8 @@ class SampleRing:
         self._t = np.zeros(capacity)
         self._data = np.zeros((capacity, len(channels)))
         self._count = 0  # total samples ever appended
+        self._drops = 0  # rewinds' drops so far: a copy that saw one starts again
+        self._held = 0  # the valid rows: the last ``_held`` before ``_count`` (fewer than the capacity after a rewind's drop)
 
     def append(self, seq0: int, block: SampleBlock) -> None:
         n = len(block)
@@ -41,19 +43,22 @@ class SampleRing:
             self._t[index] = block.t_s
             self._data[index] = block.data
             self._count += n
+            self._held = min(self._held + n, self.capacity)
 
     def drop_from(self, t_s: float) -> int:
         """Forget the newest samples from simulated time ``t_s`` on (a rewind): the next append
         follows the last sample before it. Returns how many were dropped."""
         with self._lock:
-            held = min(self._count, self.capacity)
+            held = self._held
             index = (self._count - 1 - np.arange(held)) % self.capacity  # newest first
             later = int(np.argmin(self._t[index] >= t_s)) if held and self._t[index[-1]] < t_s else held
             self._count -= later
+            self._held -= later  # the slots below stay invalid however full the ring was
+            self._drops += 1
             return later
 
     def __len__(self) -> int:
-        return min(self._count, self.capacity)
+        return self._held
 
     def latest(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The last ``n`` samples (fewer if fewer are held): (seq, t in s, data).
@@ -61,22 +66,27 @@ class SampleRing:
         Consecutive samples always: if appends overwrite the oldest part of the window while
         it is being copied, the result starts after them.
         """
-        with self._lock:
-            end = self._count
-        start = end - min(n, end, self.capacity)
-        pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-        while end > start:
-            lo = max(start, end - self.PIECE)
+        while True:  # again from the newest if a rewind dropped samples while they were copied
             with self._lock:
-                oldest = self._count - self.capacity  # rows before this one are overwritten
-                trimmed = lo < oldest
-                lo = max(lo, oldest)
-                if lo < end:
-                    index = np.arange(lo, end) % self.capacity
-                    pieces.append((self._seq[index], self._t[index], self._data[index]))
-            if trimmed:
+                end, held, generation = self._count, self._held, self._drops
+            start = end - min(n, held)
+            pieces: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+            dropped = False
+            while end > start:
+                lo = max(start, end - self.PIECE)
+                with self._lock:
+                    dropped = self._drops != generation
+                    oldest = self._count - self._held  # rows before this one are overwritten
+                    trimmed = lo < oldest
+                    lo = max(lo, oldest)
+                    if lo < end and not dropped:
+                        index = np.arange(lo, end) % self.capacity
+                        pieces.append((self._seq[index], self._t[index], self._data[index]))
+                if trimmed or dropped:
+                    break
+                end = lo
+            if not dropped:
                 break
-            end = lo
         if not pieces:
             return self._seq[:0].copy(), self._t[:0].copy(), self._data[:0].copy()
         if len(pieces) == 1:
