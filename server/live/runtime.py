@@ -34,7 +34,7 @@ from server.live.faults import FailureLatch, is_internal, warm_up
 from server.live.locks import YieldableLock
 from server.live.pacing import LoopHealth, Pacer
 from server.live.publishing import Listener, OrderedPublisher
-from server.live.timeline import LeftBranch, Timeline
+from server.live.timeline import FAR_TICKS, LeftBranch, Timeline, rig_failure_as_conflict
 from server.wire.messages import Batch, batch_rows, event_message
 from server.wire.ring import SampleRing
 from server.wire.threads import name_os_thread
@@ -441,14 +441,14 @@ class Runtime:
             raise ValidationError("to_t_s", f"expected after from_t_s by at most {MAX_HISTORY_SAMPLES_S:g} s, got {to_t_s - from_t_s:g} s")
         with self._lock:
             rate, channels = self._sim.info.tick_rate_hz, self._sim.info.channel_names
-            first, last = round(min(from_t_s * rate, 1e15)), round(min(to_t_s * rate, 1e15))
+            first, last = round(min(from_t_s * rate, FAR_TICKS)), round(min(to_t_s * rate, FAR_TICKS))
             history = self.timeline.history.snapshot()
             held = self.samples_between(first, last)  # the ring of this very rig
         if held is not None:
             return SampleBlock(first, held[0], held[1], channels)
         history.check(last, "to_t_s")
-        Timeline.rebuild_from(history, first, "from_t_s")  # a rig failure on the way: 409 naming it
-        return history.replay(first, last)[0]
+        with rig_failure_as_conflict("from_t_s"):
+            return history.replay(first, last)[0]
 
     def history_status(self) -> dict[str, Any]:
         """The history window, its checkpoints and memory, and the branches rewinds left."""

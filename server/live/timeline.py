@@ -2,20 +2,22 @@
 
 ``Timeline`` holds the current rig's ``twin.history.History`` (checkpoints and journal, within
 ``HistoryLimits``) and, after each rewind, the timeline that went on from the branch point as a
-*branch*: kept, not thrown away, replayable sample for sample (``samples``). At most
+*branch*: kept, not thrown away, replayable sample for sample (``server.tools.branches.replay_left``). At most
 ``max_branches`` are kept, the oldest dropped first. Called under the runtime's lock.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import secrets
 import time
 from collections import OrderedDict
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from twin import ConflictError, SampleBlock, Simulator, ValidationError
+from twin import ConflictError, Simulator, ValidationError
 from twin.errors import RigFailure
 from twin.history import History, HistoryLimits
 from twin.rig import Rig
@@ -24,6 +26,15 @@ FAR_TICKS = 1e15
 """More ticks than any window holds (30,000 years at 1 kHz): a time beyond is refused as outside it."""
 MAX_BRANCHES = 8
 """Timelines left by rewinds that are kept (each its checkpoints and journal: kB to a few MB)."""
+
+
+@contextlib.contextmanager
+def rig_failure_as_conflict(field: str) -> Iterator[None]:
+    """A rig failure met while rebuilding the past: a 409 naming ``field``, not a 500."""
+    try:
+        yield
+    except RigFailure as error:
+        raise ConflictError(field, f"the rig failed before that point ({error.message}); pick an earlier time") from None
 
 
 @dataclass
@@ -87,10 +98,8 @@ class Timeline:
     @staticmethod
     def rebuild_from(history: History, tick: int, field: str) -> Simulator:
         """``history.rebuild``, a rig failure on the way answered as a conflict naming ``field``."""
-        try:
+        with rig_failure_as_conflict(field):
             return history.rebuild(tick, field)
-        except RigFailure as error:
-            raise ConflictError(field, f"the rig failed before that point ({error.message}); pick an earlier time") from None
 
     def rewind(self, sim: Simulator, tick: int, field: str, run: str) -> tuple[Simulator, LeftBranch]:
         """Rebuild the twin at ``tick`` and keep what came after as a branch; returns both."""
@@ -101,15 +110,6 @@ class Timeline:
         while len(self.branches) > self.max_branches:
             self.branches.popitem(last=False)
         return rebuilt, left
-
-    def samples(self, branch_id: str) -> SampleBlock:
-        """A left branch's samples, replayed (bit for bit what the twin produced then).
-
-        Raises:
-            KeyError: no such branch.
-        """
-        left = self.branches[branch_id]
-        return left.history.replay(left.from_tick, left.to_tick)
 
     def describe(self) -> dict[str, Any]:
         assert self.history is not None
