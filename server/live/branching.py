@@ -9,13 +9,13 @@ other settings on the same worker, beside the live run, which it does not touch.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 from server.live.runtime import Runtime
 from server.tools.branches import replay_left, run_what_if
 from server.tools.experiments import MAX_EXPERIMENT_S, Experiment, ExperimentManager, metrics
 from twin import ConflictError, SampleBlock, ValidationError
+from twin.values import finite_number
 
 KINDS = ("branch", "rewound")
 """The kinds of stored jobs that are branches."""
@@ -67,8 +67,8 @@ def start_what_if(runtime: Runtime, experiments: ExperimentManager, body: Any) -
         ValidationError, ConflictError: naming the field (the settings' own names).
     """
     given = fields_of(body, ("from_t_s", "from_seconds_back", "settings", "duration_s"), required=("duration_s",))
-    duration = given["duration_s"]
-    if isinstance(duration, bool) or not isinstance(duration, int | float) or not math.isfinite(duration) or not 0 < duration <= MAX_EXPERIMENT_S:
+    duration = finite_number("duration_s", given["duration_s"])
+    if not 0 < duration <= MAX_EXPERIMENT_S:
         raise ValidationError("duration_s", f"expected simulated seconds in (0, {MAX_EXPERIMENT_S:g}], got {duration!r}")
     sim, tick = runtime.branch_start(given.get("from_t_s"), given.get("from_seconds_back"), given.get("settings"))
     ticks = max(1, round(duration * sim.info.tick_rate_hz))

@@ -56,7 +56,7 @@ from twin import (
 from twin.catalog import SettingSpec
 from twin.external import EXTERNAL_MODE, LOST, REALTIME
 from twin.history import HistoryLimits
-from twin.values import check_value, whole_number
+from twin.values import check_value, finite_number, whole_number
 
 log = logging.getLogger(__name__)
 
@@ -434,9 +434,10 @@ class Runtime:
             ValidationError: not finite numbers, to before from, more than the span allowed.
             ConflictError: outside the history window, or across mode external.
         """
+        from_t_s, to_t_s = finite_number("from_t_s", from_t_s), finite_number("to_t_s", to_t_s)
         for name, value in (("from_t_s", from_t_s), ("to_t_s", to_t_s)):
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
-                raise ValidationError(name, f"expected a finite number of seconds >= 0, got {value!r}")
+            if value < 0:
+                raise ValidationError(name, f"expected seconds >= 0, got {value!r}")
         if not 0 < to_t_s - from_t_s <= MAX_HISTORY_SAMPLES_S:
             raise ValidationError("to_t_s", f"expected after from_t_s by at most {MAX_HISTORY_SAMPLES_S:g} s, got {to_t_s - from_t_s:g} s")
         with self._lock:

@@ -9,7 +9,6 @@
 from __future__ import annotations
 
 import contextlib
-import math
 import secrets
 import time
 from collections import OrderedDict
@@ -21,6 +20,7 @@ from twin import ConflictError, Simulator, ValidationError
 from twin.errors import RigFailure
 from twin.history import History, HistoryLimits
 from twin.rig import Rig
+from twin.values import finite_number
 
 FAR_TICKS = 1e15
 """More ticks than any window holds (30,000 years at 1 kHz): a time beyond is refused as outside it."""
@@ -79,8 +79,7 @@ class Timeline:
         if len(given) != 1:
             raise ValidationError(f"{field_prefix}t_s", "give exactly one of t_s (simulated time, s) or seconds_back (s)")
         name, value = given[0]
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise ValidationError(name, f"expected a finite number of seconds, got {value!r}")
+        value = finite_number(name, value)
         if value < 0:
             raise ValidationError(name, f"must be >= 0 s, got {value!r}")
         ticks = round(min(value * sim.info.tick_rate_hz, FAR_TICKS))  # 1e308 s: far outside the window, not an overflow
