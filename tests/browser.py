@@ -37,6 +37,16 @@ not a pacing tool: every wait ends as soon as its condition holds."""
 WAIT_MS = int(WAIT_S * 1000)
 
 
+SLOW_PAGE = 2.0
+"""CPU slow-down (Chrome DevTools) of the page in the tests of a slow browser. At 4x, CI's loaded
+2-core machine starved such a page completely: a forced click and a fill were not answered in
+120 s, twice, after the page had shown its controls (on this machine 4x and 16x with 2-3 CPU hogs
+kept it answering within 4 s). viser's client (its websocket in a worker) applies every message it receives, with no flow
+control back to the server, so a page slower than the stream of updates falls further behind the
+longer it runs. CI's machine is about twice as slow as this one (its suite takes 13-15 min against
+7): 2x there is about what 4x is here."""
+
+
 SHOT = {"timeout": WAIT_MS, "animations": "disabled", "caret": "hide"}
 """Screenshot options: a screenshot waits for fonts and a fresh frame, slow on a loaded machine."""
 

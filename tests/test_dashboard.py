@@ -14,6 +14,7 @@ import pytest
 
 from tests.browser import (
     PLOT_TABS,
+    SLOW_PAGE,
     WAIT_MS,
     WAIT_S,
     canvas_busy_fraction,
@@ -49,7 +50,7 @@ def served(dash_service):
 
 def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(browser, served):
     """Two loads in a row with a busy process beside the service, the first with the page's CPU
-    slowed 4x (Chrome DevTools): every plot shows data within seconds of each load (every tab on
+    slowed ``SLOW_PAGE`` times (Chrome DevTools): every plot shows data within seconds of each load (every tab on
     the throttled load; the deadline is ``WAIT_S``, the time taken is in the failure), no console
     errors. (Ten loads took 175-205 s of CI's 15 minutes on a 2-core machine, five 100 s, three
     55-81 s.)"""
@@ -63,7 +64,7 @@ def test_plots_fill_on_every_load_of_a_throttled_browser_on_a_busy_machine(brows
             errors: list[str] = []
             started = time.monotonic()
             throttled = load == 0
-            with dashboard_page(browser, served.viser_url, throttle=4.0 if throttled else 1.0, errors=errors) as page:
+            with dashboard_page(browser, served.viser_url, throttle=SLOW_PAGE if throttled else 1.0, errors=errors) as page:
                 # Every tab on the first and the last load; the first tab on the others.
                 for tab in PLOT_TABS if throttled else PLOT_TABS[:1]:
                     show_tab(page, tab)

@@ -9,6 +9,7 @@ import time
 import pytest
 
 from tests.browser import (
+    SLOW_PAGE,
     WAIT_MS,
     WAIT_S,
     canvas_busy_fraction,
@@ -98,7 +99,7 @@ def test_a_rig_without_a_scene_gets_plots_and_controls(browser, monkeypatch):
     monkeypatch.setitem(RIGS, "sceneless", "tests.rig_doubles:SceneLessRig")
     errors: list[str] = []
     with live_dashboard("balls", "sceneless") as (runtime, dashboard):
-        with dashboard_page(browser, f"http://127.0.0.1:{dashboard.port}/", throttle=4.0, errors=errors) as page:
+        with dashboard_page(browser, f"http://127.0.0.1:{dashboard.port}/", throttle=SLOW_PAGE, errors=errors) as page:
             assert wait_until(lambda: plots_filled(page), WAIT_S), plot_state(page)
             plots_per_rig = len(plot_specs(runtime.info.as_dict()["channels"]))
             for rig in ("sceneless", "balls", "sceneless"):
