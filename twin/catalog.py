@@ -100,6 +100,11 @@ class SettingSpec(_Displayed):
     the value set); empty: always derived. ``derived_now`` applies the rule."""
     display: str = ""
     resolution: float = 0.0
+    calibrated: bool = False
+    """A param that is a physical constant of the plant as built (a mass, a charge, a null gap):
+    the paper's value by default, the rig's own where a lab calibrated it (``maglev-twin fit``).
+    It changes the plant only: the controller keeps the paper's design values, as the rig's own
+    controller does."""
 
     @property
     def step(self) -> float:
@@ -128,6 +133,7 @@ class SettingSpec(_Displayed):
             "display_unit": self.display_unit,
             "display_scale": self.display_scale,
             "step": self.step,
+            "calibrated": self.calibrated,
         }
 
 

@@ -19,6 +19,7 @@ What a rig declares (the conformance suite, ``tests/test_conformance.py``, check
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
@@ -30,6 +31,18 @@ from twin.blocks import zoh
 from twin.catalog import RigInfo
 from twin.commands import Settings, default_settings
 from twin.external import ExternalSpec
+
+
+def as_built(design: Any, values: Mapping[str, Any]) -> Any:
+    """``design`` (a rig's frozen parameter dataclass, the paper's) with the fields ``values``
+    replaced: the plant as built from its calibrated params (``SettingSpec.calibrated``). The
+    same values give the same object (cached), so that what is derived from it is cached too."""
+    return _replaced(design, tuple(sorted(values.items())))
+
+
+@functools.lru_cache(maxsize=64)
+def _replaced(design: Any, items: tuple[tuple[str, Any], ...]) -> Any:
+    return replace(design, **dict(items))
 
 
 @dataclass(frozen=True)

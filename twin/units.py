@@ -14,6 +14,9 @@ SI_PER_DISPLAY: dict[str, tuple[str, float]] = {
     "mN m/rad": ("N m/rad", 1e-3), "mN m s/rad": ("N m s/rad", 1e-3),
     "ms": ("s", 1e-3), "µs": ("s", 1e-6),
     "mT": ("T", 1e-3),
+    "g": ("kg", 1e-3),
+    "µWb": ("Wb", 1e-6), "µWb/A": ("Wb/A", 1e-6),
+    "µN m^2/A^2": ("N m^2/A^2", 1e-6),
 }
 """Display unit -> (its SI unit, SI value of one display unit). Any SI unit displays as itself."""
 

@@ -70,6 +70,8 @@ from twin.rigs.angstrom import (  # noqa: E402
 )
 from twin.rigs.angstrom.kernel import _geometry, _loads  # noqa: E402
 
+C_FORCE = model.FORCE_CONSTANT_N_M2_A2
+
 RIG_TARGET = "twin.rigs.angstrom:AngstromRig"
 QUIET = {"params.sensor_noise": False}
 CASES = {
@@ -159,7 +161,7 @@ def _derivative(x, currents, null_gaps, points, normals, constants, mass, weight
     rot, gaps, w, b, force = np.empty((3, 3)), np.empty(18), np.empty((18, 6)), np.empty((6, 6)), np.empty(6)
     pose = x[:6].copy()
     _geometry(pose, points, normals, null_gaps, rot, gaps, w)
-    _loads(pose, currents, np.zeros(6), weight, gaps, w, constants, b, force)
+    _loads(pose, currents, np.zeros(6), weight, C_FORCE, gaps, w, constants, b, force)
     for i in range(6):
         out[i] = x[6 + i]
         acc = force[i]

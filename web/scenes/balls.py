@@ -31,6 +31,7 @@ What is drawn, and from what:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.rigs.balls import BallsParams, coil_force, pm_target_force
+from twin.rigs.balls import CALIBRATED, BallsParams, coil_force, pm_target_force
 from web.scenes.base import (
     Camera,
     NodeState,
@@ -170,9 +171,11 @@ class BallsScene:
         # The beams take the same magnification as their bodies (their noise is magnified too).
         return BallsShown(shown_z1, shown_z2, show(None, zm1, sp1), show(None, zm2, sp2), tuple(clamped))
 
-    def forces(self, channels: Mapping[str, float | None]) -> BallsForces | None:
-        """The model's forces for one sample, N, world frame (``balls_forces``)."""
-        return balls_forces(self.p, channels)
+    def forces(self, channels: Mapping[str, float | None], params: Mapping[str, float] | None = None) -> BallsForces | None:
+        """The model's forces for one sample, N, world frame (``balls_forces``), of the plant as
+        built with the calibrated ``params`` given (the rig's ``params.*``; the others: the paper's)."""
+        built = {name: params[name] for name in CALIBRATED if name in (params or {})}
+        return balls_forces(dataclasses.replace(self.p, **built) if built else self.p, channels)
 
     def force_nodes(self, forces: BallsForces | None, shown: BallsShown) -> dict[str, NodeState]:
         """Arrows and their labels: a free-body diagram beside each drawn body."""
@@ -260,7 +263,7 @@ class BallsScene:
             out["/rig/stand"] = NodeState(position=(0.0, 0.0, -(stand + p.r2_m) - 1.5 * MM))
         else:
             out["/rig/stand"] = NodeState(visible=False)
-        out.update(self.force_nodes(self.forces(channels), shown))
+        out.update(self.force_nodes(self.forces(channels, params), shown))
         note = f"offsets x{magnification:g}" + (f", {' and '.join(shown.clamped)} clamped" if shown.clamped else "")
         out["/rig/label"] = NodeState(visible=magnification != 1.0, text=note)
         return out

@@ -239,12 +239,14 @@ def _balls_alpha(out: Path) -> list[Item]:
 
 
 def _rest_point(row: str, params: Any) -> np.ndarray:
-    """(z1 m, z2 m, I A) where eqs. (4)-(6) come to rest with the row's references and gains."""
+    """(z1 m, z2 m, I A) where eqs. (4)-(6) come to rest with the row's references and gains, the
+    plant built with ``params``' charges and masses (a ``BallsParams``)."""
     from twin import Simulator
-    from twin.rigs.balls import BallsRig
+    from twin.rigs.balls import CALIBRATED, BallsRig
 
-    rig = BallsRig(params)
-    point = rig.operating_point(Simulator(rig, settings=_balls_row_settings(row)).settings)
+    rig = BallsRig()
+    built = {f"params.{name}": getattr(params, name) for name in CALIBRATED}
+    point = rig.operating_point(Simulator(rig, settings={**_balls_row_settings(row), **built}).settings)
     return np.array([point.state[0], point.state[1], point.inputs[0]])
 
 
@@ -302,7 +304,6 @@ def _balls_beta() -> Item:
 
 def _balls_gamma(out: Path) -> list[Item]:
     """Tables 2-3 row gamma, Figs. 13-14: the simulation the paper fitted to its experiment."""
-    import dataclasses
 
     from twin.rigs.balls import BallsParams
 
@@ -317,8 +318,9 @@ def _balls_gamma(out: Path) -> list[Item]:
     nominal = _rest_point("gamma", BallsParams())
     dz = paper.POSITION_ROUNDING_M
     alpha = BALLS_ROWS["alpha"]
-    corners = np.array([_rest_point("gamma", dataclasses.replace(BallsParams(), single_z10_m=FIG3_Z1_M + a * dz,
-                                                                  alpha_z10_m=alpha.z10_m + b * dz, alpha_z20_m=alpha.z20_m + c * dz))
+    # A new BallsParams derives its masses from these positions (dataclasses.replace would keep them).
+    corners = np.array([_rest_point("gamma", BallsParams(single_z10_m=FIG3_Z1_M + a * dz, alpha_z10_m=alpha.z10_m + b * dz,
+                                                         alpha_z20_m=alpha.z20_m + c * dz))
                         for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)])
     spread = np.max(np.abs(corners - nominal), axis=0)
     t = gamma.t_s

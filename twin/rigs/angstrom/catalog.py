@@ -11,6 +11,7 @@ import numpy as np
 
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.external import CONTROLLER_LATE, CONTROLLER_LOST
+from twin.rigs.angstrom import model
 
 AXES = ("x", "y", "z", "theta_x", "theta_y", "theta_z")
 RATES = ("v_x", "v_y", "v_z", "w_x", "w_y", "w_z")
@@ -163,10 +164,16 @@ PARAMS = (
                 "('normal operating forces are less than 1 N')", display="mN", resolution=1e-4),
     SettingSpec("actuator_null_gap_error_m", "m", -30 * UM, 30 * UM, 0.0,
                 "model mismatch: the true actuator null gaps are 300 um + this x a fixed pattern of +-1, +-0.5 (the model keeps 300 um)",
-                display="µm", resolution=0.01 * UM),
+                display="µm", resolution=0.01 * UM, calibrated=True),
     SettingSpec("probe_null_gap_error_m", "m", -20 * UM, 20 * UM, 0.0,
                 "model mismatch: the true probe null gaps are 100 um + this x a fixed pattern (the model keeps 100 um)",
-                display="µm", resolution=0.01 * UM),
+                display="µm", resolution=0.01 * UM, calibrated=True),
+    SettingSpec("buoyancy_fraction", "1", 0.9, 0.999, model.BUOYANCY_FRACTION,
+                "the fraction of the platen's weight the oil carries, as built ('better than 98 %'; the controller assumes 98 %)",
+                resolution=1e-4, calibrated=True),
+    SettingSpec("force_constant_n_m2_a2", "N m^2/A^2", 1.25e-6, 5e-6, model.FORCE_CONSTANT_N_M2_A2,
+                "C of eq. (1) as built (the paper: 2.5e-6 N m^2/A^2; the controller's C_hat keeps it)", display="µN m^2/A^2",
+                resolution=1e-10, calibrated=True),
 )
 
 DISTURBANCES = (

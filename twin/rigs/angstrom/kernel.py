@@ -93,19 +93,19 @@ C_POSE, C_VEL, C_PROBE, C_SP, C_ERR, C_SPV, C_ERRV, C_I, C_SUB = (
 )
 C_MODE, C_FAULT, C_ALARM = C.mode, C.fault, C.alarm
 K = Layout((
-    "mode", "h", "dt", "noise", "adc_lsb", "dac_lsb", "i_max", "preload", "c_hat", "weight", "weight_true", "adc_on",
+    "mode", "h", "dt", "noise", "adc_lsb", "dac_lsb", "i_max", "preload", "c_hat", "c_true", "weight", "weight_true", "adc_on",
     "any_actuator", "any_probe", *(f"actuator_{k}" for k in range(1, N_ACTUATORS + 1)),
     *(f"probe_{c}" for c in range(1, N_PROBES + 1)), "external",
 ))
 """The kernel's scalars (``AngstromRig.prepare``): the mode's index; the sensor period h and the
 controller's dt (s); the probe noise (m rms per sample); the ADC's code (m) and the DAC's (A; 0
 with ``params.dac_quantization`` off: the currents exact);
-the amplifiers' limit (A); the pairs' preload (N); the model's force constant C_hat (N m^2/A^2);
-the net weight the controller assumes and the plant's (N); whether the ADC rounds (1/0). Then the
+the amplifiers' limit (A); the pairs' preload (N); the model's force constant C_hat and the plant's C
+(N m^2/A^2); the net weight the controller assumes and the plant's (N); whether the ADC rounds (1/0). Then the
 injections: whether any actuator and any probe failed, each actuator's state (ACTUATOR_*), each
 probe's (PROBE_*); then whether the currents come from outside (mode external)."""
 K_MODE, K_H, K_DT, K_NOISE, K_ADC_LSB, K_DAC_LSB, K_IMAX, K_PRELOAD = K.mode, K.h, K.dt, K.noise, K.adc_lsb, K.dac_lsb, K.i_max, K.preload
-K_C_HAT, K_WEIGHT, K_WEIGHT_TRUE, K_ADC_ON = K.c_hat, K.weight, K.weight_true, K.adc_on
+K_C_HAT, K_C_TRUE, K_WEIGHT, K_WEIGHT_TRUE, K_ADC_ON = K.c_hat, K.c_true, K.weight, K.weight_true, K.adc_on
 K_ANY_ACTUATOR, K_ANY_PROBE, K_ACTUATOR, K_PROBE, K_EXTERNAL = K.any_actuator, K.any_probe, K.actuator_1, K.probe_1, K.external
 N_SCALARS = len(K)
 ACTUATOR_OK, ACTUATOR_OPEN, ACTUATOR_AT_LIMIT = 0.0, 1.0, 2.0
@@ -225,11 +225,12 @@ def _exact_step_matrices(b, mass, h, phi, psi, settle):
 
 
 @njit(cache=True, nogil=True)
-def _loads(pose, currents, disturbance, weight, gaps, w, constants, b, force):
+def _loads(pose, currents, disturbance, weight, c_force, gaps, w, constants, b, force):
     """At ``pose`` (its gaps and wrench directions given): the damping matrix into ``b`` and the
-    actuators' pull minus the net weight plus the disturbance into ``force``."""
+    actuators' pull (force constant ``c_force``, N m^2/A^2) minus the net weight (N) plus the
+    disturbance into ``force``."""
     _damping(gaps, w, constants, b)
-    actuator_wrench(currents, gaps, w, model.FORCE_CONSTANT_N_M2_A2, force)
+    actuator_wrench(currents, gaps, w, c_force, force)
     force[2] -= weight
     for j in range(6):
         force[j] += disturbance[j]
@@ -405,13 +406,13 @@ def _advance(state, n_ticks, arrays, tuning, inputs, ideal, out):
         row[C_FAULT] = fault
         # The plant over the tick: B and the forces frozen at the pose of mid-tick (predicted
         # from the start's settled velocity), the 30 sensor periods integrated exactly for them.
-        _loads(q, currents, disturbance, scalars[K_WEIGHT_TRUE], gaps, w, constants, b, force)
+        _loads(q, currents, disturbance, scalars[K_WEIGHT_TRUE], scalars[K_C_TRUE], gaps, w, constants, b, force)
         v_inf[:] = np.linalg.solve(b, force)
         for r in range(6):
             q0[r] = q[r]
             q_mid[r] = q[r] + 0.5 * DECIMATION * h * v_inf[r]
         _geometry(q_mid, points, normals, true_null, rot, mid_gaps, mid_w)
-        _loads(q_mid, currents, disturbance, scalars[K_WEIGHT_TRUE], mid_gaps, mid_w, constants, b, force)
+        _loads(q_mid, currents, disturbance, scalars[K_WEIGHT_TRUE], scalars[K_C_TRUE], mid_gaps, mid_w, constants, b, force)
         _exact_step_matrices(b, mass, h, phi, psi, settle)
         for r in range(6):
             acc = 0.0

@@ -268,6 +268,6 @@ def mass_matrix() -> np.ndarray:
     return np.diag([PLATEN_MASS_KG] * 3 + list(platen_inertia()))
 
 
-def net_weight_n() -> float:
+def net_weight_n(buoyancy_fraction: float = BUOYANCY_FRACTION) -> float:
     """What the actuators carry: the weight the oil's buoyancy leaves, N (downward)."""
-    return (1.0 - BUOYANCY_FRACTION) * PLATEN_MASS_KG * G_M_S2
+    return (1.0 - buoyancy_fraction) * PLATEN_MASS_KG * G_M_S2

@@ -54,6 +54,7 @@ from twin.rigs.angstrom.kernel import (
     K_ANY_ACTUATOR,
     K_ANY_PROBE,
     K_C_HAT,
+    K_C_TRUE,
     K_DAC_LSB,
     K_DT,
     K_EXTERNAL,
@@ -164,8 +165,10 @@ class AngstromRig(Rig):
         scalars[K_ADC_LSB] = 2 * PROBE_RANGE_M / 2**ADC_BITS
         scalars[K_DAC_LSB] = 2 * i_max / 2**DAC_BITS if par["dac_quantization"] else 0.0  # 0: exact currents
         scalars[K_IMAX], scalars[K_PRELOAD] = i_max, par["preload_n"]
-        scalars[K_C_HAT] = model.FORCE_CONSTANT_N_M2_A2
-        scalars[K_WEIGHT] = scalars[K_WEIGHT_TRUE] = model.net_weight_n()
+        scalars[K_C_HAT] = model.FORCE_CONSTANT_N_M2_A2  # the controller's design values; the plant's as built
+        scalars[K_C_TRUE] = par["force_constant_n_m2_a2"]
+        scalars[K_WEIGHT] = model.net_weight_n()
+        scalars[K_WEIGHT_TRUE] = model.net_weight_n(par["buoyancy_fraction"])
         scalars[K_ADC_ON] = 1.0
         inject = settings.injected  # an open coil carries no current even if also stuck; a lost signal outranks saturation
         for k in range(N_ACTUATORS):
@@ -254,12 +257,12 @@ class AngstromRig(Rig):
 
     # ------------------------------------------------------------------------------ analysis
     def plant_rhs(self, x, u, settings):
-        _, _, true_null = self.prepared(settings)
-        return plant_rhs(x, u, true_null, self._mass)
+        scalars, _, true_null = self.prepared(settings)
+        return plant_rhs(x, u, true_null, self._mass, scalars[K_C_TRUE], scalars[K_WEIGHT_TRUE])
 
     def plant_jacobian(self, x, u, settings):
-        _, _, true_null = self.prepared(settings)
-        return complex_step_jacobian(lambda xx, uu: plant_rhs(xx, uu, true_null, self._mass), x, u)
+        scalars, _, true_null = self.prepared(settings)
+        return complex_step_jacobian(lambda xx, uu: plant_rhs(xx, uu, true_null, self._mass, scalars[K_C_TRUE], scalars[K_WEIGHT_TRUE]), x, u)
 
     def _law(self, settings: Settings, readings: np.ndarray, integrals: np.ndarray) -> np.ndarray:
         """The controller's currents (A) for probe readings (m) and integrator states, ideal DAC."""
@@ -287,7 +290,7 @@ class AngstromRig(Rig):
         cache = self.__dict__.setdefault("_equilibria", {})
         if settings in cache:
             return cache[settings]
-        _, table, true_null = self.prepared(settings)
+        scalars, table, true_null = self.prepared(settings)
         integrating = self._integrating(settings)
         target = table[R_SP]
 
@@ -301,7 +304,8 @@ class AngstromRig(Rig):
             pose, integrals = unpack(z)
             readings = self._readings(pose, true_null)
             currents = self._law(settings, readings, integrals)
-            force = plant_rhs(np.concatenate([pose, np.zeros(6)]), currents, true_null, self._mass)[6:] * self._mass
+            force = plant_rhs(np.concatenate([pose, np.zeros(6)]), currents, true_null, self._mass, scalars[K_C_TRUE],
+                              scalars[K_WEIGHT_TRUE])[6:] * self._mass
             held = (target - self._pose_map @ -readings)[integrating] * 1e6
             return np.concatenate([force, held])
 
@@ -410,16 +414,18 @@ def through_1_hz(x: np.ndarray) -> np.ndarray:
     return lfilter([alpha], [1.0, alpha - 1.0], x, zi=[x[0] * (1 - alpha)])[0]
 
 
-def plant_rhs(x: np.ndarray, currents: np.ndarray, null_gaps: np.ndarray, mass: np.ndarray) -> np.ndarray:
-    """d/dt of (pose, velocity): M V' = sum_k C (i_k / g_k)^2 w_k - B V - net weight (eqs. 1, 6).
+def plant_rhs(x: np.ndarray, currents: np.ndarray, null_gaps: np.ndarray, mass: np.ndarray,
+              c_force: float = model.FORCE_CONSTANT_N_M2_A2, weight_n: float | None = None) -> np.ndarray:
+    """d/dt of (pose, velocity): M V' = sum_k C (i_k / g_k)^2 w_k - B V - net weight (eqs. 1, 6),
+    with C ``c_force`` (N m^2/A^2) and the net weight ``weight_n`` (N; None: the paper's).
     Numpy only, so that it also runs on complex numbers (``complex_step_jacobian``)."""
     pose, velocity = x[:6], x[6:]
     gaps = model.gaps(pose, null_gaps)
     w = model.wrench_directions(pose)
     b = model.damping_constants() / gaps**3
     damping = (w * b[:, None]).T @ w
-    pull = model.FORCE_CONSTANT_N_M2_A2 * (np.asarray(currents) / gaps[:N_ACTUATORS]) ** 2
+    pull = c_force * (np.asarray(currents) / gaps[:N_ACTUATORS]) ** 2
     force = pull @ w[:N_ACTUATORS] - damping @ velocity
-    force = force - np.array([0, 0, model.net_weight_n(), 0, 0, 0])
+    force = force - np.array([0, 0, model.net_weight_n() if weight_n is None else weight_n, 0, 0, 0])
     return np.concatenate([velocity, force / mass])
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 from twin.rigs.balls.catalog import (
     ALARMS,
+    CALIBRATED,
     CHANNELS,
     DISTURBANCES,
     EXTERNAL,
@@ -45,6 +46,7 @@ from twin.rigs.balls.catalog import (
     INFO,
     INJECTIONS,
     MM,
+    PAPER,
     PARAMS,
     SINGLE,
     BallsParams,
@@ -64,7 +66,7 @@ from twin.rigs.balls.kernel import (
 from twin.rigs.balls.rig import BallsRig, indirect_equilibrium, single_equilibria
 
 __all__ = [
-    "ALARMS", "CHANNELS", "DISTURBANCES", "EXTERNAL", "FAULTS", "INDIRECT", "INFO", "INJECTIONS", "MM", "PARAMS", "SINGLE",
+    "CALIBRATED", "PAPER", "ALARMS", "CHANNELS", "DISTURBANCES", "EXTERNAL", "FAULTS", "INDIRECT", "INFO", "INJECTIONS", "MM", "PARAMS", "SINGLE",
     "BallsParams", "C", "K_IMAX", "N_CHANNELS", "N_CONTROLLER", "S", "accelerations", "coil_force", "controller_tick",
     "pd_current", "pm_target_force", "BallsRig", "indirect_equilibrium", "single_equilibria",
 ]

@@ -33,7 +33,9 @@ MM = 1e-3
 
 @dataclass(frozen=True)
 class BallsParams:
-    """Physical parameters. Values from the paper unless marked as a choice."""
+    """Physical parameters. Values from the paper unless marked as a choice. The masses are
+    derived when not given: ``dataclasses.replace`` keeps them (a plant as built), a new
+    ``BallsParams`` derives them again from its own values."""
 
     g_m_s2: float = 9.80665
     """Gravity, m/s^2 (standard gravity; the paper gives only the symbol g)."""
@@ -85,24 +87,31 @@ class BallsParams:
         """m4 m5 / (4 pi mu0), N m^2: the scale of f1..f4 (eq. 5)."""
         return self.m4_wb * self.m5_wb / (4 * math.pi * self.mu0_h_m)
 
-    @property
-    def m1_kg(self) -> float:
-        """PM mass, kg. Derived: the paper gives none, but its simulated PM rests at
-        z1 = 17.61 mm with I = I0 = 0.30 A (Sec. III-B), so eq. (1) with z1'' = 0 gives
-        M1 = -m4 p0 I0 / (4 pi mu0 g (z10 - r1)^2) = 2.62 g."""
-        gap = self.single_z10_m - self.r1_m
-        return -self.pm_em_coefficient_n_m2_a * self.single_i0_a / (self.g_m_s2 * gap**2)
+    m1_kg: float = math.nan
+    """PM mass, kg. Derived when not given: the paper gives none, but its simulated PM rests at
+    z1 = 17.61 mm with I = I0 = 0.30 A (Sec. III-B), so eq. (1) with z1'' = 0 gives
+    M1 = -m4 p0 I0 / (4 pi mu0 g (z10 - r1)^2) = 2.62 g."""
+    m2_kg: float = math.nan
+    """Target mass, kg. Derived when not given: in Table 2 row alpha both bodies rest at their
+    references with I = I0 = 0.40 A, so the target's row of eq. (4) gives M2 = -(F2 + f) / g =
+    1.27 g. (The PM's row then balances to 1.5e-5 N, 0.06 % of its weight: the paper's numbers
+    are consistent.)"""
 
-    @property
-    def m2_kg(self) -> float:
-        """Target mass, kg. Derived: in Table 2 row alpha both bodies rest at their references
-        with I = I0 = 0.40 A, so the target's row of eq. (4) gives M2 = -(F2 + f) / g = 1.27 g.
-        (The PM's row then balances to 1.5e-5 N, 0.06 % of its weight: the paper's numbers
-        are consistent.)"""
-        z1, z2, current = self.alpha_z10_m, self.alpha_z20_m, self.alpha_i0_a
-        f2 = self.target_em_coefficient_n_m2_a * current / (z2 - self.r2_m) ** 2
-        f = pm_target_force(z1, z2, self.r1_m, self.r2_m, self.pm_target_coefficient_n_m2, 0.0)
-        return -(f2 + f) / self.g_m_s2
+    def __post_init__(self) -> None:
+        if math.isnan(self.m1_kg):
+            gap = self.single_z10_m - self.r1_m
+            object.__setattr__(self, "m1_kg", -self.pm_em_coefficient_n_m2_a * self.single_i0_a / (self.g_m_s2 * gap**2))
+        if math.isnan(self.m2_kg):
+            z1, z2, current = self.alpha_z10_m, self.alpha_z20_m, self.alpha_i0_a
+            f2 = self.target_em_coefficient_n_m2_a * current / (z2 - self.r2_m) ** 2
+            f = pm_target_force(z1, z2, self.r1_m, self.r2_m, self.pm_target_coefficient_n_m2, 0.0)
+            object.__setattr__(self, "m2_kg", -(f2 + f) / self.g_m_s2)
+
+
+PAPER = BallsParams()
+"""The paper's rig: its charges, and the masses they give (above)."""
+CALIBRATED = ("p0_wb_a", "m4_wb", "m5_wb", "m1_kg", "m2_kg")
+"""The params that are ``BallsParams`` fields: the plant as built (``BallsRig.plant``)."""
 
 FAULTS = (
     FlagSpec("pm_dropped", "dropped: PM left its sensor window"),
@@ -238,6 +247,14 @@ CHANNELS = (
 # The kernel writes the channels in its layout C and the flag bits by these names.
 assert C.names == tuple(spec.name for spec in CHANNELS)
 
+def _calibrated(name: str, unit: str, description: str, display: str = "") -> SettingSpec:
+    """A constant of the plant as built, from half to twice the paper's value (a calibration,
+    not a redesign; a charge keeps its sign)."""
+    value = getattr(PAPER, name)
+    low, high = sorted((value / 2, value * 2))
+    return SettingSpec(name, unit, low, high, value, description, display=display, resolution=abs(value) * 1e-4, calibrated=True)
+
+
 PARAMS = (
     SettingSpec("sensor_noise", "1", 0, 1, 1, "laser sensor detection error on/off", kind="bool"),
     SettingSpec(
@@ -266,6 +283,11 @@ PARAMS = (
         "a stand beyond the target's sensor window (45 mm) leaves a falling target out of sight: dropped",
         display="mm",
     ),
+    _calibrated("p0_wb_a", "Wb/A", "EM charge per ampere p0 (Sec. III-B: 3.20e-5 Wb/A, from the measured flux distribution)", "µWb/A"),
+    _calibrated("m4_wb", "Wb", "PM magnetic charge m4 (Sec. III-B: -6.72e-6 Wb)", "µWb"),
+    _calibrated("m5_wb", "Wb", "target magnetic charge m5 (Sec. IV-C: -3.47e-6 Wb)", "µWb"),
+    _calibrated("m1_kg", "kg", "PM mass M1 (derived from the paper's single-PM rest: 2.62 g)", display="g"),
+    _calibrated("m2_kg", "kg", "target mass M2 (derived from Table 2 row alpha: 1.27 g)", display="g"),
 )
 
 DISTURBANCES = (

@@ -16,8 +16,8 @@ from twin.catalog import SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
 from twin.external import EXTERNAL_MODE, ExternalSpec
-from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
-from twin.rigs.balls.catalog import INDIRECT, INFO, BallsParams
+from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig, as_built
+from twin.rigs.balls.catalog import CALIBRATED, INDIRECT, INFO, BallsParams
 from twin.rigs.balls.kernel import (
     ACTUATORS,
     COIL_AT_LIMIT,
@@ -91,14 +91,12 @@ class BallsRig(Rig):
 
     def __init__(self, params: BallsParams | None = None) -> None:
         self.params = params or BallsParams()
-        p = self.params
-        constants = {  # the kernel's plant constants (PLANT); the stand is a param: prepare sets it
-            "g": p.g_m_s2, "c4": p.pm_em_coefficient_n_m2_a, "c5": p.target_em_coefficient_n_m2_a,
-            "c45": p.pm_target_coefficient_n_m2, "r1": p.r1_m, "r2": p.r2_m, "m1": p.m1_kg, "m2": p.m2_kg,
-            "d_min": p.charge_distance_min_m, "stand": 0.0, "pm_max": p.pm_sensor_max_m,
-            "target_max": p.target_sensor_max_m, "tray": p.tray_z_m,
-        }
-        self._constants = np.array([constants[name] for name in PLANT.names])
+        """The rig as designed (the paper's): the controller's references derive from it."""
+
+    def plant(self, settings: Settings) -> BallsParams:
+        """The plant as built: ``params`` with the calibrated params of ``settings`` (active)."""
+        par = settings.active_params
+        return as_built(self.params, {name: par[name] for name in CALIBRATED})
 
     # ------------------------------------------------------------------------------ settings
     def complete_settings(self, settings: Settings, changed: frozenset[str], check: bool = True) -> Settings:
@@ -157,7 +155,7 @@ class BallsRig(Rig):
 
     def prepare(self, settings: Settings) -> tuple[np.ndarray, np.ndarray]:
         """(plant constants, controller vector) for the kernel, once per settings."""
-        k = self._constants.copy()
+        k = plant_constants(self.plant(settings))
         k[P_STAND] = settings.active_params["target_stand_z_m"]
         mode = self.info.mode_names.index(settings.mode)
         gains, sp, par = settings.gain, settings.setpoint, settings.active_params
@@ -228,7 +226,7 @@ class BallsRig(Rig):
         indirect: the equilibrium the references are derived from."""
         g, sp = settings.gain, settings.setpoint
         if settings.mode == "single":
-            stable, unstable = single_equilibria(self.params, sp["z1"], g["k1"], g["i0"])
+            stable, unstable = single_equilibria(self.plant(settings), sp["z1"], g["k1"], g["i0"])
             return {"eq3": {"stable_z1_m": stable, "unstable_z1_m": unstable}}
         if free_references(settings):
             try:
@@ -251,7 +249,7 @@ class BallsRig(Rig):
         return np.array([x[2], x[3], a1, a2 if settings.mode == "indirect" else 0.0])
 
     def plant_jacobian(self, x, u, settings):
-        p = self.params
+        p = self.plant(settings)
         z1, z2 = x[0], x[1]
         current = float(u[0])
         c4, c5, c45 = p.pm_em_coefficient_n_m2_a, p.target_em_coefficient_n_m2_a, p.pm_target_coefficient_n_m2
@@ -324,7 +322,7 @@ class BallsRig(Rig):
         sp = settings.setpoint
         if settings.mode == "single":
             try:
-                stable, _ = single_equilibria(self.params, sp["z1"], settings.gain["k1"], settings.gain["i0"])
+                stable, _ = single_equilibria(self.plant(settings), sp["z1"], settings.gain["k1"], settings.gain["i0"])
             except ValueError as error:  # e.g. K1 = 40..60 A/m at 18.1 mm (Fig. 7)
                 raise ConflictError("operating_point", f"{error}: eq. (3) has no real root, the PM cannot be suspended") from None
             x = np.array([stable, settings.active_params["target_stand_z_m"], 0.0, 0.0])
@@ -358,6 +356,17 @@ class BallsRig(Rig):
             if z2 > p.target_sensor_max_m:
                 problems.append(f"sensor window: the target at {z2 * 1e3:.3f} mm is beyond its sensor's {p.target_sensor_max_m * 1e3:g} mm")
         return problems
+
+
+def plant_constants(p: BallsParams) -> np.ndarray:
+    """The kernel's plant constants (``PLANT``) of ``p``; the stand is a param: ``prepare`` sets it."""
+    constants = {
+        "g": p.g_m_s2, "c4": p.pm_em_coefficient_n_m2_a, "c5": p.target_em_coefficient_n_m2_a,
+        "c45": p.pm_target_coefficient_n_m2, "r1": p.r1_m, "r2": p.r2_m, "m1": p.m1_kg, "m2": p.m2_kg,
+        "d_min": p.charge_distance_min_m, "stand": 0.0, "pm_max": p.pm_sensor_max_m,
+        "target_max": p.target_sensor_max_m, "tray": p.tray_z_m,
+    }
+    return np.array([constants[name] for name in PLANT.names])
 
 
 @functools.lru_cache(maxsize=512)  # every settings change asks again (a sweep: ~11 times per run)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from twin.catalog import ChannelSpec, FlagSpec, ModeSpec, RigInfo, SettingSpec, injection
 from twin.external import CONTROLLER_LATE, CONTROLLER_LOST
-from twin.rigs.lamstf.model import AXES, ROLL_OFF_RAD_S, LamstfParams, design_gains
+from twin.rigs.lamstf.model import AXES, COMPONENTS, ROLL_OFF_RAD_S, LamstfParams, design_gains
 from twin.rigs.lamstf.paper import DESIGN_OMEGA_RAD_S, DESIGN_ZETA
 
 # ------------------------------------------------------------------------ geometry and choices
@@ -183,7 +183,19 @@ PARAMS = (
         "Choice: bipolar amplifiers of +-30 A per coil (the paper gives no limit); the bias needs up to "
         "14.17 A (coil 1) and the lift-off from the support 1.46 times the bias",
     ),
+    SettingSpec("mass_kg", "kg", 11.062e-3, 44.248e-3, 22.124e-3, "the element's mass m_c (Table A1: 22.124 g)", display="g",
+                resolution=1e-6, calibrated=True),
+    SettingSpec("magnetization_a_m", "A/m", 3.8925e5, 1.557e6, 7.785e5, "the core's magnetization M_x (Table A1: 7.785e5 A/m)",
+                resolution=10.0, calibrated=True),
+    *(SettingSpec(f"table_scale_{name}", "1", 0.5, 2.0, 1.0,
+                  f"Table A3's row {name} as built: the coils' {'field B_' + name if len(name) == 1 else 'gradient B_' + name} there "
+                  "is the printed row times this (the printed table is not self-consistent: its second-order gradients leave a "
+                  "Laplacian of B_x that is not zero)", resolution=1e-4, calibrated=True)
+      for name in COMPONENTS),
 )
+
+CALIBRATED = tuple(p.name for p in PARAMS if p.calibrated)
+"""The params of the plant as built (``LamstfRig.plant``)."""
 
 P_DEFAULT_LIMIT_A = next(p.default for p in PARAMS if p.name == "current_limit_a")
 """The amplifiers' +-range an external controller's commands are checked against (the default)."""

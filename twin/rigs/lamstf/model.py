@@ -81,6 +81,10 @@ class LamstfParams:
     iron_core_radius_m: float = 0.038
     coil_location_radius_m: float = 0.1375
     g_m_s2: float = G_STANDARD_M_S2
+    table_scales: tuple[float, ...] = (1.0,) * len(COMPONENTS)
+    """Table A3 as built, per row (``COMPONENTS``): the field the coils make there is the printed
+    row times this (1: as printed). The plant's only (``coil_matrix``); the paper's design, B-tilde
+    and the bias currents, keep the printed table."""
 
     @property
     def vm_a_m2(self) -> float:
@@ -245,9 +249,11 @@ CONST = index_tuple("ConstantIndex", PLANT_CONSTANTS)
 ) = range(len(COMPONENTS))
 
 
-def coil_matrix() -> np.ndarray:
-    """Table A3 as a (15, 5) array: rows ``COMPONENTS``, columns coils 1..5 (per ampere)."""
-    return np.array([COIL_TABLE[name] for name in COMPONENTS])
+def coil_matrix(scales: tuple[float, ...] | None = None) -> np.ndarray:
+    """(len(COMPONENTS), 5): Table A3's rows (per ampere of coils 1..5), each times its
+    ``scales`` entry (``LamstfParams.table_scales``; None: as printed)."""
+    table = np.array([COIL_TABLE[name] for name in COMPONENTS])
+    return table if scales is None else table * np.asarray(scales)[:, None]
 
 
 def plant_constants(p: LamstfParams) -> np.ndarray:
@@ -318,7 +324,7 @@ def plant_rhs(p: LamstfParams, state: np.ndarray, currents_a: np.ndarray, wrench
     dtype = np.result_type(state.dtype, currents.dtype, float)
     wrench = np.zeros(5, dtype) if wrench_n is None else np.asarray(wrench_n, dtype)
     out = np.empty(N_PLANT, dtype)
-    plant_derivative(state.astype(dtype), currents.astype(dtype), coil_matrix(), plant_constants(p), wrench, out)
+    plant_derivative(state.astype(dtype), currents.astype(dtype), coil_matrix(p.table_scales), plant_constants(p), wrench, out)
     return out
 
 

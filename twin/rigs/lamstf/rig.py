@@ -7,6 +7,7 @@ tick kernel is ``kernel``, the magnetic model and the design ``model``, the cata
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import replace
 
@@ -17,7 +18,7 @@ from twin.catalog import SettingSpec
 from twin.commands import Settings
 from twin.errors import ConflictError
 from twin.external import EXTERNAL_MODE, ExternalSpec
-from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig
+from twin.rig import ControllerModel, FaultScenario, OperatingPoint, Rig, as_built
 from twin.rigs.lamstf.catalog import (
     CONTACT_M,
     GAIN_UNITS,
@@ -66,6 +67,7 @@ from twin.rigs.lamstf.kernel import (
 )
 from twin.rigs.lamstf.model import (
     AXES,
+    COMPONENTS,
     N_PLANT,
     PLANT_STATE,
     LamstfParams,
@@ -111,10 +113,15 @@ class LamstfRig(Rig):
 
     def __init__(self, params: LamstfParams | None = None) -> None:
         self.params = params or LamstfParams()
-        self._coils = coil_matrix()
-        self._constants = plant_constants(self.params)
+        """The rig as designed (the paper's): B-tilde, the bias currents and the gains derive from it."""
         self._bias = bias_currents(self.params)
         self._to_currents = np.linalg.inv(b_tilde(self.params))
+
+    def plant(self, settings: Settings) -> LamstfParams:
+        """The plant as built: ``params`` with the calibrated params of ``settings`` (active)."""
+        par = settings.active_params
+        return as_built(self.params, {"mass_kg": par["mass_kg"], "magnetization_a_m": par["magnetization_a_m"],
+                                      "table_scales": tuple(par[f"table_scale_{name}"] for name in COMPONENTS)})
 
     # ------------------------------------------------------------------------------ settings
     def complete_settings(self, settings: Settings, changed: frozenset[str], check: bool = True) -> Settings:
@@ -245,7 +252,8 @@ class LamstfRig(Rig):
             scalars = scalars.copy()
             scalars[K_NOISE] = 0.0
         new_state = state.copy()
-        _advance(new_state, n_ticks, scalars, table, self._to_currents, self._bias, self._coils, self._constants,
+        coils, constants = _plant_arrays(self.plant(settings))
+        _advance(new_state, n_ticks, scalars, table, self._to_currents, self._bias, coils, constants,
                  np.asarray(disturbance, dtype=float), noise, out, NO_COMMAND if command is None else np.asarray(command, dtype=float))
         return new_state, out
 
@@ -288,13 +296,13 @@ class LamstfRig(Rig):
         def currents(q: np.ndarray) -> np.ndarray:
             return self._bias + to_currents @ (q - setpoint)
 
-        q = setpoint.copy()
+        q, plant = setpoint.copy(), self.plant(settings)
         for _ in range(20):  # Newton on the accelerations, with the plant's exact Jacobian
             x = np.concatenate([q, np.zeros(5)])
-            residual = plant_rhs(self.params, x, currents(q))[5:]
+            residual = plant_rhs(plant, x, currents(q))[5:]
             if np.max(np.abs(residual)) < 1e-12:
                 break
-            a, b = plant_jacobian(self.params, x, currents(q))
+            a, b = plant_jacobian(plant, x, currents(q))
             q = q - np.linalg.solve(a[5:, :5] + b[5:] @ to_currents, residual)
         return OperatingPoint(np.concatenate([q, np.zeros(5)]), currents(q))
 
@@ -317,10 +325,10 @@ class LamstfRig(Rig):
         return self._full_state(point.state, settings, point.inputs)
 
     def plant_rhs(self, x, u, settings):
-        return plant_rhs(self.params, x, u)
+        return plant_rhs(self.plant(settings), x, u)
 
     def plant_jacobian(self, x, u, settings):
-        return plant_jacobian(self.params, x, u)
+        return plant_jacobian(self.plant(settings), x, u)
 
     def controller_model(self, settings: Settings, point: OperatingPoint) -> ControllerModel:
         """The lead networks of eq. (35) as one linear system, from the five shadow-sensor
@@ -365,6 +373,12 @@ class LamstfRig(Rig):
         }
 
 
+
+
+@functools.lru_cache(maxsize=16)
+def _plant_arrays(plant: LamstfParams) -> tuple[np.ndarray, np.ndarray]:
+    """The kernel's (coil matrix, plant constants) of the plant as built."""
+    return coil_matrix(plant.table_scales), plant_constants(plant)
 
 
 def frequency_damping(poles: np.ndarray) -> list[list[float]]:
