@@ -77,7 +77,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             speed=args.speed, seed=args.seed, token=args.token, dashboard_host=args.dashboard_host,
             dashboard_origins=args.dashboard_origin or [], api_url=args.api_url, dashboard_url=args.dashboard_url, light_scene=args.light_scene,
             external_timing=args.external_timing, external_deadline=args.external_deadline, external_timeout_s=args.external_timeout,
-            history_s=args.history_s, history_mb=args.history_mb,
+            history_s=args.history_s, history_mb=args.history_mb, params_file=args.params,
         )
     )
 
@@ -215,6 +215,8 @@ def _add_serve(sub: Any) -> None:
                        help="no reply accepted for S s: controller lost, the rig's own controller takes over (default: the rig's, balls 0.02 s)")
     serve.add_argument("--history", type=float, default=SERVE.history_s, metavar="S", dest="history_s",
                        help=f"simulated seconds of the past kept for rewinds and branches (default {SERVE.history_s:g})")
+    serve.add_argument("--params", metavar="FILE", help="start the rig as built: its calibrated params from this JSON "
+                                                       "(maglev-twin fit's --out, or {\"m4_wb\": ...}); again at each switch back to the rig")
     serve.add_argument("--history-mb", type=float, default=SERVE.history_mb, metavar="MB",
                        help=f"most memory for that past, MB; the window shrinks first (default {SERVE.history_mb:g})")
     serve.set_defaults(func=cmd_serve)
@@ -277,6 +279,25 @@ def _add_reproduce(sub: Any) -> None:
                            help="worker processes (default: every core; the report does not depend on it)")
     reproduce.set_defaults(func=cmd_reproduce)
 
+def cmd_fit(args: argparse.Namespace) -> int:
+    from server.tools.fit import cmd_fit
+
+    return cmd_fit(args)
+
+
+def _add_fit(sub: Any) -> None:
+    fit = sub.add_parser("fit", help="calibrate the twin from a recording of its rig: the params that make it match, with their standard errors")
+    fit.add_argument("recording", metavar="FILE", help="run.mcap (maglev-twin log, from the twin's start), or a CSV of simulate or of an experiment")
+    fit.add_argument("--rig", choices=sorted(RIGS), required=True, help="the rig the recording is of")
+    fit.add_argument("--params", required=True, metavar="NAME,...",
+                     help="the calibrated params to estimate, e.g. m4_wb,m5_wb (GET /api/rigs: those with calibrated true)")
+    fit.add_argument("--out", required=True, help="the fit as JSON (serve --params FILE starts the twin as built)")
+    fit.add_argument("--twin", metavar="ID", help="the twin, for a recording of several")
+    fit.add_argument("--workers", type=_jobs, default=None, metavar="N", help="processes for the model's runs (default: every core)")
+    fit.add_argument("--overwrite", action="store_true", help="replace --out if it exists (default: refuse)")
+    fit.set_defaults(func=cmd_fit)
+
+
 def _add_log(sub: Any) -> None:
     log = add_log_parser(sub)
     log.set_defaults(func=lambda args: run_log(RecorderSettings.from_args(args)))  # after apply_environment
@@ -303,8 +324,8 @@ def _add_ls(sub: Any) -> None:
 def build_parser() -> argparse.ArgumentParser:
     parser = FlagParser(prog="maglev-twin", description="Digital twin of magnetic-levitation lab rigs.")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_serve, _add_dashboard, _add_replay, add_simulate_parser, _add_analyze, add_sweep_parser, _add_reproduce, _add_log,
-                _add_router, _add_ls):
+    for add in (_add_serve, _add_dashboard, _add_replay, add_simulate_parser, _add_analyze, add_sweep_parser, _add_reproduce, _add_fit,
+                _add_log, _add_router, _add_ls):
         add(sub)
     return parser
 

@@ -44,7 +44,7 @@ class Service:
         external = ExternalPort(ExternalTiming(timeout_s=settings.external_timeout_s), settings.external_deadline)
         history = HistoryLimits(window_s=settings.history_s, max_bytes=int(settings.history_mb * 1e6))
         self.runtime = Runtime(settings.rig, twin_id=settings.twin_id, seed=settings.seed, frame_s=settings.frame_s, speed=settings.speed,
-                               external=external, history=history)
+                               external=external, history=history, settings=settings.rig_settings())
         self.experiments = ExperimentManager()
         self.telemetry: ZenohTelemetry | None = None
         self.dashboard: Any = None

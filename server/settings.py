@@ -4,10 +4,13 @@ defaults from it), validated before anything starts."""
 from __future__ import annotations
 
 import ipaddress
+import json
 import os
 import re
 import secrets
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 from server.wire.keys import TWIN_ID
 from twin.errors import ValidationError
@@ -44,6 +47,7 @@ class ServiceSettings:
     external_timeout_s: float | None = None  # no accepted reply for this long (simulated s): lost; None: the rig's
     history_s: float = 600.0  # simulated seconds of the past kept for rewinds and branches (twin.history)
     history_mb: float = 200.0  # most memory for that past, MB (the window shrinks first)
+    params_file: str | None = None  # a rig as built: its calibrated params (maglev-twin fit's JSON), rig_settings()
     api_url: str | None = None  # announced on the network instead of http://<host>:<api-port>/api
     dashboard_url: str | None = None  # likewise for the dashboard
 
@@ -87,6 +91,40 @@ class ServiceSettings:
         for flag, url in (("--api-url", self.api_url), ("--dashboard-url", self.dashboard_url)):
             if url is not None and not re.fullmatch(r"https?://[^\s/]+(/\S*)?", url):
                 raise ValidationError(flag, f"{url!r} is not an http(s) URL")
+        self.rig_settings()
+
+    def rig_settings(self) -> dict[str, Any]:
+        """The dotted settings the twin starts with: ``--params``' file, a ``maglev-twin fit``
+        result (its ``params``, for its ``rig``) or a plain object of params (``{"m4_wb": ...}``
+        or ``{"params.m4_wb": ...}``), checked against the rig as any setting is.
+
+        Raises:
+            ValidationError: field ``--params``: unreadable, of another rig, or a value the rig refuses (named).
+        """
+        if self.params_file is None:
+            return {}
+        from twin.commands import apply_commands, commands_from_settings, default_settings
+        from twin.errors import TwinError
+        from twin.rigs import make_rig
+
+        try:
+            data = json.loads(Path(self.params_file).read_text())
+        except (OSError, ValueError) as error:
+            raise ValidationError("--params", f"{self.params_file}: {error}") from None
+        if not isinstance(data, dict):
+            raise ValidationError("--params", f"{self.params_file}: expected a JSON object")
+        if data.get("rig", self.rig) != self.rig:
+            raise ValidationError("--params", f"{self.params_file} calibrates rig {data['rig']}, not --rig {self.rig}")
+        values = data.get("params", data)
+        if not isinstance(values, dict):
+            raise ValidationError("--params", f"{self.params_file}: 'params' is not an object")
+        settings = {name if name.startswith("params.") else f"params.{name}": value for name, value in values.items()}
+        rig = make_rig(self.rig)
+        try:
+            apply_commands(rig, default_settings(rig), commands_from_settings(settings))
+        except TwinError as error:
+            raise ValidationError("--params", f"{self.params_file}: {error.field}: {error.message}") from None
+        return settings
 
     @property
     def effective_dashboard_host(self) -> str:

@@ -22,6 +22,7 @@ import math
 import secrets
 import threading
 import time
+from collections.abc import Mapping
 from dataclasses import replace
 from typing import Any
 
@@ -98,9 +99,12 @@ class Runtime:
         external: mode external's port to a controller (its transport attached later, once
             zenoh is up); default: a port with the default timeout and no transport.
         history: how much of its past the twin keeps for rewinds and branches (``twin.history``).
+        settings: dotted settings of ``rig`` at start, and at every switch back to it (``serve
+            --params``: a rig as built, its calibrated params from ``maglev-twin fit``).
 
     Raises:
-        ValidationError: unknown rig, speed out of the rig's range.
+        ValidationError: unknown rig, speed out of the rig's range; ConflictError, ValidationError:
+            ``settings`` the rig refuses (names the setting).
     """
 
     def __init__(
@@ -117,8 +121,10 @@ class Runtime:
         step_chunk_s: float = 0.05,
         external: ExternalPort | None = None,
         history: HistoryLimits | None = None,
+        settings: Mapping[str, Any] | None = None,
     ) -> None:
         self.twin_id = twin_id
+        self.start_settings = {rig: dict(settings or {})}  # a rig as built (serve --params): again at each switch to it
         self.seed = seed
         self.frame_s = frame_s
         self.buffer_s = buffer_s
@@ -142,10 +148,10 @@ class Runtime:
         self.failure = FailureLatch()
         self._warm = False
         self.warm_up_s = 0.0
-        self._install(Simulator(make_rig(rig), seed=seed))
+        self._install(Simulator(make_rig(rig), seed=seed, settings=self.start_settings[rig]))
         self.pacer.speed = check_value("speed", speed, speed_spec(self._sim.info))
-        # What a recording needs to simulate this run again (``maglev-twin replay --resimulate``).
-        self._queue_event("start", {"rig": rig, "version": self._sim.info.version, "seed": seed})
+        # What a recording needs to simulate this run again (``maglev-twin replay --resimulate``, ``fit``).
+        self._queue_event("start", {"rig": rig, "version": self._sim.info.version, "seed": seed, "settings": self.start_settings[rig]})
 
     # ------------------------------------------------------------------------------ lifecycle
     def _install(self, sim: Simulator) -> None:
@@ -344,7 +350,7 @@ class Runtime:
             ValidationError: unknown rig.
             ConflictError: the new rig failed to warm up (field ``rig``); nothing changed.
         """
-        sim = Simulator(make_rig(name), seed=self.seed)
+        sim = Simulator(make_rig(name), seed=self.seed, settings=self.start_settings.get(name))
         try:
             warm_up(sim)
         except Exception as error:
@@ -353,7 +359,8 @@ class Runtime:
         with self._lock:
             old = self._sim.info.name
             self._install(sim)
-            self._queue_event("rig", {"from": old, "to": name, "version": sim.info.version, "seed": self.seed})
+            self._queue_event("rig", {"from": old, "to": name, "version": sim.info.version, "seed": self.seed,
+                                      "settings": self.start_settings.get(name, {})})
             if self.failure.clear():
                 self._running = True
                 self._queue_event("run", {"running": True, "reason": "rig switched after a fault"})

@@ -71,9 +71,8 @@ def refuse_existing(path: str, flag: str = "--out") -> None:
         raise ValidationError(flag, f"{path} exists: give --overwrite to replace it, or another {flag}")
 
 
-def _load_schedule(args: argparse.Namespace) -> Any:
-    from twin.schedule import Schedule
-
+def _schedule_data(args: argparse.Namespace) -> dict[str, Any]:
+    """The schedule of ``simulate``'s flags, as JSON data."""
     data: dict[str, Any] = {}
     if args.schedule:
         data = json.loads(Path(args.schedule).read_text())
@@ -85,15 +84,16 @@ def _load_schedule(args: argparse.Namespace) -> Any:
     if args.seed is not None:
         data["seed"] = args.seed
     data["settings"] = {**(data.get("settings") or {}), **parse_assignments(args.set or [])}
-    return Schedule.from_dict(data)
+    return data
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     from server.wire.records import csv_comment, write_csv
     from twin.rigs import make_rig
-    from twin.schedule import run_schedule
+    from twin.schedule import Schedule, run_schedule
 
-    schedule = _load_schedule(args)
+    data = _schedule_data(args)
+    schedule = Schedule.from_dict(data)
     if not args.overwrite:
         refuse_existing(args.out)
         if args.events:
@@ -113,7 +113,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     written = 0
     try:
         info = make_rig(schedule.rig).info
-        units, comment = info.units, csv_comment(info.name, info.version)
+        units, comment = info.units, csv_comment(info.name, info.version, data)  # the run, for maglev-twin fit
 
         def write(block: Any) -> None:  # stream to the file: memory stays flat on long runs
             nonlocal written

@@ -68,19 +68,20 @@ def _run(schedule_data: dict[str, Any]) -> dict[str, Any]:
     finally:
         if link is not None:
             link.close()
-    result = run_result(block, events, sim, time.perf_counter() - started)
+    result = run_result(block, events, sim, time.perf_counter() - started, schedule_data)
     if link is not None and sim.external is not None and link.io is not None:
         result["metrics"]["external"] = {**sim.external.stats(), **link.io.latency(), "controller": link.io.controller}
     return result
 
 
-def run_result(block: SampleBlock, events: list[Any], sim: Any, wall_s: float) -> dict[str, Any]:
-    """A finished run's result as the store keeps it: its CSV (bytes), metrics, events, fault and
-    rig version (``sim``: the ``twin.Simulator`` that ran it)."""
+def run_result(block: SampleBlock, events: list[Any], sim: Any, wall_s: float, schedule: dict[str, Any] | None = None) -> dict[str, Any]:
+    """A finished run's result as the store keeps it: its CSV (bytes, with ``schedule``'s line:
+    ``server.wire.records.csv_comment``), metrics, events, fault and rig version (``sim``: the
+    ``twin.Simulator`` that ran it)."""
     from server.wire.records import csv_comment, csv_text
 
     return {
-        "csv": csv_text(block, sim.info.units, csv_comment(sim.info.name, sim.info.version)).encode(),
+        "csv": csv_text(block, sim.info.units, csv_comment(sim.info.name, sim.info.version, schedule)).encode(),
         "metrics": metrics(block, sim.info.units, wall_s, sim.fault), "rig_version": sim.info.version,
         "units": sim.info.units, "events": [e.as_dict() for e in events], "fault": sim.fault,
     }

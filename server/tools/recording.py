@@ -38,6 +38,8 @@ class Recording:
     units: dict[str, str]
     segments: list[Segment]
     events: list[dict[str, Any]] = field(default_factory=list)
+    schedule: dict[str, Any] | None = None
+    """A batch run's CSV (``simulate``, an experiment's data): the schedule it ran."""
 
     @property
     def samples(self) -> int:
@@ -64,9 +66,15 @@ def _load_csv(path: Path) -> Recording:
     with open(path, newline="") as handle:
         lines = iter(handle)
         first = next(lines, "")
-        if first.startswith("# rig "):  # ``# rig balls, model 1`` (server.wire.records.csv_comment)
-            rig, _, model = first[len("# rig "):].strip().partition(", model ")
-            version = model
+        schedule = None
+        while first.startswith("#"):  # ``# rig balls, model 1``, ``# schedule {...}`` (server.wire.records.csv_comment)
+            if first.startswith("# rig "):
+                rig, _, version = first[len("# rig "):].strip().partition(", model ")
+            elif first.startswith("# schedule "):
+                try:
+                    schedule = json.loads(first[len("# schedule "):])
+                except ValueError:
+                    raise ValidationError("recording", f"{path}: its '# schedule' line is not JSON") from None
             first = next(lines, "")
         columns = next(csv.reader([first]), [])
         if columns[:2] != ["seq", "t [s]"]:
@@ -76,7 +84,8 @@ def _load_csv(path: Path) -> Recording:
         table = np.loadtxt(lines, delimiter=",", ndmin=2) if names else np.zeros((0, 2))
     if not rig:
         raise ValidationError("recording", f"{path}: no '# rig' line: which rig recorded it is not known")
-    return Recording(path, "csv", rig, version, names, units, [Segment("", table[:, 0].astype(np.int64), table[:, 1], table[:, 2:])])
+    segment = Segment("", table[:, 0].astype(np.int64), table[:, 1], table[:, 2:])
+    return Recording(path, "csv", rig, version, names, units, [segment], schedule=schedule)
 
 
 def _load_mcap(path: Path, twin: str | None) -> Recording:

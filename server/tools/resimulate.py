@@ -74,7 +74,8 @@ def resimulate(recording: Recording) -> Resimulated:
     rate = rig.info.tick_rate_hz
     for segment in recording.segments:
         if segment.run == start["run"]:
-            sim, history, skip = Simulator(rig, seed=int(start["data"]["seed"])), History(rig, HistoryLimits(window_s=1e9)), 0
+            sim = Simulator(rig, seed=int(start["data"]["seed"]), settings=start["data"].get("settings") or {})
+            history, skip = History(rig, HistoryLimits(window_s=1e9)), 0
         elif segment.run in rewinds and rewinds[segment.run]["previous_run"] in histories:
             back = rewinds[segment.run]
             history = histories[back["previous_run"]].snapshot()

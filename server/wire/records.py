@@ -7,8 +7,9 @@ be writing from its first sample, not seconds later behind scipy's import.
 from __future__ import annotations
 
 import io
+import json
 from collections.abc import Mapping
-from typing import TYPE_CHECKING, TextIO
+from typing import TYPE_CHECKING, Any, TextIO
 
 import numpy as np
 
@@ -16,10 +17,13 @@ if TYPE_CHECKING:
     from twin.simulator import SampleBlock
 
 
-def csv_comment(rig: str, version: str) -> str:
+def csv_comment(rig: str, version: str, schedule: Mapping[str, Any] | None = None) -> str:
     """The CSV's first line, ``# rig balls, model 1``: which physics produced the rows (read
-    past it with ``comment="#"`` in pandas and numpy, as a ``#`` line with ``csv``)."""
-    return f"# rig {rig}, model {version or 'unknown'}"
+    past it with ``comment="#"`` in pandas and numpy, as a ``#`` line with ``csv``). With
+    ``schedule`` (a batch run's, ``twin.schedule``), a second: ``# schedule {...}`` (JSON), what
+    the rows are a run of (``maglev-twin fit`` runs it again)."""
+    line = f"# rig {rig}, model {version or 'unknown'}"
+    return line if schedule is None else line + "\n# schedule " + json.dumps(schedule, separators=(",", ":"), allow_nan=False)
 
 
 def csv_header(channels: tuple[str, ...], units: Mapping[str, str]) -> str:
