@@ -42,16 +42,20 @@ from twin.errors import ValidationError
 from twin.rigs import make_rig
 from twin.schedule import Schedule, run_schedule
 
-SMOOTH_MODEL = {"params.sensor_noise": 0.0, "params.dac_quantization": 0.0}
-"""Settings of the model's runs, where the rig has them: no sensor noise, exact currents."""
+SMOOTH_MODEL = {"params.sensor_noise": 0.0, "params.dac_quantization": 0.0, "params.adc_quantization": 0.0}
+"""Settings of the model's runs, where the rig has them: no sensor noise, exact currents and
+readings. A converter's rounding in the loop makes the model a staircase in the params (the
+Angstrom's 1.53 nm ADC code is as large as the effect of a 0.1 % change of its null gaps)."""
 RANK_RTOL = 1e-4
 """A singular value of the scaled Jacobian below this fraction of the largest: a direction the
 recording does not see. An exact degeneracy (two charges that enter only as their product) sits
-at the finite differences' accuracy, ~1e-6; one the recording merely sees poorly is reported by
+at the finite differences' accuracy, ~1e-5; one the recording merely sees poorly is reported by
 its standard errors and correlations instead."""
-FD_STEP = 1e-3
-"""Central-difference step, in units of each parameter's scale (``param_scale``): its error,
-~1e-6 of the derivative, is what separates an exact degeneracy from a weak one (``RANK_RTOL``)."""
+FD_STEP = 1e-5
+"""Forward-difference step, in units of each parameter's scale (``param_scale``). The model is
+smooth (``SMOOTH_MODEL``; the spans at a limit are not compared), so the step can be this small:
+its error, ~1e-5 of the derivative, is what separates an exact degeneracy from a weak one
+(``RANK_RTOL``)."""
 HAC_CORRELATION = 0.05
 """Residual autocorrelation below which lags count as uncorrelated (``correlation_lags``)."""
 UNIDENTIFIED_WEIGHT = 0.05
@@ -238,14 +242,11 @@ class _Model:
     def _at(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = theta.tobytes()
         if key not in self._cache:
-            # Central differences, one-sided where a bound is nearer than the step.
-            up = np.minimum(theta + FD_STEP, self.upper) - theta
-            down = theta - np.maximum(theta - FD_STEP, self.lower)
-            points = [theta, *(theta + h * e for h, e in zip(up, np.eye(len(theta)))), *(theta - h * e for h, e in zip(down, np.eye(len(theta))))]
+            steps = np.where(theta + FD_STEP <= self.upper, FD_STEP, -FD_STEP)  # backward at the upper bound
+            points = [theta, *(theta + h * e for h, e in zip(steps, np.eye(len(theta))))]
             runs = [self.residual_of(r) for r in self.evaluate([self.values(p) for p in points])]
             self.evaluations += len(points)
-            p = len(theta)
-            jac = np.column_stack([(runs[1 + i] - runs[1 + p + i]) / (up[i] + down[i]) for i in range(p)])
+            jac = np.column_stack([(run - runs[0]) / h for h, run in zip(steps, runs[1:])])
             self._cache = {key: (runs[0], jac)}
         return self._cache[key]
 

@@ -158,6 +158,10 @@ PARAMS = (
                 "the 12-bit DAC's quantization of the actuator currents on/off (its code: 2 current_limit_a / 4096, "
                 "0.49 mA at 1 A); off, the currents are exact and the ADC and the probe noise stay as they are "
                 "(the paper's rig has the DAC: on)", kind="bool"),
+    SettingSpec("adc_quantization", "1", 0, 1, 1,
+                "the 16-bit ADC's rounding of the probe readings to its 1.53 nm code on/off; off, the readings are exact "
+                "(the paper's rig has the ADC: on; maglev-twin fit's model runs without it, so that it is smooth in the params)",
+                kind="bool"),
     SettingSpec("current_limit_a", "A", 0.1, 2.0, 1.0, "Choice: amplifiers of 0..1 A, the low-current region of eq. (1) ('less than about 1 A')"),
     SettingSpec("preload_n", "N", 0.05, 2.0, 0.25,
                 "Choice: every actuator pair pulls with at least this force, so that eq. (10)'s square root stays smooth "

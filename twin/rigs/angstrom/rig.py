@@ -169,7 +169,7 @@ class AngstromRig(Rig):
         scalars[K_C_TRUE] = par["force_constant_n_m2_a2"]
         scalars[K_WEIGHT] = model.net_weight_n()
         scalars[K_WEIGHT_TRUE] = model.net_weight_n(par["buoyancy_fraction"])
-        scalars[K_ADC_ON] = 1.0
+        scalars[K_ADC_ON] = float(par["adc_quantization"])
         inject = settings.injected  # an open coil carries no current even if also stuck; a lost signal outranks saturation
         for k in range(N_ACTUATORS):
             open_, stuck = inject(f"actuator_{k + 1}_open"), inject(f"actuator_{k + 1}_stuck_at_limit")
