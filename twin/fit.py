@@ -107,6 +107,11 @@ class FitResult:
     samples: int
     evaluations: int
     advice: list[str] = field(default_factory=list)
+    replicate_shift: dict[str, float] = field(default_factory=dict)
+    """Per identified param, how far a replicate's estimate moved from this one (``replicate``)."""
+    uncertainty: dict[str, float] = field(default_factory=dict)
+    """Per identified param: sqrt(standard error^2 + replicate shift^2), SI: what to read the
+    estimate with (the standard error covers the noise, the shift also the model's simplifications)."""
 
     def as_dict(self) -> dict[str, Any]:
         out = dict(self.__dict__)
@@ -297,6 +302,30 @@ def fit(observation: Observation, names: Sequence[str], *, evaluate: Evaluate | 
     )
 
 
+def replicate(observation: Observation, result: FitResult, *, evaluate: Evaluate | None = None) -> None:
+    """Check ``result`` by fitting a replicate the same way: the twin as estimated, with what
+    the model leaves out (its noise, another seed than the recording's; its converters), run over
+    the recorded commands and compared where the recording was. How far the replicate's estimate
+    moves from the truth it was made with is the error of such a fit, the model's simplifications
+    included (on the Angstrom, the DAC's rounding moves its buoyancy by about 2 standard errors);
+    ``result.replicate_shift`` and ``result.uncertainty`` get it."""
+    if not result.estimates:
+        return
+    schedule = observation.schedule
+    truth = {**result.start, **result.estimates}
+    block, _, _ = run_schedule(replace(schedule, seed=schedule.seed + 1, settings={**schedule.settings, **truth}))
+    assert block is not None
+    columns = [block.channels.index(name) for name in observation.channels]
+    synthetic = block.data[np.clip(observation.ticks - block.seq, 0, len(block) - 1)][:, columns]
+    synthetic[~np.isfinite(observation.measured)] = np.nan
+    again = fit(replace(observation, measured=synthetic), result.identified, evaluate=evaluate, start=truth)
+    for name in result.identified:
+        shift = abs(again.estimates.get(name, truth[name]) - truth[name]) if name in again.estimates else float("inf")
+        result.replicate_shift[name] = shift
+        result.uncertainty[name] = float(np.hypot(result.standard_errors[name], shift))
+    result.evaluations += again.evaluations
+
+
 def _rms(weighted: np.ndarray, model: _Model) -> list[float]:
     """Per channel, the RMS of recorded minus model, SI (from the weighted residual vector)."""
     per = weighted.reshape(model.observation.measured.shape) / model.weights[None, :]
@@ -341,7 +370,7 @@ def _combination(names: Sequence[str], direction: np.ndarray) -> str:
     value is 0): what the recording fixes instead."""
     parts = [(names[i], direction[i]) for i in np.argsort(-np.abs(direction)) if abs(direction[i]) > 0.1]
     if len(parts) == 2 and abs(abs(parts[0][1]) - abs(parts[1][1])) < 0.1:
-        (a, _), (b, _) = parts
+        (a, _), (b, _) = sorted(parts, key=lambda part: names.index(part[0]))  # in the order asked for
         together = np.sign(parts[0][1]) == np.sign(parts[1][1])
         short = a.removeprefix("params."), b.removeprefix("params.")
         # The same relative change of both keeps their ratio; opposite ones keep their product.

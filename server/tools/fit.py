@@ -27,7 +27,7 @@ from server.tools.resimulate import command_of
 from twin.commands import TWIN_COMMAND_KINDS
 from twin.errors import ValidationError
 from twin.external import EXTERNAL_MODE
-from twin.fit import FitResult, Observation, advise, check_names, fit, model_run
+from twin.fit import FitResult, Observation, advise, check_names, fit, model_run, replicate
 from twin.rigs import make_rig
 from twin.schedule import Schedule
 
@@ -67,6 +67,9 @@ def observation_of(recording: Recording, rig_name: str) -> tuple[Observation, li
     if recording.schedule is not None:
         schedule = Schedule.from_dict(recording.schedule)
         segment = recording.segments[0]
+    elif recording.path.suffix != ".mcap":
+        raise ValidationError("recording", f"{recording.path} has no '# schedule' line: it does not say what run it is "
+                                           "(simulate and an experiment's data write it; the logger's CSV has no commands: log to MCAP)")
     else:
         schedule, segment = _schedule_of_events(recording, rig_name, rate, notes)
     if any(getattr(c, "mode", None) == EXTERNAL_MODE for _, c in schedule.commands) or schedule.settings.get("mode") == EXTERNAL_MODE:
@@ -83,7 +86,7 @@ def observation_of(recording: Recording, rig_name: str) -> tuple[Observation, li
         at_limit = _with_settling(segment.data[:, recording.channels.index("alarm")] != 0, ticks, round(SETTLE_S * rate))
         measured[at_limit] = np.nan
         if at_limit.any():
-            notes.append(f"{at_limit.mean() * 100:.1f} % of the samples left out: an alarm was raised then, or {SETTLE_S:g} s before")
+            notes.append(f"{at_limit.mean() * 100:.1f} % of the samples left out: the rig had an alarm raised then, or up to {SETTLE_S:g} s before")
     return Observation(schedule, channels, ticks, measured), notes
 
 
@@ -150,11 +153,18 @@ def _context() -> Any:
 
 
 def run_fit(observation: Observation, names: tuple[str, ...], workers: int) -> FitResult:
-    """``twin.fit.fit`` with the model's runs on ``workers`` processes (1: here)."""
+    """``twin.fit.fit`` and its ``replicate`` check, the model's runs on ``workers`` processes (1: here)."""
     if workers <= 1:
-        return fit(observation, names)
+        result = fit(observation, names)
+        replicate(observation, result)
+        return result
     with ProcessPoolExecutor(workers, mp_context=_context(), initializer=_init_worker, initargs=(observation,)) as pool:
-        return fit(observation, names, evaluate=lambda points: list(pool.map(_run_in_worker, points)))
+        def evaluate(points: list[dict[str, float]]) -> list[np.ndarray]:
+            return list(pool.map(_run_in_worker, points))
+
+        result = fit(observation, names, evaluate=evaluate)
+        replicate(observation, result, evaluate=evaluate)
+        return result
 
 
 def report(result: FitResult, notes: list[str]) -> str:
@@ -167,8 +177,10 @@ def report(result: FitResult, notes: list[str]) -> str:
         short, start = name.removeprefix("params."), result.start[name]
         if name in result.estimates:
             value, se = result.estimates[name], result.standard_errors[name]
-            relative = f" ({100 * se / abs(value):.2g} %)" if value else ""
-            lines.append(f"  {short} = {value:.6g} +- {se:.2g}{relative}   (started at {start:.6g})")
+            error = result.uncertainty.get(name, se)
+            relative = f" ({100 * error / abs(value):.2g} %)" if value else ""
+            lines.append(f"  {short} = {value:.6g} +- {error:.2g}{relative}   (standard error {se:.2g}, a replicate moved "
+                         f"{result.replicate_shift.get(name, math.nan):.2g}; started at {start:.6g})")
         else:
             lines.append(f"  {short}: not identified: {result.unidentified[name]}")
     if len(result.identified) > 1:
