@@ -32,7 +32,7 @@ def _warm_up(rig: str) -> None:
 LONGEST_FIRST = (
     "test_dashboard_modes.py", "test_service.py", "test_dashboard_rigs.py", "test_dashboard.py", "test_dashboard_network.py",
     "test_load.py", "test_network.py", "test_external.py", "test_logger.py", "test_time_travel.py", "test_scenes.py",
-    "test_state_feedback.py", "test_api_fuzz.py", "test_replay.py",
+    "test_state_feedback.py", "test_api_fuzz.py", "test_replay.py", "test_fit.py",
 )
 """The files that take longest (1-3 minutes each beside the others, ``--durations``), in that order.
 pytest-xdist hands each worker whole files (``--dist loadfile``) in the order collected: the

@@ -133,11 +133,10 @@ def simulate_csv(tmp_path: Path, schedule: dict, name: str = "run.csv") -> Path:
     return path
 
 
-SINGLE_RUN = {
-    "rig": "balls", "duration_s": 8.0, "seed": 4, "settings": {"params.m4_wb": -6.9e-6},
-    "commands": [{"t": t, "setpoint": {"z1": z}} for t, z in zip([1, 3, 5, 7], [0.0172, 0.0178, 0.0174, 0.0177])],
-}
-"""Setpoint steps of the PM alone (mode single): eq. (1) holds p0 and m4 only as their product."""
+EXAMPLES = Path(__file__).resolve().parents[1] / "server" / "tools" / "examples"
+SINGLE_RUN = {**json.loads((EXAMPLES / "fit_balls_single.json").read_text()), "settings": {"mode": "single", "params.m4_wb": -6.9e-6}}
+"""The README's worked case: setpoint steps of the PM alone (mode single), where eq. (1) holds p0
+and m4 only as their product; the rig built with m4 = -6.9e-6 Wb."""
 
 
 def test_a_recording_that_cannot_tell_two_params_apart_says_so_and_what_would(tmp_path):

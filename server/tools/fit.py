@@ -77,7 +77,8 @@ def observation_of(recording: Recording, rig_name: str) -> tuple[Observation, li
                                            "runs the twin's own controller (follow such a rig with serve --shadow)")
     ticks = np.rint(segment.t_s * rate).astype(np.int64)
     _check_gaps(ticks, rate, schedule.duration_s, recording.path)
-    channels = tuple(c for c in io_channels(rig) if c in recording.channels)
+    recorded = {c: bool(np.isfinite(segment.data[:, recording.channels.index(c)]).any()) for c in io_channels(rig) if c in recording.channels}
+    channels = tuple(c for c, any_value in recorded.items() if any_value)  # a body absent in the mode (NaN throughout): nothing to compare
     if not channels:
         raise ValidationError("recording", f"{recording.path} holds none of the rig's sensor and current channels ({', '.join(io_channels(rig))})")
     columns = [recording.channels.index(c) for c in channels]

@@ -43,7 +43,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
 BENCHES = ("bench_balls", "bench_lamstf", "bench_angstrom", "bench_sweep", "bench_service", "bench_live", "bench_dashboard", "bench_external",
-           "bench_history")
+           "bench_history", "bench_fit")
 RIGS = ("balls", "lamstf", "angstrom")
 DEFAULT_OUT = HERE / "REPORT.md"
 
@@ -261,6 +261,12 @@ def notes(results: dict) -> list[str]:
         out.append(f"- history ({rig}, {h['sim_s']:.0f} s as the live loop records it): {h['bytes'] / 1e6:.1f} MB of {h['max_bytes'] / 1e6:.0f} MB "
                    f"(resident +{h['resident_mb']:.1f} MB), window {h['window_s']:.0f} s; worst rebuild {worst * 1e3:.1f} ms "
                    f"({h['rebuild_over_frame']:.2f} of a 20 ms frame), bit for bit: {'yes' if h['exact'] else 'NO'}.")
+    fitted = results.get("bench_fit")
+    if fitted:
+        worst = max(abs(e) for e in fitted["errors"].values())
+        out.append(f"- fit (maglev-twin fit, {fitted['recording_s']:.0f} s of an Angstrom recording, 3 params, {fitted['cores']} cores): "
+                   f"{fitted['wall_s']:.1f} s ({fitted['wall_s'] / fitted['target_s']:.2f} of the {fitted['target_s']:.0f} s target), "
+                   f"{fitted['evaluations']} runs of the model; every estimate within {worst:.1f} of its uncertainties of the truth.")
     svc = results.get("bench_service")
     if svc:
         subs = svc["subscribers"]
