@@ -195,7 +195,7 @@ def _balls_map(out: Path, quick: bool, roots: Callable[[float, float], tuple[flo
 def _balls_indirect(out: Path) -> list[Item]:
     """Figs. 8-9 (row alpha, the paper's simulation), Table 2-3 row beta (its experiment) and
     Figs. 13-14 (row gamma, the simulation it fitted to the experiment)."""
-    return [*_balls_alpha(out), _balls_beta(), *_balls_gamma(out)]
+    return [*_balls_alpha(out), _balls_beta(), _balls_beta_charges(), *_balls_gamma(out)]
 
 
 def _balls_alpha(out: Path) -> list[Item]:
@@ -300,6 +300,74 @@ def _balls_beta() -> Item:
                       f"{(rest[0] - beta_z1) * 1e3:+.2f} mm, {(rest[1] - beta_z2) * 1e3:+.2f} mm, {rest[2] - beta_i:+.3f} A", "-", DIFFERS,
                       "the paper's own reason (Sec. IV-E): beta are the experiment's references, not equilibria of the model with its "
                       "estimated p0, m4, m5; that is why the paper computes row gamma")
+
+
+CHARGES = ("params.p0_wb_a", "params.m4_wb", "params.m5_wb")
+
+
+def _balls_beta_charges() -> Item:
+    """Row beta calibrated: the charges that make the experiment's measured point (16.50 mm,
+    35.40 mm, 0.337 A at 0.22 s) a rest of the plant (eq. 4, both accelerations zero; the masses
+    the paper's), by the twin's own plant. Two equations for three charges: the Jacobian's rank
+    says which combination stays free; each charge held at the paper's value in turn gives the
+    other two. Then what those charges predict: the closed loop's rest with row beta's references
+    and gains (eq. 6), against the measured point it was calibrated to."""
+    from scipy.optimize import least_squares
+
+    from twin import Simulator
+    from twin.fit import _combination, calibrated_params
+    from twin.rigs.balls import BallsRig
+
+    rig, specs = BallsRig(), calibrated_params("balls")
+    z1, z2, current = paper.BETA_AT_0_22_S
+    paper_values = np.array([specs[n].default for n in CHARGES])
+    x, u = np.array([z1, z2, 0.0, 0.0]), np.array([current])
+
+    def accelerations(values: np.ndarray) -> np.ndarray:
+        settings = Simulator(rig, settings={**_balls_row_settings("beta"), **dict(zip(CHARGES, values))}).settings
+        return rig.plant_rhs(x, u, settings)[2:] / 9.80665  # in g
+
+    relative = np.column_stack([(accelerations(paper_values * (1 + 1e-6 * e)) - accelerations(paper_values)) / 1e-6 for e in np.eye(3)])
+    _, sv, vt = np.linalg.svd(relative)
+    free = _combination(CHARGES, vt[-1]) if len(sv) < 3 or sv[-1] < 1e-6 * sv[0] else ""
+    solutions = {}
+    for held in range(3):
+        others = [i for i in range(3) if i != held]
+
+        def residual(scales: np.ndarray, held: int = held, others: list[int] = others) -> np.ndarray:
+            values = paper_values.copy()
+            values[others] *= scales
+            return accelerations(values)
+
+        solved = least_squares(residual, np.ones(2), xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        values = paper_values.copy()
+        values[others] *= solved.x
+        solutions[CHARGES[held]] = values
+    calibrated = solutions["params.p0_wb_a"]  # p0 from the measured flux distribution (Sec. III-B); m4, m5 estimated
+    built = {**_balls_row_settings("beta"), **dict(zip(CHARGES, calibrated)), "params.target_stand_z_m": STAND_CLEARED_M}
+    built_settings = Simulator(rig, settings=built).settings
+    rest = rig.operating_point(built_settings)
+    predicted = np.array([rest.state[0], rest.state[1], rest.inputs[0]])
+    law = rig.current_law(x, built_settings)  # eq. (6) at the measured point, the bodies at rest: no charge enters it
+    texts = "; ".join(f"{n.removeprefix('params.')} held: " + ", ".join(f"{m.removeprefix('params.')} = {v:.4g}" for m, v in zip(CHARGES, vals) if m != n)
+                      for n, vals in solutions.items())
+    return Item("balls", "table-2-3-beta-charges", "Row beta calibrated: the charges that make the experiment's measured point a rest",
+                f"z1 = {z1 * 1e3:.2f} mm, z2 = {z2 * 1e3:.2f} mm, I = {current:.3f} A (the experiment at 0.22 s); the paper blames its "
+                "estimated p0, m4, m5 (Sec. IV-E)",
+                f"rank {int(np.sum(sv > 1e-6 * sv[0]))} of 3: {free or 'all three fixed'}. {texts}. With p0 as measured, "
+                f"m4 {100 * (calibrated[1] / paper_values[1] - 1):+.1f} % and m5 {100 * (calibrated[2] / paper_values[2] - 1):+.1f} % of the "
+                f"paper's; eq. (6) with row beta's references then rests at z1 = {predicted[0] * 1e3:.2f} mm, z2 = {predicted[1] * 1e3:.2f} mm, "
+                f"I = {predicted[2]:.3f} A",
+                f"{(predicted[0] - z1) * 1e3:+.2f} mm, {(predicted[1] - z2) * 1e3:+.2f} mm, {predicted[2] - current:+.3f} A (predicted rest "
+                "minus the measured point)", "-", CALIBRATED,
+                "the point fixes two of the three charges' combinations (two force balances), so one charge must come from elsewhere: "
+                f"p0 from the flux measurement. The controller's law is not used to calibrate: eq. (6) with row beta's references and gains "
+                f"gives {law:.3f} A at the measured point at rest, not the {current:.3f} A measured, and no charge enters it, so no charges "
+                "make that point the twin's closed-loop rest. The paper's bodies oscillated +-0.5 mm and I +-0.1 A about it for t > 0.22 s "
+                "(Sec. IV-D), and its simulation leaves out the y-axis motion it blames (Sec. IV-E)",
+                kind=CALIBRATED,
+                data={"p0_wb_a": calibrated[0], "m4_wb": calibrated[1], "m5_wb": calibrated[2], "law_at_point_a": law, "predicted_z1_m": predicted[0],
+                      "predicted_z2_m": predicted[1], "predicted_current_a": predicted[2]})
 
 
 def _balls_gamma(out: Path) -> list[Item]:
