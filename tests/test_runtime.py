@@ -80,7 +80,7 @@ def test_commands_are_validated_and_apply_at_the_next_tick(runtime):
     assert live.seq + first == receipt["tick"]
     # the run's start (what a recording needs to simulate it again), then the one command accepted
     assert [e["kind"] for e in collector.events] == ["start", "setpoint"] and collector.events[1]["tick"] == receipt["tick"]
-    assert collector.events[0]["data"] == {"rig": "balls", "version": runtime.info.version, "seed": 0}
+    assert collector.events[0]["data"] == {"rig": "balls", "version": runtime.info.version, "seed": 0, "settings": {}}
 
 
 def test_pause_step_speed_and_rig_switch(runtime):
@@ -210,7 +210,7 @@ def test_stored_experiment_results_are_bounded_by_bytes_oldest_first():
         for _ in range(3):
             experiment = manager.submit({"rig": "balls", "duration_s": 0.2})
             manager.wait(experiment.id, timeout=60)
-            assert experiment.status == "done" and experiment.csv().split(b"\n", 1)[1].startswith(b"seq,t [s],")
+            assert experiment.status == "done" and experiment.csv().split(b"\n", 2)[2].startswith(b"seq,t [s],")
             ids.append(experiment.id)
         assert [e["id"] for e in manager.list()] == ids[-1:]
         assert manager.get(ids[-1]).metrics["samples"] == 200

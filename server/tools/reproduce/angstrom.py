@@ -6,7 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from server.tools.reproduce.angstrom_scan import angstrom_fig7, angstrom_fig7_damping, angstrom_fitted_gaps, b_xx, fitted_null_gaps
+from server.tools.reproduce.angstrom_scan import (
+    angstrom_fig7,
+    angstrom_fig7_damping,
+    angstrom_fitted_gaps,
+    angstrom_scan_fitted,
+    b_xx,
+    fitted_null_gaps,
+)
 from server.tools.reproduce.items import CALIBRATED, CONSISTENCY, NOT_REPRODUCIBLE, Item, save_figure, verdict_of
 from server.tools.reproduce.jobs import Task
 
@@ -46,7 +53,7 @@ def angstrom_fig9_items(out: Path, quick: bool) -> list[Item]:
     return _angstrom_fig9(out, 60.0 if quick else 300.0)
 
 
-ANGSTROM_TASKS = (Task(angstrom_items), Task(angstrom_fig9_items))
+ANGSTROM_TASKS = (Task(angstrom_items), Task(angstrom_fig9_items), Task(angstrom_scan_fitted))
 """The paper's items in report order, in independent tasks (``server.tools.reproduce.jobs``)."""
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from server.tools.reproduce.items import CALIBRATED, DIFFERS, REPRODUCES, Item, save_figure, verdict_of
+from server.tools.reproduce.items import CALIBRATED, CONSISTENCY, DIFFERS, REPRODUCES, Item, save_figure, verdict_of
 
 SETTLE_S = 3.0
 """Position control at the scan's start before the scan."""
@@ -258,3 +258,38 @@ def angstrom_fitted_gaps(out: Path, nominal_i_a6_end_a: float | None = None) -> 
                 "deviation is a prediction only if the paper's controller kept the nominal gaps; the paper says Fig. 8 shows its "
                 "fitted estimates' success, so its controller may have had them (then the deviation is what they missed)",
                 figure=figure, checks=checks, kind=CALIBRATED, data=data)
+
+
+def angstrom_scan_fitted(out: Path, quick: bool) -> list[Item]:
+    """Fig. 8's cause calibrated back: the scan made with ``SCAN_GAP_ERRORS`` (the twin as it runs:
+    probe noise, the ADC and the DAC), fitted by ``maglev-twin fit``'s method (``twin.fit``) for
+    the two null-gap errors, starting from the nominal gaps. A task of its own (the fit runs the
+    scan ~20 times)."""
+    from twin.commands import command_from_dict
+    from twin.fit import Observation, fit, replicate
+    from twin.rigs.angstrom import paper
+    from twin.schedule import Schedule, run_schedule
+
+    duration = SETTLE_S + round((paper.SCAN_START_M - paper.SCAN_END_M) / -paper.SCAN_VELOCITY_M_S, 6)
+    commands = ((SETTLE_S, command_from_dict({"mode": "velocity"})), (SETTLE_S, command_from_dict({"setpoint": {"v_x": paper.SCAN_VELOCITY_M_S}})))
+    recorded = Schedule("angstrom", duration, 3, {"mode": "position", "setpoint.x": paper.SCAN_START_M, **SCAN_GAP_ERRORS}, commands)
+    block, _, _ = run_schedule(recorded)
+    assert block is not None
+    channels = tuple(c for c in block.channels if c.startswith(("measured/", "current/")))
+    ticks = np.arange(len(block)) + block.seq
+    observation = Observation(Schedule("angstrom", duration, 3, {"mode": "position", "setpoint.x": paper.SCAN_START_M}, commands),
+                              channels, ticks, block.data[:, [block.channels.index(c) for c in channels]])
+    result = fit(observation, tuple(SCAN_GAP_ERRORS))
+    replicate(observation, result)
+    checks, parts = [], []
+    for name, true in SCAN_GAP_ERRORS.items():
+        estimate, uncertainty = result.estimates.get(name, np.nan), result.uncertainty.get(name, np.inf)
+        checks.append((estimate, true, 3 * uncertainty / abs(true)))
+        parts.append(f"{name.removeprefix('params.')} = {estimate * UM:.4f} +- {uncertainty * NM:.1f} nm (made with {true * UM:g} um)")
+    return [Item("angstrom", "fig-8-fit", "Fig. 8's cause fitted back: the null-gap errors from a scan made with them",
+                 "the scan's repeatable pattern comes from null gaps that differed from nominal (Fig. 8)",
+                 f"{'; '.join(parts)}; rank {result.rank} of 2, {result.evaluations} runs of the model",
+                 ", ".join(f"{(e - t) / (c * abs(t) / 3):+.1f} uncertainties" for e, t, c in checks), "3 uncertainties",
+                 verdict_of(checks), "the twin fitting a scan of itself: it shows that such a scan identifies both errors, and how "
+                 "well; the paper's own gaps are not printed, so this cannot be its numbers", kind=CONSISTENCY,
+                 data={f"{n.removeprefix('params.')}": result.estimates.get(n, np.nan) for n in SCAN_GAP_ERRORS})]
