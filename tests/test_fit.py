@@ -161,6 +161,25 @@ def test_a_recording_that_cannot_tell_two_params_apart_says_so_and_what_would(tm
     assert result["params"]["params.m4_wb"] == pytest.approx(-6.9e-6, abs=3 * result["fit"]["uncertainty"]["params.m4_wb"])
 
 
+def test_an_experiments_data_is_fitted_too(tmp_path):
+    """A script's experiment (``POST /api/experiments``, the stand-in's params in its settings)
+    downloaded as CSV (its ``# schedule`` line says what ran) is a recording ``fit`` takes."""
+    schedule = {**SINGLE_RUN, "settings": {**SINGLE_RUN["settings"], "params.m1_kg": 0.0027}}
+    with ServiceProcess("--no-zenoh", twin_id="lab") as svc:
+        svc.wait_ready()
+        status, submitted = svc.request("POST", "/experiments", schedule)
+        assert status == 202, submitted
+        wait_until(lambda: svc.get(f"/experiments/{submitted['id']}")["status"] in ("done", "failed"), 120, "the experiment")
+        status, data = svc.request("GET", f"/experiments/{submitted['id']}/data")
+        assert status == 200 and data.splitlines()[1].startswith("# schedule "), data[:300]
+    csv, out = tmp_path / "experiment.csv", tmp_path / "fit.json"
+    csv.write_text(data)
+    done = fit_cli(str(csv), "--rig", "balls", "--params", "m1_kg", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    result = json.loads(out.read_text())
+    assert result["params"]["params.m1_kg"] == pytest.approx(0.0027, abs=3 * result["fit"]["uncertainty"]["params.m1_kg"]), done.stdout
+
+
 def test_recordings_that_cannot_be_used_are_refused_naming_why(tmp_path):
     """Another rig, another model version, a gap longer than a second, a CSV that does not say
     what it ran, a param that is not calibrated: exit 2 and one line naming the field."""

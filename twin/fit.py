@@ -151,7 +151,9 @@ def param_scale(spec: SettingSpec) -> float:
 
 def model_run(observation: Observation, values: Mapping[str, float]) -> np.ndarray:
     """The model's channels at the recorded ticks, (n, len(channels)), with the params ``values``
-    (dotted) in place of the recording's (commands that set them are dropped)."""
+    (dotted) in place of the recording's (commands that set them are dropped). Every other
+    setting is the recording's: a twin's recording says what it ran with, the params not fitted
+    among them."""
     schedule = observation.schedule
     rig = make_rig(schedule.rig)
     present = {f"params.{p.name}" for p in rig.info.params}
