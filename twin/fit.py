@@ -107,6 +107,8 @@ class FitResult:
     samples: int
     evaluations: int
     advice: list[str] = field(default_factory=list)
+    unconverged: str = ""
+    """Why the optimizer stopped short (scipy's message); empty: it converged."""
     replicate_shift: dict[str, float] = field(default_factory=dict)
     """Per identified param, how far a replicate's estimate moved from this one (``replicate``)."""
     uncertainty: dict[str, float] = field(default_factory=dict)
@@ -301,6 +303,7 @@ def fit(observation: Observation, names: Sequence[str], *, evaluate: Evaluate | 
         singular_values=result["singular_values"],
         residual_rms={c: {"before": before_rms[i], "after": after_rms[i]} for i, c in enumerate(observation.channels)},
         correlation_lags=lags, error_inflation=result["inflation"], samples=n_used, evaluations=model.evaluations,
+        unconverged="" if solution.status > 0 else f"not converged: {solution.message}",
     )
 
 
@@ -394,7 +397,7 @@ def advise(rig_name: str, names: Sequence[str], values: Mapping[str, float]) -> 
     the params are an exact symmetry of the model, and another measurement must fix one."""
     rig = make_rig(rig_name)
     names = tuple(names)
-    channels = _io_channels(rig)
+    channels = io_channels(rig)
     lines = []
     for mode in rig.info.modes:
         try:
@@ -423,7 +426,7 @@ def _settled(rig: Any, settings: Mapping[str, Any]) -> Any:
     return Simulator(rig, settings=settings).settings
 
 
-def _io_channels(rig: Any) -> tuple[str, ...]:
+def io_channels(rig: Any) -> tuple[str, ...]:
     """The channels a rig exchanges with a controller: its sensor readings, its currents."""
     spec = rig.external
     return (*spec.sensors, *(a.name for a in spec.actuators)) if spec is not None else ()

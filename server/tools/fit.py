@@ -27,7 +27,7 @@ from server.tools.resimulate import command_of
 from twin.commands import TWIN_COMMAND_KINDS
 from twin.errors import ValidationError
 from twin.external import EXTERNAL_MODE
-from twin.fit import FitResult, Observation, advise, check_names, fit, model_run, replicate
+from twin.fit import FitResult, Observation, advise, check_names, fit, io_channels, model_run, replicate
 from twin.rigs import make_rig
 from twin.schedule import Schedule
 
@@ -42,12 +42,6 @@ SETTLE_S = 0.5
 at a limit (a ball on its stand, a coil saturated) the plant's response is not smooth in the
 params (a contact's release moves by whole steps as they change), and such steps hide the slopes
 the fit follows. The closed loops settle within it (the balls' slowest pole: 25 ms)."""
-
-
-def io_channels(rig: Any) -> tuple[str, ...]:
-    """The channels compared: the rig's sensor readings and its currents (``Rig.external``)."""
-    spec = rig.external
-    return (*spec.sensors, *(a.name for a in spec.actuators))
 
 
 def observation_of(recording: Recording, rig_name: str) -> tuple[Observation, list[str]]:
@@ -192,6 +186,7 @@ def report(result: FitResult, notes: list[str]) -> str:
     for channel, rms in result.residual_rms.items():
         lines.append(f"  {channel}: {rms['before']:.4g} -> {rms['after']:.4g}")
     lines += [f"to separate them: {advice}" for advice in result.advice]
+    lines += [f"warning: {result.unconverged}"] if result.unconverged else []
     lines += [f"note: {note}" for note in notes]
     return "\n".join(lines)
 
