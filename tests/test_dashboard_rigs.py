@@ -194,3 +194,28 @@ def test_a_fault_injected_from_the_dashboard_raises_its_alarm_and_a_reset_repair
             expect(page.get_by_text("injected: none", exact=True)).to_be_visible(timeout=WAIT_MS)
             assert wait_until(lambda: not runtime.latest()["alarms"] and not runtime.latest()["faults"], WAIT_S), runtime.latest()
         assert not errors, errors
+
+
+def test_a_calibrated_param_typed_in_plant_as_built_takes_effect_at_the_reset(browser):
+    """Balls: ``m1 [g]`` in the collapsed "Plant as built" folder, typed and Entered: the twin
+    has it pending (not yet active), the panel says it takes effect at the next Reset, and the
+    field keeps the typed value; Reset twin makes it active, and the PM then hangs lower."""
+    from playwright.sync_api import expect
+
+    errors: list[str] = []
+    with live_dashboard("balls", "built-dash") as (runtime, dashboard):
+        with dashboard_page(browser, f"http://127.0.0.1:{dashboard.port}/", errors=errors) as page:
+            page.get_by_text("Plant as built", exact=True).click()  # the folder is collapsed by default
+            type_number(page, "m1_kg [g]", "2.8")
+            assert wait_until(lambda: runtime.latest()["pending_params"].get("params.m1_kg") == pytest.approx(0.0028), WAIT_S), runtime.latest()
+            assert runtime.latest()["settings"]["params.m1_kg"] == pytest.approx(0.0026198, rel=1e-4)  # still the paper's until the reset
+            expect(page.get_by_text("m1_kg takes effect at the next Reset.")).to_be_visible(timeout=WAIT_MS)
+            expect(page.get_by_label("m1_kg [g]", exact=True)).to_have_value(re.compile(r"^2\.8$"), timeout=WAIT_MS)
+            reference = runtime.latest()["settings"]["setpoint.z1"]
+            page.get_by_role("button", name="Reset twin").click()
+            assert wait_until(lambda: runtime.latest()["settings"]["params.m1_kg"] == pytest.approx(0.0028), WAIT_S), runtime.latest()
+            assert not runtime.latest()["pending_params"]
+            # 7 % heavier, under the paper's PD (no integral): it settles ~0.2 mm below its reference
+            assert wait_until(lambda: runtime.latest()["channels"]["position/z1"] > reference + 1e-4, WAIT_S), runtime.latest()["channels"]
+            expect(page.get_by_label("m1_kg [g]", exact=True)).to_have_value(re.compile(r"^2\.8$"), timeout=WAIT_MS)
+        assert not errors, errors

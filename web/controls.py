@@ -119,6 +119,7 @@ class Controls:
             self.speed = self._speed_entry.handle
         self.setpoint_folder = gui.add_folder("Setpoints")
         self.gain_folder = gui.add_folder("Gains")
+        self.plant_folder = gui.add_folder("Plant as built", expand_by_default=False)  # the calibrated params
         with gui.add_folder("Disturbance", expand_by_default=False):
             self.disturb_input = gui.add_dropdown("Input", options=("-",))
             self.disturb_value = gui.add_number("Value", initial_value=0.0, hint="size of the pulse, in the unit shown")
@@ -217,7 +218,7 @@ class Controls:
             return False, error.message
         except Exception as error:  # e.g. the remote twin is unreachable
             return False, str(error)
-        self.message.content = ""
+        self.message.content = f"*{entry.spec['name']} takes effect at the next Reset.*" if entry.group == "params" else ""
         return True, ""
 
     @staticmethod
@@ -269,12 +270,19 @@ class Controls:
                         with folder:
                             entries[entry_key] = self._add_entry(f"{group}.{spec['name']}", group, spec)
                     entries[entry_key].modes.add(mode["name"])
+        for spec in (p for p in info.get("params", ()) if p.get("calibrated")):  # every mode's: the plant's own constants
+            with self.plant_folder:
+                entry = entries[f"params.{spec['name']}"] = self._add_entry(f"params.{spec['name']}", "params", spec)
+            entry.modes.update(m["name"] for m in info["modes"])
         return entries
 
     def _add_entry(self, dotted: str, group: str, spec: dict[str, Any]) -> NumberEntry:
         unit = spec.get("display_unit", spec["unit"])
         label = f"{spec['name']} [{unit}]" if unit not in ("1", "") else spec["name"]
         hint = f"{spec['description']}. Range {range_text(spec)}. Enter applies a value typed."
+        if group == "params":
+            hint = (f"{spec['description']}: the plant as built (the controller keeps the paper's design). Range {range_text(spec)}. "
+                    "Enter sets it; it takes effect at the next Reset.")
         if spec.get("derived"):
             freed = f" (settable while {spec['freed_by']} is on)" if spec.get("freed_by") else ""
             hint = f"{spec['description']}. Derived by the twin: shown, not set{freed}. Range {range_text(spec)}."

@@ -307,7 +307,9 @@ class Dashboard:
             with self.server.atomic():
                 if mode != self._mode:
                     self._show_mode(mode)
-                self.controls.sync(settings, mode, float(status["speed"]), max_speed=status.get("max_speed"), tick=status.get("tick"))
+                # the params fields show what a reset will make active (the pending values), the scene what is active now
+                self.controls.sync({**settings, **latest.get("pending_params", {})}, mode, float(status["speed"]),
+                                   max_speed=status.get("max_speed"), tick=status.get("tick"))
                 self._params = {k.split(".", 1)[1]: v for k, v in settings.items() if k.startswith("params.")}
                 self._events_seen, events = self.link.events_since(self._events_seen)
                 self.status.add_events(events)
