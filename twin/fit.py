@@ -156,13 +156,21 @@ def model_run(observation: Observation, values: Mapping[str, float]) -> np.ndarr
     (dotted) in place of the recording's (commands that set them are dropped). Every other
     setting is the recording's: a twin's recording says what it ran with, the params not fitted
     among them."""
+    return _run_at_ticks(observation, values, smooth=True)
+
+
+def _run_at_ticks(observation: Observation, values: Mapping[str, float], *, smooth: bool, seed: int | None = None) -> np.ndarray:
+    """The recorded run with ``values`` in place (their commands dropped), ``SMOOTH_MODEL`` on
+    where ``smooth``, sampled at the recorded ticks."""
     schedule = observation.schedule
     rig = make_rig(schedule.rig)
     present = {f"params.{p.name}" for p in rig.info.params}
-    settings = {**schedule.settings, **values, **{k: v for k, v in SMOOTH_MODEL.items() if k in present}}
-    fixed = {name.removeprefix("params.") for name in (*values, *SMOOTH_MODEL)}
+    smoothing = {k: v for k, v in SMOOTH_MODEL.items() if k in present} if smooth else {}
+    settings = {**schedule.settings, **values, **smoothing}
+    fixed = {name.removeprefix("params.") for name in (*values, *smoothing)}
     commands = tuple((t, command) for t, command in ((t, _without(command, fixed)) for t, command in schedule.commands) if command is not None)
-    block, _, _ = run_schedule(replace(schedule, settings=settings, commands=commands), rig=rig)
+    run = replace(schedule, settings=settings, commands=commands, seed=schedule.seed if seed is None else seed)
+    block, _, _ = run_schedule(run, rig=rig)
     assert block is not None
     columns = [block.channels.index(name) for name in observation.channels]
     rows = np.clip(observation.ticks - block.seq, 0, len(block) - 1)
@@ -179,7 +187,11 @@ def _without(command: Command, names: set[str]) -> Command | None:
 
 def noise_scale(measured: np.ndarray) -> np.ndarray:
     """Per channel, a robust estimate of its white noise (the MAD of successive differences over
-    sqrt 2), so that channels of different units weigh alike; a floor where a channel is smooth."""
+    sqrt 2), so that channels of different units weigh alike; a floor where a channel is smooth.
+    Where most steps are zero (a DAC's code held: the Angstrom's currents) the MAD is 0 and the
+    floor gives the channel a large weight. Kept: those currents are the most telling channels
+    of its null gaps (weighted by their quantization instead, a scan's fit came out 3-100 times
+    less precise), and the standard errors and replicates measure the precision whatever the weights."""
     scales = np.empty(measured.shape[1])
     for c in range(measured.shape[1]):
         x = measured[:, c][np.isfinite(measured[:, c])]
@@ -212,6 +224,7 @@ def hac_covariance(scores: np.ndarray, lags: int) -> np.ndarray:
     """Newey-West long-run covariance (p, p) of the per-sample gradients ``scores`` (n, p):
     sum over |l| <= lags of (1 - |l| / (lags + 1)) Gamma_l, Gamma_l = sum_t g_t g_{t+l}^T."""
     n, p = scores.shape
+    lags = min(lags, n - 1)  # beyond, the circular correlation would wrap
     spectra = np.fft.rfft(scores, 2 * n, axis=0)
     out = np.zeros((p, p))
     weights = 1.0 - np.arange(lags + 1) / (lags + 1)
@@ -307,28 +320,31 @@ def fit(observation: Observation, names: Sequence[str], *, evaluate: Evaluate | 
     )
 
 
+REPLICATES = 2
+"""Replicates a fit is checked with (``replicate``)."""
+
+
 def replicate(observation: Observation, result: FitResult, *, evaluate: Evaluate | None = None) -> None:
-    """Check ``result`` by fitting a replicate the same way: the twin as estimated, with what
-    the model leaves out (its noise, another seed than the recording's; its converters), run over
-    the recorded commands and compared where the recording was. How far the replicate's estimate
-    moves from the truth it was made with is the error of such a fit, the model's simplifications
-    included (on the Angstrom, the DAC's rounding moves its buoyancy by about 2 standard errors);
-    ``result.replicate_shift`` and ``result.uncertainty`` get it."""
+    """Check ``result`` by fitting replicates the same way: the twin as estimated, with what the
+    model leaves out (its noise, other seeds than the recording's; its converters), run over the
+    recorded commands and compared where the recording was. How far the replicates' estimates
+    move from the truth they were made with (RMS over ``REPLICATES``) is the error of such a fit,
+    the model's simplifications included (on the Angstrom, the DAC's rounding moves C by a few
+    ppm, several standard errors); ``result.replicate_shift`` and ``result.uncertainty`` get it."""
     if not result.estimates:
         return
-    schedule = observation.schedule
     truth = {**result.start, **result.estimates}
-    block, _, _ = run_schedule(replace(schedule, seed=schedule.seed + 1, settings={**schedule.settings, **truth}))
-    assert block is not None
-    columns = [block.channels.index(name) for name in observation.channels]
-    synthetic = block.data[np.clip(observation.ticks - block.seq, 0, len(block) - 1)][:, columns]
-    synthetic[~np.isfinite(observation.measured)] = np.nan
-    again = fit(replace(observation, measured=synthetic), result.identified, evaluate=evaluate, start=truth)
-    for name in result.identified:
-        shift = abs(again.estimates.get(name, truth[name]) - truth[name]) if name in again.estimates else float("inf")
-        result.replicate_shift[name] = shift
-        result.uncertainty[name] = float(np.hypot(result.standard_errors[name], shift))
-    result.evaluations += again.evaluations
+    shifts: dict[str, list[float]] = {name: [] for name in result.identified}
+    for k in range(1, REPLICATES + 1):
+        synthetic = _run_at_ticks(observation, truth, smooth=False, seed=observation.schedule.seed + k)
+        synthetic[~np.isfinite(observation.measured)] = np.nan
+        again = fit(replace(observation, measured=synthetic), result.identified, evaluate=evaluate, start=truth)
+        for name in result.identified:
+            shifts[name].append(again.estimates[name] - truth[name] if name in again.estimates else float("inf"))
+        result.evaluations += again.evaluations
+    for name, values in shifts.items():
+        result.replicate_shift[name] = float(np.sqrt(np.mean(np.square(values))))
+        result.uncertainty[name] = float(np.hypot(result.standard_errors[name], result.replicate_shift[name]))
 
 
 def _rms(weighted: np.ndarray, model: _Model) -> list[float]:
@@ -373,7 +389,10 @@ def _statistics(names: Sequence[str], jac: np.ndarray, residual: np.ndarray, n: 
 def _combination(names: Sequence[str], direction: np.ndarray) -> str:
     """The unseen ``direction`` in words (relative changes; scaled ones for a param whose
     value is 0): what the recording fixes instead."""
+    direction = direction / max(float(np.max(np.abs(direction))), 1e-300)
     parts = [(names[i], direction[i]) for i in np.argsort(-np.abs(direction)) if abs(direction[i]) > 0.1]
+    if len(parts) == 1:
+        return f"the recording does not see {parts[0][0].removeprefix('params.')} at all: excite what it acts on, or fix it"
     if len(parts) == 2 and abs(abs(parts[0][1]) - abs(parts[1][1])) < 0.1:
         (a, _), (b, _) = sorted(parts, key=lambda part: names.index(part[0]))  # in the order asked for
         together = np.sign(parts[0][1]) == np.sign(parts[1][1])

@@ -78,10 +78,13 @@ def observation_of(recording: Recording, rig_name: str) -> tuple[Observation, li
     columns = [recording.channels.index(c) for c in channels]
     measured = segment.data[:, columns].copy()
     if "alarm" in recording.channels:
-        at_limit = _with_settling(segment.data[:, recording.channels.index("alarm")] != 0, ticks, round(SETTLE_S * rate))
+        alarm = np.nan_to_num(segment.data[:, recording.channels.index("alarm")])  # not recorded: no alarm known
+        at_limit = _with_settling(alarm != 0, ticks, round(SETTLE_S * rate))
         measured[at_limit] = np.nan
         if at_limit.any():
             notes.append(f"{at_limit.mean() * 100:.1f} % of the samples left out: the rig had an alarm raised then, or up to {SETTLE_S:g} s before")
+    if not np.isfinite(measured).any():
+        raise ValidationError("recording", f"{recording.path}: the rig had an alarm raised throughout (or {SETTLE_S:g} s before): nothing to compare")
     return Observation(schedule, channels, ticks, measured), notes
 
 
@@ -104,7 +107,7 @@ def _schedule_of_events(recording: Recording, rig_name: str, rate: float, notes:
     if segment is None:
         raise ValidationError("recording", f"{recording.path} holds no samples of the run its start event began")
     if len(recording.segments) > 1:
-        notes.append(f"fitted the first run segment ({start['run']}); {len(recording.segments) - 1} later one(s) (rewinds, restarts) left out")
+        notes.append(f"fitted the run the twin's start began ({start['run']}); {len(recording.segments) - 1} other segment(s) (rewinds, restarts) left out")
     events = [e for e in recording.events if e.get("run") == start["run"] and e.get("kind") in TWIN_COMMAND_KINDS
               and e.get("rig", rig_name) == rig_name]
     last_tick = int(np.rint(segment.t_s[-1] * rate))
@@ -116,10 +119,10 @@ def _schedule_of_events(recording: Recording, rig_name: str, rate: float, notes:
 def _check_gaps(ticks: np.ndarray, rate: float, duration_s: float, path: Path) -> None:
     if len(ticks) < 2:
         raise ValidationError("recording", f"{path}: fewer than two samples")
-    longest = int(np.max(np.diff(ticks))) - 1
+    longest = max(int(ticks[0]), int(np.max(np.diff(ticks))) - 1)  # the run's first samples missing are a gap too
     coverage = len(np.unique(ticks)) / max(1, round(duration_s * rate))
     if longest / rate > MAX_GAP_S:
-        raise ValidationError("recording", f"{path} has a gap of {longest / rate:.2f} s (at {ticks[np.argmax(np.diff(ticks))] / rate:.2f} s): "
+        raise ValidationError("recording", f"{path} has a gap of {longest / rate:.2f} s: "
                                            f"a command may be missing with it; at most {MAX_GAP_S:g} s is used")
     if coverage < MIN_COVERAGE:
         raise ValidationError("recording", f"{path} holds {100 * coverage:.0f} % of its run's samples; a fit needs {100 * MIN_COVERAGE:.0f} %")
@@ -174,7 +177,7 @@ def report(result: FitResult, notes: list[str]) -> str:
             value, se = result.estimates[name], result.standard_errors[name]
             error = result.uncertainty.get(name, se)
             relative = f" ({100 * error / abs(value):.2g} %)" if value else ""
-            lines.append(f"  {short} = {value:.6g} +- {error:.2g}{relative}   (standard error {se:.2g}, a replicate moved "
+            lines.append(f"  {short} = {value:.6g} +- {error:.2g}{relative}   (standard error {se:.2g}, replicates moved "
                          f"{result.replicate_shift.get(name, math.nan):.2g}; started at {start:.6g})")
         else:
             lines.append(f"  {short}: not identified: {result.unidentified[name]}")
