@@ -279,23 +279,30 @@ class _Model:
         return self._at(theta)[1]
 
 
+def _model_about(observation: Observation, names: Sequence[str], values: Mapping[str, float], evaluate: Evaluate | None) -> _Model:
+    """The scaled model of ``names`` centred on ``values`` (the catalog's default where a name has
+    none), its bounds the params' ranges; ``evaluate`` None: the model's runs here, one by one."""
+    specs = calibrated_params(observation.schedule.rig)
+    center = np.array([float(values.get(n, specs[n].default)) for n in names])
+    scale = np.array([param_scale(specs[n]) for n in names])
+    lower = np.array([(specs[n].minimum - c) / s for n, c, s in zip(names, center, scale)])
+    upper = np.array([(specs[n].maximum - c) / s for n, c, s in zip(names, center, scale)])
+    if evaluate is None:
+        def evaluate(points: list[dict[str, float]]) -> list[np.ndarray]:
+            return [model_run(observation, v) for v in points]
+    return _Model(observation, names, center, scale, lower, upper, evaluate)
+
+
 def fit(observation: Observation, names: Sequence[str], *, evaluate: Evaluate | None = None,
         start: Mapping[str, float] | None = None) -> FitResult:
     """Estimate the calibrated params ``names`` (dotted) from ``observation``; see the module.
     ``evaluate``: runs of the model, ``model_run`` for each of a list of param values (the
     caller's pool; default: here, one after the other). ``start``: where to begin (default: the
     catalog's, the paper's values)."""
-    if evaluate is None:
-        def evaluate(points: list[dict[str, float]]) -> list[np.ndarray]:
-            return [model_run(observation, values) for values in points]
     rig = make_rig(observation.schedule.rig)
-    specs = calibrated_params(rig.info.name)
     names = check_names(rig.info.name, names)
-    center = np.array([float((start or {}).get(n, specs[n].default)) for n in names])
-    scale = np.array([param_scale(specs[n]) for n in names])
-    lower = np.array([(specs[n].minimum - c) / s for n, c, s in zip(names, center, scale)])
-    upper = np.array([(specs[n].maximum - c) / s for n, c, s in zip(names, center, scale)])
-    model = _Model(observation, names, center, scale, lower, upper, evaluate)
+    model = _model_about(observation, names, start or {}, evaluate)
+    center, scale, lower, upper = model.center, model.scale, model.lower, model.upper
     before = model.residual(np.zeros(len(names)))
     solution = least_squares(model.residual, np.zeros(len(names)), jac=model.jacobian, bounds=(lower, upper), x_scale=1.0,
                              method="trf", xtol=1e-10, ftol=1e-10, gtol=1e-10, max_nfev=50)
@@ -465,16 +472,7 @@ def _excitations(rig: Any, mode: Any) -> list[tuple[str, tuple[tuple[float, Comm
 
 
 def _rank(observation: Observation, names: tuple[str, ...], values: Mapping[str, float]) -> int:
-    specs = calibrated_params(observation.schedule.rig)
-    center = np.array([float(values.get(n, specs[n].default)) for n in names])
-    scale = np.array([param_scale(specs[n]) for n in names])
-    lower = np.array([(specs[n].minimum - c) / s for n, c, s in zip(names, center, scale)])
-    upper = np.array([(specs[n].maximum - c) / s for n, c, s in zip(names, center, scale)])
-
-    def evaluate(points: list[dict[str, float]]) -> list[np.ndarray]:
-        return [model_run(observation, v) for v in points]
-
-    model = _Model(observation, names, center, scale, lower, upper, evaluate)
+    model = _model_about(observation, names, values, None)
     spread = np.nanstd(observation.measured, axis=0)
     model.weights = 1.0 / np.where(spread > 0, spread, 1.0)
     sv = np.linalg.svd(model.jacobian(np.zeros(len(names))), compute_uv=False)
